@@ -17,6 +17,7 @@ from khepera_twin.cli.common import add_scenario_arguments
 from khepera_twin.loop import RunInterrupted, run_scenario
 from khepera_twin.paths import LOGS_DIR
 from khepera_twin.recording.csv_sink import CsvSink
+from khepera_twin.recording.recorder_process import RecorderProcess, SinkSpec
 from khepera_twin.scenario import Scenario, load_scenario, scenario_to_dict
 from khepera_twin.trace import TraceSink
 
@@ -30,6 +31,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--no-expect", action="store_true", help="do not judge [expect]")
     parser.add_argument("--no-record", action="store_true", help="skip run.rrd and run.mcap")
     parser.add_argument("--plot", action="store_true", help="write PNG figures at the end")
+    parser.add_argument("--recorder", choices=RECORDERS, default="process",
+                        help="where the files are written: a child process on the other core "
+                        "(default) or inline in the loop's process (for debugging)")
     parser.add_argument("--quiet", action="store_true", help="print nothing on success")
     parser.set_defaults(func=run)
 
@@ -42,6 +46,9 @@ def default_run_dir(name: str, root: Path = LOGS_DIR) -> Path:
         suffix += 1
         candidate = root / f"{name}-{stamp}-{suffix}"
     return candidate
+
+
+RECORDERS = ("process", "inline")
 
 
 def recording_sinks(out_dir: Path, *, background: bool = False) -> list[TraceSink]:
@@ -58,6 +65,27 @@ def recording_sinks(out_dir: Path, *, background: bool = False) -> list[TraceSin
         RerunSink(out_dir / "run.rrd", background=background),
         McapSink(out_dir / "run.mcap", background=background),
     ]
+
+
+def run_sinks(out_dir: Path, record: bool, recorder: str = "process") -> list[TraceSink]:
+    """The sinks of ``twin run``: trace.csv, and run.rrd and run.mcap when ``record``.
+
+    recorder: ``"process"`` puts them all behind one ``RecorderProcess`` (a child process
+        writes the files, the loop pays one pickle per block); ``"inline"`` writes them in the
+        loop's thread, as the lab does with threads (``recording_sinks``).
+    """
+    if recorder == "process":
+        specs = [SinkSpec("csv", out_dir / "trace.csv")]
+        if record:
+            specs += [SinkSpec("rerun", out_dir / "run.rrd"),
+                      SinkSpec("mcap", out_dir / "run.mcap")]
+        return [RecorderProcess(specs)]
+    if recorder != "inline":
+        raise ValueError(f"recorder = {recorder!r}: must be one of {', '.join(RECORDERS)}")
+    sinks: list[TraceSink] = [CsvSink(out_dir / "trace.csv")]
+    if record:
+        sinks.extend(recording_sinks(out_dir))
+    return sinks
 
 
 def prepare_run_dir(scenario: Scenario, out: Path | None) -> Path:
@@ -119,13 +147,17 @@ def format_summary(summary: dict[str, Any], out_dir: Path, judge_expectations: b
     return "\n".join(lines)
 
 
-def execute(scenario: Scenario, out_dir: Path, record: bool, plot: bool = False) -> dict[str, Any]:
-    """Run a scenario into ``out_dir``: trace.csv (+ run.rrd, run.mcap), summary.json (+ PNGs)."""
-    sinks: list[TraceSink] = [CsvSink(out_dir / "trace.csv")]
-    if record:
-        sinks.extend(recording_sinks(out_dir))
+def execute(
+    scenario: Scenario, out_dir: Path, record: bool, plot: bool = False, recorder: str = "inline"
+) -> dict[str, Any]:
+    """Run a scenario into ``out_dir``: trace.csv (+ run.rrd, run.mcap), summary.json (+ PNGs).
+
+    recorder: see ``run_sinks``. ``twin run`` passes ``"process"``; the default stays
+        ``"inline"`` for callers that already keep every core busy (a sweep's workers), where
+        a recorder process per run would only add its start-up and imports (about 0.7 s of CPU).
+    """
     try:
-        result = run_scenario(scenario, sinks)
+        result = run_scenario(scenario, run_sinks(out_dir, record, recorder))
     except RunInterrupted as interrupted:
         write_summary(out_dir, interrupted.result.summary)
         raise
@@ -140,7 +172,8 @@ def execute(scenario: Scenario, out_dir: Path, record: bool, plot: bool = False)
 def run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario, args.overrides)
     out_dir = prepare_run_dir(scenario, args.out)
-    summary = execute(scenario, out_dir, record=not args.no_record, plot=args.plot)
+    summary = execute(scenario, out_dir, record=not args.no_record, plot=args.plot,
+                      recorder=args.recorder)
     code = verdict(summary, not args.no_expect)
     if not args.quiet or code != EXIT_OK:
         stream = sys.stdout if code == EXIT_OK else sys.stderr

@@ -1,0 +1,378 @@
+"""The recorders in a child process: a TraceSink that forwards every block to ``python -m
+khepera_twin.recording.recorder_process``, which owns the real sinks (trace.csv, run.rrd, run.mcap).
+
+Why a process: writer *threads* hold the GIL, so an offline loop waits for them after every
+``mj_step``; a child process has its own interpreter and, on a second core, costs the loop one
+pickle and one ``os.write`` per block.
+
+Wire format on the child's stdin: frames of an 8-byte little-endian length and a pickle
+(protocol 5) of ``("open", info, specs)``, ``("write", packed_block)`` or ``("close", summary)``.
+A packed block carries its columns as one byte string (``pack_block``), ten times cheaper to
+pickle than a dict of arrays. The child answers only when something fails: one JSON line per
+failing sink on its stdout (``{"sink", "path", "error"}``), then it exits with status 1.
+
+Crash semantics (the child runs in its own session, so a terminal's Ctrl-C reaches only the run
+process, which then closes the recording with its summary):
+
+- a sink raises in the child: the child reports it, appends an ``error`` event to the other
+  sinks, closes them without a summary and exits 1; the parent's next ``write`` (or ``close``)
+  raises ``RecordingError`` naming the sink, its file and the child's message.
+- the parent dies (SIGKILL): the child reads end-of-file without ``close``, appends one block
+  with the event ``ABANDONED`` at the last time it holds, and closes every sink with
+  ``summary=None``: run.rrd verifies, run.mcap has its footer, nothing is truncated.
+- both die at once: the files end at their last flush, as with in-process sinks.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import pickle
+import queue
+import signal
+import struct
+import subprocess
+import sys
+import threading
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO, Any
+
+from khepera_twin.exceptions import RecordingError
+
+SINK_KINDS = ("csv", "rerun", "mcap")
+ABANDONED = "the run process ended without closing the recording (killed?)"
+PIPE_BYTES = 1 << 20
+"""Requested capacity of the pipe to the child [bytes] (Linux caps it at pipe-max-size)."""
+
+_HEADER = struct.Struct("<Q")
+_PROTOCOL = 5
+_DEFERRED = frozenset({signal.SIGINT})
+
+
+class SinkSpecError(RecordingError, ValueError):
+    """A ``SinkSpec`` field breaks its rule."""
+
+    def __init__(self, field: str, value: Any, rule: str) -> None:
+        self.field, self.value, self.rule = field, value, rule
+        super().__init__(f"SinkSpec.{field} = {value!r}: {rule}")
+
+
+@dataclass(frozen=True)
+class SinkSpec:
+    """A sink the child builds: ``kind`` in ``SINK_KINDS`` and the file it writes."""
+
+    kind: str
+    path: Path
+
+    def __post_init__(self) -> None:
+        if self.kind not in SINK_KINDS:
+            raise SinkSpecError("kind", self.kind, f"must be one of {', '.join(SINK_KINDS)}")
+        object.__setattr__(self, "path", Path(self.path))
+
+    def build(self) -> Any:
+        """The sink itself, writing in the caller's thread (imports its library here)."""
+        if self.kind == "csv":
+            from khepera_twin.recording.csv_sink import CsvSink
+
+            return CsvSink(self.path, background=False)
+        if self.kind == "rerun":
+            from khepera_twin.recording.rerun_sink import RerunSink
+
+            return RerunSink(self.path, background=False)
+        from khepera_twin.recording.mcap_sink import McapSink
+
+        return McapSink(self.path, background=False)
+
+
+# ----------------------------------------------------------------------------- blocks on the wire
+def pack_block(block: Any) -> tuple:
+    """A ``TraceBlock`` as (start, stop, names, dtypes, column bytes, events)."""
+    arrays = list(block.columns.values())
+    return (block.start, block.stop, tuple(block.columns), tuple(a.dtype.str for a in arrays),
+            b"".join([a.tobytes() for a in arrays]), block.events)
+
+
+def unpack_block(packed: tuple) -> Any:
+    """The ``TraceBlock`` of ``pack_block``: read-only columns over the received bytes."""
+    import numpy as np
+
+    from khepera_twin.trace import TraceBlock
+
+    start, stop, names, dtypes, data, events = packed
+    n, offset, columns = stop - start, 0, {}
+    for name, dtype in zip(names, dtypes, strict=True):
+        array = np.frombuffer(data, dtype=dtype, count=n, offset=offset)
+        columns[name] = array
+        offset += array.nbytes
+    return TraceBlock(start, stop, columns, tuple(events))
+
+
+def _frame(message: tuple) -> bytes:
+    payload = pickle.dumps(message, protocol=_PROTOCOL)
+    return _HEADER.pack(len(payload)) + payload
+
+
+# ----------------------------------------------------------------------------- the parent's side
+class RecorderProcess:
+    """A TraceSink whose sinks live in a child process (see the module docstring).
+
+    Args:
+        specs: the sinks, built and called in this order by the child.
+        close_timeout_s: how long ``close`` (or a failure report) may wait for the child to
+            finish writing [s]; then it is killed and ``RecordingError`` raised.
+    """
+
+    def __init__(self, specs: Sequence[SinkSpec], *, close_timeout_s: float = 120.0) -> None:
+        self.specs = tuple(specs)
+        self.close_timeout_s = float(close_timeout_s)
+        self._proc: subprocess.Popen | None = None
+        self._fd = -1
+        self._done = False  # closed, or its failure already raised
+
+    @property
+    def pid(self) -> int | None:
+        """The child's process id once ``open`` started it."""
+        return None if self._proc is None else self._proc.pid
+
+    def open(self, info: Any) -> None:
+        if self._proc is not None:
+            raise RecordingError("RecorderProcess.open: already open")
+        self._proc = subprocess.Popen(
+            [sys.executable, "-m", "khepera_twin.recording.recorder_process"],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, bufsize=0, start_new_session=True,
+        )
+        self._fd = self._proc.stdin.fileno()
+        try:
+            import fcntl
+
+            fcntl.fcntl(self._fd, fcntl.F_SETPIPE_SZ, PIPE_BYTES)
+        except (ImportError, AttributeError, OSError):
+            pass  # a smaller pipe only means the child's reader thread must keep up sooner
+        self._send(_frame(("open", info, self.specs)))
+
+    def write(self, block: Any) -> None:
+        """Forward one block: one pickle and one ``os.write`` (the child drains the pipe)."""
+        if self._proc is None or self._done:
+            return
+        if self._proc.poll() is not None:
+            self._fail()
+        self._send(_frame(("write", pack_block(block))))
+
+    def close(self, summary: Mapping[str, Any] | None) -> None:
+        """Send the summary and wait until the child has written and closed every file."""
+        if self._proc is None or self._done:
+            return
+        if self._proc.poll() is not None:
+            self._fail()
+        self._send(_frame(("close", summary)))
+        self._done = True
+        self._finish()
+
+    # ------------------------------------------------------------------ helpers
+    def _send(self, frame: bytes) -> None:
+        """Write the whole frame; SIGINT waits until it is out (a torn frame would garble the
+        rest of the stream: Ctrl-C is followed by the final block and ``close``)."""
+        view = memoryview(frame)
+        mask = signal.pthread_sigmask(signal.SIG_BLOCK, _DEFERRED)
+        try:
+            while view:
+                view = view[os.write(self._fd, view):]
+        except BrokenPipeError:
+            pass  # the child is gone: its report says why
+        else:
+            return
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+        self._fail()
+
+    def _fail(self) -> None:
+        self._done = True
+        self._finish()
+        raise RecordingError(f"recorder process exited with status {self._proc.returncode}"
+                             " before the recording was closed")
+
+    def _finish(self) -> None:
+        """End of input, wait for the child, raise what it reported."""
+        proc = self._proc
+        assert proc is not None
+        with contextlib.suppress(BrokenPipeError):
+            proc.stdin.close()
+        try:
+            proc.wait(timeout=self.close_timeout_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+            raise RecordingError(f"recorder process did not finish within "
+                                 f"{self.close_timeout_s:g} s: killed") from None
+        report = proc.stdout.read().decode("utf-8", errors="replace")
+        proc.stdout.close()
+        if proc.returncode != 0:
+            raise RecordingError(_describe_failure(report, proc.returncode))
+
+
+def _describe_failure(report: str, returncode: int) -> str:
+    problems = []
+    for line in report.splitlines():
+        try:
+            item = json.loads(line)
+            problems.append(f"{item['sink']} sink {item['path']}: {item['error']}")
+        except (ValueError, KeyError, TypeError):
+            problems.append(line)
+    status = (f"killed by signal {-returncode}" if returncode < 0
+              else f"exit status {returncode}")
+    if not problems:
+        return f"recorder process failed ({status}) without a report"
+    return f"recorder process ({status}): " + "; ".join(problems)
+
+
+# ----------------------------------------------------------------------------- the child's side
+class _Recorder:
+    """The child's loop over the messages: the sinks in order, the time they have reached."""
+
+    def __init__(self, report: IO[str]) -> None:
+        self.report = report
+        self.sinks: list[tuple[SinkSpec, Any]] = []
+        self.last_ns = 0
+        self.rows = 0
+        self.layout: tuple[tuple[str, ...], tuple[str, ...]] | None = None
+
+    def serve(self, inbox: queue.SimpleQueue) -> int:
+        """Exit status: 0 closed as asked (or finalised after the parent died), 1 a sink
+        failed."""
+        while True:
+            payload = inbox.get()
+            if payload is None:
+                self.abandon(ABANDONED)
+                return 0
+            message = pickle.loads(payload)
+            kind = message[0]
+            if kind == "close":
+                return self.close(message[1])
+            if kind == "open":
+                ok = self.open(message[1], message[2])
+            else:
+                ok = self.write(unpack_block(message[1]))
+            if not ok:
+                return 1
+
+    def open(self, info: Any, specs: Sequence[SinkSpec]) -> bool:
+        for spec in specs:
+            try:
+                sink = spec.build()
+                sink.open(info)
+            except Exception as error:
+                self.fail(spec, None, error)
+                return False
+            self.sinks.append((spec, sink))
+        return True
+
+    def write(self, block: Any) -> bool:
+        if block.stop > block.start:
+            self.last_ns = max(self.last_ns, int(block.columns["t_ns"][-1]))
+            self.rows = block.stop
+        if block.events:
+            self.last_ns = max(self.last_ns, max(e.t_ns for e in block.events))
+        self.layout = (tuple(block.columns), tuple(a.dtype.str for a in block.columns.values()))
+        for spec, sink in self.sinks:
+            try:
+                sink.write(block)
+            except Exception as error:
+                self.fail(spec, sink, error)
+                return False
+        return True
+
+    def close(self, summary: Mapping[str, Any] | None) -> int:
+        status = 0
+        for spec, sink in self.sinks:
+            try:
+                sink.close(summary)
+            except Exception as error:
+                self.tell(spec, error)
+                status = 1
+        self.sinks = []
+        return status
+
+    def tell(self, spec: SinkSpec, error: BaseException) -> None:
+        line = json.dumps({"sink": spec.kind, "path": str(spec.path),
+                           "error": f"{type(error).__name__}: {error}"})
+        try:
+            self.report.write(line + "\n")
+            self.report.flush()
+        except OSError:
+            pass  # the parent is gone; the files carry the error event
+
+    def fail(self, spec: SinkSpec, sink: Any, error: BaseException) -> None:
+        """Report, close the failed sink as it can, finalise the others with an error event."""
+        self.tell(spec, error)
+        self.sinks = [(s, k) for s, k in self.sinks if k is not sink]
+        if sink is not None:
+            with contextlib.suppress(Exception):  # reported already; the file is what it is
+                sink.close(None)
+        self.abandon(f"recording failed: {spec.kind} sink {spec.path}: "
+                     f"{type(error).__name__}: {error}")
+
+    def abandon(self, message: str) -> None:
+        """One last block with an ``error`` event at ``last_ns``, then close without summary."""
+        from khepera_twin.trace import COLUMNS, Event
+
+        names, dtypes = self.layout or (tuple(c.name for c in COLUMNS),
+                                        tuple(_dtype_str(c.dtype) for c in COLUMNS))
+        event = Event(self.last_ns, "error", message, {})
+        empty = (self.rows, self.rows, names, dtypes, b"", (event,))
+        for spec, sink in list(self.sinks):
+            try:
+                sink.write(unpack_block(empty))
+            except Exception as error:
+                self.tell(spec, error)
+        self.close(None)
+
+
+def _dtype_str(dtype: str) -> str:
+    import numpy as np
+
+    return np.dtype(dtype).str
+
+
+def _read_frames(stream: IO[bytes], inbox: queue.SimpleQueue) -> None:
+    """Move whole frames from ``stream`` into ``inbox``; ``None`` at end of input (a frame cut
+    short by a killed parent is dropped)."""
+    try:
+        while True:
+            header = stream.read(_HEADER.size)
+            if len(header) < _HEADER.size:
+                return
+            (size,) = _HEADER.unpack(header)
+            payload = stream.read(size)
+            if len(payload) < size:
+                return
+            inbox.put(payload)
+    finally:
+        inbox.put(None)
+
+
+def main() -> int:
+    """The child: drain stdin on a thread from the start, then serve the sinks."""
+    report = os.fdopen(os.dup(sys.stdout.fileno()), "w", encoding="utf-8")
+    os.dup2(sys.stderr.fileno(), sys.stdout.fileno())  # stray prints must not reach the report
+    inbox: queue.SimpleQueue = queue.SimpleQueue()
+    stream = open(sys.stdin.fileno(), "rb", buffering=PIPE_BYTES, closefd=False)  # noqa: SIM115
+    threading.Thread(target=_read_frames, args=(stream, inbox), name="recorder-stdin",
+                     daemon=True).start()
+    recorder = _Recorder(report)
+    try:
+        return recorder.serve(inbox)
+    except Exception as error:  # a bug here must still reach the parent as a report
+        report.write(json.dumps({"sink": "recorder", "path": "-",
+                                 "error": f"{type(error).__name__}: {error}"}) + "\n")
+        report.flush()
+        recorder.close(None)
+        return 1
+
+
+if __name__ == "__main__":
+    from khepera_twin.recording import recorder_process
+
+    sys.exit(recorder_process.main())
