@@ -35,7 +35,8 @@ import struct
 import subprocess
 import sys
 import threading
-from collections.abc import Mapping, Sequence
+import time
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
@@ -46,6 +47,8 @@ SINK_KINDS = ("csv", "rerun", "mcap")
 ABANDONED = "the run process ended without closing the recording (killed?)"
 PIPE_BYTES = 1 << 20
 """Requested capacity of the pipe to the child [bytes] (Linux caps it at pipe-max-size)."""
+POLL_S = 0.02
+"""How often the child empties the pipe [s]: 1 MiB holds about 0.5 s of a fast run's blocks."""
 
 _HEADER = struct.Struct("<Q")
 _PROTOCOL = 5
@@ -239,11 +242,10 @@ class _Recorder:
         self.rows = 0
         self.layout: tuple[tuple[str, ...], tuple[str, ...]] | None = None
 
-    def serve(self, inbox: queue.SimpleQueue) -> int:
+    def serve(self, frames: Iterator[bytes | None]) -> int:
         """Exit status: 0 closed as asked (or finalised after the parent died), 1 a sink
         failed."""
-        while True:
-            payload = inbox.get()
+        for payload in frames:
             if payload is None:
                 self.abandon(ABANDONED)
                 return 0
@@ -257,6 +259,7 @@ class _Recorder:
                 ok = self.write(unpack_block(message[1]))
             if not ok:
                 return 1
+        return 0
 
     def open(self, info: Any, specs: Sequence[SinkSpec]) -> bool:
         for spec in specs:
@@ -336,21 +339,46 @@ def _dtype_str(dtype: str) -> str:
     return np.dtype(dtype).str
 
 
-def _read_frames(stream: IO[bytes], inbox: queue.SimpleQueue) -> None:
-    """Move whole frames from ``stream`` into ``inbox``; ``None`` at end of input (a frame cut
-    short by a killed parent is dropped)."""
+def _drain(fd: int, inbox: queue.SimpleQueue, poll_s: float = POLL_S) -> None:
+    """Move what the pipe holds into ``inbox`` every ``poll_s`` [s]; ``None`` at end of input.
+
+    Polling, not a blocking read: a reader asleep in ``read`` is woken by every write, and the
+    wake-up lands on the writer (measured: a mean 0.16 ms per ``os.write`` instead of 2 us).
+    """
+    os.set_blocking(fd, False)
     try:
         while True:
-            header = stream.read(_HEADER.size)
-            if len(header) < _HEADER.size:
+            try:
+                chunk = os.read(fd, PIPE_BYTES)
+            except BlockingIOError:
+                time.sleep(poll_s)
+                continue
+            if not chunk:
                 return
-            (size,) = _HEADER.unpack(header)
-            payload = stream.read(size)
-            if len(payload) < size:
-                return
-            inbox.put(payload)
+            inbox.put(chunk)
     finally:
         inbox.put(None)
+
+
+def _frames(inbox: queue.SimpleQueue) -> Iterator[bytes | None]:
+    """Whole frames from the chunks in ``inbox``, then ``None`` at end of input (a frame cut
+    short by a killed parent is dropped)."""
+    buffer, start = bytearray(), 0
+    while True:
+        chunk = inbox.get()
+        if chunk is None:
+            yield None
+            return
+        buffer += chunk
+        while len(buffer) - start >= _HEADER.size:
+            (size,) = _HEADER.unpack_from(buffer, start)
+            end = start + _HEADER.size + size
+            if len(buffer) < end:
+                break
+            yield bytes(buffer[start + _HEADER.size:end])
+            start = end
+        del buffer[:start]
+        start = 0
 
 
 def main() -> int:
@@ -358,12 +386,11 @@ def main() -> int:
     report = os.fdopen(os.dup(sys.stdout.fileno()), "w", encoding="utf-8")
     os.dup2(sys.stderr.fileno(), sys.stdout.fileno())  # stray prints must not reach the report
     inbox: queue.SimpleQueue = queue.SimpleQueue()
-    stream = open(sys.stdin.fileno(), "rb", buffering=PIPE_BYTES, closefd=False)  # noqa: SIM115
-    threading.Thread(target=_read_frames, args=(stream, inbox), name="recorder-stdin",
+    threading.Thread(target=_drain, args=(sys.stdin.fileno(), inbox), name="recorder-stdin",
                      daemon=True).start()
     recorder = _Recorder(report)
     try:
-        return recorder.serve(inbox)
+        return recorder.serve(_frames(inbox))
     except Exception as error:  # a bug here must still reach the parent as a report
         report.write(json.dumps({"sink": "recorder", "path": "-",
                                  "error": f"{type(error).__name__}: {error}"}) + "\n")
