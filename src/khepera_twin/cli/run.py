@@ -109,7 +109,9 @@ def _json_default(value: Any) -> Any:
 
 
 def verdict(summary: dict[str, Any], judge_expectations: bool) -> int:
-    if summary["status"] != "ok":
+    """EXIT_FAILED for a run in error, a recording that failed to close (``sink_errors``: the
+    recorder process reports a sink's failure when it ends) or a failed expectation."""
+    if summary["status"] != "ok" or summary.get("sink_errors"):
         return EXIT_FAILED
     if judge_expectations and not all(e["pass"] for e in summary["expectations"]):
         return EXIT_FAILED
@@ -139,6 +141,7 @@ def format_summary(summary: dict[str, Any], out_dir: Path, judge_expectations: b
         f" saturated {_fmt(100 * summary['saturated_fraction'], ' %', 1)},"
         f" stale frames {summary['stale_frames']}, watchdog stops {summary['watchdog_stops']}",
     ]
+    lines += [f"  recording failed: {error}" for error in summary.get("sink_errors", ())]
     if judge_expectations:
         for e in summary["expectations"]:
             mark = "pass" if e["pass"] else "FAIL"

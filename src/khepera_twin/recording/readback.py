@@ -12,6 +12,7 @@ complete record and reported as ``truncated``:
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import shutil
@@ -438,7 +439,7 @@ def read_run(run_dir: str | Path) -> RunReport:
             problems.append(f"{path}: {type(error).__name__}: {error}")
         return None
 
-    return RunReport(
+    report = RunReport(
         run_dir=run_dir,
         summary=attempt(SUMMARY_NAME, _read_json),
         scenario=attempt(SCENARIO_NAME, _read_toml),
@@ -447,3 +448,17 @@ def read_run(run_dir: str | Path) -> RunReport:
         mcap=attempt(MCAP_NAME, read_mcap),
         problems=tuple(problems),
     )
+    return _unfinished(report)
+
+
+def _unfinished(report: RunReport) -> RunReport:
+    """A run whose recordings are complete but which has no summary.json did not finish: the
+    recorder process closed them after the run process died. Say so (with their last error
+    event) as a problem, since every file on its own reads as complete."""
+    recordings = [r for r in (report.mcap, report.rrd) if r is not None and not r.truncated]
+    if report.summary is not None or not recordings or (report.run_dir / SUMMARY_NAME).exists():
+        return report
+    last = next((r.events[-1] for r in recordings if r.events), None)
+    ending = f"; the recordings end with: {last.message}" if last and last.kind == "error" else ""
+    problem = f"{report.run_dir / SUMMARY_NAME}: missing, the run did not finish{ending}"
+    return dataclasses.replace(report, problems=(*report.problems, problem))
