@@ -1,8 +1,11 @@
 """Crash safety of the recordings: a `twin run` killed with SIGKILL, and a run that fails.
 
-The SIGKILL test runs the real command line (`python -m khepera_twin.cli run`) on a long scenario,
-kills it a moment after its files start growing, and reads whatever it left with the official
-readers. The failing run is the real loop with a physics step that raises after 2 s.
+The SIGKILL tests run the real command line (`python -m khepera_twin.cli run`) on a long scenario
+and kill it a moment after its files start growing, then read whatever it left with the official
+readers. `twin run` writes its files in a recorder process (``recording.recorder_process``, in
+its own session): killing the run process alone leaves that child to close every file with a
+final ``error`` event; killing both (a power cut) leaves each file as far as its last flush.
+The failing run is the real loop with a physics step that raises after 2 s, with either recorder.
 """
 
 from __future__ import annotations
@@ -27,11 +30,13 @@ from khepera_twin.paths import DEFAULT_SCENARIO, REPO_ROOT
 from khepera_twin.recording.csv_sink import read_trace_csv
 from khepera_twin.recording.readback import (
     iter_mcap_messages,
+    mcap_metrics,
     read_mcap,
     read_rrd,
     rerun_executable,
     rrd_series,
 )
+from khepera_twin.recording.recorder_process import ABANDONED
 from khepera_twin.scenario import load_scenario
 
 NS = 1_000_000_000
@@ -47,22 +52,117 @@ def wait_for_rows(path, rows, timeout_s=60.0):
     raise AssertionError(f"{path} did not reach {rows} rows in {timeout_s} s")
 
 
-@pytest.fixture(scope="module")
-def killed_run(tmp_path_factory):
-    out = tmp_path_factory.mktemp("killed") / "run"
+def _stat(pid):
+    """(state, parent pid) of a process from /proc (raises OSError once it is gone)."""
+    with open(f"/proc/{pid}/stat") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    return fields[0], int(fields[1])
+
+
+def children(pid):
+    """Process ids whose parent is ``pid``."""
+    found = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                if _stat(entry)[1] == pid:
+                    found.append(int(entry))
+            except OSError:
+                continue
+    return found
+
+
+def wait_gone(pid, timeout_s=60.0):
+    """Wait until ``pid`` (an orphan, not ours to reap) has exited or is a zombie."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        try:
+            if _stat(pid)[0] in ("Z", "X"):
+                return
+        except OSError:
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"process {pid} still running after {timeout_s} s")
+
+
+def kill_twin_run(out, *, recorder_too):
+    """Start a long `twin run` in its own process group and SIGKILL it once its trace is under
+    way; with ``recorder_too`` its recorder process as well (both stopped first, so neither
+    acts on the other's death; the recorder has its own session, outside the group)."""
     command = [sys.executable, "-m", "khepera_twin.cli", "run", str(DEFAULT_SCENARIO),
                "--set", "duration_s=900", "--out", str(out), "--no-expect", "--quiet"]
     process = subprocess.Popen(command, cwd=REPO_ROOT, stdout=subprocess.PIPE,
-                               stderr=subprocess.PIPE)
+                               stderr=subprocess.PIPE, start_new_session=True)
     try:
         wait_for_rows(out / "trace.csv", rows=3000)  # 60 s simulated, a few s of wall time
-        os.kill(process.pid, signal.SIGKILL)
+        (recorder,) = children(process.pid)
+        if recorder_too:
+            os.kill(recorder, signal.SIGSTOP)
+            os.killpg(process.pid, signal.SIGSTOP)
+            os.killpg(process.pid, signal.SIGKILL)
+            os.kill(recorder, signal.SIGKILL)
+        else:
+            os.kill(process.pid, signal.SIGKILL)
         process.wait(timeout=10)
     finally:
         if process.poll() is None:
             process.kill()
             process.wait()
     assert process.returncode == -signal.SIGKILL
+    wait_gone(recorder)
+
+
+@pytest.fixture(scope="module")
+def orphaned_run(tmp_path_factory):
+    """The run process killed alone: its recorder process closes the files."""
+    out = tmp_path_factory.mktemp("orphaned") / "run"
+    kill_twin_run(out, recorder_too=False)
+    return out
+
+
+def test_killed_run_process_leaves_every_row_it_sent_in_every_file(orphaned_run):
+    assert not (orphaned_run / "summary.json").exists()
+    trace = read_trace_csv(orphaned_run / "trace.csv")
+    assert trace["t_ns"].size >= 3000
+    t, values = rrd_series(orphaned_run / "run.rrd", "/plots/range")
+    np.testing.assert_array_equal(t, trace["t_ns"])  # one child hands each sink the same blocks
+    np.testing.assert_array_equal(values[:, 0], trace["range_m"])
+    metrics = mcap_metrics(orphaned_run / "run.mcap")
+    np.testing.assert_array_equal(metrics["t_ns"], trace["t_ns"])
+    np.testing.assert_array_equal(metrics["range_m"], trace["range_m"])
+
+
+def test_killed_run_process_leaves_closed_recordings_ending_in_an_error(orphaned_run):
+    done = subprocess.run([rerun_executable(), "rrd", "verify", str(orphaned_run / "run.rrd")],
+                          capture_output=True, text=True, check=False)
+    assert done.returncode == 0, done.stderr
+    rrd, mcap = read_rrd(orphaned_run / "run.rrd"), read_mcap(orphaned_run / "run.mcap")
+    assert not rrd.truncated and rrd.summary is None and rrd.has_blueprint
+    with (orphaned_run / "run.mcap").open("rb") as f:
+        assert make_reader(f).get_summary() is not None  # footer and summary section written
+    assert not mcap.truncated and "summary" not in mcap.metadata
+    last_row = int(read_trace_csv(orphaned_run / "trace.csv")["t_ns"][-1])
+    for events in (rrd.events, mcap.events):
+        assert events[-1].kind == "error" and events[-1].message == ABANDONED
+        assert events[-1].t_ns == last_row
+
+
+def test_twin_inspect_says_the_orphaned_run_did_not_finish(orphaned_run):
+    done = subprocess.run([sys.executable, "-m", "khepera_twin.cli", "inspect",
+                           str(orphaned_run)],
+                          capture_output=True, text=True, check=False, cwd=REPO_ROOT)
+    assert done.returncode == 1
+    assert "TRUNCATED" not in done.stdout and done.stdout.count(", complete") == 2
+    assert "summary.json: missing" in done.stdout
+    problem = f"problem: {orphaned_run / 'summary.json'}: missing, the run did not finish"
+    assert problem in done.stdout and done.stdout.rstrip().endswith(ABANDONED)
+
+
+@pytest.fixture(scope="module")
+def killed_run(tmp_path_factory):
+    """The run process and its recorder process killed together."""
+    out = tmp_path_factory.mktemp("killed") / "run"
+    kill_twin_run(out, recorder_too=True)
     return out
 
 
@@ -77,7 +177,7 @@ def test_killed_rrd_reads_up_to_its_last_flush(killed_run):
     assert report.truncated and report.summary is None and report.has_blueprint
     t, values = rrd_series(killed_run / "run.rrd", "/plots/range")
     assert len(t) >= 2500
-    n = min(len(t), trace["t_ns"].size)  # the CSV, on its own thread, may be a block behind
+    n = min(len(t), trace["t_ns"].size)  # the CSV, written first, may be a block ahead
     np.testing.assert_array_equal(t[:n], trace["t_ns"][:n])
     np.testing.assert_array_equal(values[:n, 0], trace["range_m"][:n])
     # sent every 2 s of simulated time: at most two sends and the block in progress behind
@@ -104,8 +204,8 @@ def test_killed_mcap_reads_up_to_its_last_chunk(killed_run):
             pass  # the data ends without a footer
     t = np.array([m[0] for m in metrics])
     assert len(t) >= 2500
-    # Both files are written block by block on their own threads: at the kill either may be a
-    # block ahead, so compare the common prefix and bound the gap.
+    # The recorder writes each block to trace.csv, then run.rrd, then run.mcap: at the kill the
+    # CSV may be a block ahead, so compare the common prefix and bound the gap.
     n = min(len(t), trace["t_ns"].size)
     np.testing.assert_array_equal(t[:n], trace["t_ns"][:n])
     np.testing.assert_array_equal([m[1] for m in metrics][:n], trace["range_m"][:n])
@@ -125,8 +225,8 @@ def test_twin_inspect_reports_the_killed_run_as_truncated(killed_run):
     assert "summary.json: missing" in done.stdout
 
 
-@pytest.fixture(scope="module")
-def failed_run(tmp_path_factory):
+@pytest.fixture(scope="module", params=["process", "inline"])
+def failed_run(tmp_path_factory, request):
     real_step = physics_module.KheperaPhysics.step
 
     def failing_step(self, nstep=1):
@@ -139,7 +239,7 @@ def failed_run(tmp_path_factory):
     try:
         scenario = load_scenario(DEFAULT_SCENARIO, {"duration_s": 10.0})
         out = prepare_run_dir(scenario, tmp_path_factory.mktemp("failed") / "run")
-        summary = execute(scenario, out, record=True)
+        summary = execute(scenario, out, record=True, recorder=request.param)
     finally:
         patch.undo()
     return out, summary
