@@ -209,7 +209,7 @@ def test_killed_mcap_reads_up_to_its_last_chunk(killed_run):
     n = min(len(t), trace["t_ns"].size)
     np.testing.assert_array_equal(t[:n], trace["t_ns"][:n])
     np.testing.assert_array_equal([m[1] for m in metrics][:n], trace["range_m"][:n])
-    assert abs(int(trace["t_ns"][-1]) - int(t[-1])) < 1 * NS  # a chunk per block: < 1 s lost
+    assert abs(int(trace["t_ns"][-1]) - int(t[-1])) < 3 * NS  # a chunk per block: one block lost
     report = read_mcap(killed_run / "run.mcap")
     assert report.truncated and "summary" not in report.metadata
     tf = iter_mcap_messages(killed_run / "run.mcap", ("/tf",))

@@ -33,6 +33,7 @@ from khepera_twin.recording.recorder_process import (
     RecorderProcess,
     SinkSpec,
     SinkSpecError,
+    block_layout,
     pack_block,
     unpack_block,
 )
@@ -82,7 +83,9 @@ def test_pack_block_round_trips_values_dtypes_and_events():
     cols = synthetic_columns(3.0)
     events = synthetic_events(cols)
     block = blocks(cols, events)[2]
-    back = unpack_block(pack_block(block))
+    layout = block_layout(block)
+    back = unpack_block(pack_block(block, None), layout)
+    assert unpack_block(pack_block(block, layout), ((), ())).columns.keys() == block.columns.keys()
     assert (back.start, back.stop, back.events) == (block.start, block.stop, block.events)
     assert list(back.columns) == list(COLUMN_NAMES)
     for name, array in block.columns.items():

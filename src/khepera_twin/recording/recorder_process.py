@@ -91,20 +91,30 @@ class SinkSpec:
 
 
 # ----------------------------------------------------------------------------- blocks on the wire
-def pack_block(block: Any) -> tuple:
-    """A ``TraceBlock`` as (start, stop, names, dtypes, column bytes, events)."""
-    arrays = list(block.columns.values())
-    return (block.start, block.stop, tuple(block.columns), tuple(a.dtype.str for a in arrays),
-            b"".join([a.tobytes() for a in arrays]), block.events)
+Layout = tuple[tuple[str, ...], tuple[str, ...]]
+"""Column names and numpy dtype strings of a block, in order."""
 
 
-def unpack_block(packed: tuple) -> Any:
+def block_layout(block: Any) -> Layout:
+    return tuple(block.columns), tuple(a.dtype.str for a in block.columns.values())
+
+
+def pack_block(block: Any, layout: Layout | None) -> tuple:
+    """A ``TraceBlock`` as (start, stop, layout, column bytes, events). ``layout`` is sent
+    only when it changes (``None`` otherwise): working out dtype strings costs more than the
+    bytes themselves."""
+    data = b"".join([a.tobytes() for a in block.columns.values()])
+    return block.start, block.stop, layout, data, block.events
+
+
+def unpack_block(packed: tuple, layout: Layout) -> Any:
     """The ``TraceBlock`` of ``pack_block``: read-only columns over the received bytes."""
     import numpy as np
 
     from khepera_twin.trace import TraceBlock
 
-    start, stop, names, dtypes, data, events = packed
+    start, stop, sent, data, events = packed
+    names, dtypes = sent or layout
     n, offset, columns = stop - start, 0, {}
     for name, dtype in zip(names, dtypes, strict=True):
         array = np.frombuffer(data, dtype=dtype, count=n, offset=offset)
@@ -134,6 +144,7 @@ class RecorderProcess:
         self._proc: subprocess.Popen | None = None
         self._fd = -1
         self._done = False  # closed, or its failure already raised
+        self._names: tuple[str, ...] = ()
 
     @property
     def pid(self) -> int | None:
@@ -157,19 +168,19 @@ class RecorderProcess:
         self._send(_frame(("open", info, self.specs)))
 
     def write(self, block: Any) -> None:
-        """Forward one block: one pickle and one ``os.write`` (the child drains the pipe)."""
+        """Forward one block: one pickle and one ``os.write`` (the child drains the pipe). A
+        child that has ended (it exits after reporting a failure) shows as a broken pipe."""
         if self._proc is None or self._done:
             return
-        if self._proc.poll() is not None:
-            self._fail()
-        self._send(_frame(("write", pack_block(block))))
+        names, layout = tuple(block.columns), None
+        if names != self._names:
+            self._names, layout = names, block_layout(block)
+        self._send(_frame(("write", pack_block(block, layout))))
 
     def close(self, summary: Mapping[str, Any] | None) -> None:
         """Send the summary and wait until the child has written and closed every file."""
         if self._proc is None or self._done:
             return
-        if self._proc.poll() is not None:
-            self._fail()
         self._send(_frame(("close", summary)))
         self._done = True
         self._finish()
@@ -240,7 +251,7 @@ class _Recorder:
         self.sinks: list[tuple[SinkSpec, Any]] = []
         self.last_ns = 0
         self.rows = 0
-        self.layout: tuple[tuple[str, ...], tuple[str, ...]] | None = None
+        self.layout: Layout | None = None
 
     def serve(self, frames: Iterator[bytes | None]) -> int:
         """Exit status: 0 closed as asked (or finalised after the parent died), 1 a sink
@@ -256,7 +267,7 @@ class _Recorder:
             if kind == "open":
                 ok = self.open(message[1], message[2])
             else:
-                ok = self.write(unpack_block(message[1]))
+                ok = self.write(self.unpack(message[1]))
             if not ok:
                 return 1
         return 0
@@ -272,13 +283,17 @@ class _Recorder:
             self.sinks.append((spec, sink))
         return True
 
+    def unpack(self, packed: tuple) -> Any:
+        if packed[2] is not None:
+            self.layout = packed[2]
+        return unpack_block(packed, self.layout)
+
     def write(self, block: Any) -> bool:
         if block.stop > block.start:
             self.last_ns = max(self.last_ns, int(block.columns["t_ns"][-1]))
             self.rows = block.stop
         if block.events:
             self.last_ns = max(self.last_ns, max(e.t_ns for e in block.events))
-        self.layout = (tuple(block.columns), tuple(a.dtype.str for a in block.columns.values()))
         for spec, sink in self.sinks:
             try:
                 sink.write(block)
@@ -324,10 +339,10 @@ class _Recorder:
         names, dtypes = self.layout or (tuple(c.name for c in COLUMNS),
                                         tuple(_dtype_str(c.dtype) for c in COLUMNS))
         event = Event(self.last_ns, "error", message, {})
-        empty = (self.rows, self.rows, names, dtypes, b"", (event,))
+        empty = (self.rows, self.rows, (names, dtypes), b"", (event,))
         for spec, sink in list(self.sinks):
             try:
-                sink.write(unpack_block(empty))
+                sink.write(unpack_block(empty, (names, dtypes)))
             except Exception as error:
                 self.tell(spec, error)
         self.close(None)
