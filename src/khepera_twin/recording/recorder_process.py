@@ -157,6 +157,7 @@ class RecorderProcess:
         self._proc = subprocess.Popen(
             [sys.executable, "-m", "khepera_twin.recording.recorder_process"],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, bufsize=0, start_new_session=True,
+            env=_child_environment(),
         )
         self._fd = self._proc.stdin.fileno()
         try:
@@ -225,6 +226,15 @@ class RecorderProcess:
         proc.stdout.close()
         if proc.returncode != 0:
             raise RecordingError(_describe_failure(report, proc.returncode))
+
+
+def _child_environment() -> dict[str, str]:
+    """This environment, with the folder holding this ``khepera_twin`` first on PYTHONPATH, so
+    the child imports the same package as the parent however the parent found it."""
+    package_root = str(Path(__file__).resolve().parents[2])
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (package_root, env.get("PYTHONPATH")) if p)
+    return env
 
 
 def _describe_failure(report: str, returncode: int) -> str:
