@@ -39,9 +39,12 @@ import time
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, TYPE_CHECKING, Any
 
 from khepera_twin.exceptions import RecordingError
+
+if TYPE_CHECKING:  # the child imports numpy only after its reader thread has started
+    from khepera_twin.trace import RunInfo, TraceBlock, TraceSink
 
 SINK_KINDS = ("csv", "rerun", "mcap")
 ABANDONED = "the run process ended without closing the recording (killed?)"
@@ -75,7 +78,7 @@ class SinkSpec:
             raise SinkSpecError("kind", self.kind, f"must be one of {', '.join(SINK_KINDS)}")
         object.__setattr__(self, "path", Path(self.path))
 
-    def build(self) -> Any:
+    def build(self) -> TraceSink:
         """The sink itself, writing in the caller's thread (imports its library here)."""
         if self.kind == "csv":
             from khepera_twin.recording.csv_sink import CsvSink
@@ -95,11 +98,11 @@ Layout = tuple[tuple[str, ...], tuple[str, ...]]
 """Column names and numpy dtype strings of a block, in order."""
 
 
-def block_layout(block: Any) -> Layout:
+def block_layout(block: TraceBlock) -> Layout:
     return tuple(block.columns), tuple(a.dtype.str for a in block.columns.values())
 
 
-def pack_block(block: Any, layout: Layout | None) -> tuple:
+def pack_block(block: TraceBlock, layout: Layout | None) -> tuple:
     """A ``TraceBlock`` as (start, stop, layout, column bytes, events). ``layout`` is sent
     only when it changes (``None`` otherwise): working out dtype strings costs more than the
     bytes themselves."""
@@ -107,7 +110,7 @@ def pack_block(block: Any, layout: Layout | None) -> tuple:
     return block.start, block.stop, layout, data, block.events
 
 
-def unpack_block(packed: tuple, layout: Layout) -> Any:
+def unpack_block(packed: tuple, layout: Layout) -> TraceBlock:
     """The ``TraceBlock`` of ``pack_block``: read-only columns over the received bytes."""
     import numpy as np
 
@@ -151,7 +154,7 @@ class RecorderProcess:
         """The child's process id once ``open`` started it."""
         return None if self._proc is None else self._proc.pid
 
-    def open(self, info: Any) -> None:
+    def open(self, info: RunInfo) -> None:
         if self._proc is not None:
             raise RecordingError("RecorderProcess.open: already open")
         self._proc = subprocess.Popen(
@@ -168,7 +171,7 @@ class RecorderProcess:
             pass  # a smaller pipe only means the child's reader thread must keep up sooner
         self._send(_frame(("open", info, self.specs)))
 
-    def write(self, block: Any) -> None:
+    def write(self, block: TraceBlock) -> None:
         """Forward one block: one pickle and one ``os.write`` (the child drains the pipe). A
         child that has ended (it exits after reporting a failure) shows as a broken pipe."""
         if self._proc is None or self._done:
@@ -258,7 +261,7 @@ class _Recorder:
 
     def __init__(self, report: IO[str]) -> None:
         self.report = report
-        self.sinks: list[tuple[SinkSpec, Any]] = []
+        self.sinks: list[tuple[SinkSpec, TraceSink]] = []
         self.last_ns = 0
         self.rows = 0
         self.layout: Layout | None = None
@@ -282,7 +285,7 @@ class _Recorder:
                 return 1
         return 0
 
-    def open(self, info: Any, specs: Sequence[SinkSpec]) -> bool:
+    def open(self, info: RunInfo, specs: Sequence[SinkSpec]) -> bool:
         for spec in specs:
             try:
                 sink = spec.build()
@@ -293,12 +296,12 @@ class _Recorder:
             self.sinks.append((spec, sink))
         return True
 
-    def unpack(self, packed: tuple) -> Any:
+    def unpack(self, packed: tuple) -> TraceBlock:
         if packed[2] is not None:
             self.layout = packed[2]
         return unpack_block(packed, self.layout)
 
-    def write(self, block: Any) -> bool:
+    def write(self, block: TraceBlock) -> bool:
         if block.stop > block.start:
             self.last_ns = max(self.last_ns, int(block.columns["t_ns"][-1]))
             self.rows = block.stop
@@ -332,7 +335,7 @@ class _Recorder:
         except OSError:
             pass  # the parent is gone; the files carry the error event
 
-    def fail(self, spec: SinkSpec, sink: Any, error: BaseException) -> None:
+    def fail(self, spec: SinkSpec, sink: TraceSink | None, error: BaseException) -> None:
         """Report, close the failed sink as it can, finalise the others with an error event."""
         self.tell(spec, error)
         self.sinks = [(s, k) for s, k in self.sinks if k is not sink]
