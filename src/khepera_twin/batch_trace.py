@@ -1,30 +1,32 @@
-"""One world's trace and summary from a finished ``BatchRun``, as ``loop.TraceWriter`` fills them.
+"""One world's trace and summary from a finished ``BatchRun``, as ``TraceWriter`` fills them.
 
 Per tick k (h = held entry of k, wd = watchdog at k):
 
     x, y, heading     true pose at floor(t_k / dt) steps (``KheperaPhysics.pose``)
-    range, bearing    |p - H| and (psi - atan2(H - p)) mod 2 pi
     loop_period_s     t_k - t_(k-1) (NaN at k = 0)
     range_meas_m ...  the held estimate, eta, inside_aux and barrier flags of h
     turn_rate, wheels 0 and STOP when wd, else the held Omega and command of h
     wheel speeds      wheel joint rates x wheel radius
 
-Flag edges become events through ``TraceWriter`` itself, called only at the rows where a flag
-changes (elsewhere it adds nothing), and ``TraceWriter.flush`` fills ``eta_true``.
+Range, bearing, ``eta_true`` and the flag-edge events come from ``TraceWriter.settle_filled``,
+the same derivation the one-at-a-time path uses per block.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
-from khepera_twin.batch_law import frame_bearing, hypot, yaw_of
+from khepera_twin.batch_law import yaw_of
 from khepera_twin.batch_plan import WorldPlan, shifted
 from khepera_twin.controller import ControlStep
 from khepera_twin.drive import WheelCommand
-from khepera_twin.loop import RunResult, TraceWriter
+from khepera_twin.loop import RunResult
 from khepera_twin.scenario import NS_PER_S
 from khepera_twin.summary import summarize
 from khepera_twin.trace import Trace
+from khepera_twin.trace_writer import TraceWriter
 
 
 def fill_trace(
@@ -39,15 +41,11 @@ def fill_trace(
     s = plan.scenario
     trace = Trace(plan.ticks)
     c = trace.columns
-    hx, hy = s.target.x_m, s.target.y_m
     x, y, yaw = qpos[:, 0], qpos[:, 1], yaw_of(qpos)
     t_s = plan.ticks_ns / NS_PER_S
     stop = plan.watchdog
     c["t_ns"][:] = plan.ticks_ns
-    c["t_s"][:] = t_s
     c["x_m"][:], c["y_m"][:], c["heading_rad"][:] = x, y, yaw
-    c["range_m"][:] = hypot(x - hx, y - hy)
-    c["bearing_rad"][:] = frame_bearing(x, y, yaw, hx, hy)
     c["range_meas_m"][:] = held["r"]
     c["range_rate_est_mps"][:] = held["rdot"]
     c["loop_period_s"][:] = t_s - shifted(t_s, np.nan)
@@ -62,33 +60,19 @@ def fill_trace(
     c["frame_lost"][:] = plan.lost
     c["stale"][:] = stop
     c["barrier_breach"][:] = held["breach"]
-    trace.n = plan.ticks
-    writer = TraceWriter(s, trace, ())
-    _events(writer, c, held, stop)
-    writer.flush()
+    step_at = _step_maker(c, held, stop)
+    TraceWriter(s, trace, ()).settle_filled(plan.ticks, step_at)
     return trace
 
 
-def _events(
-    writer: TraceWriter, c: dict[str, np.ndarray], held: dict[str, np.ndarray], stop: np.ndarray
-) -> None:
-    """Feed ``TraceWriter``'s edge detector the rows at which any of its flags changes."""
-    r = c["range_m"]
-    circles = writer.scenario.circles
-    flags = np.stack(
-        (
-            r < circles.auxiliary_m,
-            r < circles.safety_m,
-            c["saturated"],
-            c["barrier_breach"],
-            c["frame_lost"],
-            c["stale"],
-        )
-    )
-    changed = np.flatnonzero((flags != shifted(flags.T, False).T).any(axis=0))
+def _step_maker(
+    c: dict[str, np.ndarray], held: dict[str, np.ndarray], stop: np.ndarray
+) -> Callable[[int], ControlStep]:
+    """Row k's ``ControlStep`` rebuilt from the filled columns (only rows with a flag edge)."""
     units_l = np.where(stop, 0, held["left_units"])
     units_r = np.where(stop, 0, held["right_units"])
-    for k in changed.tolist():
+
+    def step_at(k: int) -> ControlStep:
         command = WheelCommand(
             int(units_l[k]),
             int(units_r[k]),
@@ -96,7 +80,7 @@ def _events(
             float(c["wheel_right_cmd_mps"][k]),
             bool(c["saturated"][k]),
         )
-        step = ControlStep(
+        return ControlStep(
             float(c["range_meas_m"][k]),
             float(c["range_rate_est_mps"][k]),
             float("nan"),
@@ -108,7 +92,8 @@ def _events(
             bool(c["stale"][k]),
             command,
         )
-        writer._events(int(c["t_ns"][k]), float(r[k]), step)  # its own messages
+
+    return step_at
 
 
 def world_result(plan: WorldPlan, trace: Trace, wall_s: float, batch_size: int) -> RunResult:

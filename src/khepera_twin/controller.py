@@ -24,8 +24,8 @@ from typing import NamedTuple
 
 from khepera_twin.control.laws import (
     BLFParams,
+    blf_range_only_scalar,
     blf_turn_rate,
-    blf_turn_rate_range_only,
     cao_turn_rate,
     cao_turn_rate_from_bearing,
 )
@@ -76,7 +76,7 @@ class TurnRateLaw:
             if self.use_bearing:
                 out = blf_turn_rate(r, self.bearing(frame), self.params)
             else:
-                out = blf_turn_rate_range_only(r, rdot, self.params)
+                return blf_range_only_scalar(r, rdot, self.params)
         elif self.use_bearing:
             out = cao_turn_rate_from_bearing(
                 r, self.bearing(frame), self.circles, self.speed_mps, self.direction
@@ -113,26 +113,31 @@ class CircumnavigationController:
 
     def tick(self, now_ns: int, frame: MocapFrame | None) -> ControlStep:
         """One control tick at controller time ``now_ns`` with the newest frame (or None)."""
-        is_new = frame is not None and frame.frame_number != self._last_frame_number
-        lost = is_new and not frame.valid
-        if is_new:
+        lost = False
+        if frame is not None and frame.frame_number != self._last_frame_number:
             self._last_frame_number = frame.frame_number
-        if is_new and frame.valid:
-            self._last_valid_ns = frame.arrival_ns
-            if self._watchdog:
-                self._watchdog = False
-                self.estimator.reset()
-            stamp_ns = frame.capture_ns if self.frame_clock else now_ns
-            r, rdot, period = self.estimator.update(frame.x_m, frame.y_m, stamp_ns / NS_PER_S)
-            omega, eta, inside, breach = self.law.evaluate(r, rdot, frame)
-            self._held = (r, rdot, period, eta, inside, breach)
-            self._command = unicycle_to_wheels(self.speed_mps, omega)
-            self._omega = omega
+            if frame.valid:
+                self._fresh(now_ns, frame)
+            else:
+                lost = True
         if now_ns - self._last_valid_ns > self.stale_after_ns:
             self._watchdog = True
         r, rdot, period, eta, inside, breach = self._held
-        command = STOP if self._watchdog else self._command
-        omega = 0.0 if self._watchdog else self._omega
+        if self._watchdog:
+            return ControlStep(r, rdot, period, 0.0, eta, inside, breach, lost, True, STOP)
         return ControlStep(
-            r, rdot, period, omega, eta, inside, breach, lost, self._watchdog, command
+            r, rdot, period, self._omega, eta, inside, breach, lost, False, self._command
         )
+
+    def _fresh(self, now_ns: int, frame: MocapFrame) -> None:
+        """A new valid frame: range, range rate, the law and the wheel command."""
+        self._last_valid_ns = frame.arrival_ns
+        if self._watchdog:
+            self._watchdog = False
+            self.estimator.reset()
+        stamp_ns = frame.capture_ns if self.frame_clock else now_ns
+        r, rdot, period = self.estimator.update(frame.x_m, frame.y_m, stamp_ns / NS_PER_S)
+        omega, eta, inside, breach = self.law.evaluate(r, rdot, frame)
+        self._held = (r, rdot, period, eta, inside, breach)
+        self._command = unicycle_to_wheels(self.speed_mps, omega)
+        self._omega = omega

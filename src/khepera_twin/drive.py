@@ -47,13 +47,16 @@ def wheel_command(units_left: int, units_right: int) -> WheelCommand:
 
 
 def unicycle_to_wheels(speed_mps: float, turn_rate_radps: float) -> WheelCommand:
-    """(V [m/s], Omega [rad/s]) -> clamped integer wheel command."""
+    """(V [m/s], Omega [rad/s]) -> clamped integer wheel command (``to_speed_units`` for each
+    wheel, written out: this runs every control tick)."""
     half = 0.5 * turn_rate_radps * WHEEL_BASE_M
-    left, sat_l = to_speed_units(speed_mps - half)
-    right, sat_r = to_speed_units(speed_mps + half)
-    return WheelCommand(
-        left, right, from_speed_units(left), from_speed_units(right), sat_l or sat_r
-    )
+    left = round((speed_mps - half) / SPEED_UNIT_MPS)
+    right = round((speed_mps + half) / SPEED_UNIT_MPS)
+    if -MAX_SPEED_UNITS <= left <= MAX_SPEED_UNITS and -MAX_SPEED_UNITS <= right <= MAX_SPEED_UNITS:
+        return WheelCommand(left, right, left * SPEED_UNIT_MPS, right * SPEED_UNIT_MPS, False)
+    left = max(-MAX_SPEED_UNITS, min(MAX_SPEED_UNITS, left))
+    right = max(-MAX_SPEED_UNITS, min(MAX_SPEED_UNITS, right))
+    return WheelCommand(left, right, left * SPEED_UNIT_MPS, right * SPEED_UNIT_MPS, True)
 
 
 STOP = WheelCommand(0, 0, 0.0, 0.0, False)

@@ -25,8 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from khepera_twin.control.laws import eta
-from khepera_twin.controller import CircumnavigationController, ControlStep
+from khepera_twin.controller import CircumnavigationController
 from khepera_twin.drive import CommandLink, WheelCommand, due_ns
 from khepera_twin.exceptions import SimulationDivergedError
 from khepera_twin.hardware import BODY_RADIUS_M, MAX_WHEEL_SPEED_MPS
@@ -34,20 +33,8 @@ from khepera_twin.mocap import MocapFrame, MocapSensor
 from khepera_twin.physics import KheperaPhysics
 from khepera_twin.scenario import NS_PER_S, Scenario, scenario_to_dict
 from khepera_twin.summary import summarize
-from khepera_twin.trace import Event, RunInfo, Trace, TraceBlock, TraceSink
-
-BLOCK_S = 0.5
-"""Simulated time between flushes to the sinks [s]: a crash loses at most this much."""
-
-TWO_PI = 2 * math.pi
-
-ROW_COLUMNS = (
-    "t_ns", "t_s", "x_m", "y_m", "heading_rad", "range_m", "bearing_rad", "range_meas_m",
-    "range_rate_est_mps", "loop_period_s", "turn_rate_cmd_radps", "wheel_left_cmd_mps",
-    "wheel_right_cmd_mps", "wheel_left_mps", "wheel_right_mps", "eta", "inside_aux", "saturated",
-    "frame_lost", "stale", "barrier_breach",
-)  # fmt: skip
-"""The columns ``TraceWriter.row`` fills, in its tuple order (``eta_true`` comes per block)."""
+from khepera_twin.trace import Event, RunInfo, Trace, TraceSink
+from khepera_twin.trace_writer import TraceWriter
 
 
 @dataclass(frozen=True)
@@ -191,154 +178,6 @@ def run_info(scenario: Scenario) -> RunInfo:
     )
 
 
-class TraceWriter:
-    """Fills the trace row by row, turns flag edges into events, and feeds the sinks in blocks."""
-
-    def __init__(self, scenario: Scenario, trace: Trace, sinks: Sequence[TraceSink]) -> None:
-        self.scenario, self.trace, self.sinks = scenario, trace, list(sinks)
-        self.r_a, self.r_s = scenario.circles.auxiliary_m, scenario.circles.safety_m
-        self.hx, self.hy = scenario.target.x_m, scenario.target.y_m
-        self.block_ns = round(BLOCK_S * NS_PER_S)
-        self._next_flush_ns = self.block_ns
-        self._flushed_rows = 0
-        self._flushed_ns = 0
-        self._flags = {
-            "inside": False,
-            "breach_rs": False,
-            "saturated": False,
-            "barrier": False,
-            "watchdog": False,
-            "lost": False,
-        }
-        self._cols = trace.columns
-        self._pending: list[tuple] = []
-        self._last_flags = (False,) * 6
-        self.last_t_ns = 0
-        self.mirror = 1.0 if scenario.controller.direction == "cw" else -1.0
-
-    def _edge(
-        self,
-        name: str,
-        value: bool,
-        t_ns: int,
-        on: tuple[str, str] | None,
-        off: tuple[str, str] | None = None,
-        fields: dict | None = None,
-    ) -> None:
-        if value == self._flags[name]:
-            return
-        self._flags[name] = value
-        spec = on if value else off
-        if spec is not None:
-            self.trace.events.append(Event(t_ns, spec[0], spec[1], fields or {}))
-
-    def row(
-        self,
-        k: int,
-        t_ns: int,
-        period_s: float,
-        pose: tuple[float, float, float],
-        wheels: tuple[float, float],
-        step: ControlStep,
-    ) -> None:
-        """Row k of the trace; the columns are filled from the pending rows at each flush."""
-        x, y, yaw = pose
-        r = math.hypot(x - self.hx, y - self.hy)
-        bearing = (yaw - math.atan2(self.hy - y, self.hx - x)) % TWO_PI
-        cmd = step.command
-        self._pending.append((
-            t_ns, t_ns / NS_PER_S, x, y, yaw, r, bearing, step.range_meas_m,
-            step.range_rate_est_mps, period_s, step.turn_rate_radps, cmd.left_mps, cmd.right_mps,
-            wheels[0], wheels[1], step.eta, step.inside_aux, cmd.saturated, step.frame_lost,
-            step.watchdog, step.barrier_breach,
-        ))  # fmt: skip
-        self.trace.n = k + 1
-        self.last_t_ns = t_ns
-        flags = (r < self.r_a, r < self.r_s, cmd.saturated, step.barrier_breach,
-                 step.frame_lost, step.watchdog)  # fmt: skip
-        if flags != self._last_flags:
-            self._last_flags = flags
-            self._events(t_ns, r, step)
-        if t_ns >= self._next_flush_ns:
-            self.flush()
-
-    def _materialise(self, start: int, stop: int) -> None:
-        """Move the pending rows into the trace columns [start, stop)."""
-        if not self._pending:
-            return
-        table = np.array(self._pending, dtype=np.float64)
-        self._pending.clear()
-        for i, name in enumerate(ROW_COLUMNS):
-            self._cols[name][start:stop] = table[:, i]
-
-    def _events(self, t_ns: int, r: float, step: ControlStep) -> None:
-        f = {"range_m": r}
-        self._edge(
-            "inside",
-            r < self.r_a,
-            t_ns,
-            ("aux_entry", f"entered C_a at r = {r:.4f} m"),
-            ("aux_exit", f"left C_a at r = {r:.4f} m"),
-            f,
-        )
-        self._edge(
-            "breach_rs",
-            r < self.r_s,
-            t_ns,
-            ("safety_breach", f"inside the safety circle: r = {r:.4f} m < r_s"),
-            None,
-            f,
-        )
-        cmd = step.command
-        self._edge(
-            "saturated",
-            cmd.saturated,
-            t_ns,
-            ("saturation", f"wheel command clamped (units {cmd.left_units}, {cmd.right_units})"),
-        )
-        self._edge(
-            "barrier",
-            step.barrier_breach,
-            t_ns,
-            ("barrier_breach", f"eta = {step.eta:.4f} reached delta (bounded fallback)"),
-        )
-        self._edge("lost", step.frame_lost, t_ns, ("stale_mocap", "MoCap frame lost (NaN body)"))
-        self._edge(
-            "watchdog",
-            step.watchdog,
-            t_ns,
-            ("watchdog_stop", "no valid MoCap frame for stale_after_s: wheels stopped"),
-            ("watchdog_resume", "MoCap frames back: control resumed"),
-        )
-
-    def _fill_eta_true(self, start: int, stop: int) -> None:
-        """eta from the true range and bearing, vectorised per block (NaN inside C_a)."""
-        r = self._cols["range_m"][start:stop]
-        theta = self._cols["bearing_rad"][start:stop] * self.mirror
-        self._cols["eta_true"][start:stop] = eta(r, theta, self.scenario.circles)
-
-    def flush(self, final: bool = False) -> None:
-        """Send rows and events since the last flush to every sink.
-
-        A block holds the events up to its last row; the ``final`` flush also sends the events
-        stamped after the last tick (an error found while stepping towards the next one).
-        """
-        start, stop = self._flushed_rows, self.trace.n
-        if stop > start:
-            self._materialise(start, stop)
-            self._fill_eta_true(start, stop)
-        end_ns = int(self._cols["t_ns"][stop - 1]) + 1 if stop else 0
-        if final and self.trace.events:
-            end_ns = max(end_ns, max(e.t_ns for e in self.trace.events) + 1)
-        events = tuple(self.trace.events_between(self._flushed_ns, end_ns))
-        if stop > start or events:
-            block = TraceBlock(start, stop, self.trace.view(start, stop), events)
-            for sink in self.sinks:
-                sink.write(block)
-        self._flushed_rows, self._flushed_ns = stop, end_ns
-        self._next_flush_ns = end_ns - 1 + self.block_ns
-
-
 def run_scenario(scenario: Scenario, sinks: Sequence[TraceSink] = ()) -> RunResult:
     """Run one scenario headless and return its trace and summary.
 
@@ -373,7 +212,7 @@ def run_scenario(scenario: Scenario, sinks: Sequence[TraceSink] = ()) -> RunResu
     except Exception as exc:  # a run must always end with readable logs and a summary
         status, error = "error", f"{type(exc).__name__}: {exc}"
     if error is not None:
-        trace.events.append(Event(plant.now_ns if plant else 0, "error", error, {}))
+        writer.add_event(Event(plant.now_ns if plant else 0, "error", error, {}))
     writer.sinks = opened
     result = _finish(scenario, writer, plant, status, error, wall_start)
     if interrupted:

@@ -20,6 +20,8 @@ import numpy as np
 
 from khepera_twin.scenario import NS_PER_S, MocapConfig
 
+TWO_PI = 2 * math.pi
+
 
 class MocapFrame(NamedTuple):
     """One 6-DOF frame of the robot's rigid body (planar part): NaN pose when occluded."""
@@ -79,6 +81,8 @@ class MocapSensor:
         captures = np.arange(self.frame_count) * (self.period_ns / NS_PER_S)
         for start, end in config.blackouts_s:
             self._lost |= (captures >= start) & (captures < end)
+        self._lost_list: list[bool] = self._lost.tolist()  # per-frame reads without numpy
+        self._noise_rows: list[list[float]] = self._noise.tolist()
 
     @property
     def lost_mask(self) -> np.ndarray:
@@ -97,8 +101,8 @@ class MocapSensor:
         """Frame n of the true pose (x_m, y_m, yaw_rad) captured at its capture time."""
         capture = n * self.period_ns
         arrival = capture + self.latency_ns
-        if self._lost[n]:
+        if self._lost_list[n]:
             return MocapFrame(n, capture, arrival, math.nan, math.nan, math.nan, False)
-        dx, dy, dyaw = self._noise[n].tolist()
-        yaw = math.remainder(yaw_rad + dyaw, 2 * math.pi)
+        dx, dy, dyaw = self._noise_rows[n]
+        yaw = math.remainder(yaw_rad + dyaw, TWO_PI)
         return MocapFrame(n, capture, arrival, x_m + dx, y_m + dy, yaw, True)

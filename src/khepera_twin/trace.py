@@ -1,7 +1,7 @@
 """The run's trace: one row per controller tick in preallocated columns, plus timed events.
 
 The trace is the only thing recorders see. The loop fills it; sinks (CSV, rerun, MCAP) receive it
-in blocks as the run goes, so a crash loses at most one block (see ``BLOCK_S`` in ``loop``).
+in blocks as the run goes, so a crash loses at most one block (see ``BLOCK_S`` in ``trace_writer``).
 Times are integer nanoseconds on the simulation clock (``t_ns``); ``t_s`` is the same in seconds.
 """
 
@@ -86,16 +86,16 @@ class Trace:
         }
         self.n = 0
         self.events: list[Event] = []
+        self._readonly: dict[str, np.ndarray] = {}
+        for name, array in self.columns.items():
+            view = array.view()
+            view.flags.writeable = False
+            self._readonly[name] = view
 
     def view(self, start: int = 0, stop: int | None = None) -> dict[str, np.ndarray]:
         """Read-only views of rows [start, stop) (stop defaults to the filled length)."""
         stop = self.n if stop is None else stop
-        out = {}
-        for name, array in self.columns.items():
-            part = array[start:stop]
-            part.flags.writeable = False
-            out[name] = part
-        return out
+        return {name: array[start:stop] for name, array in self._readonly.items()}
 
     def events_between(self, start_ns: int, stop_ns: int) -> list[Event]:
         """Events with start_ns <= t_ns < stop_ns."""

@@ -242,24 +242,39 @@ def blf_turn_rate_range_only(r: Any, rdot: Any, params: BLFParams) -> LawOutput:
     r: range [m]; rdot: measured range rate [m/s], clipped to [-V, V].
     sin(theta) = sqrt(V^2 - rdot^2)/V, cos(theta) = -rdot/V. CCW: Omega = -f(r, rdot).
     """
-    sign = 1.0 if params.direction == "cw" else -1.0
-    V, r_a = params.speed_mps, params._geometry.r_a
     if _is_scalar(r) and _is_scalar(rdot):
-        _require_finite("r", r)
-        _require_finite("rdot", rdot)
-        clipped = abs(rdot) > V
-        rd = (V if rdot > 0 else -V) if clipped else float(rdot)
-        flag = _NP_TRUE if clipped else _NP_FALSE
-        if r < r_a:
-            return LawOutput(0.0, math.nan, _NP_TRUE, _NP_FALSE, flag)
-        omega, e, breach = _blf_core_scalar(
-            float(r), math.sqrt(V * V - rd * rd) / V, -rd / V, params
+        omega, e, inside, breach = blf_range_only_scalar(float(r), float(rdot), params)
+        clipped = abs(rdot) > params.speed_mps
+        return LawOutput(
+            omega,
+            e,
+            _NP_TRUE if inside else _NP_FALSE,
+            _NP_TRUE if breach else _NP_FALSE,
+            _NP_TRUE if clipped else _NP_FALSE,
         )
-        return LawOutput(sign * omega, e, _NP_FALSE, _NP_TRUE if breach else _NP_FALSE, flag)
+    sign = 1.0 if params.direction == "cw" else -1.0
+    V = params.speed_mps
     r, rdot = np.broadcast_arrays(_finite_array("r", r), _finite_array("rdot", rdot))
     clipped = np.abs(rdot) > V
     rd = np.clip(rdot, -V, V)
     return _blf_array(r, np.sqrt(V * V - rd * rd) / V, -rd / V, sign, clipped, params)
+
+
+def blf_range_only_scalar(
+    r: float, rdot: float, params: BLFParams
+) -> tuple[float, float, bool, bool]:
+    """``blf_turn_rate_range_only`` for one (r [m], rdot [m/s]) in plain Python numbers:
+    (Omega [rad/s], eta, inside_aux, barrier_breach). The controller's per-tick path; the same
+    floats as the array path. Raises ``NonFiniteInputError`` for a non-finite input."""
+    if not (math.isfinite(r) and math.isfinite(rdot)):
+        _require_finite("r", r)
+        _require_finite("rdot", rdot)
+    V = params.speed_mps
+    rd = V if rdot > V else (-V if rdot < -V else rdot)
+    if r < params._geometry.r_a:
+        return 0.0, math.nan, True, False
+    omega, e, breach = _blf_core_scalar(r, math.sqrt(V * V - rd * rd) / V, -rd / V, params)
+    return (omega if params.direction == "cw" else -omega), e, False, breach
 
 
 def _blf_array(r, s, c, sign: float, clipped, params: BLFParams) -> LawOutput:

@@ -42,10 +42,11 @@ from khepera_twin.lab import robot_protocol as rp
 from khepera_twin.lab.frames import FrameReceiver, LabError, body_index
 from khepera_twin.lab.interlocks import Geofence, LoopTiming, clamp_command
 from khepera_twin.lab.robot_client import RobotClient, RobotStream, send_stop_blocking
-from khepera_twin.loop import RunGenerators, RunResult, TraceWriter, run_info, tick_times_ns
+from khepera_twin.loop import RunGenerators, RunResult, run_info, tick_times_ns
 from khepera_twin.scenario import NS_PER_S, Scenario
 from khepera_twin.summary import summarize
 from khepera_twin.trace import Event, Trace, TraceSink
+from khepera_twin.trace_writer import LAB_BLOCK_S, TraceWriter
 
 LOG = logging.getLogger("khepera_twin.lab.runner")
 
@@ -99,7 +100,7 @@ class LabRunner:
         c = scenario.controller
         self.period_ns = c.period_ns
         self.trace = Trace(len(self.deadlines_ns()))
-        self.writer = TraceWriter(scenario, self.trace, [])
+        self.writer = TraceWriter(scenario, self.trace, [], block_s=LAB_BLOCK_S)
         self.timing = LoopTiming(self.period_ns / NS_PER_S, 0.25 * self.period_ns / NS_PER_S)
         self.controller = CircumnavigationController(scenario)
         self.geofence = Geofence(scenario)
@@ -271,7 +272,7 @@ class LabRunner:
 
     def _event(self, kind: str, message: str) -> None:
         t_ns = self.writer.last_t_ns if self.trace.n else 0
-        self.trace.events.append(Event(t_ns, kind, message, {}))
+        self.writer.add_event(Event(t_ns, kind, message, {}))
 
     def _finish(self, opened: list[TraceSink], status: str, error: str | None,
                 wall_start: float) -> None:
