@@ -188,6 +188,17 @@ def test_a_killed_child_raises_at_the_next_write_and_never_hangs(tmp_path):
     recorder.close({"status": "ok"})  # already reported: no second error, no wait
 
 
+def test_a_child_that_stops_reading_is_killed_not_waited_for(tmp_path):
+    recorder = RecorderProcess([SinkSpec("csv", tmp_path / "trace.csv")], close_timeout_s=1.0)
+    recorder.open(run_info(300.0))
+    os.kill(recorder.pid, signal.SIGSTOP)
+    time.sleep(0.1)  # the child's reader thread has emptied the pipe for the last time
+    with pytest.raises(RecordingError, match="stopped reading for 1 s: killed"):
+        for block in blocks(synthetic_columns(300.0), []):  # about 1.3 MB, more than the pipe
+            recorder.write(block)
+    recorder.close({"status": "ok"})
+
+
 def test_close_kills_a_child_that_does_not_finish(tmp_path):
     recorder = RecorderProcess([SinkSpec("csv", tmp_path / "trace.csv")], close_timeout_s=1.0)
     recorder.open(run_info(5.0))

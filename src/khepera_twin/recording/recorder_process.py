@@ -30,6 +30,7 @@ import json
 import os
 import pickle
 import queue
+import select
 import signal
 import struct
 import subprocess
@@ -163,6 +164,7 @@ class RecorderProcess:
             env=_child_environment(),
         )
         self._fd = self._proc.stdin.fileno()
+        os.set_blocking(self._fd, False)  # a full pipe is waited on with a timeout (``_send``)
         try:
             import fcntl
 
@@ -192,19 +194,32 @@ class RecorderProcess:
     # ------------------------------------------------------------------ helpers
     def _send(self, frame: bytes) -> None:
         """Write the whole frame; SIGINT waits until it is out (a torn frame would garble the
-        rest of the stream: Ctrl-C is followed by the final block and ``close``)."""
+        rest of the stream: Ctrl-C is followed by the final block and ``close``). A full pipe
+        is waited on for at most ``close_timeout_s``: a child that stopped reading is killed."""
         view = memoryview(frame)
         mask = signal.pthread_sigmask(signal.SIG_BLOCK, _DEFERRED)
         try:
             while view:
-                view = view[os.write(self._fd, view):]
+                try:
+                    view = view[os.write(self._fd, view):]
+                except BlockingIOError:
+                    if not select.select([], [self._fd], [], self.close_timeout_s)[1]:
+                        break
         except BrokenPipeError:
             pass  # the child is gone: its report says why
-        else:
-            return
         finally:
             signal.pthread_sigmask(signal.SIG_SETMASK, mask)
-        self._fail()
+        if view:
+            if self._proc.poll() is None:
+                self._stalled()
+            self._fail()
+
+    def _stalled(self) -> None:
+        self._done = True
+        self._proc.kill()
+        self._proc.wait()
+        raise RecordingError(f"recorder process stopped reading for {self.close_timeout_s:g} s:"
+                             " killed")
 
     def _fail(self) -> None:
         self._done = True
