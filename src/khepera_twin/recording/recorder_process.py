@@ -21,6 +21,8 @@ process, which then closes the recording with its summary):
   with the event ``ABANDONED`` at the last time it holds, and closes every sink with
   ``summary=None``: run.rrd verifies, run.mcap has its footer, nothing is truncated.
 - both die at once: the files end at their last flush, as with in-process sinks.
+- the child stops reading (the pipe stays full for ``close_timeout_s``) or does not finish
+  within it after ``close``: the parent kills it and raises ``RecordingError``.
 """
 
 from __future__ import annotations
@@ -52,7 +54,8 @@ ABANDONED = "the run process ended without closing the recording (killed?)"
 PIPE_BYTES = 1 << 20
 """Requested capacity of the pipe to the child [bytes] (Linux caps it at pipe-max-size)."""
 POLL_S = 0.02
-"""How often the child empties the pipe [s]: 1 MiB holds about 0.5 s of a fast run's blocks."""
+"""How often the child empties the pipe [s]; 1 MiB holds most of a second of a 150x real-time
+run's blocks (about 1.3 MB/s)."""
 
 _HEADER = struct.Struct("<Q")
 _PROTOCOL = 5
