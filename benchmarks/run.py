@@ -5,10 +5,18 @@
 Lines, each the median wall time of ``--repeats`` runs taken in alternating order (round-robin,
 so a noisy moment hits every line alike), with the peak resident memory of the whole process tree:
 
-- bare MuJoCo stepping of ``models/khepera4/scene.xml`` for 150 s and 600 s at 2 ms, driving;
+- bare MuJoCo stepping of ``models/khepera4/scene.xml`` for 150 s and 600 s at 2 ms, driving a
+  constant circle: the floor every ratio is taken against;
+- the same stepping replaying the paper run's own wheel commands at their instants (600 s): the
+  physics the twin cannot avoid, since a changing command costs the solver extra iterations;
 - the twin's paper run (``twin run``) without and with recording, 150 s and 600 s;
 - a sweep of 64 paper runs with 1 and 2 worker processes, and the batched many-worlds path;
 - ratios: each twin line against the bare floor for the same simulated time.
+
+``cpu s`` is user + system time of the whole process tree (the recorder child included), so a
+line that uses the second core shows it. The package's bytecode is compiled first, as an install
+would (this environment may set PYTHONDONTWRITEBYTECODE, and compiling ~40 modules from source
+costs every process ~50 ms).
 
 Numbers depend on the machine and on what else it runs; read them as a table, not as a test.
 """
@@ -18,6 +26,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -26,6 +35,8 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+
+import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENE = ROOT / "models" / "khepera4" / "scene.xml"
@@ -41,6 +52,54 @@ mujoco.mj_step(m, d, int(round(float(sys.argv[2]) / m.opt.timestep)))
 """
 
 
+REPLAY = """
+import sys, mujoco, numpy as np
+m = mujoco.MjModel.from_xml_path(sys.argv[1]); d = mujoco.MjData(m)
+plan = np.load(sys.argv[2])
+mujoco.mj_resetDataKeyframe(m, d, 0)
+d.qpos[:], d.qvel[:], d.ctrl[:] = plan["qpos0"], plan["qvel0"], plan["ctrl0"]
+mujoco.mj_forward(m, d)
+a, b = plan["actuators"].tolist()
+for n, (left, right) in zip(plan["nsteps"].tolist(), plan["rates"].tolist()):
+    if n:
+        mujoco.mj_step(m, d, n)
+    d.ctrl[a], d.ctrl[b] = left, right
+mujoco.mj_step(m, d, int(plan["tail"]))
+"""
+
+
+def replay_plan(path: Path, duration_s: float) -> None:
+    """The paper run's wheel commands as (steps before each, wheel rates) for ``REPLAY``."""
+    sys.path.insert(0, str(ROOT / "src"))
+    from khepera_twin.drive import due_ns
+    from khepera_twin.loop import run_scenario
+    from khepera_twin.physics import KheperaPhysics
+    from khepera_twin.scenario import NS_PER_S, load_scenario
+
+    scenario = load_scenario(PAPER, {"duration_s": duration_s})
+    trace = run_scenario(scenario).trace.view()
+    physics = KheperaPhysics(scenario.physics.timestep_s)
+    r = scenario.robot
+    physics.reset(r.x_m, r.y_m, r.heading_rad, r.speed_mps)
+    step_ns = scenario.physics.timestep_ns
+    due = np.maximum.accumulate(
+        due_ns(trace["t_ns"], round(scenario.link.latency_s * NS_PER_S), step_ns)
+    )
+    grid = due // step_ns
+    left = trace["wheel_left_cmd_mps"] / physics.wheel_radius_m
+    right = trace["wheel_right_cmd_mps"] / physics.wheel_radius_m
+    np.savez(
+        path,
+        nsteps=np.diff(grid, prepend=0),
+        rates=np.column_stack((left, right)),
+        tail=max(0, scenario.duration_ns // step_ns - int(grid[-1])),
+        qpos0=physics.data.qpos.copy(),
+        qvel0=physics.data.qvel.copy(),
+        ctrl0=physics.data.ctrl.copy(),
+        actuators=np.asarray(physics._actuators),
+    )
+
+
 @dataclass
 class Line:
     """One benchmark line: a command, the simulated seconds it covers, and its samples."""
@@ -50,6 +109,7 @@ class Line:
     sim_s: float
     floor: str | None = None
     walls: list[float] = field(default_factory=list)
+    cpus: list[float] = field(default_factory=list)
     peaks_mb: list[float] = field(default_factory=list)
     error: str | None = None
 
@@ -77,8 +137,14 @@ def _tree_rss_kb(root_pid: int) -> int:
     return total
 
 
-def measure(command: list[str]) -> tuple[float, float]:
-    """Whole-process wall time [s] and peak tree RSS [MB] of one command."""
+def _children_cpu_s() -> float:
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
+def measure(command: list[str]) -> tuple[float, float, float]:
+    """Whole-process wall time [s], CPU time of the process tree [s] and peak tree RSS [MB]."""
+    cpu_start = _children_cpu_s()
     start = time.perf_counter()
     proc = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     peak = 0
@@ -98,7 +164,7 @@ def measure(command: list[str]) -> tuple[float, float]:
     sampler.join()
     if proc.returncode not in (0, 1):
         raise RuntimeError(stderr.decode(errors="replace").strip().splitlines()[-1:] or "failed")
-    return wall, peak / 1024
+    return wall, _children_cpu_s() - cpu_start, peak / 1024
 
 
 def lines(workdir: Path, quick: bool) -> list[Line]:
@@ -108,6 +174,9 @@ def lines(workdir: Path, quick: bool) -> list[Line]:
     out = [
         Line("bare mj_step 150 s", [PY, "-c", BARE, str(SCENE), "150"], 150.0),
         Line(f"bare mj_step {long_s:g} s", [PY, "-c", BARE, str(SCENE), str(long_s)], long_s),
+        Line(f"bare mj_step {long_s:g} s, the run's commands",
+             [PY, "-c", REPLAY, str(SCENE), str(workdir / "replay.npz")], long_s,
+             f"bare mj_step {long_s:g} s"),
         Line("twin run 150 s, no recording",
              [*twin, "--no-record", "--out", str(workdir / "a")], 150.0, "bare mj_step 150 s"),
         Line("twin run 150 s, recording", [*twin, "--out", str(workdir / "b")], 150.0,
@@ -131,18 +200,21 @@ def lines(workdir: Path, quick: bool) -> list[Line]:
 
 
 def run(repeats: int, quick: bool) -> list[Line]:
+    subprocess.run([PY, "-m", "compileall", "-q", str(ROOT / "src")], check=True)
     with tempfile.TemporaryDirectory(prefix="twin-bench-") as tmp:
+        replay_plan(Path(tmp) / "replay.npz", 150.0 if quick else 600.0)
         table = lines(Path(tmp), quick)
         for _ in range(repeats):
             for line in table:
                 if line.error:
                     continue
                 try:
-                    wall, peak = measure(line.command)
+                    wall, cpu, peak = measure(line.command)
                 except RuntimeError as error:
                     line.error = str(error)
                     continue
                 line.walls.append(wall)
+                line.cpus.append(cpu)
                 line.peaks_mb.append(peak)
                 for sub in Path(tmp).iterdir():  # keep the disk clean between repeats
                     if sub.is_dir():
@@ -158,24 +230,29 @@ def report(table: list[Line]) -> list[dict]:
             rows.append({"name": line.name, "error": line.error})
             continue
         wall = statistics.median(line.walls)
-        row = {"name": line.name, "wall_s": wall, "sim_s_per_wall_s": line.sim_s / wall,
+        row = {"name": line.name, "wall_s": wall, "wall_min_s": min(line.walls),
+               "cpu_s": statistics.median(line.cpus), "sim_s_per_wall_s": line.sim_s / wall,
                "peak_mb": max(line.peaks_mb), "samples": len(line.walls)}
         floor = by_name.get(line.floor) if line.floor else None
         if floor and floor.walls:
             row["ratio_to_floor"] = wall / statistics.median(floor.walls)
+            row["ratio_of_minima"] = min(line.walls) / min(floor.walls)
         rows.append(row)
     return rows
 
 
 def print_table(rows: list[dict]) -> None:
-    print(f"{'line':40s} {'wall s':>8s} {'sim s/s':>9s} {'x floor':>8s} {'peak MB':>8s}")
+    """Median wall time, its ratio to the floor, the ratio of the fastest samples, CPU, memory."""
+    print(f"{'line':44s} {'wall s':>8s} {'sim s/s':>8s} {'x floor':>8s} {'x (min)':>8s} "
+          f"{'cpu s':>7s} {'peak MB':>8s}")
     for row in rows:
         if "error" in row:
-            print(f"{row['name']:40s} n/a ({row['error']})")
+            print(f"{row['name']:44s} n/a ({row['error']})")
             continue
         ratio = f"{row['ratio_to_floor']:.2f}" if "ratio_to_floor" in row else ""
-        print(f"{row['name']:40s} {row['wall_s']:8.3f} {row['sim_s_per_wall_s']:9.0f} "
-              f"{ratio:>8s} {row['peak_mb']:8.0f}")
+        ratio_min = f"{row['ratio_of_minima']:.2f}" if "ratio_of_minima" in row else ""
+        print(f"{row['name']:44s} {row['wall_s']:8.3f} {row['sim_s_per_wall_s']:8.0f} "
+              f"{ratio:>8s} {ratio_min:>8s} {row['cpu_s']:7.2f} {row['peak_mb']:8.0f}")
 
 
 def main() -> None:

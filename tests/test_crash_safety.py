@@ -25,7 +25,6 @@ from mcap_protobuf.decoder import DecoderFactory
 
 from khepera_twin import physics as physics_module
 from khepera_twin.cli.run import execute, prepare_run_dir
-from khepera_twin.exceptions import SimulationDivergedError
 from khepera_twin.paths import DEFAULT_SCENARIO, REPO_ROOT
 from khepera_twin.recording.csv_sink import read_trace_csv
 from khepera_twin.recording.readback import (
@@ -38,8 +37,10 @@ from khepera_twin.recording.readback import (
 )
 from khepera_twin.recording.recorder_process import ABANDONED
 from khepera_twin.scenario import load_scenario
+from khepera_twin.trace_writer import BLOCK_S
 
 NS = 1_000_000_000
+BLOCK_NS = round(BLOCK_S * NS)
 
 
 def wait_for_rows(path, rows, timeout_s=60.0):
@@ -180,8 +181,8 @@ def test_killed_rrd_reads_up_to_its_last_flush(killed_run):
     n = min(len(t), trace["t_ns"].size)  # the CSV, written first, may be a block ahead
     np.testing.assert_array_equal(t[:n], trace["t_ns"][:n])
     np.testing.assert_array_equal(values[:n, 0], trace["range_m"][:n])
-    # sent every 2 s of simulated time: at most two sends and the block in progress behind
-    assert abs(int(trace["t_ns"][-1]) - int(t[-1])) < 5 * NS
+    # one send per block: the SDK's batch still in memory, the send and the block in progress
+    assert abs(int(trace["t_ns"][-1]) - int(t[-1])) < 4 * BLOCK_NS
 
 
 def test_killed_rrd_fails_verify_as_rerun_documents(killed_run):
@@ -209,7 +210,7 @@ def test_killed_mcap_reads_up_to_its_last_chunk(killed_run):
     n = min(len(t), trace["t_ns"].size)
     np.testing.assert_array_equal(t[:n], trace["t_ns"][:n])
     np.testing.assert_array_equal([m[1] for m in metrics][:n], trace["range_m"][:n])
-    assert abs(int(trace["t_ns"][-1]) - int(t[-1])) < 3 * NS  # a chunk per block: one block lost
+    assert abs(int(trace["t_ns"][-1]) - int(t[-1])) < 1.5 * BLOCK_NS  # a chunk per block
     report = read_mcap(killed_run / "run.mcap")
     assert report.truncated and "summary" not in report.metadata
     tf = iter_mcap_messages(killed_run / "run.mcap", ("/tf",))
@@ -227,15 +228,15 @@ def test_twin_inspect_reports_the_killed_run_as_truncated(killed_run):
 
 @pytest.fixture(scope="module", params=["process", "inline"])
 def failed_run(tmp_path_factory, request):
-    real_step = physics_module.KheperaPhysics.step
+    real_set = physics_module.KheperaPhysics.set_wheel_speeds
 
-    def failing_step(self, nstep=1):
+    def set_wheel_speeds(self, left_mps, right_mps):  # a NaN in the state: MuJoCo warns
+        real_set(self, left_mps, right_mps)
         if self.time_s > 2.0:
-            raise SimulationDivergedError(self.time_s, "injected NaN in qvel", ("mjWARN_BADQVEL",))
-        real_step(self, nstep)
+            self.data.qvel[0] = float("nan")
 
     patch = pytest.MonkeyPatch()
-    patch.setattr(physics_module.KheperaPhysics, "step", failing_step)
+    patch.setattr(physics_module.KheperaPhysics, "set_wheel_speeds", set_wheel_speeds)
     try:
         scenario = load_scenario(DEFAULT_SCENARIO, {"duration_s": 10.0})
         out = prepare_run_dir(scenario, tmp_path_factory.mktemp("failed") / "run")

@@ -9,7 +9,6 @@ import pytest
 
 from khepera_twin import physics as physics_module
 from khepera_twin.control.reference import simulate_reference
-from khepera_twin.exceptions import SimulationDivergedError
 from khepera_twin.loop import run_scenario, tick_times_ns
 from khepera_twin.scenario import load_scenario
 from khepera_twin.trace import COLUMN_NAMES
@@ -102,14 +101,14 @@ class _RecordingSink:
 
 
 def test_divergence_ends_the_run_with_status_error_and_the_trace_so_far(monkeypatch):
-    real_step = physics_module.KheperaPhysics.step
+    real_set = physics_module.KheperaPhysics.set_wheel_speeds
 
-    def step(self, nstep=1):
+    def set_wheel_speeds(self, left_mps, right_mps):  # a NaN in the state: MuJoCo warns
+        real_set(self, left_mps, right_mps)
         if self.time_s > 2.0:
-            raise SimulationDivergedError(self.time_s, "injected NaN in qvel", ("mjWARN_BADQVEL",))
-        real_step(self, nstep)
+            self.data.qvel[0] = float("nan")
 
-    monkeypatch.setattr(physics_module.KheperaPhysics, "step", step)
+    monkeypatch.setattr(physics_module.KheperaPhysics, "set_wheel_speeds", set_wheel_speeds)
     sink = _RecordingSink()
     result = run_scenario(load_scenario(PAPER_MULTI, {"duration_s": 10.0}), [sink])
     assert result.summary["status"] == "error"

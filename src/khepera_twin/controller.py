@@ -34,6 +34,10 @@ from khepera_twin.estimator import RangeRateEstimator
 from khepera_twin.mocap import MocapFrame
 from khepera_twin.scenario import NS_PER_S, Scenario
 
+_new = tuple.__new__
+"""``_new(ControlStep, fields)`` builds the named tuple in C (its generated ``__new__`` is a Python
+function; this runs every tick)."""
+
 
 class ControlStep(NamedTuple):
     """What one controller tick computed and sent."""
@@ -99,6 +103,8 @@ class CircumnavigationController:
         self.stale_after_ns = round(scenario.controller.stale_after_s * NS_PER_S)
         self.estimator = RangeRateEstimator((scenario.target.x_m, scenario.target.y_m))
         self.law = TurnRateLaw(scenario)
+        law = self.law
+        self._blf_range_only = law.params if law.law == "blf" and not law.use_bearing else None
         self.frame_clock = scenario.controller.range_rate_clock == "frame"
         self._last_frame_number = -1
         self._last_valid_ns = 0
@@ -112,32 +118,37 @@ class CircumnavigationController:
         return self._watchdog
 
     def tick(self, now_ns: int, frame: MocapFrame | None) -> ControlStep:
-        """One control tick at controller time ``now_ns`` with the newest frame (or None)."""
+        """One control tick at controller time ``now_ns`` with the newest frame (or None).
+
+        Runs every tick of every run, so the fresh-frame path is written out in one function.
+        """
         lost = False
         if frame is not None and frame.frame_number != self._last_frame_number:
             self._last_frame_number = frame.frame_number
             if frame.valid:
-                self._fresh(now_ns, frame)
+                self._last_valid_ns = frame.arrival_ns
+                if self._watchdog:
+                    self._watchdog = False
+                    self.estimator.reset()
+                stamp_ns = frame.capture_ns if self.frame_clock else now_ns
+                r, rdot, period = self.estimator.update(frame.x_m, frame.y_m, stamp_ns / NS_PER_S)
+                if self._blf_range_only is not None:
+                    omega, eta, inside, breach = blf_range_only_scalar(
+                        r, rdot, self._blf_range_only
+                    )
+                else:
+                    omega, eta, inside, breach = self.law.evaluate(r, rdot, frame)
+                self._held = (r, rdot, period, eta, inside, breach)
+                self._command = unicycle_to_wheels(self.speed_mps, omega)
+                self._omega = omega
             else:
                 lost = True
         if now_ns - self._last_valid_ns > self.stale_after_ns:
             self._watchdog = True
         r, rdot, period, eta, inside, breach = self._held
         if self._watchdog:
-            return ControlStep(r, rdot, period, 0.0, eta, inside, breach, lost, True, STOP)
-        return ControlStep(
-            r, rdot, period, self._omega, eta, inside, breach, lost, False, self._command
+            return _new(ControlStep, (r, rdot, period, 0.0, eta, inside, breach, lost, True, STOP))
+        return _new(
+            ControlStep,
+            (r, rdot, period, self._omega, eta, inside, breach, lost, False, self._command),
         )
-
-    def _fresh(self, now_ns: int, frame: MocapFrame) -> None:
-        """A new valid frame: range, range rate, the law and the wheel command."""
-        self._last_valid_ns = frame.arrival_ns
-        if self._watchdog:
-            self._watchdog = False
-            self.estimator.reset()
-        stamp_ns = frame.capture_ns if self.frame_clock else now_ns
-        r, rdot, period = self.estimator.update(frame.x_m, frame.y_m, stamp_ns / NS_PER_S)
-        omega, eta, inside, breach = self.law.evaluate(r, rdot, frame)
-        self._held = (r, rdot, period, eta, inside, breach)
-        self._command = unicycle_to_wheels(self.speed_mps, omega)
-        self._omega = omega

@@ -53,7 +53,8 @@ def unicycle_to_wheels(speed_mps: float, turn_rate_radps: float) -> WheelCommand
     left = round((speed_mps - half) / SPEED_UNIT_MPS)
     right = round((speed_mps + half) / SPEED_UNIT_MPS)
     if -MAX_SPEED_UNITS <= left <= MAX_SPEED_UNITS and -MAX_SPEED_UNITS <= right <= MAX_SPEED_UNITS:
-        return WheelCommand(left, right, left * SPEED_UNIT_MPS, right * SPEED_UNIT_MPS, False)
+        fields = (left, right, left * SPEED_UNIT_MPS, right * SPEED_UNIT_MPS, False)
+        return tuple.__new__(WheelCommand, fields)  # the named tuple, built in C
     left = max(-MAX_SPEED_UNITS, min(MAX_SPEED_UNITS, left))
     right = max(-MAX_SPEED_UNITS, min(MAX_SPEED_UNITS, right))
     return WheelCommand(left, right, left * SPEED_UNIT_MPS, right * SPEED_UNIT_MPS, True)

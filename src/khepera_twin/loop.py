@@ -330,14 +330,18 @@ def _closed_loop(
     frame_numbers = frame_for_tick.tolist()
     frames: dict[int, MocapFrame] = {}
     commands: list[WheelCommand | None] = [None] * len(frame_numbers)
-    step_physics, pose, wheel_speeds = physics.step, physics.pose, physics.wheel_speeds
+    pose, wheel_speeds = physics.pose, physics.wheel_speeds
+    mj_step, model, data, warnings, seen = physics.step_handles()
+    dt = model.opt.timestep
     start_steps, done = plant.steps, 0
     previous_s = math.nan
     try:
         for n, t_ns, kind, i in zip(nsteps, times, kinds, indices, strict=True):
             if n:
-                step_physics(n)
+                mj_step(model, data, n)  # KheperaPhysics.step, written out (hot path)
                 done += n
+                if warnings.tobytes() != seen:
+                    physics.diverged((start_steps + done - n) * dt, n)
             if kind == TICK:
                 f = frame_numbers[i]
                 step = controller.tick(t_ns, frames.pop(f, None) if f >= 0 else None)
@@ -350,9 +354,6 @@ def _closed_loop(
                 physics.set_wheel_speeds(command.left_mps, command.right_mps)
             else:
                 frames[i] = mocap.measure(i, *pose())
-    except SimulationDivergedError:
-        done += n  # the failing block counts: its start is where the error is stamped
-        raise
     finally:
         plant.steps = start_steps + done
         plant.now_ns += done * step_ns

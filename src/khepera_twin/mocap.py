@@ -21,6 +21,7 @@ import numpy as np
 from khepera_twin.scenario import NS_PER_S, MocapConfig
 
 TWO_PI = 2 * math.pi
+_new = tuple.__new__  # builds a named tuple in C, for the per-frame path
 
 
 class MocapFrame(NamedTuple):
@@ -105,4 +106,4 @@ class MocapSensor:
             return MocapFrame(n, capture, arrival, math.nan, math.nan, math.nan, False)
         dx, dy, dyaw = self._noise_rows[n]
         yaw = math.remainder(yaw_rad + dyaw, TWO_PI)
-        return MocapFrame(n, capture, arrival, x_m + dx, y_m + dy, yaw, True)
+        return _new(MocapFrame, (n, capture, arrival, x_m + dx, y_m + dy, yaw, True))

@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import mujoco
 import numpy as np
@@ -53,6 +54,17 @@ def _id(model: mujoco.MjModel, kind: mujoco.mjtObj, name: str) -> int:
     if index < 0:
         raise ValueError(f"scene has no {kind.name.removeprefix('mjOBJ_').lower()} named {name!r}")
     return index
+
+
+class StepHandles(NamedTuple):
+    """``KheperaPhysics.step_handles()``: the stepping function, its arguments and the warning
+    counters with their bytes at the start of the run."""
+
+    mj_step: Callable[..., None]
+    model: mujoco.MjModel
+    data: mujoco.MjData
+    warning_counts: np.ndarray
+    warning_bytes: bytes
 
 
 class KheperaPhysics:
@@ -194,6 +206,20 @@ class KheperaPhysics:
         mujoco.mj_step(self.model, d, nstep)
         if self._warning_counts.tobytes() == self._warning_bytes and d.time > start_s:
             return
+        self._diverged(start_s, nstep)
+
+    def step_handles(self) -> StepHandles:
+        """What a hot loop needs to step in blocks without a Python call per block: call
+        ``h.mj_step(h.model, h.data, n)``, then compare ``h.warning_counts.tobytes()`` with
+        ``h.warning_bytes`` and call ``diverged`` if they differ (exactly the check ``step``
+        makes; every MuJoCo auto-reset raises a warning first)."""
+        return StepHandles(
+            mujoco.mj_step, self.model, self.data, self._warning_counts, self._warning_bytes
+        )
+
+    def diverged(self, start_s: float, nstep: int) -> None:
+        """Raise ``SimulationDivergedError`` for the ``nstep`` steps from ``start_s`` [s] that
+        raised a MuJoCo warning, naming the warnings."""
         self._diverged(start_s, nstep)
 
     def _diverged(self, start_s: float, nstep: int) -> None:

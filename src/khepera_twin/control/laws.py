@@ -196,7 +196,12 @@ def _blf_core_scalar(r: float, s: float, c: float, p: BLFParams) -> tuple[float,
     """f(r, theta) of eq. control for r >= r_a (clockwise frame): (Omega, eta, floor acted)."""
     g, V, delta2 = p._geometry, p.speed_mps, p.delta * p.delta
     q = math.sqrt(max(r * r - g.r_a * g.r_a, 0.0))
-    e = 1.0 - s + _phi_scalar(r, g)
+    phi_r = (  # _phi_scalar(r, g), written out: this runs every control tick
+        g.k * (q - g.q_d)
+        - g.k * g.r_a * (float(np.arctan(q / g.r_a)) - g.atan_beta)
+        + float(np.log(g.r_d / r))
+    )
+    e = 1.0 - s + phi_r
     gap = delta2 - e * e
     floor = p.barrier_floor * delta2
     breach = gap < floor
