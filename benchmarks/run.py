@@ -1,6 +1,6 @@
 """The speed table: every line a whole process, measured in this one invocation.
 
-    python benchmarks/run.py [--repeats 5] [--quick] [--json FILE]
+    python benchmarks/run.py [--repeats 5] [--quick] [--only TEXT] [--json FILE]
 
 Lines, each the median wall time of ``--repeats`` runs taken in alternating order (round-robin,
 so a noisy moment hits every line alike), with the peak resident memory of the whole process tree:
@@ -199,11 +199,13 @@ def lines(workdir: Path, quick: bool) -> list[Line]:
     return out
 
 
-def run(repeats: int, quick: bool) -> list[Line]:
+def run(repeats: int, quick: bool, only: str | None = None) -> list[Line]:
     subprocess.run([PY, "-m", "compileall", "-q", str(ROOT / "src")], check=True)
     with tempfile.TemporaryDirectory(prefix="twin-bench-") as tmp:
         replay_plan(Path(tmp) / "replay.npz", 150.0 if quick else 600.0)
         table = lines(Path(tmp), quick)
+        if only:
+            table = [line for line in table if only in line.name or line.name.startswith("bare")]
         for _ in range(repeats):
             for line in table:
                 if line.error:
@@ -231,6 +233,7 @@ def report(table: list[Line]) -> list[dict]:
             continue
         wall = statistics.median(line.walls)
         row = {"name": line.name, "wall_s": wall, "wall_min_s": min(line.walls),
+               "walls_s": line.walls,
                "cpu_s": statistics.median(line.cpus), "sim_s_per_wall_s": line.sim_s / wall,
                "peak_mb": max(line.peaks_mb), "samples": len(line.walls)}
         floor = by_name.get(line.floor) if line.floor else None
@@ -260,8 +263,10 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--quick", action="store_true", help="150 s lines only, no sweeps")
     parser.add_argument("--json", type=Path, help="also write the table as JSON")
+    parser.add_argument("--only", metavar="TEXT",
+                        help="only the lines whose name contains TEXT (and the bare floors)")
     args = parser.parse_args()
-    rows = report(run(args.repeats, args.quick))
+    rows = report(run(args.repeats, args.quick, args.only))
     print_table(rows)
     if args.json:
         args.json.write_text(json.dumps(rows, indent=2) + "\n")

@@ -21,7 +21,7 @@ Protobuf, not JSON: rerun converts Foxglove *protobuf* messages into its own typ
 arrive as raw blobs), protobuf files are about half the size, and writing is faster. ``Metrics``
 is a protobuf message built from ``trace.COLUMNS`` at import, its schema embedded in the file like
 the Foxglove ones. Every block ends its chunk and flushes the file, so a crash loses at most the
-block being written (0.5 s of simulated time).
+block being written (``trace_writer.BLOCK_S``: 2 s of simulated time offline, 0.5 s in the lab).
 """
 
 from __future__ import annotations
