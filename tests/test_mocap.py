@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from khepera_twin.mocap import MocapSensor, gilbert_losses
 from khepera_twin.scenario import MocapConfig
@@ -70,3 +72,33 @@ def test_same_seed_same_frames():
     b = [sensor(7, dropout_rate=0.2).measure(n, 1.0, 1.0, 0.0) for n in range(200)]
     assert any(not f.valid for f in a)
     np.testing.assert_equal(np.array(a, dtype=float), np.array(b, dtype=float))
+
+
+def _chain_frame_by_frame(n, rate, burst_frames, rng):
+    """The Gilbert chain as its definition reads, one frame at a time."""
+    lost = np.zeros(n, dtype=bool)
+    if rate <= 0 or n == 0:
+        return lost
+    leave = 1.0 / max(burst_frames, 1.0)
+    enter = min(1.0, rate * leave / (1.0 - rate))
+    draws = rng.random(n)
+    state = bool(draws[0] < rate)
+    for i in range(n):
+        if i:
+            state = draws[i] >= leave if state else draws[i] < enter
+        lost[i] = state
+    return lost
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    n=st.integers(0, 2000),
+    rate=st.floats(0.0, 0.95),
+    burst=st.floats(0.2, 50.0),
+    seed=st.integers(0, 2**32 - 1),
+)
+def test_vectorised_gilbert_chain_is_the_frame_by_frame_chain(n, rate, burst, seed):
+    vectorised = gilbert_losses(n, rate, burst, np.random.default_rng(seed))
+    np.testing.assert_array_equal(
+        vectorised, _chain_frame_by_frame(n, rate, burst, np.random.default_rng(seed))
+    )

@@ -41,24 +41,31 @@ def gilbert_losses(
 ) -> np.ndarray:
     """Boolean loss mask of n frames from a two-state Markov chain.
 
+    Frame 0 is lost when u_0 < rate; then frame i is lost when u_i < enter after a good frame and
+    when u_i >= leave after a lost one (leave = 1 / burst_frames, enter so that P(lost) = rate).
+    Vectorised exactly: per frame the rule is "lost", "good", "as before" (u_i >= both) or
+    "the opposite" (u_i < both), so the state is the last fixed frame's state flipped once per
+    "opposite" frame since.
+
     Args:
         n: number of frames.
         rate: stationary probability that a frame is lost [-], in [0, 1).
         burst_frames: mean length of a loss burst [frames], >= 1.
         rng: generator the uniform draws come from (one block of n draws).
     """
-    lost = np.zeros(n, dtype=bool)
     if rate <= 0 or n == 0:
-        return lost
+        return np.zeros(n, dtype=bool)
     leave = 1.0 / max(burst_frames, 1.0)  # P(lost -> good)
     enter = min(1.0, rate * leave / (1.0 - rate))  # P(good -> lost), so that P(lost) = rate
     draws = rng.random(n)
-    state = bool(draws[0] < rate)
-    for i in range(n):
-        if i:
-            state = draws[i] >= leave if state else draws[i] < enter
-        lost[i] = state
-    return lost
+    after_good, after_lost = draws < enter, draws >= leave
+    fixed = after_good == after_lost  # the same next state either way
+    fixed[0] = True
+    fixed_state = after_good.copy()
+    fixed_state[0] = draws[0] < rate
+    flips = np.cumsum(~fixed & after_good)  # "the opposite": lost after good, good after lost
+    last_fixed = np.maximum.accumulate(np.where(fixed, np.arange(n), 0))
+    return fixed_state[last_fixed] ^ ((flips - flips[last_fixed]) % 2 == 1)
 
 
 class MocapSensor:
