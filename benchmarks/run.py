@@ -240,22 +240,27 @@ def report(table: list[Line]) -> list[dict]:
         if floor and floor.walls:
             row["ratio_to_floor"] = wall / statistics.median(floor.walls)
             row["ratio_of_minima"] = min(line.walls) / min(floor.walls)
+            paired = [a / b for a, b in zip(line.walls, floor.walls, strict=False)]
+            row["paired_ratio"] = statistics.median(paired)  # same round: same machine state
         rows.append(row)
     return rows
 
 
 def print_table(rows: list[dict]) -> None:
-    """Median wall time, its ratio to the floor, the ratio of the fastest samples, CPU, memory."""
+    """Median wall time; its ratio to the floor's median, of the fastest samples, and the median
+    of the ratios within each round (the floor ran just before); CPU; memory."""
     print(f"{'line':44s} {'wall s':>8s} {'sim s/s':>8s} {'x floor':>8s} {'x (min)':>8s} "
-          f"{'cpu s':>7s} {'peak MB':>8s}")
+          f"{'x paired':>8s} {'cpu s':>7s} {'peak MB':>8s}")
     for row in rows:
         if "error" in row:
             print(f"{row['name']:44s} n/a ({row['error']})")
             continue
         ratio = f"{row['ratio_to_floor']:.2f}" if "ratio_to_floor" in row else ""
         ratio_min = f"{row['ratio_of_minima']:.2f}" if "ratio_of_minima" in row else ""
+        paired = f"{row['paired_ratio']:.2f}" if "paired_ratio" in row else ""
         print(f"{row['name']:44s} {row['wall_s']:8.3f} {row['sim_s_per_wall_s']:8.0f} "
-              f"{ratio:>8s} {ratio_min:>8s} {row['cpu_s']:7.2f} {row['peak_mb']:8.0f}")
+              f"{ratio:>8s} {ratio_min:>8s} {paired:>8s} {row['cpu_s']:7.2f} "
+              f"{row['peak_mb']:8.0f}")
 
 
 def main() -> None:
