@@ -206,7 +206,7 @@ class KheperaPhysics:
         mujoco.mj_step(self.model, d, nstep)
         if self._warning_counts.tobytes() == self._warning_bytes and d.time > start_s:
             return
-        self._diverged(start_s, nstep)
+        self.diverged(start_s, nstep)
 
     def step_handles(self) -> StepHandles:
         """What a hot loop needs to step in blocks without a Python call per block: call
@@ -220,9 +220,6 @@ class KheperaPhysics:
     def diverged(self, start_s: float, nstep: int) -> None:
         """Raise ``SimulationDivergedError`` for the ``nstep`` steps from ``start_s`` [s] that
         raised a MuJoCo warning, naming the warnings."""
-        self._diverged(start_s, nstep)
-
-    def _diverged(self, start_s: float, nstep: int) -> None:
         d = self.data
         warnings = d.warning.number
         finite = math.isfinite(d.qpos.sum() + d.qvel.sum())

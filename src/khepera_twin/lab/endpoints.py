@@ -1,8 +1,20 @@
-"""``HOST[:PORT]`` arguments of the lab commands."""
+"""``HOST[:PORT]`` arguments of the lab commands, and closing a served connection."""
 
 from __future__ import annotations
 
+import asyncio
+import contextlib
+
 from khepera_twin.exceptions import ScenarioError
+
+
+async def close_connection(writer: asyncio.StreamWriter) -> None:
+    """Close a served connection, waiting at most 1 s each for the last bytes and the close."""
+    with contextlib.suppress(Exception):
+        if not writer.is_closing():
+            await asyncio.wait_for(writer.drain(), 1.0)
+        writer.close()
+        await asyncio.wait_for(writer.wait_closed(), 1.0)
 
 
 def parse_endpoint(text: str, default_port: int, option: str) -> tuple[str, int]:

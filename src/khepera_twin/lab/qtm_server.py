@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 
 from khepera_twin.exceptions import ProtocolError
 from khepera_twin.lab import qtm_protocol as qp
+from khepera_twin.lab.endpoints import close_connection
 from khepera_twin.lab.qtm_commands import (
     UNSUPPORTED_QTM_COMMANDS,
     FrameSelector,
@@ -221,7 +222,7 @@ class QtmServer:
             self.stats.refused += 1
             LOG.warning("qtm: refusing %s: %d clients already", client.name, len(self._clients))
             writer.write(qp.encode_error(FULL_MESSAGE))
-            await _close(writer)
+            await close_connection(writer)
             return
         self._clients.add(client)
         self.stats.accepted += 1
@@ -235,7 +236,7 @@ class QtmServer:
             LOG.exception("qtm: %s: unexpected error; closing it", client.name)
         finally:
             self._clients.discard(client)
-            await _close(writer)
+            await close_connection(writer)
             LOG.info("qtm: %s disconnected (%d frames dropped)", client.name, client.dropped)
 
     async def _serve(self, client: _Client, reader: asyncio.StreamReader) -> None:
@@ -342,11 +343,3 @@ _HANDLERS = {
     "streamframes": QtmServer._cmd_streamframes,
 }
 
-
-async def _close(writer: asyncio.StreamWriter) -> None:
-    """Close a connection, waiting briefly for the last bytes to leave."""
-    with contextlib.suppress(Exception):
-        if not writer.is_closing():
-            await asyncio.wait_for(writer.drain(), 1.0)
-        writer.close()
-        await asyncio.wait_for(writer.wait_closed(), 1.0)

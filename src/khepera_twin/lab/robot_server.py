@@ -17,6 +17,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from khepera_twin.lab import robot_protocol as rp
+from khepera_twin.lab.endpoints import close_connection
 
 LOG = logging.getLogger("khepera_twin.lab.robot")
 
@@ -117,7 +118,7 @@ class RobotServer:
         if len(self._clients) >= self.config.max_clients:
             LOG.warning("robot: refusing %s: %d clients already", name, len(self._clients))
             writer.write(rp.format_error("busy", "too many clients").encode())
-            await _close(writer)
+            await close_connection(writer)
             return
         self._clients.add(writer)
         LOG.info("robot: %s connected (%d clients)", name, len(self._clients))
@@ -132,7 +133,7 @@ class RobotServer:
             if self._owner is writer:
                 self._apply(0, 0, None, f"commanding client {name} disconnected")
                 self._arm_timer()
-            await _close(writer)
+            await close_connection(writer)
             LOG.info("robot: %s disconnected", name)
 
     async def _serve(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter,
@@ -196,10 +197,3 @@ class RobotServer:
             return f"t,{command.ms}\n"
         return f"b,{rp.PROTOCOL_VERSION},{self.config.name}\n"
 
-
-async def _close(writer: asyncio.StreamWriter) -> None:
-    with contextlib.suppress(Exception):
-        if not writer.is_closing():
-            await asyncio.wait_for(writer.drain(), 1.0)
-        writer.close()
-        await asyncio.wait_for(writer.wait_closed(), 1.0)
