@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import os
+import signal
 
 import numpy as np
 import pytest
@@ -186,6 +188,36 @@ def test_ctrl_c_closes_the_sinks_and_carries_the_result(monkeypatch):
     summary = info.value.result.summary
     assert sink.closed and summary["status"] == "error" and "interrupted" in summary["error"]
     assert 45 < info.value.result.trace.n <= 51
+
+
+class _SigintSink(_RecordingSink):
+    """Sends a real SIGINT to this process from inside its second block write, the spot where
+    an immediate KeyboardInterrupt would abort the flush half-way."""
+
+    def __init__(self):
+        super().__init__()
+        self.blocks = []
+
+    def write(self, block):
+        self.blocks.append((block.start, block.stop, [e.kind for e in block.events]))
+        if len(self.blocks) == 2:
+            os.kill(os.getpid(), signal.SIGINT)
+        super().write(block)
+
+
+def test_a_real_sigint_mid_flush_ends_the_run_on_whole_blocks():
+    from khepera_twin.loop import RunInterrupted
+
+    sink = _SigintSink()
+    with pytest.raises(RunInterrupted) as info:
+        run_scenario(load_scenario(PAPER_MULTI, {"duration_s": 60.0}), [sink])
+    trace = info.value.result.trace
+    stops = [start for start, _, _ in sink.blocks[1:]]
+    assert stops == [stop for _, stop, _ in sink.blocks[:-1]], sink.blocks  # no block twice
+    assert sink.blocks[-1][1] == trace.n == sink.rows and 100 < trace.n < 3000
+    assert sink.blocks[-1][2][-1] == "error" and sink.closed
+    assert info.value.result.summary["error"] == "interrupted (Ctrl-C)"
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
 
 
 class _BrokenSink(_RecordingSink):

@@ -29,6 +29,7 @@ from khepera_twin.controller import CircumnavigationController
 from khepera_twin.drive import CommandLink, WheelCommand, due_ns
 from khepera_twin.exceptions import SimulationDivergedError
 from khepera_twin.hardware import BODY_RADIUS_M, MAX_WHEEL_SPEED_MPS
+from khepera_twin.interrupts import DeferredInterrupt
 from khepera_twin.mocap import MocapFrame, MocapSensor
 from khepera_twin.physics import KheperaPhysics
 from khepera_twin.scenario import NS_PER_S, Scenario, scenario_to_dict
@@ -183,8 +184,15 @@ def run_scenario(scenario: Scenario, sinks: Sequence[TraceSink] = ()) -> RunResu
 
     Never raises for a failing simulation: divergence or any other error ends the run with
     ``summary["status"] == "error"`` and the trace so far; every sink is closed either way.
-    Ctrl-C closes the sinks too, then raises ``RunInterrupted`` carrying the result so far.
+    Ctrl-C closes the sinks too, then raises ``RunInterrupted`` carrying the result so far;
+    it is held until the next tick boundary (``DeferredInterrupt``), so the trace and every
+    sink end on whole rows and whole blocks.
     """
+    with DeferredInterrupt() as interrupt:
+        return _run(scenario, sinks, interrupt)
+
+
+def _run(scenario: Scenario, sinks: Sequence[TraceSink], interrupt: DeferredInterrupt) -> RunResult:
     wall_start = time.perf_counter()
     generators = RunGenerators.from_seed(scenario.seed)
     c = scenario.controller
@@ -204,7 +212,9 @@ def run_scenario(scenario: Scenario, sinks: Sequence[TraceSink] = ()) -> RunResu
         lat, per = round(scenario.mocap.latency_s * NS_PER_S), scenario.mocap.period_ns
         frame_for_tick = np.where(ticks >= lat, (ticks - lat) // per, -1)
         plant = Plant(scenario, generators, capture=np.unique(frame_for_tick[frame_for_tick >= 0]))
-        _closed_loop(plant, CircumnavigationController(scenario), ticks, frame_for_tick, writer)
+        controller = CircumnavigationController(scenario)
+        _closed_loop(plant, controller, ticks, frame_for_tick, writer, interrupt)
+        interrupt.raise_if_requested()
     except SimulationDivergedError as exc:
         status, error = "error", str(exc)
     except KeyboardInterrupt:
@@ -215,7 +225,7 @@ def run_scenario(scenario: Scenario, sinks: Sequence[TraceSink] = ()) -> RunResu
         writer.add_event(Event(plant.now_ns if plant else 0, "error", error, {}))
     writer.sinks = opened
     result = _finish(scenario, writer, plant, status, error, wall_start)
-    if interrupted:
+    if interrupted or interrupt.requested:
         raise RunInterrupted(result)
     return result
 
@@ -316,6 +326,7 @@ def _closed_loop(
     ticks: np.ndarray,
     frame_for_tick: np.ndarray,
     writer: TraceWriter,
+    interrupt: DeferredInterrupt,
 ) -> None:
     """Run the schedule: physics in blocks between events, no per-physics-step Python.
 
@@ -343,6 +354,8 @@ def _closed_loop(
                 if warnings.tobytes() != seen:
                     physics.diverged((start_steps + done - n) * dt, n)
             if kind == TICK:
+                if interrupt.requested:  # the safe point: every row so far is whole
+                    raise KeyboardInterrupt
                 f = frame_numbers[i]
                 step = controller.tick(t_ns, frames.pop(f, None) if f >= 0 else None)
                 commands[i] = step.command
