@@ -2,10 +2,15 @@
 
 from __future__ import annotations
 
+import contextlib
+import math
+from collections.abc import Iterator
 from pathlib import Path
 
+import mujoco
 import pytest
 
+from khepera_twin import physics as physics_module
 from khepera_twin.paths import REPO_ROOT, SCENARIOS_DIR
 
 PAPER_MULTI = SCENARIOS_DIR / "paper_multi_entry.toml"
@@ -27,3 +32,29 @@ def write_scenario(tmp_path: Path):
         return path
 
     return _write
+
+
+@contextlib.contextmanager
+def nan_in_physics_after(patch: pytest.MonkeyPatch, t_s: float) -> Iterator[None]:
+    """Once a run's loop starts, a NaN goes into qvel at every MuJoCo step after ``t_s`` [s], so
+    MuJoCo itself warns: a real divergence, whichever engine steps (both take their handles
+    from ``KheperaPhysics`` just before the loop; the model compiler's own steps are spared)."""
+
+    def control(model, data):
+        if data.time > t_s:
+            data.qvel[0] = math.nan
+
+    def arming(real):
+        def handles(self):
+            mujoco.set_mjcb_control(control)
+            return real(self)
+
+        return handles
+
+    cls = physics_module.KheperaPhysics
+    patch.setattr(cls, "step_handles", arming(cls.step_handles))
+    patch.setattr(cls, "raw_handles", arming(cls.raw_handles))
+    try:
+        yield
+    finally:
+        mujoco.set_mjcb_control(None)

@@ -23,7 +23,6 @@ from mcap.exceptions import McapError
 from mcap.reader import NonSeekingReader, make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
-from khepera_twin import physics as physics_module
 from khepera_twin.cli.run import execute, prepare_run_dir
 from khepera_twin.paths import DEFAULT_SCENARIO, REPO_ROOT
 from khepera_twin.recording.csv_sink import read_trace_csv
@@ -38,6 +37,8 @@ from khepera_twin.recording.readback import (
 from khepera_twin.recording.recorder_process import ABANDONED
 from khepera_twin.scenario import load_scenario
 from khepera_twin.trace_writer import BLOCK_S
+
+from .conftest import nan_in_physics_after
 
 NS = 1_000_000_000
 BLOCK_NS = round(BLOCK_S * NS)
@@ -228,19 +229,12 @@ def test_twin_inspect_reports_the_killed_run_as_truncated(killed_run):
 
 @pytest.fixture(scope="module", params=["process", "inline"])
 def failed_run(tmp_path_factory, request):
-    real_set = physics_module.KheperaPhysics.set_wheel_speeds
-
-    def set_wheel_speeds(self, left_mps, right_mps):  # a NaN in the state: MuJoCo warns
-        real_set(self, left_mps, right_mps)
-        if self.time_s > 2.0:
-            self.data.qvel[0] = float("nan")
-
     patch = pytest.MonkeyPatch()
-    patch.setattr(physics_module.KheperaPhysics, "set_wheel_speeds", set_wheel_speeds)
     try:
-        scenario = load_scenario(DEFAULT_SCENARIO, {"duration_s": 10.0})
-        out = prepare_run_dir(scenario, tmp_path_factory.mktemp("failed") / "run")
-        summary = execute(scenario, out, record=True, recorder=request.param)
+        with nan_in_physics_after(patch, 2.0):
+            scenario = load_scenario(DEFAULT_SCENARIO, {"duration_s": 10.0})
+            out = prepare_run_dir(scenario, tmp_path_factory.mktemp("failed") / "run")
+            summary = execute(scenario, out, record=True, recorder=request.param)
     finally:
         patch.undo()
     return out, summary

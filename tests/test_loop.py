@@ -9,13 +9,12 @@ import signal
 import numpy as np
 import pytest
 
-from khepera_twin import physics as physics_module
 from khepera_twin.control.reference import simulate_reference
 from khepera_twin.loop import run_scenario, tick_times_ns
 from khepera_twin.scenario import load_scenario
 from khepera_twin.trace import COLUMN_NAMES
 
-from .conftest import PAPER_MULTI, PAPER_SINGLE
+from .conftest import PAPER_MULTI, PAPER_SINGLE, nan_in_physics_after
 
 IDEAL = {
     "physics.timestep_s": 0.001,
@@ -102,19 +101,13 @@ class _RecordingSink:
         self.closed, self.summary = True, summary
 
 
-def test_divergence_ends_the_run_with_status_error_and_the_trace_so_far(monkeypatch):
-    real_set = physics_module.KheperaPhysics.set_wheel_speeds
-
-    def set_wheel_speeds(self, left_mps, right_mps):  # a NaN in the state: MuJoCo warns
-        real_set(self, left_mps, right_mps)
-        if self.time_s > 2.0:
-            self.data.qvel[0] = float("nan")
-
-    monkeypatch.setattr(physics_module.KheperaPhysics, "set_wheel_speeds", set_wheel_speeds)
+@pytest.mark.parametrize("engine", ["python", "compiled"])
+def test_divergence_ends_the_run_with_status_error_and_the_trace_so_far(monkeypatch, engine):
     sink = _RecordingSink()
-    result = run_scenario(load_scenario(PAPER_MULTI, {"duration_s": 10.0}), [sink])
+    with nan_in_physics_after(monkeypatch, 2.0):
+        result = run_scenario(load_scenario(PAPER_MULTI, {"duration_s": 10.0}), [sink], engine)
     assert result.summary["status"] == "error"
-    assert "diverged" in result.summary["error"] and "mjWARN_BADQVEL" in result.summary["error"]
+    assert "diverged" in result.summary["error"] and "mjWARN_BADQ" in result.summary["error"]
     assert sink.closed and sink.summary["status"] == "error"
     assert 90 < result.trace.n < 110 and sink.rows == result.trace.n
     assert result.trace.events[-1].kind == "error"
@@ -184,7 +177,7 @@ def test_ctrl_c_closes_the_sinks_and_carries_the_result(monkeypatch):
     monkeypatch.setattr(controller_module.CircumnavigationController, "tick", tick)
     sink = _RecordingSink()
     with pytest.raises(RunInterrupted) as info:
-        run_scenario(load_scenario(PAPER_MULTI, {"duration_s": 5.0}), [sink])
+        run_scenario(load_scenario(PAPER_MULTI, {"duration_s": 5.0}), [sink], engine="python")
     summary = info.value.result.summary
     assert sink.closed and summary["status"] == "error" and "interrupted" in summary["error"]
     assert 45 < info.value.result.trace.n <= 51
@@ -205,12 +198,13 @@ class _SigintSink(_RecordingSink):
         super().write(block)
 
 
-def test_a_real_sigint_mid_flush_ends_the_run_on_whole_blocks():
+@pytest.mark.parametrize("engine", ["python", "compiled"])
+def test_a_real_sigint_mid_flush_ends_the_run_on_whole_blocks(engine):
     from khepera_twin.loop import RunInterrupted
 
     sink = _SigintSink()
     with pytest.raises(RunInterrupted) as info:
-        run_scenario(load_scenario(PAPER_MULTI, {"duration_s": 60.0}), [sink])
+        run_scenario(load_scenario(PAPER_MULTI, {"duration_s": 60.0}), [sink], engine)
     trace = info.value.result.trace
     stops = [start for start, _, _ in sink.blocks[1:]]
     assert stops == [stop for _, stop, _ in sink.blocks[:-1]], sink.blocks  # no block twice

@@ -14,19 +14,15 @@ the same derivation the one-at-a-time path uses per block.
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import numpy as np
 
 from khepera_twin.batch_law import yaw_of
 from khepera_twin.batch_plan import WorldPlan, shifted
-from khepera_twin.controller import ControlStep
-from khepera_twin.drive import WheelCommand
 from khepera_twin.loop import RunResult
 from khepera_twin.scenario import NS_PER_S
 from khepera_twin.summary import summarize
 from khepera_twin.trace import Trace
-from khepera_twin.trace_writer import TraceWriter
+from khepera_twin.trace_writer import TraceWriter, column_step
 
 
 def fill_trace(
@@ -60,40 +56,11 @@ def fill_trace(
     c["frame_lost"][:] = plan.lost
     c["stale"][:] = stop
     c["barrier_breach"][:] = held["breach"]
-    step_at = _step_maker(c, held, stop)
+    units_left = np.where(stop, 0, held["left_units"])
+    units_right = np.where(stop, 0, held["right_units"])
+    step_at = column_step(c, units_left, units_right)
     TraceWriter(s, trace, ()).settle_filled(plan.ticks, step_at)
     return trace
-
-
-def _step_maker(
-    c: dict[str, np.ndarray], held: dict[str, np.ndarray], stop: np.ndarray
-) -> Callable[[int], ControlStep]:
-    """Row k's ``ControlStep`` rebuilt from the filled columns (only rows with a flag edge)."""
-    units_l = np.where(stop, 0, held["left_units"])
-    units_r = np.where(stop, 0, held["right_units"])
-
-    def step_at(k: int) -> ControlStep:
-        command = WheelCommand(
-            int(units_l[k]),
-            int(units_r[k]),
-            float(c["wheel_left_cmd_mps"][k]),
-            float(c["wheel_right_cmd_mps"][k]),
-            bool(c["saturated"][k]),
-        )
-        return ControlStep(
-            float(c["range_meas_m"][k]),
-            float(c["range_rate_est_mps"][k]),
-            float("nan"),
-            float(c["turn_rate_cmd_radps"][k]),
-            float(c["eta"][k]),
-            bool(c["inside_aux"][k]),
-            bool(c["barrier_breach"][k]),
-            bool(c["frame_lost"][k]),
-            bool(c["stale"][k]),
-            command,
-        )
-
-    return step_at
 
 
 def world_result(plan: WorldPlan, trace: Trace, wall_s: float, batch_size: int) -> RunResult:

@@ -25,9 +25,10 @@ from typing import Any
 
 import numpy as np
 
+from khepera_twin import compiled_loop
 from khepera_twin.controller import CircumnavigationController
 from khepera_twin.drive import CommandLink, WheelCommand, due_ns
-from khepera_twin.exceptions import SimulationDivergedError
+from khepera_twin.exceptions import ScenarioError, SimulationDivergedError
 from khepera_twin.hardware import BODY_RADIUS_M, MAX_WHEEL_SPEED_MPS
 from khepera_twin.interrupts import DeferredInterrupt
 from khepera_twin.mocap import MocapFrame, MocapSensor
@@ -179,8 +180,14 @@ def run_info(scenario: Scenario) -> RunInfo:
     )
 
 
-def run_scenario(scenario: Scenario, sinks: Sequence[TraceSink] = ()) -> RunResult:
+def run_scenario(
+    scenario: Scenario, sinks: Sequence[TraceSink] = (), engine: str = "auto"
+) -> RunResult:
     """Run one scenario headless and return its trace and summary.
+
+    ``engine``: "python" runs ``_closed_loop``; "compiled" the same loop in C
+    (``compiled_loop``, the BLF range-only law only), giving the same numbers; "auto" the
+    compiled loop where it was built and applies. ``summary["timing"]["engine"]`` says which ran.
 
     Never raises for a failing simulation: divergence or any other error ends the run with
     ``summary["status"] == "error"`` and the trace so far; every sink is closed either way.
@@ -188,11 +195,27 @@ def run_scenario(scenario: Scenario, sinks: Sequence[TraceSink] = ()) -> RunResu
     it is held until the next tick boundary (``DeferredInterrupt``), so the trace and every
     sink end on whole rows and whole blocks.
     """
+    engine = choose_engine(scenario, engine)
     with DeferredInterrupt() as interrupt:
-        return _run(scenario, sinks, interrupt)
+        return _run(scenario, sinks, interrupt, engine)
 
 
-def _run(scenario: Scenario, sinks: Sequence[TraceSink], interrupt: DeferredInterrupt) -> RunResult:
+def choose_engine(scenario: Scenario, engine: str) -> str:
+    """"python" or "compiled" for ``run_scenario(engine=...)``; a clear error before any work."""
+    if engine not in compiled_loop.ENGINES:
+        raise ScenarioError("engine", engine, f"must be one of {', '.join(compiled_loop.ENGINES)}")
+    fits = compiled_loop.available() and compiled_loop.supports(scenario)
+    if engine == "compiled" and not fits:
+        why = ("the extension khepera_twin._compiled_loop was not built"
+               if not compiled_loop.available()
+               else 'it runs only controller.law = "blf" with bearing_source = "range_only"')
+        raise ScenarioError("engine", engine, why)
+    return "compiled" if engine == "compiled" or (engine == "auto" and fits) else "python"
+
+
+def _run(
+    scenario: Scenario, sinks: Sequence[TraceSink], interrupt: DeferredInterrupt, engine: str
+) -> RunResult:
     wall_start = time.perf_counter()
     generators = RunGenerators.from_seed(scenario.seed)
     c = scenario.controller
@@ -212,8 +235,12 @@ def _run(scenario: Scenario, sinks: Sequence[TraceSink], interrupt: DeferredInte
         lat, per = round(scenario.mocap.latency_s * NS_PER_S), scenario.mocap.period_ns
         frame_for_tick = np.where(ticks >= lat, (ticks - lat) // per, -1)
         plant = Plant(scenario, generators, capture=np.unique(frame_for_tick[frame_for_tick >= 0]))
-        controller = CircumnavigationController(scenario)
-        _closed_loop(plant, controller, ticks, frame_for_tick, writer, interrupt)
+        if engine == "compiled":
+            schedule = loop_schedule(ticks, frame_for_tick, plant)
+            compiled_loop.run_compiled(plant, scenario, schedule, frame_for_tick, writer, interrupt)
+        else:
+            controller = CircumnavigationController(scenario)
+            _closed_loop(plant, controller, ticks, frame_for_tick, writer, interrupt)
         interrupt.raise_if_requested()
     except SimulationDivergedError as exc:
         status, error = "error", str(exc)
@@ -222,9 +249,13 @@ def _run(scenario: Scenario, sinks: Sequence[TraceSink], interrupt: DeferredInte
     except Exception as exc:  # a run must always end with readable logs and a summary
         status, error = "error", f"{type(exc).__name__}: {exc}"
     if error is not None:
-        writer.add_event(Event(plant.now_ns if plant else 0, "error", error, {}))
+        # after every row so far, so that it reaches the sinks with the last block
+        t_ns = plant.now_ns if plant else 0
+        if trace.n:
+            t_ns = max(t_ns, writer.last_t_ns + 1)
+        writer.add_event(Event(t_ns, "error", error, {}))
     writer.sinks = opened
-    result = _finish(scenario, writer, plant, status, error, wall_start)
+    result = _finish(scenario, writer, plant, status, error, wall_start, engine)
     if interrupted or interrupt.requested:
         raise RunInterrupted(result)
     return result
@@ -237,6 +268,7 @@ def _finish(
     status: str,
     error: str | None,
     wall_start: float,
+    engine: str,
 ) -> RunResult:
     """Last flush, summary, and every sink closed, whatever fails on the way."""
     summary: dict[str, Any] | None = None
@@ -250,6 +282,7 @@ def _finish(
         timing = {
             "wall_s": time.perf_counter() - wall_start,
             "physics_steps": plant.steps if plant else 0,
+            "engine": engine,
         }
         summary = summarize(
             scenario,
@@ -297,8 +330,9 @@ CAPTURE, COMMAND, TICK = 0, 1, 2
 
 def loop_schedule(
     ticks: np.ndarray, frame_for_tick: np.ndarray, plant: Plant
-) -> tuple[list[int], list[int], list[int]]:
-    """Every event of the run in processing order: (times [ns], kinds, indices).
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Every event of the run in processing order: int64 arrays of times [ns], kinds, indices
+    and the physics steps to take before each.
 
     All instants are known before the run starts: captures of the frames the ticks will read,
     each tick, and each tick's command taking effect ``link.latency_s`` later on the step grid.
@@ -317,7 +351,9 @@ def loop_schedule(
     index = np.concatenate((frames, k, k))
     sequence = np.concatenate((np.full(frames.size, -1), k, k))
     order = np.lexsort((kinds == COMMAND, sequence, times))
-    return times[order].tolist(), kinds[order].tolist(), index[order].tolist()
+    times = times[order]
+    nsteps = np.diff(times // step, prepend=plant.now_ns // step)
+    return times, kinds[order], index[order], nsteps
 
 
 def _closed_loop(
@@ -335,9 +371,8 @@ def _closed_loop(
     to date when it ends, also when the physics raises.
     """
     physics, mocap, step_ns = plant.physics, plant.mocap, plant.step_ns
-    times, kinds, indices = loop_schedule(ticks, frame_for_tick, plant)
-    grid = np.asarray(times, dtype=np.int64) // step_ns
-    nsteps = np.diff(grid, prepend=plant.now_ns // step_ns).tolist()
+    schedule = loop_schedule(ticks, frame_for_tick, plant)
+    times, kinds, indices, nsteps = (a.tolist() for a in schedule)
     frame_numbers = frame_for_tick.tolist()
     frames: dict[int, MocapFrame] = {}
     commands: list[WheelCommand | None] = [None] * len(frame_numbers)

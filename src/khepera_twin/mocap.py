@@ -99,6 +99,13 @@ class MocapSensor:
         view.flags.writeable = False
         return view
 
+    @property
+    def noise_table(self) -> np.ndarray:
+        """Frame n's noise (dx [m], dy [m], dyaw [rad]) in row n, C-contiguous (read-only)."""
+        view = self._noise.view()
+        view.flags.writeable = False
+        return view
+
     def newest_frame_number(self, t_ns: int) -> int:
         """Number of the newest frame that has arrived by ``t_ns`` (-1 when none has)."""
         if t_ns < self.latency_ns:

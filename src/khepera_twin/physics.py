@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import ctypes
 import math
 from collections.abc import Callable
+from functools import lru_cache
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -54,6 +56,38 @@ def _id(model: mujoco.MjModel, kind: mujoco.mjtObj, name: str) -> int:
     if index < 0:
         raise ValueError(f"scene has no {kind.name.removeprefix('mjOBJ_').lower()} named {name!r}")
     return index
+
+
+class RawHandles(NamedTuple):
+    """``KheperaPhysics.raw_handles()``: what C code needs to step and read this model.
+
+    The arrays are numpy views onto mjData (valid as long as the ``KheperaPhysics`` lives):
+    ``qfree`` the free joint's qpos (x, y, z, qw, qx, qy, qz), ``warning_counts`` the int32
+    warning counters (strided), ``warnings_seen`` a copy of them when the handles were taken.
+    """
+
+    mj_step_address: int
+    model_address: int
+    data_address: int
+    qfree: np.ndarray
+    qvel: np.ndarray
+    ctrl: np.ndarray
+    left_dof: int
+    right_dof: int
+    left_actuator: int
+    right_actuator: int
+    wheel_radius_m: float
+    warning_counts: np.ndarray
+    warnings_seen: np.ndarray
+
+
+@lru_cache(maxsize=1)
+def _mj_step_address() -> int:
+    """Address of ``mj_step`` in the MuJoCo library the bindings already loaded."""
+    found = sorted(Path(mujoco.__file__).parent.glob("libmujoco.so*"))
+    if not found:
+        raise OSError(f"no libmujoco.so* next to {mujoco.__file__}")
+    return ctypes.cast(ctypes.CDLL(str(found[0])).mj_step, ctypes.c_void_p).value
 
 
 class StepHandles(NamedTuple):
@@ -215,6 +249,25 @@ class KheperaPhysics:
         makes; every MuJoCo auto-reset raises a warning first)."""
         return StepHandles(
             mujoco.mj_step, self.model, self.data, self._warning_counts, self._warning_bytes
+        )
+
+    def raw_handles(self) -> RawHandles:
+        """Addresses for a compiled loop that calls ``mj_step`` itself (``compiled_loop``);
+        raises ``OSError`` where the MuJoCo library cannot be found."""
+        return RawHandles(
+            _mj_step_address(),
+            self.model._address,
+            self.data._address,
+            self._qfree,
+            self._qvel,
+            self.data.ctrl,
+            self._left_dof,
+            self._right_dof,
+            int(self._actuators[0]),
+            int(self._actuators[1]),
+            self.wheel_radius_m,
+            self._warning_counts,
+            self._warnings_seen.copy(),
         )
 
     def diverged(self, start_s: float, nstep: int) -> None:

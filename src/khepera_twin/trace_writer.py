@@ -14,6 +14,7 @@ A tick costs one tuple; ``flush`` (every ``BLOCK_S`` of simulated time) does the
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 
 import numpy as np
@@ -21,6 +22,7 @@ import numpy as np
 from khepera_twin.batch_law import frame_bearing, hypot
 from khepera_twin.control.laws import eta
 from khepera_twin.controller import ControlStep
+from khepera_twin.drive import WheelCommand
 from khepera_twin.scenario import NS_PER_S, Scenario
 from khepera_twin.trace import Event, Trace, TraceBlock, TraceSink
 
@@ -46,6 +48,37 @@ _COPIED = tuple(
 )
 _FLAG_NAMES = ("inside", "breach_rs", "saturated", "barrier", "lost", "watchdog")
 _FLAG_COLUMNS = ("saturated", "barrier_breach", "frame_lost", "stale")  # the last four flags
+
+
+def column_step(
+    cols: dict[str, np.ndarray], units_left: np.ndarray, units_right: np.ndarray
+) -> Callable[[int], ControlStep]:
+    """Row k's ``ControlStep`` rebuilt from filled trace columns and the commanded wheel units
+    (for ``settle_filled``; called only for rows with a flag edge). The estimator's T is not in
+    the trace and comes back as NaN; no event uses it."""
+
+    def step_at(k: int) -> ControlStep:
+        command = WheelCommand(
+            int(units_left[k]),
+            int(units_right[k]),
+            float(cols["wheel_left_cmd_mps"][k]),
+            float(cols["wheel_right_cmd_mps"][k]),
+            bool(cols["saturated"][k]),
+        )
+        return ControlStep(
+            float(cols["range_meas_m"][k]),
+            float(cols["range_rate_est_mps"][k]),
+            math.nan,
+            float(cols["turn_rate_cmd_radps"][k]),
+            float(cols["eta"][k]),
+            bool(cols["inside_aux"][k]),
+            bool(cols["barrier_breach"][k]),
+            bool(cols["frame_lost"][k]),
+            bool(cols["stale"][k]),
+            command,
+        )
+
+    return step_at
 
 
 class TraceWriter:
@@ -112,11 +145,12 @@ class TraceWriter:
         cols["t_ns"][start:stop] = table[:, 0]
         for i, name in _COPIED:
             cols[name][start:stop] = table[:, i]
-        self._derive(stop, steps.__getitem__)
+        self._derive(stop, lambda k: steps[k - start])
 
     def settle_filled(self, stop: int, step_at: Callable[[int], ControlStep]) -> None:
         """Rows up to ``stop`` whose measured columns are already in the trace (the batched
-        path): derive the rest and their events; ``step_at(k)`` is row k's ``ControlStep``."""
+        path, the compiled loop): derive the rest and their events; ``step_at(k)`` is row k's
+        ``ControlStep`` (``column_step``)."""
         self.trace.n = stop
         self._derive(stop, step_at)
 
@@ -143,7 +177,7 @@ class TraceWriter:
         if changed.size:
             t_ns = cols["t_ns"][s]
             for k in changed.tolist():
-                self._events(int(t_ns[k]), float(r[k]), step_at(k))
+                self._events(int(t_ns[k]), float(r[k]), step_at(start + k))
         self._settled_rows = stop
 
     def _edge(

@@ -14,7 +14,8 @@ import tomli_w
 
 from khepera_twin.cli import EXIT_FAILED, EXIT_OK
 from khepera_twin.cli.common import add_scenario_arguments
-from khepera_twin.loop import RunInterrupted, run_scenario
+from khepera_twin.compiled_loop import ENGINES
+from khepera_twin.loop import RunInterrupted, choose_engine, run_scenario
 from khepera_twin.paths import LOGS_DIR
 from khepera_twin.recording.csv_sink import CsvSink
 from khepera_twin.recording.recorder_process import RecorderProcess, SinkSpec
@@ -34,6 +35,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--recorder", choices=RECORDERS, default="process",
                         help="where the files are written: a child process on the other core "
                         "(default) or inline in the loop's process (for debugging)")
+    parser.add_argument("--engine", choices=ENGINES, default="auto",
+                        help="the closed loop in C (compiled: the BLF range-only law) or in "
+                        "Python; both give the same numbers (default auto: compiled where it "
+                        "applies)")
     parser.add_argument("--quiet", action="store_true", help="print nothing on success")
     parser.set_defaults(func=run)
 
@@ -151,16 +156,22 @@ def format_summary(summary: dict[str, Any], out_dir: Path, judge_expectations: b
 
 
 def execute(
-    scenario: Scenario, out_dir: Path, record: bool, plot: bool = False, recorder: str = "inline"
+    scenario: Scenario,
+    out_dir: Path,
+    record: bool,
+    plot: bool = False,
+    recorder: str = "inline",
+    engine: str = "auto",
 ) -> dict[str, Any]:
     """Run a scenario into ``out_dir``: trace.csv (+ run.rrd, run.mcap), summary.json (+ PNGs).
 
     recorder: see ``run_sinks``. ``twin run`` passes ``"process"``; the default stays
         ``"inline"`` for callers that already keep every core busy (a sweep's workers), where
         a recorder process per run would only add its start-up and imports (about 0.7 s of CPU).
+    engine: see ``run_scenario``.
     """
     try:
-        result = run_scenario(scenario, run_sinks(out_dir, record, recorder))
+        result = run_scenario(scenario, run_sinks(out_dir, record, recorder), engine)
     except RunInterrupted as interrupted:
         write_summary(out_dir, interrupted.result.summary)
         raise
@@ -174,9 +185,10 @@ def execute(
 
 def run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario, args.overrides)
+    choose_engine(scenario, args.engine)  # a refused engine fails before the run folder exists
     out_dir = prepare_run_dir(scenario, args.out)
     summary = execute(scenario, out_dir, record=not args.no_record, plot=args.plot,
-                      recorder=args.recorder)
+                      recorder=args.recorder, engine=args.engine)
     code = verdict(summary, not args.no_expect)
     if not args.quiet or code != EXIT_OK:
         stream = sys.stdout if code == EXIT_OK else sys.stderr

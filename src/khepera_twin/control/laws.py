@@ -188,6 +188,11 @@ class BLFParams:
         """Gain k = 1/sqrt(r_d^2 - r_a^2) [1/m]."""
         return self._geometry.k
 
+    @property
+    def geometry(self) -> _Geometry:
+        """The constants of phi: k [1/m], r_d, r_a [m], q_d = q(r_d) [m], atan(beta) [rad]."""
+        return self._geometry
+
 
 # ----------------------------------------------------------------------------- BLF law
 

@@ -1,0 +1,91 @@
+"""The compiled loop gives the Python loop's numbers: every column, every event, the summary."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from khepera_twin import compiled_loop
+from khepera_twin.exceptions import ScenarioError
+from khepera_twin.loop import choose_engine, run_scenario
+from khepera_twin.paths import SCENARIOS_DIR
+from khepera_twin.scenario import load_scenario
+
+from .conftest import PAPER_MULTI
+
+pytestmark = pytest.mark.skipif(
+    not compiled_loop.available(), reason="khepera_twin._compiled_loop was not built"
+)
+
+LAB_NOISY = SCENARIOS_DIR / "lab_noisy.toml"
+
+CASES = {
+    "paper multi-entry": (PAPER_MULTI, {"duration_s": 30.0}),
+    "lab noise, occlusion bursts, watchdog": (LAB_NOISY, {"duration_s": 40.0}),
+    "frame clock, 125 Hz MoCap, ccw": (
+        PAPER_MULTI,
+        {"duration_s": 20.0, "controller.range_rate_clock": "frame", "mocap.rate_hz": 125.0,
+         "controller.direction": "ccw", "controller.jitter_s": 0.003},
+    ),
+    "blackout, zero latencies": (
+        LAB_NOISY,
+        {"duration_s": 20.0, "mocap.blackouts_s": [[5.0, 5.6]], "mocap.latency_s": 0.0,
+         "link.latency_s": 0.0},
+    ),
+    "saturating turn rates": (
+        PAPER_MULTI,
+        {"duration_s": 20.0, "robot.speed_mps": 0.8, "controller.kappa": 0.2},
+    ),
+}  # fmt: skip
+
+
+def _columns_differ(a, b) -> list[str]:
+    va, vb = a.trace.view(), b.trace.view()
+    return [name for name in va if not np.array_equal(va[name], vb[name], equal_nan=True)]
+
+
+def _without_timing(summary: dict) -> dict:
+    return {key: value for key, value in summary.items() if key != "timing"}
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_compiled_and_python_loops_give_the_same_run(case):
+    path, overrides = CASES[case]
+    scenario = load_scenario(path, overrides)
+    python = run_scenario(scenario, engine="python")
+    compiled = run_scenario(scenario, engine="compiled")
+    assert compiled.summary["timing"]["engine"] == "compiled"
+    assert python.summary["timing"]["engine"] == "python"
+    assert compiled.trace.n == python.trace.n > 0
+    assert _columns_differ(python, compiled) == []
+    assert compiled.trace.events == python.trace.events
+    assert _without_timing(compiled.summary) == _without_timing(python.summary)
+    assert compiled.summary["timing"]["physics_steps"] == python.summary["timing"]["physics_steps"]
+
+
+def test_the_cases_exercise_what_they_claim():
+    """Guards the equivalence test against cases that quietly stop covering a branch."""
+    kinds = {}
+    for case, (path, overrides) in CASES.items():
+        result = run_scenario(load_scenario(path, overrides), engine="compiled")
+        kinds[case] = {event.kind for event in result.trace.events}
+    assert "watchdog_stop" in kinds["lab noise, occlusion bursts, watchdog"]
+    assert "watchdog_stop" in kinds["blackout, zero latencies"]
+    assert "saturation" in kinds["saturating turn rates"]
+    assert "stale_mocap" in kinds["lab noise, occlusion bursts, watchdog"]
+
+
+def test_auto_takes_the_compiled_loop_where_it_applies():
+    assert choose_engine(load_scenario(PAPER_MULTI), "auto") == "compiled"
+    cao = load_scenario(PAPER_MULTI, {"controller.law": "cao"})
+    assert choose_engine(cao, "auto") == "python"
+    bearing = load_scenario(PAPER_MULTI, {"controller.bearing_source": "true"})
+    assert choose_engine(bearing, "auto") == "python"
+
+
+def test_asking_for_the_compiled_loop_where_it_does_not_apply_names_the_rule():
+    cao = load_scenario(PAPER_MULTI, {"controller.law": "cao"})
+    with pytest.raises(ScenarioError, match="engine = 'compiled'.*law"):
+        run_scenario(cao, engine="compiled")
+    with pytest.raises(ScenarioError, match="engine = 'turbo': must be one of auto"):
+        run_scenario(load_scenario(PAPER_MULTI), engine="turbo")
