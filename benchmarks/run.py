@@ -9,7 +9,8 @@ so a noisy moment hits every line alike), with the peak resident memory of the w
   constant circle: the floor every ratio is taken against;
 - the same stepping replaying the paper run's own wheel commands at their instants (600 s): the
   physics the twin cannot avoid, since a changing command costs the solver extra iterations;
-- the twin's paper run (``twin run``) without and with recording, 150 s and 600 s;
+- the twin's paper run (``twin run``) without and with recording, 150 s and 600 s, and 600 s with
+  the Python loop (``--engine python``) beside the compiled one;
 - a sweep of 64 paper runs with 1 and 2 worker processes, and the batched many-worlds path;
 - ratios: each twin line against the bare floor for the same simulated time.
 
@@ -187,6 +188,9 @@ def lines(workdir: Path, quick: bool) -> list[Line]:
         Line(f"twin run {long_s:g} s, recording",
              [*twin, "--set", f"duration_s={long_s}", "--out", str(workdir / "d")],
              long_s, f"bare mj_step {long_s:g} s"),
+        Line(f"twin run {long_s:g} s, no recording, Python loop",
+             [*twin, "--no-record", "--engine", "python", "--set", f"duration_s={long_s}",
+              "--out", str(workdir / "e")], long_s, f"bare mj_step {long_s:g} s"),
     ]
     if not quick:
         for workers in (1, 2):

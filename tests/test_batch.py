@@ -23,6 +23,7 @@ from khepera_twin.batch_sweep import MIN_RUNS, BatchedExecutor, prefer_batched
 from khepera_twin.control.laws import BLFParams, blf_turn_rate_range_only
 from khepera_twin.drive import unicycle_to_wheels
 from khepera_twin.loop import run_scenario
+from khepera_twin.paths import DEFAULT_SCENARIO
 from khepera_twin.scenario import load_scenario
 from khepera_twin.sweep.execute import SerialExecutor, execute_run
 from khepera_twin.sweep.spec import expand, load_sweep
@@ -266,3 +267,19 @@ def test_the_sweep_picks_the_batched_path_only_without_recording():
     assert not prefer_batched(2, record=False)
     assert BatchedExecutor(nthread=3).workers == 3 and BatchedExecutor().workers >= 1
     assert prefer_batched(MIN_RUNS, record=False) and not prefer_batched(MIN_RUNS - 1, False)
+    assert not prefer_batched(64, record=False, compiled=True)  # processes are as fast
+
+
+def test_auto_sweeps_the_compiled_law_in_processes_and_the_baseline_in_a_batch():
+    import argparse
+
+    from khepera_twin import compiled_loop
+    from khepera_twin.cli.sweep import choose_executor
+
+    args = argparse.Namespace(executor="auto", record=False, scheduler=None, workers=None)
+    blf = [load_scenario(DEFAULT_SCENARIO, {"seed": i}) for i in range(MIN_RUNS)]
+    cao = [load_scenario(DEFAULT_SCENARIO, {"seed": i, "controller.law": "cao"})
+           for i in range(MIN_RUNS)]
+    assert isinstance(choose_executor(args, cao), BatchedExecutor)
+    chosen = choose_executor(args, blf)
+    assert isinstance(chosen, BatchedExecutor) != compiled_loop.available()

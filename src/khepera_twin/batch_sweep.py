@@ -8,7 +8,10 @@ that of one chunk. For any other ``fn`` (e.g. recording runs) it falls back to t
 run at a time.
 
 ``prefer_batched`` is the rule ``twin sweep`` can use to pick it: recording off, no Dask
-scheduler, and enough runs of one physics time step to fill a batch.
+scheduler, enough runs to fill a batch, and runs the compiled loop (``compiled_loop``) does not
+cover. A process per core running the compiled loop is as fast as the batch or faster (64 paper
+runs of 150 s with lab noise: 544 against 473 simulated s per wall s on 2 cores), since both
+are within about 15 % of bare batched stepping and the compiled loop has no per-block numpy.
 """
 
 from __future__ import annotations
@@ -40,9 +43,12 @@ MIN_RUNS = 8
 one-process rate: 4 runs 0.8x, 8 runs 1.0x, 16 runs 1.2x, 64 runs 1.3x)."""
 
 
-def prefer_batched(run_count: int, record: bool, scheduler: str | None = None) -> bool:
-    """Whether ``twin sweep`` should use ``BatchedExecutor`` (see the module docstring)."""
-    return not record and not scheduler and run_count >= MIN_RUNS
+def prefer_batched(
+    run_count: int, record: bool, scheduler: str | None = None, compiled: bool = False
+) -> bool:
+    """Whether ``twin sweep`` should use ``BatchedExecutor`` (see the module docstring);
+    ``compiled``: every run would run on the compiled loop in a worker process."""
+    return not record and not scheduler and not compiled and run_count >= MIN_RUNS
 
 
 @dataclass

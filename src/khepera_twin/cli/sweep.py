@@ -10,9 +10,12 @@ from __future__ import annotations
 import argparse
 import shutil
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 
+from khepera_twin import compiled_loop
 from khepera_twin.paths import LOGS_DIR
+from khepera_twin.scenario import Scenario
 from khepera_twin.sweep.execute import SweepInterruptedError, make_executor, run_sweep
 from khepera_twin.sweep.progress import ProgressBar
 from khepera_twin.sweep.report import exit_status, write_report
@@ -39,19 +42,22 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--executor", choices=("auto", "process", "batched"), default="auto",
                         help="process: one run per worker process; batched: many worlds in one "
                         "mujoco.batch on threads (same rows); auto (default): batched when no "
-                        "recording, no scheduler and enough runs")
+                        "recording, no scheduler, enough runs and a law the compiled loop does "
+                        "not run")
     parser.add_argument("--quiet", action="store_true", help="no progress bar, no summary line")
     parser.set_defaults(func=run)
 
 
-def choose_executor(args: argparse.Namespace, run_count: int):
+def choose_executor(args: argparse.Namespace, scenarios: Sequence[Scenario]):
     """The executor the options ask for; ``auto`` takes the batched path where it pays."""
     from khepera_twin.batch_sweep import BatchedExecutor, prefer_batched
 
     if args.executor == "batched" and (args.scheduler or args.record):
         raise SweepError("--executor", "batched", "cannot be combined with --scheduler or --record")
+    compiled = compiled_loop.available() and all(compiled_loop.supports(s) for s in scenarios)
     batched = args.executor == "batched" or (
-        args.executor == "auto" and prefer_batched(run_count, args.record, args.scheduler)
+        args.executor == "auto"
+        and prefer_batched(len(scenarios), args.record, args.scheduler, compiled)
     )
     if batched:
         return BatchedExecutor(nthread=args.workers or 0)
@@ -65,7 +71,7 @@ def run(args: argparse.Namespace) -> int:
     for note in spec.notes:
         print(f"twin sweep: note: {note}", file=sys.stderr)
     runs = expand(spec)
-    check_runs(spec, runs)
+    scenarios = check_runs(spec, runs)
     out_dir = args.out if args.out is not None else LOGS_DIR / "sweeps" / spec.name
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -76,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
     table = ResultsTable.open(out_dir / "results.csv", columns_for(spec), resume=args.resume)
     table.verify(runs)
     _keep_sweep_file(spec, out_dir)
-    executor = choose_executor(args, len(runs))
+    executor = choose_executor(args, scenarios)
     fn = _run_function(out_dir if args.record else None)
     bar = ProgressBar(started_with=len(table.done), enabled=False if args.quiet else None)
     before = len(table.done)

@@ -30,7 +30,7 @@ import numpy as np
 import tomli_w
 
 from khepera_twin.exceptions import ScenarioError
-from khepera_twin.scenario import read_toml
+from khepera_twin.scenario import Scenario, read_toml
 
 SWEEP_KEYS = ("base", "runs", "seed", "name", "description", "set", "grid", "random")
 SECTIONS = ("set", "grid", "random")
@@ -270,8 +270,9 @@ def expand(spec: SweepSpec) -> tuple[RunSpec, ...]:
     return tuple(runs)
 
 
-def check_runs(spec: SweepSpec, runs: Sequence[RunSpec]) -> None:
-    """Load every run's scenario (cheap, no simulation) so a bad key or value fails before any run.
+def check_runs(spec: SweepSpec, runs: Sequence[RunSpec]) -> list[Scenario]:
+    """Load every run's scenario (cheap, no simulation) so a bad key or value fails before any run;
+    returns them in run order.
 
     A ``ScenarioError`` from the loader is re-raised as ``SweepError`` naming the sweep section the
     offending key came from (``grid.controller.rate_hz = 0.0: must be > 0``).
@@ -281,9 +282,10 @@ def check_runs(spec: SweepSpec, runs: Sequence[RunSpec]) -> None:
     sections = {k: "set" for k, _ in spec.fixed}
     sections.update({k: "grid" for k, _ in spec.grid})
     sections.update({k: "random" for k, _, _ in spec.random})
+    scenarios = []
     for run in runs:
         try:
-            load_scenario(spec.base, run.override_map())
+            scenarios.append(load_scenario(spec.base, run.override_map()))
         except ScenarioError as error:
             section = sections.get(error.key)
             if section is not None:
@@ -292,6 +294,7 @@ def check_runs(spec: SweepSpec, runs: Sequence[RunSpec]) -> None:
                 shown = ", ".join(f"{k} = {toml_value(v)}" for k, v in run.swept)
                 key, where = error.key, f"run {run.index}" + (f": {shown}" if shown else "")
             raise SweepError(key, error.value, f"{error.rule} ({where})") from None
+    return scenarios
 
 
 def toml_value(value: Any) -> str:
