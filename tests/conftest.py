@@ -10,11 +10,20 @@ from pathlib import Path
 import mujoco
 import pytest
 
+from khepera_twin import compiled_loop
 from khepera_twin import physics as physics_module
 from khepera_twin.paths import REPO_ROOT, SCENARIOS_DIR
 
 PAPER_MULTI = SCENARIOS_DIR / "paper_multi_entry.toml"
 PAPER_SINGLE = SCENARIOS_DIR / "paper_single_entry.toml"
+ENGINES = [
+    "python",
+    pytest.param(
+        "compiled",
+        marks=pytest.mark.skipif(not compiled_loop.available(), reason="extension not built"),
+    ),
+]
+"""Both closed-loop engines, for tests that must hold for each."""
 
 
 @pytest.fixture

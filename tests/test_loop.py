@@ -14,7 +14,7 @@ from khepera_twin.loop import run_scenario, tick_times_ns
 from khepera_twin.scenario import load_scenario
 from khepera_twin.trace import COLUMN_NAMES
 
-from .conftest import PAPER_MULTI, PAPER_SINGLE, nan_in_physics_after
+from .conftest import ENGINES, PAPER_MULTI, PAPER_SINGLE, nan_in_physics_after
 
 IDEAL = {
     "physics.timestep_s": 0.001,
@@ -101,7 +101,7 @@ class _RecordingSink:
         self.closed, self.summary = True, summary
 
 
-@pytest.mark.parametrize("engine", ["python", "compiled"])
+@pytest.mark.parametrize("engine", ENGINES)
 def test_divergence_ends_the_run_with_status_error_and_the_trace_so_far(monkeypatch, engine):
     sink = _RecordingSink()
     with nan_in_physics_after(monkeypatch, 2.0):
@@ -198,7 +198,7 @@ class _SigintSink(_RecordingSink):
         super().write(block)
 
 
-@pytest.mark.parametrize("engine", ["python", "compiled"])
+@pytest.mark.parametrize("engine", ENGINES)
 def test_a_real_sigint_mid_flush_ends_the_run_on_whole_blocks(engine):
     from khepera_twin.loop import RunInterrupted
 
@@ -224,3 +224,14 @@ def test_a_sink_that_fails_to_close_does_not_stop_the_others():
     result = run_scenario(load_scenario(PAPER_MULTI, {"duration_s": 1.0}), [broken, good])
     assert good.closed and result.summary["status"] == "ok"
     assert "disk full" in result.summary["sink_errors"][0]
+
+
+def test_without_the_extension_auto_runs_the_python_loop(monkeypatch):
+    from khepera_twin import compiled_loop
+    from khepera_twin.exceptions import ScenarioError
+
+    monkeypatch.setattr(compiled_loop, "Loop", None)
+    scenario = load_scenario(PAPER_MULTI, {"duration_s": 1.0})
+    assert run_scenario(scenario).summary["timing"]["engine"] == "python"
+    with pytest.raises(ScenarioError, match="was not built"):
+        run_scenario(scenario, engine="compiled")
