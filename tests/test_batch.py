@@ -19,7 +19,12 @@ from khepera_twin.batch_law import (
 )
 from khepera_twin.batch_plan import plan_world
 from khepera_twin.batch_schedule import MAX_BLOCK_STEPS, build_schedule
-from khepera_twin.batch_sweep import MIN_RUNS, BatchedExecutor, prefer_batched
+from khepera_twin.batch_sweep import (
+    MIN_RUNS,
+    MIN_RUNS_COMPILED,
+    BatchedExecutor,
+    prefer_batched,
+)
 from khepera_twin.control.laws import BLFParams, blf_turn_rate_range_only
 from khepera_twin.drive import unicycle_to_wheels
 from khepera_twin.loop import run_scenario
@@ -175,6 +180,21 @@ def test_a_diverging_world_leaves_the_batch_and_the_others_go_on(monkeypatch, tm
     assert [("batch_size" in r.summary["timing"]) for r in batched] == [True, False, True]
 
 
+def test_a_lane_per_thread_gives_the_same_runs():
+    """16 worlds on 2 threads run as 2 one-thread batches of 8 (``batch._run_lanes``)."""
+    from khepera_twin.batch import MIN_LANE_WORLDS
+
+    noisy = {"mocap.dropout_rate": 0.05, "controller.jitter_s": 0.004, "link.latency_s": 0.02}
+    scenarios = [
+        _scenario({**noisy, "seed": 100 + i, "controller.law": ("blf", "cao")[i % 2]}, 3.0)
+        for i in range(2 * MIN_LANE_WORLDS)
+    ]
+    batched = run_batch(scenarios, nthread=2)
+    assert [r.summary["timing"].get("batch_size") for r in batched] == [MIN_LANE_WORLDS] * 16
+    for one, many in zip(map(run_scenario, scenarios), batched, strict=True):
+        _assert_same_run(one, many)
+
+
 def test_blocks_never_pass_a_command_that_needs_an_uncaptured_frame():
     scenarios = [_scenario(o, 2.0) for o in CASES.values() if "physics.timestep_s" not in o]
     plans = [plan_world(s) for s in scenarios]
@@ -267,7 +287,8 @@ def test_the_sweep_picks_the_batched_path_only_without_recording():
     assert not prefer_batched(2, record=False)
     assert BatchedExecutor(nthread=3).workers == 3 and BatchedExecutor().workers >= 1
     assert prefer_batched(MIN_RUNS, record=False) and not prefer_batched(MIN_RUNS - 1, False)
-    assert not prefer_batched(64, record=False, compiled=True)  # processes are as fast
+    assert not prefer_batched(MIN_RUNS_COMPILED - 1, record=False, compiled=True)
+    assert prefer_batched(MIN_RUNS_COMPILED, record=False, compiled=True)
 
 
 def test_auto_sweeps_the_compiled_law_in_processes_and_the_baseline_in_a_batch():
@@ -278,6 +299,8 @@ def test_auto_sweeps_the_compiled_law_in_processes_and_the_baseline_in_a_batch()
 
     args = argparse.Namespace(executor="auto", record=False, scheduler=None, workers=None)
     blf = [load_scenario(DEFAULT_SCENARIO, {"seed": i}) for i in range(MIN_RUNS)]
+    many = [load_scenario(DEFAULT_SCENARIO, {"seed": i}) for i in range(MIN_RUNS_COMPILED)]
+    assert isinstance(choose_executor(args, many), BatchedExecutor)
     cao = [load_scenario(DEFAULT_SCENARIO, {"seed": i, "controller.law": "cao"})
            for i in range(MIN_RUNS)]
     assert isinstance(choose_executor(args, cao), BatchedExecutor)

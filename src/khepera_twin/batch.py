@@ -5,7 +5,9 @@
 equal (``summary["timing"]`` aside, which here also carries ``batch_size``). How:
 
 - worlds are grouped by physics time step (one MuJoCo model per group) and cut into chunks of
-  at most ``max_worlds``; a chunk is one ``mujoco.batch.Batch`` on ``nthread`` threads;
+  at most ``max_worlds``; a chunk runs as a lane per thread (``_run_lanes``: one-thread
+  ``mujoco.batch.Batch`` objects, each driven by its own Python thread, so one lane's law and
+  traces run while the others step), or as one batch on ``nthread`` threads when it is small;
 - the controller schedule of every world is precomputed (``batch_plan``); the worlds step in
   common blocks up to the next command that needs a frame not yet captured (``batch_schedule``);
 - the law runs vectorised across the worlds' ticks of each block (``batch_law``); the trace and
@@ -22,6 +24,7 @@ from __future__ import annotations
 import contextlib
 import time
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 
 from khepera_twin.batch_plan import WorldPlan, plan_world
 from khepera_twin.batch_run import BatchRun
@@ -30,12 +33,15 @@ from khepera_twin.exceptions import TwinError
 from khepera_twin.loop import RunResult, run_scenario
 from khepera_twin.physics import KheperaPhysics
 from khepera_twin.scenario import Scenario
+from khepera_twin.sweep.execute import available_cores
 
 MAX_WORLDS = 128
 """Worlds per ``mujoco.batch.Batch``: bounds memory (about 5 MB per world of 150 s, with its
 trace: 1,000 runs of a sweep peak at 0.7 GB in chunks of this many)."""
 MIN_BATCH = 2
 """Fewer worlds of one time step than this gain nothing from a batch."""
+MIN_LANE_WORLDS = 8
+"""Worlds per lane at least (``_run_lanes``); fewer go in one batch on all threads."""
 
 
 def group_by_timestep(scenarios: Sequence[Scenario]) -> dict[int, list[int]]:
@@ -58,8 +64,8 @@ def run_batch(
 
     Args:
         scenarios: validated scenarios (any mix of time steps, rates, laws, durations).
-        nthread: threads of each ``mujoco.batch.Batch`` (0: all CPUs); the Python part of the
-            loop (law, traces, summaries) runs on the calling thread.
+        nthread: lanes, each a one-thread ``mujoco.batch.Batch`` on its own Python thread
+            (0: all CPUs); a chunk too small for two lanes is one batch on ``nthread`` threads.
         max_worlds: worlds per batch, >= 1.
     """
     if max_worlds < 1:
@@ -82,11 +88,26 @@ def _run_chunk(scenarios: list[Scenario], nthread: int) -> dict[int, RunResult]:
             plans[i] = plan_world(scenario)
     results: dict[int, RunResult] = {}
     if len(plans) >= MIN_BATCH:
-        results = _run_plans(list(plans.items()), nthread)
+        results = _run_lanes(list(plans.items()), nthread)
     for i, scenario in enumerate(scenarios):
         if i not in results:
             results[i] = run_scenario(scenario)
     return results
+
+
+def _run_lanes(items: list[tuple[int, WorldPlan]], nthread: int) -> dict[int, RunResult]:
+    """The worlds in one lane per core, each a one-thread batch driven by its own thread.
+
+    A batch's Python part (law, reading, traces) holds the GIL while its MuJoCo threads wait;
+    with a lane per core, one lane's Python runs while the other lanes step (``Batch.rollout``
+    releases the GIL). Each world's numbers do not depend on its batch."""
+    lanes = min(nthread or available_cores(), len(items) // MIN_LANE_WORLDS)
+    if lanes < 2:
+        return _run_plans(items, nthread)
+    groups = [items[lane::lanes] for lane in range(lanes)]
+    with ThreadPoolExecutor(lanes) as pool:
+        done = list(pool.map(lambda group: _run_plans(group, 1), groups))
+    return {i: result for results in done for i, result in results.items()}
 
 
 def _run_plans(items: list[tuple[int, WorldPlan]], nthread: int) -> dict[int, RunResult]:

@@ -8,10 +8,11 @@ that of one chunk. For any other ``fn`` (e.g. recording runs) it falls back to t
 run at a time.
 
 ``prefer_batched`` is the rule ``twin sweep`` can use to pick it: recording off, no Dask
-scheduler, enough runs to fill a batch, and runs the compiled loop (``compiled_loop``) does not
-cover. A process per core running the compiled loop is as fast as the batch or faster (64 paper
-runs of 150 s with lab noise: 544 against 473 simulated s per wall s on 2 cores), since both
-are within about 15 % of bare batched stepping and the compiled loop has no per-block numpy.
+scheduler, and enough runs for the batch to beat a process per core. How many depends on the
+loop those processes would run: the Python loop loses from 8 runs on, while the compiled loop
+(``compiled_loop``) is within about 15 % of bare batched stepping itself, so the batch (a lane
+per core, ``batch._run_lanes``) only pulls ahead from about 64 runs (2 cores, paper runs of
+150 s with lab noise: 16 runs 0.78x, 32 runs 0.87x, 64 runs 1.03-1.06x the 2-process rate).
 """
 
 from __future__ import annotations
@@ -39,8 +40,11 @@ CHUNK_RUNS = 128
 """Runs per chunk: rows arrive every chunk (progress), memory is one chunk's (~5 MB per 150 s
 run), and the per-block Python work is shared by this many worlds."""
 MIN_RUNS = 8
-"""From about this many runs a batch on 2 threads beats 2 processes (measured against twice the
-one-process rate: 4 runs 0.8x, 8 runs 1.0x, 16 runs 1.2x, 64 runs 1.3x)."""
+"""From about this many runs a batch on 2 threads beats 2 processes running the Python loop
+(measured against twice the one-process rate: 4 runs 0.8x, 8 runs 1.0x, 16 runs 1.2x, 64 runs
+1.3x)."""
+MIN_RUNS_COMPILED = 64
+"""The same against 2 processes running the compiled loop (see the module docstring)."""
 
 
 def prefer_batched(
@@ -48,7 +52,8 @@ def prefer_batched(
 ) -> bool:
     """Whether ``twin sweep`` should use ``BatchedExecutor`` (see the module docstring);
     ``compiled``: every run would run on the compiled loop in a worker process."""
-    return not record and not scheduler and not compiled and run_count >= MIN_RUNS
+    enough = run_count >= (MIN_RUNS_COMPILED if compiled else MIN_RUNS)
+    return not record and not scheduler and enough
 
 
 @dataclass

@@ -42,8 +42,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--executor", choices=("auto", "process", "batched"), default="auto",
                         help="process: one run per worker process; batched: many worlds in one "
                         "mujoco.batch on threads (same rows); auto (default): batched when no "
-                        "recording, no scheduler, enough runs and a law the compiled loop does "
-                        "not run")
+                        "recording, no scheduler and enough runs (8, or 64 where worker "
+                        "processes would run the compiled loop)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar, no summary line")
     parser.set_defaults(func=run)
 
