@@ -89,3 +89,40 @@ def test_asking_for_the_compiled_loop_where_it_does_not_apply_names_the_rule():
         run_scenario(cao, engine="compiled")
     with pytest.raises(ScenarioError, match="engine = 'turbo': must be one of auto"):
         run_scenario(load_scenario(PAPER_MULTI), engine="turbo")
+
+
+def _random_overrides(rng: np.random.Generator) -> dict:
+    """A scenario drawn from the space the compiled loop covers (every branch it has)."""
+    return {
+        "duration_s": 6.0,
+        "seed": int(rng.integers(1 << 30)),
+        "robot.range_m": float(rng.uniform(0.5, 2.0)),
+        "robot.bearing_deg": float(rng.uniform(0.0, 180.0)),
+        "robot.speed_mps": float(rng.uniform(0.2, 0.8)),
+        "robot.start_from_rest": bool(rng.integers(2)),
+        "controller.kappa": float(rng.uniform(0.005, 0.3)),
+        "controller.delta": float(rng.uniform(0.3, 0.9)),
+        "controller.direction": str(rng.choice(["cw", "ccw"])),
+        "controller.rate_hz": float(rng.choice([25.0, 50.0])),
+        "controller.jitter_s": float(rng.uniform(0.0, 0.005)),
+        "controller.stale_after_s": float(rng.uniform(0.05, 0.3)),
+        "controller.range_rate_clock": str(rng.choice(["loop", "frame"])),
+        "mocap.rate_hz": float(rng.choice([50.0, 100.0, 125.0, 250.0])),
+        "mocap.position_noise_m": float(rng.uniform(0.0, 0.003)),
+        "mocap.yaw_noise_deg": float(rng.uniform(0.0, 1.0)),
+        "mocap.latency_s": float(rng.uniform(0.0, 0.03)),
+        "mocap.dropout_rate": float(rng.uniform(0.0, 0.2)),
+        "mocap.dropout_burst_s": float(rng.uniform(0.01, 0.3)),
+        "link.latency_s": float(rng.uniform(0.0, 0.05)),
+    }
+
+
+@pytest.mark.parametrize("draw", range(12))
+def test_random_scenarios_give_the_same_run_on_both_loops(draw):
+    scenario = load_scenario(PAPER_MULTI, _random_overrides(np.random.default_rng(draw)))
+    python = run_scenario(scenario, engine="python")
+    compiled = run_scenario(scenario, engine="compiled")
+    assert python.summary["status"] == compiled.summary["status"] == "ok"
+    assert _columns_differ(python, compiled) == []
+    assert compiled.trace.events == python.trace.events
+    assert _without_timing(compiled.summary) == _without_timing(python.summary)
