@@ -91,7 +91,7 @@ class LawTable:
         delta = kappa = floor = math.nan
         if c.law == "blf":
             p = BLFParams(s.circles, s.robot.speed_mps, c.delta, c.kappa, c.direction)
-            geometry = list(p._geometry)  # the laws' own circle constants
+            geometry = list(p.geometry)  # the laws' own circle constants
             delta, kappa, floor = p.delta, p.kappa, p.barrier_floor
         return [s.robot.speed_mps, delta, kappa, floor, s.target.x_m, s.target.y_m, *geometry]
 

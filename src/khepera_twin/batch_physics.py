@@ -38,10 +38,10 @@ class Layout:
 
     @classmethod
     def of(cls, physics: KheperaPhysics) -> Layout:
-        qpos = physics.data.qpos
-        start = (physics._qfree.ctypes.data - qpos.ctypes.data) // qpos.itemsize
-        dofs = tuple(int(i) for i in physics._wheel_dofs)
-        actuators = tuple(int(i) for i in physics._actuators)
+        qpos, raw = physics.data.qpos, physics.raw_handles()
+        start = (raw.qfree.ctypes.data - qpos.ctypes.data) // qpos.itemsize
+        dofs = (raw.left_dof, raw.right_dof)
+        actuators = (raw.left_actuator, raw.right_actuator)
         return cls(
             slice(start, start + 7), dofs, actuators, physics.wheel_radius_m, physics.model.nu
         )

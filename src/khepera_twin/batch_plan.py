@@ -151,11 +151,8 @@ def plan_world(scenario: Scenario) -> WorldPlan:
 
 
 def _frame_noise(sensor: MocapSensor) -> np.ndarray:
-    """The (frame_count, 3) noise ``MocapSensor.measure`` adds: drawn up front, read-only here.
-
-    ``MocapSensor`` keeps it private; it is the same array ``measure`` reads (frame n gets row n).
-    """
-    noise = sensor._noise  # private: MocapSensor has no public accessor
+    """The (frame_count, 3) noise ``MocapSensor.measure`` adds (frame n gets row n), read-only."""
+    noise = sensor.noise_table
     if noise.shape != (sensor.frame_count, 3):
         raise UnbatchableError(f"unexpected MoCap noise layout {noise.shape}")
     return noise

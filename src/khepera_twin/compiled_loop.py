@@ -22,6 +22,7 @@ from khepera_twin.control.laws import BLFParams, blf_range_only_scalar
 from khepera_twin.drive import unicycle_to_wheels
 from khepera_twin.hardware import MAX_SPEED_UNITS, SPEED_UNIT_MPS, WHEEL_BASE_M
 from khepera_twin.interrupts import DeferredInterrupt
+from khepera_twin.physics import mj_step_address
 from khepera_twin.scenario import NS_PER_S, Scenario
 from khepera_twin.trace_writer import TraceWriter, column_step
 
@@ -40,8 +41,8 @@ ENGINES = ("auto", "compiled", "python")
 
 
 def available() -> bool:
-    """Whether the extension was built."""
-    return Loop is not None
+    """Whether the extension was built and MuJoCo's ``mj_step`` can be found for it."""
+    return Loop is not None and mj_step_address() is not None
 
 
 def supports(scenario: Scenario) -> bool:
@@ -83,7 +84,7 @@ def _config(
         "noise": _address(mocap.noise_table, np.float64), "lost": lost.ctypes.data,
         "period_ns": mocap.period_ns, "latency_ns": mocap.latency_ns, "frame_count": n,
         **{name: array.ctypes.data for name, array in capture.items()},
-        "mj_step": raw.mj_step_address, "model": raw.model_address, "data": raw.data_address,
+        "mj_step": mj_step_address(), "model": raw.model_address, "data": raw.data_address,
         "qfree": _address(raw.qfree, np.float64), "qvel": _address(raw.qvel, np.float64),
         "ctrl": _address(raw.ctrl, np.float64, writeable=True),
         "left_dof": raw.left_dof, "right_dof": raw.right_dof,
@@ -131,8 +132,8 @@ def run_compiled(
 ) -> None:
     """``loop._closed_loop`` in compiled code (see the module docstring); ``plant.now_ns`` and
     ``plant.steps`` are brought up to date when it ends, also when it raises."""
-    if Loop is None:
-        raise RuntimeError("khepera_twin._compiled_loop was not built (no C compiler at install)")
+    if not available():
+        raise RuntimeError("the compiled loop is not available (see compiled_loop.available)")
     ticks = writer.trace.capacity
     units = (np.zeros(ticks, dtype=np.int32), np.zeros(ticks, dtype=np.int32))
     keep: list[np.ndarray] = []

@@ -206,7 +206,8 @@ def choose_engine(scenario: Scenario, engine: str) -> str:
         raise ScenarioError("engine", engine, f"must be one of {', '.join(compiled_loop.ENGINES)}")
     fits = compiled_loop.available() and compiled_loop.supports(scenario)
     if engine == "compiled" and not fits:
-        why = ("the extension khepera_twin._compiled_loop was not built"
+        why = ("the extension khepera_twin._compiled_loop was not built, or MuJoCo's "
+               "mj_step cannot be found for it"
                if not compiled_loop.available()
                else 'it runs only controller.law = "blf" with bearing_source = "range_only"')
         raise ScenarioError("engine", engine, why)

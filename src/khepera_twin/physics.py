@@ -66,7 +66,6 @@ class RawHandles(NamedTuple):
     warning counters (strided), ``warnings_seen`` a copy of them when the handles were taken.
     """
 
-    mj_step_address: int
     model_address: int
     data_address: int
     qfree: np.ndarray
@@ -82,12 +81,17 @@ class RawHandles(NamedTuple):
 
 
 @lru_cache(maxsize=1)
-def _mj_step_address() -> int:
-    """Address of ``mj_step`` in the MuJoCo library the bindings already loaded."""
-    found = sorted(Path(mujoco.__file__).parent.glob("libmujoco.so*"))
-    if not found:
-        raise OSError(f"no libmujoco.so* next to {mujoco.__file__}")
-    return ctypes.cast(ctypes.CDLL(str(found[0])).mj_step, ctypes.c_void_p).value
+def mj_step_address() -> int | None:
+    """Address of ``mj_step`` in the MuJoCo library the bindings already loaded, or None where
+    it cannot be found (a compiled loop then cannot run)."""
+    here = Path(mujoco.__file__).parent
+    for pattern in ("libmujoco.so*", "libmujoco*.dylib", "mujoco*.dll"):
+        for path in sorted(here.glob(pattern)):
+            try:
+                return ctypes.cast(ctypes.CDLL(str(path)).mj_step, ctypes.c_void_p).value
+            except (OSError, AttributeError):
+                continue
+    return None
 
 
 class StepHandles(NamedTuple):
@@ -252,10 +256,9 @@ class KheperaPhysics:
         )
 
     def raw_handles(self) -> RawHandles:
-        """Addresses for a compiled loop that calls ``mj_step`` itself (``compiled_loop``);
-        raises ``OSError`` where the MuJoCo library cannot be found."""
+        """Addresses and views for a compiled loop that calls ``mj_step`` itself
+        (``compiled_loop``; ``mj_step_address`` gives the function)."""
         return RawHandles(
-            _mj_step_address(),
             self.model._address,
             self.data._address,
             self._qfree,
