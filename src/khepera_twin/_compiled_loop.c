@@ -82,12 +82,16 @@ static int wheels(Loop *s, double omega);
 
 /* ------------------------------------------------------------------------- config parsing */
 
-static int get_i64(PyObject *cfg, const char *key, int64_t *out) {
+/* cfg[key] (borrowed), or NULL with a KeyError naming the key. */
+static PyObject *lookup(PyObject *cfg, const char *key) {
     PyObject *v = PyDict_GetItemString(cfg, key);
-    if (v == NULL) {
-        PyErr_Format(PyExc_KeyError, "compiled loop config: missing %s", key);
-        return -1;
-    }
+    if (v == NULL) PyErr_Format(PyExc_KeyError, "compiled loop config: missing %s", key);
+    return v;
+}
+
+static int get_i64(PyObject *cfg, const char *key, int64_t *out) {
+    PyObject *v = lookup(cfg, key);
+    if (v == NULL) return -1;
     long long x = PyLong_AsLongLong(v);
     if (x == -1 && PyErr_Occurred()) return -1;
     *out = (int64_t)x;
@@ -95,11 +99,8 @@ static int get_i64(PyObject *cfg, const char *key, int64_t *out) {
 }
 
 static int get_ptr(PyObject *cfg, const char *key, void **out) {
-    PyObject *v = PyDict_GetItemString(cfg, key);
-    if (v == NULL) {
-        PyErr_Format(PyExc_KeyError, "compiled loop config: missing %s", key);
-        return -1;
-    }
+    PyObject *v = lookup(cfg, key);
+    if (v == NULL) return -1;
     unsigned long long x = PyLong_AsUnsignedLongLong(v);
     if (PyErr_Occurred()) return -1;
     *out = (void *)(uintptr_t)x;
@@ -107,11 +108,8 @@ static int get_ptr(PyObject *cfg, const char *key, void **out) {
 }
 
 static int get_f64(PyObject *cfg, const char *key, double *out) {
-    PyObject *v = PyDict_GetItemString(cfg, key);
-    if (v == NULL) {
-        PyErr_Format(PyExc_KeyError, "compiled loop config: missing %s", key);
-        return -1;
-    }
+    PyObject *v = lookup(cfg, key);
+    if (v == NULL) return -1;
     double x = PyFloat_AsDouble(v);
     if (x == -1.0 && PyErr_Occurred()) return -1;
     *out = x;
@@ -119,11 +117,8 @@ static int get_f64(PyObject *cfg, const char *key, double *out) {
 }
 
 static int get_obj(PyObject *cfg, const char *key, PyObject **out) {
-    PyObject *v = PyDict_GetItemString(cfg, key);
-    if (v == NULL) {
-        PyErr_Format(PyExc_KeyError, "compiled loop config: missing %s", key);
-        return -1;
-    }
+    PyObject *v = lookup(cfg, key);
+    if (v == NULL) return -1;
     Py_INCREF(v);
     Py_XSETREF(*out, v);
     return 0;
