@@ -90,9 +90,14 @@ def wait_gone(pid, timeout_s=60.0):
 def kill_twin_run(out, *, recorder_too):
     """Start a long `twin run` in its own process group and SIGKILL it once its trace is under
     way; with ``recorder_too`` its recorder process as well (both stopped first, so neither
-    acts on the other's death; the recorder has its own session, outside the group)."""
+    acts on the other's death; the recorder has its own session, outside the group).
+
+    The Python loop runs here: how far run.rrd trails trace.csv at the kill is wall time (rerun
+    writes from its own thread), and the bounds below are in blocks of the Python loop's pace;
+    the compiled loop makes blocks about three times as fast, and the recording the same."""
     command = [sys.executable, "-m", "khepera_twin.cli", "run", str(DEFAULT_SCENARIO),
-               "--set", "duration_s=900", "--out", str(out), "--no-expect", "--quiet"]
+               "--set", "duration_s=900", "--out", str(out), "--no-expect", "--quiet",
+               "--engine", "python"]
     process = subprocess.Popen(command, cwd=REPO_ROOT, stdout=subprocess.PIPE,
                                stderr=subprocess.PIPE, start_new_session=True)
     try:
