@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 
-from khepera_twin.physics import KheperaPhysics
+from twin.robot.physics import KheperaPhysics
 
 V_MPS, OMEGA_RADPS = 0.6, -0.6
 CIRCLE_S, STRAIGHT_S, SETTLE_S = 60.0, 10.0, 2.0

@@ -72,10 +72,11 @@ mujoco.mj_step(m, d, int(plan["tail"]))
 def replay_plan(path: Path, duration_s: float) -> None:
     """The paper run's wheel commands as (steps before each, wheel rates) for ``REPLAY``."""
     sys.path.insert(0, str(ROOT / "src"))
-    from khepera_twin.drive import due_ns
-    from khepera_twin.loop import run_scenario
-    from khepera_twin.physics import KheperaPhysics
-    from khepera_twin.scenario import NS_PER_S, load_scenario
+    from twin.robot.drive import due_ns
+    from twin.robot.physics import KheperaPhysics
+    from twin.scenario import load_scenario
+    from twin.sim.loop import run_scenario
+    from twin.units import NS_PER_S
 
     scenario = load_scenario(PAPER, {"duration_s": duration_s})
     trace = run_scenario(scenario).trace.view()
@@ -170,8 +171,8 @@ def measure(command: list[str]) -> tuple[float, float, float]:
 
 def lines(workdir: Path, quick: bool) -> list[Line]:
     long_s = 150.0 if quick else 600.0
-    twin = [PY, "-m", "khepera_twin.cli", "run", str(PAPER), "--no-expect", "--quiet"]
-    sweep = [PY, "-m", "khepera_twin.cli", "sweep", str(ROOT / "benchmarks" / "sweep64.toml")]
+    twin = [PY, "-m", "twin.cli", "run", str(PAPER), "--no-expect", "--quiet"]
+    sweep = [PY, "-m", "twin.cli", "sweep", str(ROOT / "benchmarks" / "sweep64.toml")]
     out = [
         Line("bare mj_step 150 s", [PY, "-c", BARE, str(SCENE), "150"], 150.0),
         Line(f"bare mj_step {long_s:g} s", [PY, "-c", BARE, str(SCENE), str(long_s)], long_s),

@@ -21,10 +21,10 @@ import tempfile
 import time
 from pathlib import Path
 
-from khepera_twin.paths import DEFAULT_SCENARIO, SCENARIOS_DIR
-from khepera_twin.sweep.execute import make_executor, run_sweep
-from khepera_twin.sweep.spec import check_runs, expand, load_sweep
-from khepera_twin.sweep.table import ResultsTable, columns_for
+from twin.paths import DEFAULT_SCENARIO, SCENARIOS_DIR
+from twin.sweep.execute import make_executor, run_sweep
+from twin.sweep.spec import check_runs, expand, load_sweep
+from twin.sweep.table import ResultsTable, columns_for
 
 SWEEP = """base = "{base}"
 runs = {runs}

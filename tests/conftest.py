@@ -10,9 +10,9 @@ from pathlib import Path
 import mujoco
 import pytest
 
-from khepera_twin import compiled_loop
-from khepera_twin import physics as physics_module
-from khepera_twin.paths import REPO_ROOT, SCENARIOS_DIR
+from twin.paths import REPO_ROOT, SCENARIOS_DIR
+from twin.robot import physics as physics_module
+from twin.sim.compiled import glue as compiled_loop
 
 PAPER_MULTI = SCENARIOS_DIR / "paper_multi_entry.toml"
 PAPER_SINGLE = SCENARIOS_DIR / "paper_single_entry.toml"

@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from khepera_twin.trace import COLUMNS, Event, RunInfo, TraceBlock, TraceSink
+from twin.trace.columns import COLUMNS, Event, RunInfo, TraceBlock, TraceSink
 
 NS_PER_S = 1_000_000_000
 WHEEL_BASE_M = 0.1054

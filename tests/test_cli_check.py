@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from khepera_twin.cli import EXIT_FAILED, EXIT_INVALID, EXIT_OK, main
+from twin.cli import EXIT_FAILED, EXIT_INVALID, EXIT_OK, main
 
 from .conftest import PAPER_MULTI, PAPER_SINGLE
 

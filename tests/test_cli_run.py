@@ -8,9 +8,9 @@ import sys
 
 import pytest
 
-from khepera_twin.cli import main
-from khepera_twin.recording.csv_sink import read_trace_csv
-from khepera_twin.scenario import load_scenario
+from twin.cli import main
+from twin.recording.csv_sink import read_trace_csv
+from twin.scenario import load_scenario
 
 from .conftest import PAPER_MULTI
 
@@ -89,7 +89,7 @@ def test_bad_input_exits_2_with_one_line_and_no_traceback(tmp_path, args, words)
         [
             sys.executable,
             "-m",
-            "khepera_twin.cli",
+            "twin.cli",
             "run",
             str(PAPER_MULTI),
             "--out",

@@ -5,16 +5,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from khepera_twin import compiled_loop
-from khepera_twin.exceptions import ScenarioError
-from khepera_twin.loop import choose_engine, run_scenario
-from khepera_twin.paths import SCENARIOS_DIR
-from khepera_twin.scenario import load_scenario
+from twin.errors import ScenarioError
+from twin.paths import SCENARIOS_DIR
+from twin.scenario import load_scenario
+from twin.sim.compiled import glue as compiled_loop
+from twin.sim.loop import choose_engine, run_scenario
 
 from .conftest import PAPER_MULTI
 
 pytestmark = pytest.mark.skipif(
-    not compiled_loop.available(), reason="khepera_twin._compiled_loop was not built"
+    not compiled_loop.available(), reason="twin.sim.compiled._loop was not built"
 )
 
 LAB_NOISY = SCENARIOS_DIR / "lab_noisy.toml"

@@ -1,6 +1,6 @@
 """Crash safety of the recordings: a `twin run` killed with SIGKILL, and a run that fails.
 
-The SIGKILL tests run the real command line (`python -m khepera_twin.cli run`) on a long scenario
+The SIGKILL tests run the real command line (`python -m twin.cli run`) on a long scenario
 and kill it a moment after its files start growing, then read whatever it left with the official
 readers. `twin run` writes its files in a recorder process (``recording.recorder_process``, in
 its own session): killing the run process alone leaves that child to close every file with a
@@ -23,10 +23,9 @@ from mcap.exceptions import McapError
 from mcap.reader import NonSeekingReader, make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
-from khepera_twin.cli.run import execute, prepare_run_dir
-from khepera_twin.paths import DEFAULT_SCENARIO, REPO_ROOT
-from khepera_twin.recording.csv_sink import read_trace_csv
-from khepera_twin.recording.readback import (
+from twin.paths import DEFAULT_SCENARIO, REPO_ROOT
+from twin.recording.csv_sink import read_trace_csv
+from twin.recording.readback import (
     iter_mcap_messages,
     mcap_metrics,
     read_mcap,
@@ -34,9 +33,10 @@ from khepera_twin.recording.readback import (
     rerun_executable,
     rrd_series,
 )
-from khepera_twin.recording.recorder_process import ABANDONED
-from khepera_twin.scenario import load_scenario
-from khepera_twin.trace_writer import BLOCK_S
+from twin.recording.recorder_process import ABANDONED
+from twin.recording.run_folder import execute, prepare_run_dir
+from twin.scenario import load_scenario
+from twin.trace.writer import BLOCK_S
 
 from .conftest import nan_in_physics_after
 
@@ -95,7 +95,7 @@ def kill_twin_run(out, *, recorder_too):
     The Python loop runs here: how far run.rrd trails trace.csv at the kill is wall time (rerun
     writes from its own thread), and the bounds below are in blocks of the Python loop's pace;
     the compiled loop makes blocks about three times as fast, and the recording the same."""
-    command = [sys.executable, "-m", "khepera_twin.cli", "run", str(DEFAULT_SCENARIO),
+    command = [sys.executable, "-m", "twin.cli", "run", str(DEFAULT_SCENARIO),
                "--set", "duration_s=900", "--out", str(out), "--no-expect", "--quiet",
                "--engine", "python"]
     process = subprocess.Popen(command, cwd=REPO_ROOT, stdout=subprocess.PIPE,
@@ -155,7 +155,7 @@ def test_killed_run_process_leaves_closed_recordings_ending_in_an_error(orphaned
 
 
 def test_twin_inspect_says_the_orphaned_run_did_not_finish(orphaned_run):
-    done = subprocess.run([sys.executable, "-m", "khepera_twin.cli", "inspect",
+    done = subprocess.run([sys.executable, "-m", "twin.cli", "inspect",
                            str(orphaned_run)],
                           capture_output=True, text=True, check=False, cwd=REPO_ROOT)
     assert done.returncode == 1
@@ -225,7 +225,7 @@ def test_killed_mcap_reads_up_to_its_last_chunk(killed_run):
 
 
 def test_twin_inspect_reports_the_killed_run_as_truncated(killed_run):
-    done = subprocess.run([sys.executable, "-m", "khepera_twin.cli", "inspect", str(killed_run)],
+    done = subprocess.run([sys.executable, "-m", "twin.cli", "inspect", str(killed_run)],
                           capture_output=True, text=True, check=False, cwd=REPO_ROOT)
     assert done.returncode == 1
     assert done.stdout.count("TRUNCATED") == 2

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from khepera_twin.drive import CommandLink, to_speed_units, unicycle_to_wheels, wheel_command
-from khepera_twin.hardware import MAX_WHEEL_SPEED_MPS, SPEED_UNIT_MPS, WHEEL_BASE_M
+from twin.robot.drive import CommandLink, to_speed_units, unicycle_to_wheels, wheel_command
+from twin.robot.hardware import MAX_WHEEL_SPEED_MPS, SPEED_UNIT_MPS, WHEEL_BASE_M
 
 
 def test_paper_wheel_split_in_units():

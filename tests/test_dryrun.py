@@ -8,9 +8,9 @@ import sys
 
 import pytest
 
-from khepera_twin.recording.readback import read_run
+from twin.recording.readback import read_run
 
-TWIN = [sys.executable, "-c", "import sys; from khepera_twin.cli import main; sys.exit(main())"]
+TWIN = [sys.executable, "-c", "import sys; from twin.cli import main; sys.exit(main())"]
 
 
 def dryrun(tmp_path, *args: str, timeout_s: float = 120) -> tuple[subprocess.CompletedProcess,

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from khepera_twin.estimator import RangeRateEstimator
+from twin.controller.estimator import RangeRateEstimator
 
 
 def test_first_rate_is_zero_then_differences():

@@ -6,11 +6,11 @@ import math
 
 import pytest
 
-from khepera_twin.drive import WheelCommand
-from khepera_twin.lab.interlocks import Geofence, LoopTiming, clamp_command
-from khepera_twin.mocap import MocapFrame
-from khepera_twin.paths import DEFAULT_SCENARIO
-from khepera_twin.scenario import load_scenario
+from twin.lab.interlocks import Geofence, LoopTiming, clamp_command
+from twin.paths import DEFAULT_SCENARIO
+from twin.robot.drive import WheelCommand
+from twin.robot.mocap import MocapFrame
+from twin.scenario import load_scenario
 
 
 def frame_at(x: float, y: float, valid: bool = True) -> MocapFrame:

@@ -18,15 +18,15 @@ import time
 
 import pytest
 
-from khepera_twin.exceptions import ScenarioError
-from khepera_twin.lab import qtm_protocol as qp
-from khepera_twin.lab import robot_protocol as rp
-from khepera_twin.lab.loop_thread import LoopThread
-from khepera_twin.lab.qtm_server import QtmServer, QtmServerConfig
-from khepera_twin.lab.robot_server import RobotServer, RobotServerConfig
-from khepera_twin.lab.runner import RunnerConfig, run_lab
-from khepera_twin.paths import DEFAULT_SCENARIO
-from khepera_twin.scenario import load_scenario
+from twin.errors import ScenarioError
+from twin.lab import qtm_protocol as qp
+from twin.lab import robot_protocol as rp
+from twin.lab.loop_thread import LoopThread
+from twin.lab.qtm_server import QtmServer, QtmServerConfig
+from twin.lab.robot_server import RobotServer, RobotServerConfig
+from twin.lab.runner import RunnerConfig, run_lab
+from twin.paths import DEFAULT_SCENARIO
+from twin.scenario import load_scenario
 
 RATE_HZ = 100.0
 
@@ -202,7 +202,7 @@ def test_unknown_body_and_unreachable_qtm(lab):
 
 
 def test_ctrl_c_on_twin_lab_sends_a_stop(lab, tmp_path):
-    argv = [sys.executable, "-c", "import sys; from khepera_twin.cli import main; sys.exit(main())",
+    argv = [sys.executable, "-c", "import sys; from twin.cli import main; sys.exit(main())",
             "lab", "--set", "duration_s=30", "--no-record", "--out", str(tmp_path),
             "--qtm", f"127.0.0.1:{lab.qtm.port}", "--robot", f"127.0.0.1:{lab.robot.port}"]
     process = subprocess.Popen(argv, stderr=subprocess.PIPE, text=True)

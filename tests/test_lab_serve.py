@@ -20,7 +20,7 @@ from pathlib import Path
 import pytest
 import qtm_rt
 
-from khepera_twin.lab.robot_client import RobotClient
+from twin.lab.robot_client import RobotClient
 
 READY = re.compile(r"ready qtm=\S+:(\d+) robot=\S+:(\d+)")
 NOISE_M = 0.0003  # the scenario default position noise [m]
@@ -28,7 +28,7 @@ BLACKOUT = (1.5, 2.0)
 
 
 def start_serve(tmp_path: Path, *extra: str) -> tuple[subprocess.Popen, int, int]:
-    argv = [sys.executable, "-c", "import sys; from khepera_twin.cli import main; sys.exit(main())",
+    argv = [sys.executable, "-c", "import sys; from twin.cli import main; sys.exit(main())",
             "serve", "--set", "duration_s=5",
             "--set", f"mocap.blackouts_s=[[{BLACKOUT[0]}, {BLACKOUT[1]}]]",
             "--qtm-port", "0", "--robot-port", "0", "--linger-s", "0.5", "--quiet",

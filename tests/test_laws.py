@@ -9,8 +9,8 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from khepera_twin.control.circles import Circles
-from khepera_twin.control.laws import (
+from twin.control.circles import Circles
+from twin.control.laws import (
     DEFAULT_BARRIER_FLOOR,
     BLFParams,
     ParameterError,
@@ -23,7 +23,7 @@ from khepera_twin.control.laws import (
     gain_k,
     phi,
 )
-from khepera_twin.exceptions import NonFiniteInputError, ScenarioError
+from twin.errors import NonFiniteInputError, ScenarioError
 
 PAPER = Circles(1.0, 0.7, 0.4)
 V = 0.6

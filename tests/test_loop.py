@@ -9,10 +9,10 @@ import signal
 import numpy as np
 import pytest
 
-from khepera_twin.control.reference import simulate_reference
-from khepera_twin.loop import run_scenario, tick_times_ns
-from khepera_twin.scenario import load_scenario
-from khepera_twin.trace import COLUMN_NAMES
+from twin.control.reference import simulate_reference
+from twin.scenario import load_scenario
+from twin.sim.loop import run_scenario, tick_times_ns
+from twin.trace.columns import COLUMN_NAMES
 
 from .conftest import ENGINES, PAPER_MULTI, PAPER_SINGLE, nan_in_physics_after
 
@@ -164,8 +164,8 @@ def test_ideal_twin_agrees_with_the_reference_model(case):
 
 
 def test_ctrl_c_closes_the_sinks_and_carries_the_result(monkeypatch):
-    from khepera_twin import controller as controller_module
-    from khepera_twin.loop import RunInterrupted
+    from twin.controller import controller as controller_module
+    from twin.sim.loop import RunInterrupted
 
     real_tick = controller_module.CircumnavigationController.tick
 
@@ -200,7 +200,7 @@ class _SigintSink(_RecordingSink):
 
 @pytest.mark.parametrize("engine", ENGINES)
 def test_a_real_sigint_mid_flush_ends_the_run_on_whole_blocks(engine):
-    from khepera_twin.loop import RunInterrupted
+    from twin.sim.loop import RunInterrupted
 
     sink = _SigintSink()
     with pytest.raises(RunInterrupted) as info:
@@ -227,8 +227,8 @@ def test_a_sink_that_fails_to_close_does_not_stop_the_others():
 
 
 def test_without_the_extension_auto_runs_the_python_loop(monkeypatch):
-    from khepera_twin import compiled_loop
-    from khepera_twin.exceptions import ScenarioError
+    from twin.errors import ScenarioError
+    from twin.sim.compiled import glue as compiled_loop
 
     monkeypatch.setattr(compiled_loop, "Loop", None)
     scenario = load_scenario(PAPER_MULTI, {"duration_s": 1.0})

@@ -11,15 +11,15 @@ import pytest
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
-from khepera_twin.recording import BlockOutlet, BlockWorker
-from khepera_twin.recording.mcap_sink import (
+from tests.recording_fixtures import blocks, drive, run_info, synthetic_columns
+from twin.recording import BlockOutlet, BlockWorker
+from twin.recording.mcap_sink import (
     METRICS_FIELDS,
     McapSink,
     Metrics,
     encode_metrics,
 )
-from khepera_twin.recording.readback import read_rrd, rerun_executable
-from tests.recording_fixtures import blocks, drive, run_info, synthetic_columns
+from twin.recording.readback import read_rrd, rerun_executable
 
 FOXGLOVE_SCHEMAS = {"foxglove.FrameTransforms", "foxglove.SceneUpdate", "foxglove.Log"}
 

@@ -9,8 +9,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from khepera_twin.mocap import MocapSensor, gilbert_losses
-from khepera_twin.scenario import MocapConfig
+from twin.robot.mocap import MocapSensor, gilbert_losses
+from twin.scenario import MocapConfig
 
 
 def config(**kw) -> MocapConfig:

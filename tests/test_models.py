@@ -8,7 +8,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from khepera_twin import paths
+from twin import paths
 
 REQUIRED_FILES = ("scene.xml", "README.md", "CHANGELOG.md", "LICENSE")
 EXPECTED_MASS_KG = {"khepera4": 0.54}

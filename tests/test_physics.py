@@ -9,9 +9,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from khepera_twin import hardware
-from khepera_twin.exceptions import ScenarioError, SimulationDivergedError
-from khepera_twin.physics import KheperaPhysics, PhysicsInputError
+from twin.errors import ScenarioError, SimulationDivergedError
+from twin.robot import hardware
+from twin.robot.physics import KheperaPhysics, PhysicsInputError
 
 DT_S = 0.002
 STEPS_PER_BLOCK = 5

@@ -9,11 +9,11 @@ import pytest
 import tomli_w
 from matplotlib.image import imread
 
-from khepera_twin.exceptions import RecordingError
-from khepera_twin.recording import DESIRED_RGB, ROBOT_RGB, SAFETY_RGB
-from khepera_twin.recording.csv_sink import CsvSink
-from khepera_twin.recording.plots import FIGURE_NAMES, _pi_formatter, plot_run
 from tests.recording_fixtures import SCENARIO, drive
+from twin.errors import RecordingError
+from twin.recording import DESIRED_RGB, ROBOT_RGB, SAFETY_RGB
+from twin.recording.csv_sink import CsvSink
+from twin.recording.plots import FIGURE_NAMES, _pi_formatter, plot_run
 
 
 def make_run_dir(path, duration_s=30.0, status="ok"):
@@ -73,7 +73,7 @@ def test_pi_tick_labels():
 
 
 def test_twin_plot_prints_the_figures(figures, capsys):
-    from khepera_twin.cli import main
+    from twin.cli import main
 
     run_dir, _ = figures
     assert main(["plot", str(run_dir)]) == 0
@@ -82,7 +82,7 @@ def test_twin_plot_prints_the_figures(figures, capsys):
 
 
 def test_twin_plot_refuses_a_missing_folder(tmp_path, capsys):
-    from khepera_twin.cli import main
+    from twin.cli import main
 
     assert main(["plot", str(tmp_path / "nope")]) == 2
     assert "not a run folder" in capsys.readouterr().err

@@ -6,8 +6,8 @@ import xml.etree.ElementTree as ET
 
 import pytest
 
-from khepera_twin.exceptions import ProtocolError
-from khepera_twin.lab.qtm_commands import (
+from twin.errors import ProtocolError
+from twin.lab.qtm_commands import (
     FrameSelector,
     StreamMode,
     parameters_xml,

@@ -8,8 +8,8 @@ import struct
 import pytest
 from qtm_rt.packet import QRTPacket
 
-from khepera_twin.exceptions import ProtocolError
-from khepera_twin.lab import qtm_protocol as qp
+from twin.errors import ProtocolError
+from twin.lab import qtm_protocol as qp
 
 
 def _frame() -> qp.QtmFrame:

@@ -7,20 +7,20 @@ import json
 import pytest
 import tomli_w
 
-from khepera_twin.cli import main
-from khepera_twin.cli.view import has_display
-from khepera_twin.exceptions import RecordingError
-from khepera_twin.recording.csv_sink import CsvSink
-from khepera_twin.recording.mcap_sink import McapSink
-from khepera_twin.recording.readback import (
+from tests.recording_fixtures import SCENARIO, drive
+from twin.cli import main
+from twin.cli.view import has_display
+from twin.errors import RecordingError
+from twin.recording.csv_sink import CsvSink
+from twin.recording.mcap_sink import McapSink
+from twin.recording.readback import (
     iter_mcap_messages,
     mcap_metrics,
     read_mcap,
     read_rrd,
     read_run,
 )
-from khepera_twin.recording.rerun_sink import RerunSink
-from tests.recording_fixtures import SCENARIO, drive
+from twin.recording.rerun_sink import RerunSink
 
 
 def write_run(run_dir, duration_s=20.0, fail_at_s=None):

@@ -15,20 +15,20 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from khepera_twin.cli import main
-from khepera_twin.exceptions import RecordingError
-from khepera_twin.loop import run_scenario
-from khepera_twin.paths import DEFAULT_SCENARIO, REPO_ROOT
-from khepera_twin.recording.csv_sink import CsvSink, read_trace_csv
-from khepera_twin.recording.mcap_sink import McapSink
-from khepera_twin.recording.readback import (
+from tests.recording_fixtures import blocks, drive, run_info, synthetic_columns, synthetic_events
+from twin.cli import main
+from twin.errors import RecordingError
+from twin.paths import DEFAULT_SCENARIO, REPO_ROOT
+from twin.recording.csv_sink import CsvSink, read_trace_csv
+from twin.recording.mcap_sink import McapSink
+from twin.recording.readback import (
     mcap_metrics,
     read_mcap,
     read_rrd,
     rerun_executable,
     rrd_series,
 )
-from khepera_twin.recording.recorder_process import (
+from twin.recording.recorder_process import (
     ABANDONED,
     RecorderProcess,
     SinkSpec,
@@ -37,10 +37,10 @@ from khepera_twin.recording.recorder_process import (
     pack_block,
     unpack_block,
 )
-from khepera_twin.recording.rerun_sink import PANELS, RerunSink
-from khepera_twin.scenario import load_scenario
-from khepera_twin.trace import COLUMN_NAMES
-from tests.recording_fixtures import blocks, drive, run_info, synthetic_columns, synthetic_events
+from twin.recording.rerun_sink import PANELS, RerunSink
+from twin.scenario import load_scenario
+from twin.sim.loop import run_scenario
+from twin.trace.columns import COLUMN_NAMES
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -223,7 +223,7 @@ PARENT = """
 import os, signal, sys
 from pathlib import Path
 sys.path.insert(0, sys.argv[2])
-from khepera_twin.recording.recorder_process import RecorderProcess, SinkSpec
+from twin.recording.recorder_process import RecorderProcess, SinkSpec
 from tests.recording_fixtures import blocks, run_info, synthetic_columns, synthetic_events
 out = Path(sys.argv[1])
 cols = synthetic_columns(20.0)
@@ -270,7 +270,7 @@ def test_a_killed_parent_leaves_closed_recordings_ending_in_an_error_event(orpha
 
 def test_ctrl_c_during_twin_run_leaves_a_summary_and_closed_files(tmp_path):
     out = tmp_path / "run"
-    command = [sys.executable, "-m", "khepera_twin.cli", "run", str(DEFAULT_SCENARIO),
+    command = [sys.executable, "-m", "twin.cli", "run", str(DEFAULT_SCENARIO),
                "--set", "duration_s=900", "--out", str(out), "--no-expect", "--quiet"]
     process = subprocess.Popen(command, cwd=REPO_ROOT, stdout=subprocess.PIPE,
                                stderr=subprocess.PIPE, text=True)

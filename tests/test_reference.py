@@ -9,8 +9,8 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from khepera_twin.control.certificate import certify
-from khepera_twin.control.laws import (
+from twin.control.certificate import certify
+from twin.control.laws import (
     DEFAULT_BARRIER_FLOOR,
     ParameterError,
     blf_turn_rate,
@@ -18,7 +18,7 @@ from khepera_twin.control.laws import (
     gain_k,
     phi,
 )
-from khepera_twin.control.reference import simulate_reference
+from twin.control.reference import simulate_reference
 
 from .test_laws import PAPER, R0, THETA0, V, paper_params, valid_circles
 
@@ -284,8 +284,8 @@ def test_theorem_6_threshold_does_not_guarantee_a_single_entry(delta, r0, theta0
 
 
 def test_reference_for_a_scenario_file_starts_where_the_scenario_does():
-    from khepera_twin.design import blf_params_for, reference_for
-    from khepera_twin.scenario import load_scenario
+    from twin.scenario import load_scenario
+    from twin.scenario.design import blf_params_for, reference_for
 
     from .conftest import PAPER_SINGLE
 

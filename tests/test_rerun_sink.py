@@ -10,15 +10,15 @@ import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
-from khepera_twin.recording.readback import (
+from tests.recording_fixtures import blocks, drive, run_info, synthetic_columns
+from twin.recording.readback import (
     EntityInfo,
     read_rrd,
     rerun_executable,
     rrd_columns,
     rrd_series,
 )
-from khepera_twin.recording.rerun_sink import PANELS, RerunSink, heading_quaternions
-from tests.recording_fixtures import blocks, drive, run_info, synthetic_columns
+from twin.recording.rerun_sink import PANELS, RerunSink, heading_quaternions
 
 
 @pytest.fixture(scope="module", params=[True, False], ids=["background", "inline"])

@@ -6,9 +6,9 @@ import asyncio
 
 import pytest
 
-from khepera_twin.lab import robot_protocol as rp
-from khepera_twin.lab.robot_client import RobotClient, RobotStream
-from khepera_twin.lab.robot_server import RobotServer, RobotServerConfig
+from twin.lab import robot_protocol as rp
+from twin.lab.robot_client import RobotClient, RobotStream
+from twin.lab.robot_server import RobotServer, RobotServerConfig
 
 
 async def _endpoint():

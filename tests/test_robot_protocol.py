@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from khepera_twin.lab import robot_protocol as rp
+from twin.lab import robot_protocol as rp
 
 
 @pytest.mark.parametrize(

@@ -7,10 +7,10 @@ import socket
 
 import pytest
 
-from khepera_twin.lab import robot_protocol as rp
-from khepera_twin.lab.loop_thread import LoopThread
-from khepera_twin.lab.robot_client import RobotClient, send_stop_blocking
-from khepera_twin.lab.robot_server import RobotServer, RobotServerConfig
+from twin.lab import robot_protocol as rp
+from twin.lab.loop_thread import LoopThread
+from twin.lab.robot_client import RobotClient, send_stop_blocking
+from twin.lab.robot_server import RobotServer, RobotServerConfig
 
 
 class Wheels:

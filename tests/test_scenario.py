@@ -7,8 +7,8 @@ import math
 import pytest
 import tomli_w
 
-from khepera_twin.exceptions import ScenarioError, ScenarioFileError
-from khepera_twin.scenario import load_scenario, parse_overrides, scenario_to_dict
+from twin.errors import ScenarioError, ScenarioFileError
+from twin.scenario import load_scenario, parse_overrides, scenario_to_dict
 
 from .conftest import PAPER_MULTI
 

@@ -14,8 +14,8 @@ from pathlib import Path
 
 import pytest
 
-from khepera_twin.cli import main
-from khepera_twin.paths import DEFAULT_SCENARIO, REPO_ROOT
+from twin.cli import main
+from twin.paths import DEFAULT_SCENARIO, REPO_ROOT
 
 TWIN = [str(Path(sys.executable).with_name("twin"))]
 
@@ -108,10 +108,6 @@ def test_one_and_two_workers_give_identical_tables_and_resume_adds_nothing(tmp_p
           "--executor", "process"])
     main(["sweep", str(sweep), "--out", str(tmp_path / "two"), "--workers", "2", "--quiet",
           "--executor", "process"])
-    main(["sweep", str(sweep), "--out", str(tmp_path / "batched"), "--quiet",
-          "--executor", "batched"])
-    batched = (tmp_path / "batched" / "results.csv").read_bytes()
-    assert batched == (tmp_path / "one" / "results.csv").read_bytes()
     first = (tmp_path / "one" / "results.csv").read_bytes()
     assert first == (tmp_path / "two" / "results.csv").read_bytes()
     assert main(["sweep", str(sweep), "--out", str(tmp_path / "one"), "--quiet"]) == 2
@@ -128,8 +124,8 @@ def test_reproduce_command_of_a_row_gives_the_same_summary(tmp_path):
     main(["sweep", str(sweep), "--out", str(out), "--quiet"])
     row = read_rows(out / "results.csv")[1]
     summary = json.loads((out / "sweep.json").read_text())
-    from khepera_twin.sweep.report import reproduce_command
-    from khepera_twin.sweep.spec import expand, load_sweep
+    from twin.sweep.report import reproduce_command
+    from twin.sweep.spec import expand, load_sweep
 
     spec = load_sweep(sweep)
     command = reproduce_command(spec, expand(spec)[1])
@@ -184,3 +180,12 @@ def test_record_writes_run_folders_and_the_same_table(tmp_path):
         names = {p.name for p in folder.iterdir()}
         assert {"summary.json", "trace.csv", "run.rrd", "run.mcap"} <= names
     assert not (tmp_path / "plain" / "runs").exists()
+
+
+def test_the_retired_batched_executor_is_refused_before_any_run(tmp_path, capsys):
+    sweep = write_sweep(tmp_path, SHORT)
+    out = tmp_path / "batched"
+    assert main(["sweep", str(sweep), "--out", str(out), "--quiet", "--executor", "batched"]) == 2
+    err = capsys.readouterr().err
+    assert "--executor = 'batched'" in err and "retired" in err
+    assert not (out / "results.csv").exists()

@@ -8,11 +8,11 @@ from pathlib import Path
 
 import pytest
 
-from khepera_twin.cli import main
-from khepera_twin.paths import DEFAULT_SCENARIO
-from khepera_twin.sweep.execute import DaskExecutor, execute_run, run_sweep
-from khepera_twin.sweep.spec import SweepError, expand, load_sweep
-from khepera_twin.sweep.table import ResultsTable, columns_for
+from twin.cli import main
+from twin.paths import DEFAULT_SCENARIO
+from twin.sweep.execute import DaskExecutor, execute_run, run_sweep
+from twin.sweep.spec import SweepError, expand, load_sweep
+from twin.sweep.table import ResultsTable, columns_for
 
 SWEEP = """runs = 2
 seed = 33

@@ -12,11 +12,11 @@ from pathlib import Path
 
 import pytest
 
-from khepera_twin.control.certificate import certify
-from khepera_twin.control.reference import simulate_reference
-from khepera_twin.paths import DEFAULT_SCENARIO
-from khepera_twin.scenario import load_scenario
-from khepera_twin.sweep.execute import (
+from twin.control.certificate import certify
+from twin.control.reference import simulate_reference
+from twin.paths import DEFAULT_SCENARIO
+from twin.scenario import load_scenario
+from twin.sweep.execute import (
     ProcessExecutor,
     SerialExecutor,
     SweepInterruptedError,
@@ -30,8 +30,8 @@ from khepera_twin.sweep.execute import (
     run_sweep,
     summary_fields,
 )
-from khepera_twin.sweep.spec import RunSpec, expand, load_sweep
-from khepera_twin.sweep.table import ResultsTable, columns_for
+from twin.sweep.spec import RunSpec, expand, load_sweep
+from twin.sweep.table import ResultsTable, columns_for
 
 FAILING_RUN = 2
 
@@ -191,8 +191,8 @@ def short_spec(tmp_path, runs: int = 2) -> Path:
 
 
 def test_execute_run_on_the_twin_agrees_with_the_certificate(tmp_path):
-    from khepera_twin.design import certificate_for
-    from khepera_twin.loop import run_scenario
+    from twin.scenario.design import certificate_for
+    from twin.sim.loop import run_scenario
 
     spec = load_sweep(short_spec(tmp_path, runs=1))
     run = expand(spec)[0]

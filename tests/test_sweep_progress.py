@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import io
 
-from khepera_twin.sweep.execute import SweepProgress
-from khepera_twin.sweep.progress import ProgressBar, format_duration, render
+from twin.sweep.execute import SweepProgress
+from twin.sweep.progress import ProgressBar, format_duration, render
 
 
 def test_render_counts_rate_and_eta():

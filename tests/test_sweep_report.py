@@ -7,18 +7,18 @@ import shlex
 
 import pytest
 
-from khepera_twin.control.certificate import certify
-from khepera_twin.paths import DEFAULT_SCENARIO
-from khepera_twin.scenario import load_scenario, parse_overrides, scenario_to_dict
-from khepera_twin.sweep.execute import certificate_fields
-from khepera_twin.sweep.report import (
+from twin.control.certificate import certify
+from twin.paths import DEFAULT_SCENARIO
+from twin.scenario import load_scenario, parse_overrides, scenario_to_dict
+from twin.sweep.execute import certificate_fields
+from twin.sweep.report import (
     exit_status,
     finding,
     reproduce_command,
     summarise,
     write_report,
 )
-from khepera_twin.sweep.spec import expand, load_sweep
+from twin.sweep.spec import expand, load_sweep
 
 
 @pytest.fixture

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 import tomllib
 
-from khepera_twin.exceptions import ScenarioError, ScenarioFileError
-from khepera_twin.paths import DEFAULT_SCENARIO, SCENARIOS_DIR
-from khepera_twin.sweep.spec import (
+from twin.errors import ScenarioError, ScenarioFileError
+from twin.paths import DEFAULT_SCENARIO, SCENARIOS_DIR
+from twin.sweep.spec import (
     SweepError,
     check_runs,
     expand,

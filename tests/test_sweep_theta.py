@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from khepera_twin.control.certificate import certify
-from khepera_twin.control.circles import Circles
-from khepera_twin.sweep.theta import clockwise_bearing, theta_region
+from twin.control.certificate import certify
+from twin.control.circles import Circles
+from twin.sweep.theta import clockwise_bearing, theta_region
 
 CIRCLES = Circles(1.0, 0.7, 0.4)
 

@@ -1,0 +1,109 @@
+"""``twin check``: the paper's design certificate for a scenario, as text or one JSON object.
+
+Exit status: 0 certified; 1 valid but not certified (reasons listed); 2 invalid input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+
+from twin.cli import EXIT_FAILED, EXIT_OK
+from twin.cli.common import add_scenario_arguments
+from twin.control.certificate import Certificate
+from twin.errors import ScenarioError
+from twin.scenario import Scenario, load_scenario
+from twin.scenario.design import certificate_for
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "check", help="print the design certificate (Assumption 1, Delta, Theta, kappa, wheels)",
+        description=__doc__.splitlines()[0],
+    )
+    add_scenario_arguments(parser)
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    scenario = load_scenario(args.scenario, args.overrides)
+    cert = certificate_for(scenario)
+    failed = [c for c in cert.assumption_1 if not c.holds]
+    if failed:  # the loader refuses these; kept so `check` can never certify such radii
+        radii = {"desired_m": cert.desired_m, "auxiliary_m": cert.auxiliary_m,
+                 "safety_m": cert.safety_m}
+        raise ScenarioError("circles", radii, f"Assumption 1 requires {failed[0].text}")
+    if args.json:
+        out = {"scenario": scenario.name, "source": str(args.scenario), **cert.to_dict()}
+        print(json.dumps(out, indent=2, allow_nan=False))
+    else:
+        print(format_certificate(cert, scenario))
+    return EXIT_OK if cert.certified else EXIT_FAILED
+
+
+def _yes(flag: bool) -> str:
+    return "yes" if flag else "NO"
+
+
+def _num(value: float, digits: int = 4) -> str:
+    return f"{value:.{digits}f}" if math.isfinite(value) else "undefined"
+
+
+def _eigen(cert: Certificate) -> str:
+    a, b = cert.eigenvalues
+    if abs(a.imag) > 0:
+        return f"{a.real:.4f} +- {abs(a.imag):.4f}i 1/s"
+    return f"{a.real:.4f}, {b.real:.4f} 1/s"
+
+
+def format_certificate(cert: Certificate, scenario: Scenario) -> str:
+    """The certificate as a short human-readable report."""
+    direction = "clockwise" if cert.direction == "cw" else "counter-clockwise"
+    params = (f"delta = {cert.delta:g}, kappa = {cert.kappa:g}" if cert.law == "blf"
+              else "baseline of Cao et al.")
+    theta_deg = math.degrees(cert.theta0_cw_rad)
+    lines = [
+        f"{scenario.name}: law {cert.law} ({params}), {direction}, V = {cert.speed_mps:g} m/s",
+        f"  radii r_d = {cert.desired_m:g} m, r_a = {cert.auxiliary_m:g} m, "
+        f"r_s = {cert.safety_m:g} m; start r0 = {cert.r0_m:.4f} m, "
+        f"bearing {math.degrees(cert.theta0_rad):.2f} deg",
+        "Assumption 1",
+        *(f"  ({c.name}) {c.text}: {_yes(c.holds)}" for c in cert.assumption_1),
+        "Gain and delta bound (eq. gain_k, Theorem 2, Lemma 3)",
+        f"  k = {_num(cert.k)} 1/m, beta = {_num(cert.beta)}, Delta = {_num(cert.Delta)}",
+    ]
+    if cert.law == "blf":
+        lines += [
+            f"  delta = {cert.delta:g} <= Delta: {_yes(cert.delta_within_Delta)}",
+            "Initial condition in Theta (Theorem 1)",
+            f"  r0 = {cert.r0_m:.4f} m >= r_a: {_yes(cert.in_theta_range)}",
+            f"  bearing {theta_deg:.2f} deg (clockwise frame) in (0, 180) deg: "
+            f"{_yes(cert.in_theta_bearing)}",
+            f"  eta(0) = {_num(cert.eta0)} < delta: {_yes(cert.in_theta_eta)}; "
+            f"W(0) = {_num(cert.W0)}",
+            "Entries into the auxiliary circle (Theorem 6)",
+            f"  kappa threshold k V delta^2 e^(-2 W(0)) = {_num(cert.kappa_threshold)}; "
+            f"proven bound k V delta^2 = {_num(cert.kappa_single_entry_proven)}",
+            f"  kappa = {cert.kappa:g}: {cert.entry_regime}",
+            "Turn rate and wheels (Theorem 1(d))",
+            f"  |Omega| <= {_num(cert.omega_bound_radps)} rad/s; wheels <= "
+            f"{_num(cert.max_wheel_speed_bound_mps)} m/s (limit {cert.wheel_limit_mps:.4f} m/s, "
+            f"d_w = {cert.wheel_base_m:g} m): {_yes(cert.wheel_bound_fits)}",
+            f"  guaranteed minimum range {_num(cert.guaranteed_min_range_m)} m "
+            f"(r_s = {cert.safety_m:g} m)",
+        ]
+    else:
+        lines += [
+            "Turn rate and wheels",
+            f"  |Omega| <= 2 k V = {_num(cert.omega_bound_radps)} rad/s; wheels <= "
+            f"{_num(cert.max_wheel_speed_bound_mps)} m/s (limit {cert.wheel_limit_mps:.4f} m/s)",
+        ]
+    lines += [
+        "Linearisation at the desired circle (Theorem 5)",
+        f"  eigenvalues {_eigen(cert)}",
+        "CERTIFIED" if cert.certified else "NOT CERTIFIED",
+        *(f"  - {reason}" for reason in cert.reasons),
+    ]
+    return "\n".join(lines)

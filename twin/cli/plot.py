@@ -1,0 +1,34 @@
+"""``twin plot RUN_DIR``: PNG figures of a run in the paper's style, written into its folder.
+
+trajectory.png (the path with H and the circles C_d, C_a, C_s), range_bearing_control.png (the
+paper's three panels against time) and diagnostics.png (wheels, eta, barrier margin, range
+rate), all from the folder's trace.csv, scenario.toml and summary.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from twin.cli import EXIT_INVALID, EXIT_OK
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "plot", help="write PNG figures (trajectory; range, bearing, control) into a run folder"
+    )
+    parser.add_argument("run_dir", type=Path, help="run folder written by `twin run`")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    if not args.run_dir.is_dir():
+        print(f"twin: error: {args.run_dir}: not a run folder (no such directory)",
+              file=sys.stderr)
+        return EXIT_INVALID
+    from twin.recording.plots import plot_run
+
+    for path in plot_run(args.run_dir):  # RecordingError -> exit 1 in cli.main
+        print(path)
+    return EXIT_OK

@@ -1,0 +1,91 @@
+"""``twin run``: one scenario, headless, into a run folder; exit status from its expectations."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+from twin.cli import EXIT_FAILED, EXIT_OK
+from twin.cli.common import add_scenario_arguments
+from twin.recording.run_folder import RECORDERS, execute, prepare_run_dir
+from twin.scenario import load_scenario
+from twin.sim.compiled.glue import ENGINES
+from twin.sim.loop import choose_engine
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "run", help="run a scenario headless and write summary.json, trace.csv, run.rrd, run.mcap"
+    )
+    add_scenario_arguments(parser)
+    parser.add_argument("--out", type=Path, help="run folder (default: logs/<name>-<UTC time>/)")
+    parser.add_argument("--no-expect", action="store_true", help="do not judge [expect]")
+    parser.add_argument("--no-record", action="store_true", help="skip run.rrd and run.mcap")
+    parser.add_argument("--plot", action="store_true", help="write PNG figures at the end")
+    parser.add_argument("--recorder", choices=RECORDERS, default="process",
+                        help="where the files are written: a child process on the other core "
+                        "(default) or inline in the loop's process (for debugging)")
+    parser.add_argument("--engine", choices=ENGINES, default="auto",
+                        help="the closed loop in C (compiled: the BLF range-only law) or in "
+                        "Python; both give the same numbers (default auto: compiled where it "
+                        "applies)")
+    parser.add_argument("--quiet", action="store_true", help="print nothing on success")
+    parser.set_defaults(func=run)
+
+
+def verdict(summary: dict[str, Any], judge_expectations: bool) -> int:
+    """EXIT_FAILED for a run in error, a recording that failed to close (``sink_errors``: the
+    recorder process reports a sink's failure when it ends) or a failed expectation."""
+    if summary["status"] != "ok" or summary.get("sink_errors"):
+        return EXIT_FAILED
+    if judge_expectations and not all(e["pass"] for e in summary["expectations"]):
+        return EXIT_FAILED
+    return EXIT_OK
+
+
+def _fmt(value: Any, unit: str = "", digits: int = 4) -> str:
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "n/a"
+    if isinstance(value, float):
+        return f"{value:.{digits}f}{unit}"
+    return f"{value}{unit}"
+
+
+def format_summary(summary: dict[str, Any], out_dir: Path, judge_expectations: bool) -> str:
+    lines = [
+        f"{summary['scenario']} (seed {summary['seed']}): {summary['status']}"
+        + (f" - {summary['error']}" if summary["error"] else ""),
+        f"  closest approach {_fmt(summary['min_range_m'], ' m')}"
+        f" (hull {_fmt(summary['min_hull_range_m'], ' m')}), safe: {summary['safe']}",
+        f"  auxiliary-circle entries {summary['aux_entries']},"
+        f" converged at {_fmt(summary['converged_at_s'], ' s', 1)}",
+        f"  final range {_fmt(summary['final_range_m'], ' m')},"
+        f" bearing {_fmt(summary['final_bearing_deg'], ' deg', 2)},"
+        f" turn rate {_fmt(summary['final_turn_rate_radps'], ' rad/s')}",
+        f"  max wheel speed {_fmt(summary['max_wheel_speed_mps'], ' m/s')},"
+        f" saturated {_fmt(100 * summary['saturated_fraction'], ' %', 1)},"
+        f" stale frames {summary['stale_frames']}, watchdog stops {summary['watchdog_stops']}",
+    ]
+    lines += [f"  recording failed: {error}" for error in summary.get("sink_errors", ())]
+    if judge_expectations:
+        for e in summary["expectations"]:
+            mark = "pass" if e["pass"] else "FAIL"
+            lines.append(f"  [{mark}] {e['rule']} (value: {_fmt(e['value'])})")
+    lines.append(f"  -> {out_dir}")
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    scenario = load_scenario(args.scenario, args.overrides)
+    choose_engine(scenario, args.engine)  # a refused engine fails before the run folder exists
+    out_dir = prepare_run_dir(scenario, args.out)
+    summary = execute(scenario, out_dir, record=not args.no_record, plot=args.plot,
+                      recorder=args.recorder, engine=args.engine)
+    code = verdict(summary, not args.no_expect)
+    if not args.quiet or code != EXIT_OK:
+        stream = sys.stdout if code == EXIT_OK else sys.stderr
+        print(format_summary(summary, out_dir, not args.no_expect), file=stream)
+    return code

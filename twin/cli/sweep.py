@@ -1,0 +1,116 @@
+"""``twin sweep``: many runs of one scenario (local processes or Dask), a results table, a report.
+
+Exit status: 0 when no certified run breached r_s and no run failed; 1 when a certified run
+breached or any run failed; 2 for an invalid sweep file or output folder (nothing runs); 130 after
+Ctrl-C (the table holds every finished run; continue with ``--resume``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import sys
+from pathlib import Path
+
+from twin.paths import LOGS_DIR
+from twin.sweep.execute import SweepInterruptedError, make_executor, run_sweep
+from twin.sweep.progress import ProgressBar
+from twin.sweep.report import exit_status, write_report
+from twin.sweep.spec import SweepError, SweepSpec, check_runs, expand, load_sweep
+from twin.sweep.table import ResultsTable, columns_for
+
+EXIT_INTERRUPTED = 130
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "sweep", help="Monte Carlo / grid sweep of a scenario: results.csv, sweep.json, report.md",
+        description=__doc__.replace("``", ""),
+    )
+    parser.add_argument("sweep", type=Path, help="sweep TOML file (see docs/sweeps.md)")
+    parser.add_argument("--out", type=Path, help="output folder (default: logs/sweeps/<name>/)")
+    parser.add_argument("--workers", type=int, help="local worker processes (default: all cores)")
+    parser.add_argument("--scheduler", metavar="ADDRESS",
+                        help="run on this Dask distributed scheduler (tcp://host:port) instead")
+    parser.add_argument("--resume", action="store_true",
+                        help="continue the sweep in --out, skipping runs already in results.csv")
+    parser.add_argument("--record", action="store_true",
+                        help="also write every run's folder as `twin run` does (runs/run-NNNNNN/)")
+    parser.add_argument("--executor", choices=("auto", "process", "batched"), default="auto",
+                        help="auto and process (the same): one run per worker process, each on "
+                        "the compiled loop where it applies; batched was retired (docs/sweeps.md)")
+    parser.add_argument("--quiet", action="store_true", help="no progress bar, no summary line")
+    parser.set_defaults(func=run)
+
+
+def _refuse_retired_executor(args: argparse.Namespace) -> None:
+    if args.executor == "batched":
+        raise SweepError("--executor", "batched", "was retired: worker processes on the compiled "
+                         "loop are as fast (docs/sweeps.md); use auto or process")
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.workers is not None and args.workers < 1:
+        raise SweepError("--workers", args.workers, "must be >= 1")
+    _refuse_retired_executor(args)
+    spec = load_sweep(args.sweep)
+    for note in spec.notes:
+        print(f"twin sweep: note: {note}", file=sys.stderr)
+    runs = expand(spec)
+    check_runs(spec, runs)
+    out_dir = args.out if args.out is not None else LOGS_DIR / "sweeps" / spec.name
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise SweepError("--out", str(out_dir), f"cannot be created: {error.strerror}") from None
+    if args.scheduler and args.workers is not None:
+        print("twin sweep: note: --workers is ignored with --scheduler", file=sys.stderr)
+    table = ResultsTable.open(out_dir / "results.csv", columns_for(spec), resume=args.resume)
+    table.verify(runs)
+    _keep_sweep_file(spec, out_dir)
+    executor = make_executor(args.workers, args.scheduler)
+    fn = _run_function(out_dir if args.record else None)
+    bar = ProgressBar(started_with=len(table.done), enabled=False if args.quiet else None)
+    before = len(table.done)
+    interrupted = False
+    try:
+        wall_s = run_sweep(runs, table, executor, fn, on_row=bar)
+    except SweepInterruptedError:
+        interrupted, wall_s = True, None
+    finally:
+        bar.close()
+    rows = table.rows()
+    execution = {
+        "executor": executor.name,
+        "workers": executor.workers,
+        "runs_this_session": len(rows) - before,
+        "wall_time_s": round(wall_s, 3) if wall_s is not None else None,
+        "runs_per_s": round((len(rows) - before) / wall_s, 4) if wall_s else None,
+    }
+    summary = write_report(out_dir, spec, runs, rows, execution)
+    if interrupted:
+        print(f"twin sweep: interrupted: {len(rows)} of {len(runs)} runs are in {table.path}; "
+              "continue with --resume", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    code = exit_status(summary)
+    if not args.quiet or code:
+        stream = sys.stdout if code == 0 else sys.stderr
+        print(f"{summary['finding']}\n  -> {out_dir / 'report.md'}", file=stream)
+    return code
+
+
+def _keep_sweep_file(spec: SweepSpec, out_dir: Path) -> None:
+    """A copy of the sweep file beside its results (never over the file itself)."""
+    target = out_dir / "sweep.toml"
+    if not (target.exists() and target.samefile(spec.path)):
+        shutil.copyfile(spec.path, target)
+
+
+def _run_function(record_dir: Path | None):
+    from functools import partial
+
+    from twin.sweep.execute import execute_run
+
+    if record_dir is None:
+        return execute_run
+    return partial(execute_run, record_dir=str(record_dir / "runs"))

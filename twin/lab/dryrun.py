@@ -1,0 +1,233 @@
+"""The dry-run: ``twin serve`` and ``twin lab`` on loopback in real time, against the offline run.
+
+Steps: (1) the offline run of the same scenario into ``<out>/offline/`` (before anything runs
+in real time, so it does not steal CPU from the loop); (2) ``twin serve`` as a child process on
+free loopback ports, writing its ground truth to ``<out>/twin/``; (3) the lab runner in this
+process into ``<out>/`` (summary.json, trace.csv, run.rrd, run.mcap, as ``twin run`` writes
+them) with the offline run's tick schedule; (4) the comparison, ``<out>/dryrun.json``.
+
+The checks: the twin's robot stayed outside r_s (truth) and the lab run was safe and ended
+normally; it entered the auxiliary circle if the offline run did; its closest approach (truth)
+is within ``tolerance_m`` of the offline one.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import itertools
+import json
+import math
+import os
+import re
+import signal
+import subprocess
+import sys
+import threading
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from twin.errors import TwinError
+from twin.lab.runner import RunnerConfig
+from twin.recording.csv_sink import CsvSink
+from twin.scenario import Scenario
+from twin.sim.loop import run_scenario
+
+READY = re.compile(r"ready qtm=(?P<qh>\S+):(?P<qp>\d+) robot=(?P<rh>\S+):(?P<rp>\d+)")
+SERVE_START_TIMEOUT_S = 30.0
+SERVE_LINGER_S = 0.5
+
+
+class DryRunError(TwinError):
+    """The twin server could not be started or did not report its ports."""
+
+
+@dataclass(frozen=True)
+class DryRunOptions:
+    """What ``twin dryrun`` was asked: scenario file and overrides (passed on to ``twin
+    serve`` verbatim), closest-approach tolerance [m], whether to write run.rrd / run.mcap."""
+
+    scenario_path: str
+    overrides: tuple[str, ...]
+    tolerance_m: float = 0.02
+    record: bool = True
+    body: str = "khepera"
+    max_wheel_units: int = 1200
+    schedule: str = "scenario"
+
+
+def offline_run(scenario: Scenario, out_dir: Path) -> dict[str, Any]:
+    """The offline reference: trace.csv and summary.json in ``out_dir``."""
+    from twin.recording.run_folder import write_summary
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    summary = run_scenario(scenario, [CsvSink(out_dir / "trace.csv")]).summary
+    write_summary(out_dir, summary)
+    return summary
+
+
+class ServeProcess:
+    """``twin serve`` as a child process; its stdout is parsed for the ports, stderr goes to a
+    log file."""
+
+    def __init__(self, options: DryRunOptions, twin_dir: Path, body: str) -> None:
+        twin_dir.mkdir(parents=True, exist_ok=True)
+        argv = [sys.executable, "-c", "import sys; from twin.cli import main; "
+                "sys.exit(main())", "serve", options.scenario_path]
+        for item in options.overrides:
+            argv += ["--set", item]
+        argv += ["--host", "127.0.0.1", "--qtm-port", "0", "--robot-port", "0", "--body", body,
+                 "--linger-s", str(SERVE_LINGER_S), "--truth", str(twin_dir / "truth.csv")]
+        self.log_path = twin_dir / "serve.log"
+        self._log = self.log_path.open("w", encoding="utf-8")
+        self.process = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=self._log,
+                                        text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+        self.stdout_lines: list[str] = []
+        self._ready = threading.Event()
+        self.ports: tuple[str, int, str, int] | None = None
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self) -> None:
+        for line in self.process.stdout:
+            self.stdout_lines.append(line.rstrip("\n"))
+            match = READY.search(line)
+            if match and self.ports is None:
+                self.ports = (match["qh"], int(match["qp"]), match["rh"], int(match["rp"]))
+                self._ready.set()
+        self._ready.set()
+
+    def wait_ready(self, timeout_s: float = SERVE_START_TIMEOUT_S) -> tuple[str, int, str, int]:
+        self._ready.wait(timeout_s)
+        if self.ports is None:
+            self.stop()
+            log = self.log_path.read_text(encoding="utf-8")[-2000:]
+            raise DryRunError(f"twin serve did not start within {timeout_s:g} s:\n{log}")
+        return self.ports
+
+    def stop(self, timeout_s: float = 10.0) -> int | None:
+        """Wait for the natural end (scenario over + linger), else SIGINT, else kill."""
+        try:
+            return self.process.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            self.process.send_signal(signal.SIGINT)
+        try:
+            return self.process.wait(5.0)
+        except subprocess.TimeoutExpired:
+            self.process.kill()
+            return self.process.wait(5.0)
+        finally:
+            with contextlib.suppress(Exception):
+                self._log.close()
+
+
+def read_truth(path: Path) -> dict[str, list[float]]:
+    """Columns of ``truth.csv`` as lists of floats (empty dict if the file is missing)."""
+    if not path.exists():
+        return {}
+    with path.open(encoding="utf-8") as handle:
+        rows = list(csv.reader(handle))
+    if not rows:
+        return {}
+    header, body = rows[0], rows[1:]
+    return {name: [float(row[i]) for row in body] for i, name in enumerate(header)}
+
+
+def _delta(a: float | None, b: float | None) -> float | None:
+    return None if a is None or b is None else a - b
+
+
+def compare(scenario: Scenario, lab: dict[str, Any], offline: dict[str, Any],
+            truth: dict[str, list[float]], tolerance_m: float) -> dict[str, Any]:
+    """The dry-run report: lab vs offline figures and the pass/fail checks."""
+    r_s, r_a = scenario.circles.safety_m, scenario.circles.auxiliary_m
+    ranges = truth.get("range_m", [])
+    truth_min = min(ranges) if ranges else None
+    truth_entries = _entries(ranges, r_a)
+    off_min = offline.get("min_range_m")
+    keys = ("min_range_m", "aux_entries", "converged", "converged_at_s", "final_range_m",
+            "loop_period_mean_s", "loop_period_std_s", "loop_period_max_s", "watchdog_stops",
+            "stale_frames")
+    figures = {k: {"lab": lab.get(k), "offline": offline.get(k)} for k in keys}
+    figures["min_range_m"]["twin_truth"] = truth_min
+    figures["aux_entries"]["twin_truth"] = truth_entries
+    checks = [
+        _check("the lab run ended normally", lab.get("status") == "ok", lab.get("error")),
+        _check("safe: the twin's robot stayed outside r_s",
+               truth_min is not None and truth_min >= r_s and bool(lab.get("safe")), truth_min),
+        _check("entered the auxiliary circle as offline did",
+               (truth_entries or 0) >= 1 or not (offline.get("aux_entries") or 0), truth_entries),
+        _check(f"closest approach within {tolerance_m:g} m of offline",
+               truth_min is not None and off_min is not None
+               and abs(truth_min - off_min) <= tolerance_m, _delta(truth_min, off_min)),
+    ]
+    return {
+        "scenario": scenario.name,
+        "seed": scenario.seed,
+        "duration_s": scenario.duration_s,
+        "tolerance_m": tolerance_m,
+        "figures": figures,
+        "closest_approach_delta_m": _delta(truth_min, off_min),
+        "lab_timing": lab.get("lab"),
+        "checks": checks,
+        "pass": all(c["pass"] for c in checks),
+    }
+
+
+def _check(rule: str, ok: bool, value: Any) -> dict[str, Any]:
+    return {"rule": rule, "pass": bool(ok), "value": value}
+
+
+def _entries(ranges: Sequence[float], radius: float) -> int | None:
+    if not ranges:
+        return None
+    inside = [r < radius for r in ranges]
+    return int(inside[0]) + sum(1 for a, b in itertools.pairwise(inside) if b and not a)
+
+
+def format_report(report: dict[str, Any]) -> str:
+    """The dry-run's comparison as a short table."""
+    lines = [f"dry-run {report['scenario']} (seed {report['seed']}, "
+             f"{report['duration_s']:g} s): {'PASS' if report['pass'] else 'FAIL'}",
+             f"  {'':24s} {'lab':>12s} {'offline':>12s} {'twin truth':>12s}"]
+    for key, row in report["figures"].items():
+        lines.append(f"  {key:24s} {_cell(row.get('lab')):>12s} {_cell(row.get('offline')):>12s}"
+                     f" {_cell(row.get('twin_truth', '')):>12s}")
+    for check in report["checks"]:
+        lines.append(f"  [{'pass' if check['pass'] else 'FAIL'}] {check['rule']}"
+                     f" (value: {_cell(check['value'])})")
+    return "\n".join(lines)
+
+
+def _cell(value: Any) -> str:
+    if value is None:
+        return "n/a"
+    if isinstance(value, float):
+        return f"{value:.4f}" if math.isfinite(value) else "n/a"
+    return str(value)
+
+
+def run_dryrun(scenario: Scenario, options: DryRunOptions, out_dir: Path
+               ) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Offline run, then serve + lab in real time; returns (lab summary, dry-run report)."""
+    from twin.lab.session import execute_lab
+
+    offline = offline_run(scenario, out_dir / "offline")
+    serve = ServeProcess(options, out_dir / "twin", options.body)
+    try:
+        qtm_host, qtm_port, robot_host, robot_port = serve.wait_ready()
+        config = RunnerConfig(qtm_host=qtm_host, qtm_port=qtm_port, robot_host=robot_host,
+                              robot_port=robot_port, body=options.body,
+                              max_wheel_units=options.max_wheel_units,
+                              schedule=options.schedule)
+        lab = execute_lab(scenario, config, out_dir, record=options.record)
+    finally:
+        serve.stop()
+    truth = read_truth(out_dir / "twin" / "truth.csv")
+    report = compare(scenario, lab, offline, truth, options.tolerance_m)
+    serve_json = out_dir / "twin" / "serve.json"
+    if serve_json.exists():
+        report["serve"] = json.loads(serve_json.read_text(encoding="utf-8"))
+    (out_dir / "dryrun.json").write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
+    return lab, report

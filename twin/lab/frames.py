@@ -1,0 +1,72 @@
+"""Frames of one rigid body from the stock ``qtm-rt`` client, for the lab runner."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import time
+import xml.etree.ElementTree as ET
+from typing import Any
+
+from twin.errors import TwinError
+from twin.lab.qtm_protocol import body6d_to_pose
+from twin.robot.mocap import MocapFrame
+from twin.units import NS_PER_S
+
+
+class LabError(TwinError):
+    """The lab link failed: QTM or the robot unreachable, the body missing, a lost connection."""
+
+
+def body_index(xml_text: str | bytes, name: str) -> int:
+    """Index of rigid body ``name`` in a ``GetParameters 6D`` answer; LabError if absent."""
+    root = ET.fromstring(xml_text)
+    names = [(n.text or "").strip() for n in root.findall("*/Body/Name")]
+    if name not in names:
+        raise LabError(f"rigid body {name!r} not in QTM's 6D settings (bodies: {names})")
+    return names.index(name)
+
+
+class FrameReceiver:
+    """The ``on_packet`` callback: keeps the newest frame of one body, with its arrival time.
+
+    ``arrival_ns`` of the frames it returns is on the runner's clock (monotonic ns since ``t0``);
+    ``capture_ns`` is QTM's timestamp [ns] on QTM's own clock.
+    """
+
+    def __init__(self, body_index: int) -> None:
+        self.body_index = body_index
+        self.t0_ns: int | None = None
+        self.newest: MocapFrame | None = None  # arrival_ns absolute (monotonic)
+        self.last_valid: MocapFrame | None = None
+        self.received = 0
+        self.lost = 0
+        self.max_gap_s = 0.0
+        self.first_valid = asyncio.Event()
+
+    def on_packet(self, packet: Any) -> None:
+        now = time.monotonic_ns()
+        got = packet.get_6d()
+        if got is None or self.body_index >= len(got[1]):
+            return
+        position, rotation = got[1][self.body_index]
+        x, y, _, yaw = body6d_to_pose(tuple(position), tuple(rotation.matrix))
+        valid = math.isfinite(x) and math.isfinite(y) and math.isfinite(yaw)
+        frame = MocapFrame(int(packet.framenumber), int(packet.timestamp) * 1000, now,
+                           x, y, yaw, valid)
+        if self.newest is not None and self.t0_ns is not None:
+            self.max_gap_s = max(self.max_gap_s, (now - self.newest.arrival_ns) / NS_PER_S)
+        self.newest = frame
+        self.received += self.t0_ns is not None
+        if valid:
+            self.last_valid = frame
+            self.first_valid.set()
+        elif self.t0_ns is not None:
+            self.lost += 1
+
+    def for_controller(self) -> MocapFrame | None:
+        """The newest frame that arrived since t0, with arrival on the runner's clock."""
+        frame = self.newest
+        if frame is None or self.t0_ns is None or frame.arrival_ns < self.t0_ns:
+            return None
+        return frame._replace(arrival_ns=frame.arrival_ns - self.t0_ns)

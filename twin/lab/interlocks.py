@@ -1,0 +1,68 @@
+"""Lab interlocks and the loop's own timing: geofence, wheel clamp, tick lateness."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from twin.robot.drive import WheelCommand, from_speed_units
+from twin.robot.mocap import MocapFrame
+from twin.scenario import Scenario
+
+
+class Geofence:
+    """Stop when the measured range leaves [r_s + margin, arena radius] around the target."""
+
+    def __init__(self, scenario: Scenario) -> None:
+        self.hx, self.hy = scenario.target.x_m, scenario.target.y_m
+        self.inner_m = scenario.circles.safety_m + scenario.lab.geofence_margin_m
+        self.outer_m = scenario.lab.arena_radius_m
+
+    def violation(self, frame: MocapFrame | None) -> str | None:
+        """Why ``frame`` is outside the fence, or None."""
+        if frame is None or not frame.valid:
+            return None
+        r = math.hypot(frame.x_m - self.hx, frame.y_m - self.hy)
+        if r < self.inner_m:
+            return f"geofence: range {r:.4f} m < r_s + margin = {self.inner_m:.4f} m"
+        if r > self.outer_m:
+            return f"geofence: range {r:.4f} m > arena radius {self.outer_m:.4f} m"
+        return None
+
+
+def clamp_command(command: WheelCommand, max_units: int) -> WheelCommand:
+    """Clamp both wheels to +-max_units [speed units]; ``saturated`` set when it acted."""
+    left = max(-max_units, min(max_units, command.left_units))
+    right = max(-max_units, min(max_units, command.right_units))
+    if (left, right) == (command.left_units, command.right_units):
+        return command
+    return WheelCommand(left, right, from_speed_units(left), from_speed_units(right), True)
+
+
+@dataclass
+class LoopTiming:
+    """The loop's own timing: lateness of each tick after its deadline, periods, robot RTT."""
+
+    period_s: float
+    late_threshold_s: float
+    lateness_s: list[float] = field(default_factory=list)
+    rtt_s: list[float] = field(default_factory=list)
+    skipped_ticks: int = 0
+
+    def report(self) -> dict[str, Any]:
+        late = np.asarray(self.lateness_s)
+        rtt = np.asarray(self.rtt_s)
+        return {
+            "tick_period_s": self.period_s,
+            "tick_late_mean_s": float(late.mean()) if late.size else None,
+            "tick_late_max_s": float(late.max()) if late.size else None,
+            "tick_jitter_s": float(late.std()) if late.size else None,
+            "late_ticks": int(np.count_nonzero(late > self.late_threshold_s)),
+            "late_threshold_s": self.late_threshold_s,
+            "skipped_ticks": self.skipped_ticks,
+            "robot_rtt_mean_s": float(rtt.mean()) if rtt.size else None,
+            "robot_rtt_max_s": float(rtt.max()) if rtt.size else None,
+        }

@@ -1,0 +1,199 @@
+"""The robot command endpoint: an asyncio TCP server for the protocol of ``robot_protocol``.
+
+It plays the small server that runs on the Khepera: ``D`` commands go to ``on_speeds(left,
+right)`` [speed units]; ``E`` answers from ``read_speeds()``. Safety, as the spec requires:
+the wheels stop (``on_speeds(0, 0)``) when the command timeout expires without a ``D``, and
+when the client that sent the last non-zero ``D`` disconnects. ``on_speeds`` and
+``read_speeds`` are called on the server's event loop thread and must not block.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import socket
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from twin.lab import robot_protocol as rp
+from twin.lab.endpoints import close_connection
+
+LOG = logging.getLogger("twin.lab.robot")
+
+
+@dataclass(frozen=True)
+class RobotServerConfig:
+    """Settings of the robot endpoint.
+
+    host: address to bind (loopback unless told otherwise); port: TCP port, 0 picks a free one.
+    timeout_ms: initial command timeout [ms] (0: none); clients change it with ``T``.
+    max_clients: simultaneous connections; one more gets ``!,busy,...`` and is closed.
+    name: server name in the ``B`` reply (no commas).
+    """
+
+    host: str = "127.0.0.1"
+    port: int = rp.DEFAULT_ROBOT_PORT
+    timeout_ms: int = 1000
+    max_clients: int = 10
+    name: str = "khepera-twin"
+
+
+SpeedsCallback = Callable[[int, int], None]
+ReadSpeeds = Callable[[], tuple[int, int]]
+
+
+class RobotServer:
+    """``await start()``; ``await close()``; ``port`` is the bound port after ``start``."""
+
+    def __init__(self, on_speeds: SpeedsCallback, read_speeds: ReadSpeeds,
+                 config: RobotServerConfig | None = None) -> None:
+        self.config = config or RobotServerConfig()
+        self._on_speeds = on_speeds
+        self._read_speeds = read_speeds
+        self.timeout_ms = int(self.config.timeout_ms)
+        self.port = self.config.port
+        self.commanded: tuple[int, int] = (0, 0)
+        self.timeouts = 0
+        self.errors = 0
+        self._owner: object | None = None  # connection that sent the last non-zero D
+        self._timer: asyncio.TimerHandle | None = None
+        self._clients: set[object] = set()
+        self._server: asyncio.base_events.Server | None = None
+
+    async def start(self) -> None:
+        """Bind and listen."""
+        self._server = await asyncio.start_server(self._handle, self.config.host,
+                                                  self.config.port)
+        self.port = self._server.sockets[0].getsockname()[1]
+        LOG.info("robot: command server on %s:%d (timeout %d ms)", self.config.host, self.port,
+                 self.timeout_ms)
+
+    async def close(self) -> None:
+        """Stop the wheels, stop listening, drop every client."""
+        self._apply(0, 0, None, "server closing")
+        if self._timer is not None:
+            self._timer.cancel()
+        if self._server is not None:
+            self._server.close()
+            for writer in list(self._clients):
+                writer.close()
+            with contextlib.suppress(Exception):
+                await asyncio.wait_for(self._server.wait_closed(), 2.0)
+
+    @property
+    def client_count(self) -> int:
+        return len(self._clients)
+
+    # -- wheel state --------------------------------------------------------------------------
+    def _apply(self, left: int, right: int, owner: object | None, why: str = "") -> None:
+        changed = (left, right) != self.commanded
+        self.commanded = (left, right)
+        self._owner = owner if (left or right) else None
+        self._on_speeds(left, right)
+        if why and changed:
+            LOG.warning("robot: wheels stopped: %s", why)
+
+    def _arm_timer(self) -> None:
+        if self._timer is not None:
+            self._timer.cancel()
+            self._timer = None
+        if self.timeout_ms > 0 and self.commanded != (0, 0):
+            loop = asyncio.get_running_loop()
+            self._timer = loop.call_later(self.timeout_ms / 1000.0, self._expire)
+
+    def _expire(self) -> None:
+        self._timer = None
+        self.timeouts += 1
+        self._apply(0, 0, None, f"no D command for {self.timeout_ms} ms")
+
+    # -- connections --------------------------------------------------------------------------
+    async def _handle(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        peer = writer.get_extra_info("peername")
+        name = f"{peer[0]}:{peer[1]}" if isinstance(peer, tuple) else str(peer)
+        sock = writer.get_extra_info("socket")
+        if sock is not None:
+            with contextlib.suppress(OSError):
+                sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        if len(self._clients) >= self.config.max_clients:
+            LOG.warning("robot: refusing %s: %d clients already", name, len(self._clients))
+            writer.write(rp.format_error("busy", "too many clients").encode())
+            await close_connection(writer)
+            return
+        self._clients.add(writer)
+        LOG.info("robot: %s connected (%d clients)", name, len(self._clients))
+        try:
+            await self._serve(reader, writer, name)
+        except (ConnectionError, OSError) as error:
+            LOG.info("robot: %s vanished: %s", name, error)
+        except Exception:  # a bug must cost one connection, never the server
+            LOG.exception("robot: %s: unexpected error; closing it", name)
+        finally:
+            self._clients.discard(writer)
+            if self._owner is writer:
+                self._apply(0, 0, None, f"commanding client {name} disconnected")
+                self._arm_timer()
+            await close_connection(writer)
+            LOG.info("robot: %s disconnected", name)
+
+    async def _serve(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter,
+                     name: str) -> None:
+        buffer = b""
+        while not writer.is_closing():
+            data = await reader.read(1024)
+            if not data:
+                return
+            buffer += data
+            *lines, buffer = buffer.split(b"\n")
+            for raw in lines:
+                if len(raw.rstrip(b"\r")) > rp.MAX_LINE_BYTES:
+                    self._too_long(writer, name)
+                    return
+                reply = self._on_line(raw.rstrip(b"\r"), writer, name)
+                if reply:
+                    writer.write(reply.encode("ascii"))
+            if len(buffer) > rp.MAX_LINE_BYTES:
+                self._too_long(writer, name)
+                return
+            with contextlib.suppress(asyncio.TimeoutError):
+                await asyncio.wait_for(writer.drain(), 1.0)
+
+    def _too_long(self, writer: asyncio.StreamWriter, name: str) -> None:
+        self.errors += 1
+        LOG.warning("robot: %s: line over %d bytes; closing", name, rp.MAX_LINE_BYTES)
+        writer.write(rp.format_error("toolong", f"lines are at most {rp.MAX_LINE_BYTES} bytes")
+                     .encode("ascii"))
+
+    def _on_line(self, raw: bytes, writer: object, name: str) -> str:
+        if not raw.strip():
+            return ""
+        try:
+            command = rp.parse_command(raw.decode("ascii"))
+        except UnicodeDecodeError:
+            self.errors += 1
+            LOG.info("robot: %s: non-ASCII line %r", name, raw[:20])
+            return rp.format_error("syntax", "commands are ASCII")
+        except rp.RobotProtocolError as error:
+            self.errors += 1
+            LOG.info("robot: %s: %s", name, error)
+            return rp.format_error(error.code, error.message)
+        return self._execute(command, writer)
+
+    def _execute(self, command: rp.Command, writer: object) -> str:
+        if isinstance(command, rp.SetSpeeds):
+            self._apply(command.left, command.right, writer)
+            self._arm_timer()
+            return "d\n"
+        if isinstance(command, rp.Stop):
+            self._apply(0, 0, None)
+            self._arm_timer()
+            return "s\n"
+        if isinstance(command, rp.ReadSpeeds):
+            left, right = self._read_speeds()
+            return f"e,{int(left)},{int(right)}\n"
+        if isinstance(command, rp.SetTimeout):
+            self.timeout_ms = command.ms
+            self._arm_timer()
+            return f"t,{command.ms}\n"
+        return f"b,{rp.PROTOCOL_VERSION},{self.config.name}\n"
+

@@ -1,0 +1,321 @@
+"""The lab runner: stock ``qtm-rt`` frames in, the offline controller, wheel commands out.
+
+Pointed at ``twin serve`` it is the dry-run; pointed at QTM and the robot it is the experiment.
+Per tick k, on absolute deadlines t_k = k T_c of the runner's monotonic clock:
+
+1. take the newest 6D frame of the robot's body that arrived since the start (NaN if occluded);
+2. ``CircumnavigationController.tick`` (estimator, law, stale-frame watchdog, wheel units) -
+   the very object offline runs use;
+3. interlocks: geofence (stop if the measured range is below r_s + margin or beyond the arena
+   radius; ends the run), wheel clamp (|units| <= ``max_wheel_units``);
+4. send ``D,<left>,<right>`` and ``E`` without waiting (``RobotStream``: replies are read in
+   the background, so a slow link never delays a tick; a refused command, a closed connection
+   or no reply for ``reply_timeout_s`` ends the run), record the row.
+
+Before the first tick the runner waits until the body is tracked (a pre-flight check), and sets
+the robot's command timeout. A stop command is sent at the end, on any exception and on Ctrl-C
+(through the open connection, else a fresh one). The trace has the offline columns; the pose
+columns (``x_m``, ``range_m``, ...) hold the newest valid MoCap measurement, the only pose a lab
+has; ``wheel_*_mps`` are the newest speeds the robot reported (one round trip old). The loop
+measures its own timing.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import qtm_rt
+
+from twin.controller.controller import CircumnavigationController, ControlStep
+from twin.errors import ScenarioError, TwinError
+from twin.lab import robot_protocol as rp
+from twin.lab.frames import FrameReceiver, LabError, body_index
+from twin.lab.interlocks import Geofence, LoopTiming, clamp_command
+from twin.lab.robot_client import RobotClient, RobotStream, send_stop_blocking
+from twin.robot.drive import STOP, from_speed_units
+from twin.robot.hardware import MAX_SPEED_UNITS
+from twin.scenario import Scenario
+from twin.sim.loop import RunGenerators, RunResult, run_info, tick_times_ns
+from twin.trace.columns import Event, Trace, TraceSink
+from twin.trace.summary import summarize
+from twin.trace.writer import LAB_BLOCK_S, TraceWriter
+from twin.units import NS_PER_S
+
+LOG = logging.getLogger("twin.lab.runner")
+
+
+@dataclass(frozen=True)
+class RunnerConfig:
+    """Where the lab runner connects and how careful it is.
+
+    qtm_host, qtm_port: QTM RT server (little-endian port, 22223 by default).
+    robot_host, robot_port: the robot's command server (docs/robot-protocol.md).
+    body: rigid-body name of the robot in QTM's 6D settings.
+    max_wheel_units: wheel clamp [speed units], at most 1200.
+    robot_timeout_s: on-robot command timeout set at connect [s]; None: max(0.25, 5 T_c).
+    preflight_timeout_s: how long to wait for the first valid frame of the body [s].
+    connect_timeout_s: per-connection timeout, and per reply while connecting [s].
+    reply_timeout_s: longest wait for the robot's reply to a wheel command in the loop [s].
+    stream: ``StreamFrames`` rate selection sent to QTM.
+    schedule: tick deadlines: ``"grid"`` (k T_c; the experiment) or ``"scenario"`` (the offline
+      run's jittered ticks, so a dry-run reproduces the modelled loop; ``twin dryrun`` uses it).
+    """
+
+    qtm_host: str = "127.0.0.1"
+    qtm_port: int = 22223
+    robot_host: str = "127.0.0.1"
+    robot_port: int = rp.DEFAULT_ROBOT_PORT
+    body: str = "khepera"
+    max_wheel_units: int = MAX_SPEED_UNITS
+    robot_timeout_s: float | None = None
+    preflight_timeout_s: float = 5.0
+    connect_timeout_s: float = 5.0
+    reply_timeout_s: float = 1.0
+    stream: str = "allframes"
+    schedule: str = "grid"
+
+    def __post_init__(self) -> None:
+        if not 0 < self.max_wheel_units <= MAX_SPEED_UNITS:
+            raise ScenarioError("lab.max_wheel_units", self.max_wheel_units,
+                                f"must be in (0, {MAX_SPEED_UNITS}] speed units")
+        if self.schedule not in ("grid", "scenario"):
+            raise ScenarioError("lab.schedule", self.schedule, "must be 'grid' or 'scenario'")
+
+
+class LabRunner:
+    """One lab run: ``await run()`` returns the RunResult (trace + summary)."""
+
+    def __init__(self, scenario: Scenario, config: RunnerConfig,
+                 sinks: Sequence[TraceSink] = ()) -> None:
+        self.scenario = scenario
+        self.config = config
+        self.sinks = list(sinks)
+        c = scenario.controller
+        self.period_ns = c.period_ns
+        self.trace = Trace(len(self.deadlines_ns()))
+        self.writer = TraceWriter(scenario, self.trace, [], block_s=LAB_BLOCK_S)
+        self.timing = LoopTiming(self.period_ns / NS_PER_S, 0.25 * self.period_ns / NS_PER_S)
+        self.controller = CircumnavigationController(scenario)
+        self.geofence = Geofence(scenario)
+        self.receiver: FrameReceiver | None = None
+        self.robot: RobotClient | None = None
+        self.link: RobotStream | None = None
+        self.qtm: Any = None
+        self.stop_sent = False
+        self.interlock: str | None = None
+        self.summary: dict[str, Any] | None = None
+        self._qtm_lost: str | None = None
+        self._disconnected = False
+
+    # -- connections -------------------------------------------------------------------------
+    async def connect(self) -> None:
+        """QTM (version, 6D parameters, stream), robot (version, timeout), pre-flight."""
+        cfg = self.config
+        self.qtm = await qtm_rt.connect(cfg.qtm_host, cfg.qtm_port, timeout=cfg.connect_timeout_s,
+                                        on_disconnect=self._on_qtm_disconnect)
+        if self.qtm is None:
+            raise LabError(f"cannot connect to QTM at {cfg.qtm_host}:{cfg.qtm_port}")
+        index = body_index(await self.qtm.get_parameters(["6d"]), cfg.body)
+        try:
+            self.robot = await RobotClient.connect(cfg.robot_host, cfg.robot_port,
+                                                   cfg.connect_timeout_s)
+        except (OSError, asyncio.TimeoutError) as error:
+            raise LabError(f"cannot connect to the robot at {cfg.robot_host}:{cfg.robot_port}: "
+                           f"{error}") from error
+        version, name = await self.robot.version()
+        timeout_s = cfg.robot_timeout_s
+        if timeout_s is None:
+            timeout_s = max(0.25, 5 * self.period_ns / NS_PER_S)
+        await self.robot.set_command_timeout(timeout_s)
+        self.link = RobotStream(self.robot, cfg.reply_timeout_s)
+        self.link.start()
+        self.receiver = FrameReceiver(index)
+        await self.qtm.stream_frames(frames=cfg.stream, components=["6d"],
+                                     on_packet=self.receiver.on_packet)
+        try:
+            await asyncio.wait_for(self.receiver.first_valid.wait(), cfg.preflight_timeout_s)
+        except asyncio.TimeoutError as error:
+            raise LabError(f"pre-flight: no valid frame of body {cfg.body!r} within "
+                           f"{cfg.preflight_timeout_s} s") from error
+        LOG.info("lab: QTM %s:%d body %r (index %d); robot %s v%d at %s:%d, timeout %.3f s",
+                 cfg.qtm_host, cfg.qtm_port, cfg.body, index, name, version, cfg.robot_host,
+                 cfg.robot_port, timeout_s)
+
+    def _on_qtm_disconnect(self, exc: object) -> None:
+        self._qtm_lost = f"QTM connection lost ({exc})"
+
+    async def stop_robot(self) -> None:
+        """Send the stop command: on the open connection, else on a fresh one (blocking)."""
+        if self.link is not None:
+            self.stop_sent = await self.link.stop(self.config.connect_timeout_s)
+        elif self.robot is not None:
+            with contextlib.suppress(Exception):
+                await asyncio.wait_for(self.robot.stop(), self.config.connect_timeout_s)
+                self.stop_sent = True
+        if not self.stop_sent:
+            LOG.warning("lab: no stop reply on the open connection; sending one on a new one")
+            self.stop_sent = await asyncio.get_running_loop().run_in_executor(
+                None, send_stop_blocking, self.config.robot_host, self.config.robot_port)
+        LOG.info("lab: stop command %s", "sent" if self.stop_sent else "FAILED")
+
+    async def disconnect(self) -> None:
+        if self.qtm is not None:
+            with contextlib.suppress(Exception):
+                await asyncio.wait_for(self.qtm.stream_frames_stop(), 1.0)
+            with contextlib.suppress(Exception):
+                self.qtm.disconnect()
+        if self.link is not None:
+            await self.link.close()
+        if self.robot is not None:
+            await self.robot.close()
+
+    # -- the loop ----------------------------------------------------------------------------
+    async def _sleep_until(self, deadline_ns: int) -> None:
+        delay = (deadline_ns - time.monotonic_ns()) / NS_PER_S
+        if delay > 0:
+            await asyncio.sleep(delay)
+
+    def deadlines_ns(self) -> np.ndarray:
+        """Tick deadlines since t0 [ns]: the plain grid k T_c, or with ``schedule="scenario"``
+        the offline run's own jittered ticks (same seed, same offsets)."""
+        c = self.scenario.controller
+        if self.config.schedule == "scenario":
+            rng = RunGenerators.from_seed(self.scenario.seed).loop_jitter
+            return tick_times_ns(self.scenario.duration_ns, c.period_ns,
+                                 round(c.jitter_s * NS_PER_S), rng)
+        return np.arange(0, self.scenario.duration_ns, c.period_ns, dtype=np.int64)
+
+    async def _loop(self) -> None:
+        receiver, link = self.receiver, self.link
+        deadlines = self.deadlines_ns().tolist()
+        t0 = time.monotonic_ns()
+        receiver.t0_ns = t0
+        k, slot, previous_s = 0, 0, math.nan
+        while slot < len(deadlines):
+            await self._sleep_until(t0 + deadlines[slot])
+            now_ns = time.monotonic_ns() - t0
+            self.timing.lateness_s.append((now_ns - deadlines[slot]) / NS_PER_S)
+            slot += 1
+            while slot < len(deadlines) and deadlines[slot] <= now_ns:  # never burst to catch up
+                self.timing.skipped_ticks += 1
+                slot += 1
+            if self._qtm_lost:
+                raise LabError(self._qtm_lost)
+            link.check()
+            step = self.controller.tick(now_ns, receiver.for_controller())
+            step, fence = self._interlocks(step)
+            link.send(step.command.left_units, step.command.right_units)
+            wheels = (from_speed_units(link.speeds[0]), from_speed_units(link.speeds[1]))
+            self._row(k, now_ns, now_ns / NS_PER_S - previous_s, wheels, step)
+            previous_s = now_ns / NS_PER_S
+            k += 1
+            if fence:
+                self.interlock = fence
+                raise LabError(fence)
+
+    def _interlocks(self, step: ControlStep) -> tuple[ControlStep, str | None]:
+        fence = self.geofence.violation(self.receiver.last_valid)
+        if fence:
+            LOG.error("lab: %s: stopping", fence)
+            return step._replace(command=STOP, turn_rate_radps=0.0), fence
+        clamped = clamp_command(step.command, self.config.max_wheel_units)
+        return (step if clamped is step.command else step._replace(command=clamped)), None
+
+    def _row(self, k: int, now_ns: int, period_s: float, wheels: tuple[float, float],
+             step: ControlStep) -> None:
+        pose_frame = self.receiver.last_valid
+        pose = (pose_frame.x_m, pose_frame.y_m, pose_frame.yaw_rad)
+        self.writer.row(k, now_ns, period_s, pose, wheels, step)
+
+    # -- the whole run -----------------------------------------------------------------------
+    async def run(self) -> RunResult:
+        """Connect, loop for the scenario's duration, stop, and summarise. Never skips the stop."""
+        wall_start = time.perf_counter()
+        status, error = "ok", None
+        opened: list[TraceSink] = []
+        try:
+            info = run_info(self.scenario)
+            for sink in self.sinks:
+                sink.open(info)
+                opened.append(sink)
+            self.writer.sinks = opened
+            await self.connect()
+            await self._loop()
+        except asyncio.CancelledError:
+            status, error = "error", "interrupted (Ctrl-C)"
+            self._event("error", error)
+            await self._safe_stop()
+            raise
+        except Exception as exc:  # a lab run must always stop the robot and leave logs
+            status, error = "error", str(exc) if isinstance(exc, TwinError) else (
+                f"{type(exc).__name__}: {exc}")
+            LOG.error("lab: %s", error)
+            self._event("error", error)
+        finally:
+            await self._safe_stop()
+            self._finish(opened, status, error, wall_start)
+        return RunResult(self.trace, self.summary)
+
+    async def _safe_stop(self) -> None:
+        if not self.stop_sent:
+            await self.stop_robot()
+        if not self._disconnected:
+            self._disconnected = True
+            await self.disconnect()
+
+    def _event(self, kind: str, message: str) -> None:
+        t_ns = self.writer.last_t_ns if self.trace.n else 0
+        self.writer.add_event(Event(t_ns, kind, message, {}))
+
+    def _finish(self, opened: list[TraceSink], status: str, error: str | None,
+                wall_start: float) -> None:
+        if self.summary is not None:
+            return
+        self.writer.sinks = opened
+        self.writer.flush()
+        receiver = self.receiver
+        if self.link is not None:
+            self.timing.rtt_s = list(self.link.rtt_s)
+        timing = {"wall_s": time.perf_counter() - wall_start, "mode": "lab"}
+        summary = summarize(self.scenario, self.trace, status=status, error=error,
+                            timing=timing, mocap_lost=receiver.lost if receiver else 0)
+        summary["lab"] = {
+            **self.timing.report(),
+            "frames_received": receiver.received if receiver else 0,
+            "frames_lost": receiver.lost if receiver else 0,
+            "frame_gap_max_s": receiver.max_gap_s if receiver else None,
+            "interlock": self.interlock,
+            "stop_sent": self.stop_sent,
+            "qtm": f"{self.config.qtm_host}:{self.config.qtm_port}",
+            "robot": f"{self.config.robot_host}:{self.config.robot_port}",
+            "body": self.config.body,
+        }
+        self.summary = _json_safe(summary)
+        for sink in opened:
+            with contextlib.suppress(Exception):
+                sink.close(self.summary)
+
+
+def _json_safe(value: Any) -> Any:
+    """Replace NaN and infinities by None, recursively (summary.json forbids NaN)."""
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_json_safe(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+async def run_lab(scenario: Scenario, config: RunnerConfig,
+                  sinks: Sequence[TraceSink] = ()) -> RunResult:
+    """Run the lab loop once (see the module docstring)."""
+    return await LabRunner(scenario, config, sinks).run()

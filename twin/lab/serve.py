@@ -1,0 +1,293 @@
+"""``twin serve``: the twin's Plant paced to the wall clock behind the QTM and robot servers.
+
+The Plant of ``loop`` (MuJoCo physics + command link + simulated MoCap) runs on the server's
+asyncio loop. Simulation time t [ns] is wall time since the start (the first non-zero wheel
+command, or at once with ``start="now"``). Until the start, QTM clients receive frames of the
+robot standing at its initial pose (so a lab runner's pre-flight check sees the body); from the
+start on, MoCap frame n is captured at n T_m and published to
+the QTM clients at its arrival time n T_m + latency, with the scenario's noise and occlusion (an
+occluded frame goes out as NaN body). A wheel command received at wall time t enters the Plant's
+command link at t, so it takes effect ``link.latency_s`` later, exactly as in offline runs.
+The true pose at every frame's capture instant is kept as ground truth (``truth.csv``, one row
+per published frame, on request).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import csv
+import heapq
+import json
+import logging
+import math
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from twin.errors import ScenarioError, SimulationDivergedError
+from twin.lab import qtm_protocol as qp
+from twin.lab.qtm_server import DEFAULT_QTM_PORT, QtmServer, QtmServerConfig
+from twin.lab.robot_protocol import DEFAULT_ROBOT_PORT
+from twin.lab.robot_server import RobotServer, RobotServerConfig
+from twin.robot.drive import from_speed_units
+from twin.robot.hardware import SPEED_UNIT_MPS
+from twin.robot.mocap import MocapFrame
+from twin.scenario import Scenario
+from twin.sim.loop import Plant, RunGenerators
+from twin.units import NS_PER_S
+
+LOG = logging.getLogger("twin.lab.serve")
+
+BODY_HEIGHT_M = 0.058
+"""z of the robot's rigid-body origin reported to QTM clients [m] (top of the 58 mm shell)."""
+
+TRUTH_COLUMNS = (
+    "t_s", "x_m", "y_m", "yaw_rad", "range_m", "wheel_left_mps", "wheel_right_mps",
+    "cmd_left_units", "cmd_right_units", "frame_lost", "publish_late_s",
+)
+
+
+@dataclass(frozen=True)
+class ServeConfig:
+    """How ``twin serve`` exposes the twin.
+
+    host: bind address of both servers (loopback unless told otherwise).
+    qtm_port, robot_port: TCP ports; 0 picks free ones.
+    body: rigid-body name of the robot; target_body: name of a tracked target body (None: the
+      target is not tracked and only the robot is streamed).
+    start: ``"command"`` (the clock starts at the first non-zero wheel command) or ``"now"``.
+    linger_s: how long both servers stay up after the scenario ended [s].
+    robot_timeout_ms: initial on-robot command timeout [ms] (clients set theirs with ``T``).
+    """
+
+    host: str = "127.0.0.1"
+    qtm_port: int = DEFAULT_QTM_PORT
+    robot_port: int = DEFAULT_ROBOT_PORT
+    body: str = "khepera"
+    target_body: str | None = None
+    start: str = "command"
+    linger_s: float = 2.0
+    robot_timeout_ms: int = 1000
+
+
+class TwinServer:
+    """The twin behind real sockets; ``await start()``, ``await run()``, ``await close()``."""
+
+    def __init__(self, scenario: Scenario, config: ServeConfig | None = None) -> None:
+        self.scenario = scenario
+        self.config = config or ServeConfig()
+        if self.config.start not in ("command", "now"):
+            raise ScenarioError("serve.start", self.config.start, "must be 'command' or 'now'")
+        self.plant = Plant(scenario, RunGenerators.from_seed(scenario.seed))
+        names = (self.config.body,) + ((self.config.target_body,) if self.config.target_body
+                                       else ())
+        self.qtm = QtmServer(QtmServerConfig(
+            host=self.config.host, port=self.config.qtm_port, body_names=names,
+            frequency_hz=scenario.mocap.rate_hz, capture_time_s=scenario.duration_s,
+        ))
+        self.robot = RobotServer(self._on_speeds, self._read_speeds, RobotServerConfig(
+            host=self.config.host, port=self.config.robot_port,
+            timeout_ms=self.config.robot_timeout_ms,
+        ))
+        self.truth: list[tuple[float, ...]] = []
+        self.commanded_units = (0, 0)
+        self.commands = 0
+        self.error: str | None = None
+        self.finished = asyncio.Event()
+        self._started = asyncio.Event()
+        self._t0: float | None = None
+        self._origin = 0.0
+        self._pre_frames = 0
+        self._ended = False
+
+    # -- lifecycle ---------------------------------------------------------------------------
+    async def start(self) -> None:
+        """Bind both servers; the clock starts now or at the first wheel command."""
+        self._origin = asyncio.get_running_loop().time()
+        await self.qtm.start()
+        await self.robot.start()
+        if self.config.start == "now":
+            self._start_clock()
+
+    @property
+    def qtm_port(self) -> int:
+        return self.qtm.port
+
+    @property
+    def robot_port(self) -> int:
+        return self.robot.port
+
+    async def run(self) -> None:
+        """Wait for the start, play the scenario in real time, linger, return."""
+        await self._idle()
+        try:
+            await self._play()
+        except SimulationDivergedError as error:
+            self.error = str(error)
+            LOG.error("serve: %s", error)
+        finally:
+            self._ended = True
+            self.qtm.finish()
+            self.finished.set()
+        LOG.info("serve: scenario over after %.2f s of wall time; lingering %.1f s",
+                 self.wall_elapsed_s(), self.config.linger_s)
+        await asyncio.sleep(self.config.linger_s)
+
+    async def close(self) -> None:
+        await self.robot.close()
+        await self.qtm.close()
+
+    # -- the clock ---------------------------------------------------------------------------
+    def _start_clock(self) -> None:
+        if self._t0 is None:
+            self._t0 = asyncio.get_running_loop().time()
+            self._started.set()
+            LOG.info("serve: clock started (%s)", self.config.start)
+
+    async def _idle(self) -> None:
+        """Until the start: frames of the robot at rest at its initial pose, at the MoCap rate."""
+        loop = asyncio.get_running_loop()
+        x, y, yaw = self.plant.physics.pose()
+        bodies = self._bodies(qp.pose_to_body6d(x, y, BODY_HEIGHT_M, yaw))
+        period_s = self.plant.mocap.period_ns / NS_PER_S
+        while not self._started.is_set():
+            self._pre_frames += 1
+            stamp_us = round((loop.time() - self._origin) * 1e6)
+            self.qtm.publish(qp.QtmFrame(stamp_us, self._pre_frames, bodies))
+            with contextlib.suppress(asyncio.TimeoutError):
+                await asyncio.wait_for(self._started.wait(), period_s)
+
+    def wall_elapsed_s(self) -> float:
+        """Wall time since the clock started [s] (0 before)."""
+        if self._t0 is None:
+            return 0.0
+        return asyncio.get_running_loop().time() - self._t0
+
+    def now_ns(self) -> int:
+        """Simulation time = wall time since the start [ns]."""
+        return round(self.wall_elapsed_s() * NS_PER_S)
+
+    async def _sleep_until(self, t_ns: int) -> float:
+        """Sleep until simulation time ``t_ns``; return how late we woke [s]."""
+        loop = asyncio.get_running_loop()
+        target = self._t0 + t_ns / NS_PER_S
+        delay = target - loop.time()
+        if delay > 0:
+            await asyncio.sleep(delay)
+        return max(0.0, loop.time() - target)
+
+    def _events(self) -> Iterator[tuple[int, int, int]]:
+        """(t_ns, kind, n) in time order, lazily: kind 0 = capture of frame n, 1 = its arrival."""
+        mocap = self.plant.mocap
+        frames = range(self.scenario.duration_ns // mocap.period_ns + 1)
+        captures = ((n * mocap.period_ns, 0, n) for n in frames)
+        arrivals = ((n * mocap.period_ns + mocap.latency_ns, 1, n) for n in frames)
+        return heapq.merge(captures, arrivals)
+
+    async def _play(self) -> None:
+        """Capture (record the true pose) and publish (at arrival) every frame on the wall clock."""
+        plant = self.plant
+        captured: dict[int, tuple[float, ...]] = {}
+        for t_ns, kind, n in self._events():
+            late_s = await self._sleep_until(t_ns)
+            plant.advance_to(t_ns)
+            if kind == 0:
+                captured[n] = self._truth_row(t_ns)
+                continue
+            frame = plant.take_frame(n)
+            if frame is None:  # cannot happen with capture=None; keep the stream regular
+                continue
+            self.qtm.publish(self._qtm_frame(frame))
+            self.truth.append((*captured.pop(n), float(not frame.valid), late_s))
+
+    def _bodies(self, robot: qp.Body6D) -> tuple[qp.Body6D, ...]:
+        if not self.config.target_body:
+            return (robot,)
+        target = self.scenario.target
+        return robot, qp.pose_to_body6d(target.x_m, target.y_m, 0.0, 0.0)
+
+    def _qtm_frame(self, frame: MocapFrame) -> qp.QtmFrame:
+        """Frame n as QTM sends it: numbers continue after the pre-start frames; timestamps
+        count from the server start [us]."""
+        if frame.valid:
+            robot = qp.pose_to_body6d(frame.x_m, frame.y_m, BODY_HEIGHT_M, frame.yaw_rad)
+        else:
+            robot = qp.occluded_body()
+        stamp_us = round((self._t0 - self._origin) * 1e6) + frame.capture_ns // 1000
+        return qp.QtmFrame(stamp_us, self._pre_frames + 1 + frame.frame_number,
+                           self._bodies(robot))
+
+    def _truth_row(self, t_ns: int) -> tuple[float, ...]:
+        """True state at a capture instant: t, pose, range, rim speeds, commanded units."""
+        x, y, yaw = self.plant.physics.pose()
+        left, right = self.plant.physics.wheel_speeds()
+        target = self.scenario.target
+        return (t_ns / NS_PER_S, x, y, yaw, math.hypot(x - target.x_m, y - target.y_m), left,
+                right, *self.commanded_units)
+
+    # -- robot endpoint callbacks (on the loop thread) ---------------------------------------
+    def _on_speeds(self, left_units: int, right_units: int) -> None:
+        if self._ended:
+            return
+        if self._t0 is None:
+            if left_units == 0 and right_units == 0:
+                return  # a stop before the start changes nothing
+            self._start_clock()
+        self.commands += 1
+        self.commanded_units = (left_units, right_units)
+        t_ns = max(self.now_ns(), self.plant.now_ns)
+        self.plant.send_wheel_speeds(t_ns, from_speed_units(left_units),
+                                     from_speed_units(right_units))
+
+    def _read_speeds(self) -> tuple[int, int]:
+        left, right = self.plant.physics.wheel_speeds()
+        return round(left / SPEED_UNIT_MPS), round(right / SPEED_UNIT_MPS)
+
+    # -- results ------------------------------------------------------------------------------
+    def report(self) -> dict[str, Any]:
+        """Figures of the served run: frames, publishing lateness, commands, closest approach."""
+        late = [row[-1] for row in self.truth]
+        ranges = [row[4] for row in self.truth]
+        return {
+            "scenario": self.scenario.name,
+            "frames_published": len(self.truth),
+            "frames_lost": int(sum(row[9] for row in self.truth)),
+            "publish_late_mean_s": sum(late) / len(late) if late else None,
+            "publish_late_max_s": max(late) if late else None,
+            "wheel_commands": self.commands,
+            "robot_timeouts": self.robot.timeouts,
+            "qtm_clients_accepted": self.qtm.stats.accepted,
+            "qtm_frames_dropped": self.qtm.stats.frames_dropped,
+            "min_range_true_m": min(ranges) if ranges else None,
+            "error": self.error,
+        }
+
+    def write_truth(self, path: str | Path) -> Path:
+        """Write the ground truth (one row per published frame) and ``serve.json`` beside it."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with path.open("w", newline="\n", encoding="utf-8") as handle:
+            writer = csv.writer(handle, lineterminator="\n")
+            writer.writerow(TRUTH_COLUMNS)
+            writer.writerows([f"{v:.9g}" for v in row] for row in self.truth)
+        (path.parent / "serve.json").write_text(json.dumps(self.report(), indent=2) + "\n")
+        return path
+
+
+async def serve(scenario: Scenario, config: ServeConfig, truth_path: Path | None = None,
+                ready: Any = None) -> dict[str, Any]:
+    """Run ``twin serve`` to the end; ``ready(server)`` is called once both ports are bound."""
+    server = TwinServer(scenario, config)
+    await server.start()
+    try:
+        if ready is not None:
+            ready(server)
+        await server.run()
+    finally:
+        with contextlib.suppress(Exception):
+            await server.close()
+        if truth_path is not None:
+            server.write_truth(truth_path)
+    return server.report()

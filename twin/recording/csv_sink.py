@@ -1,0 +1,87 @@
+"""``trace.csv``: the trace as CSV, written block by block and flushed, and read back.
+
+One header line with the column names of ``trace.COLUMNS``; floats with 17 significant digits
+(round-trip exact), booleans as 0/1, NaN as ``nan``.
+"""
+
+from __future__ import annotations
+
+import io
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from twin.errors import RecordingError
+from twin.recording import BlockOutlet
+from twin.trace.columns import COLUMN_NAMES, COLUMNS, RunInfo, TraceBlock
+
+_FORMATS = {"int64": "%d", "float64": "%.17g", "bool": "%d"}
+
+
+class CsvSink:
+    """Streams the trace to ``path`` (a TraceSink).
+
+    background: format and write each block on a worker thread (``recording.BlockWorker``, one
+        block in flight); for real-time loops with idle time between ticks. Offline, the writer
+        thread holding the GIL delays the loop after every ``mj_step``, so the default is off.
+    """
+
+    def __init__(self, path: str | Path, *, background: bool = False) -> None:
+        self.path = Path(path)
+        self._file: io.TextIOBase | None = None
+        self._fmt = ",".join(_FORMATS[c.dtype] for c in COLUMNS)
+        self._background = background
+        self._outlet: BlockOutlet | None = None
+
+    def open(self, info: RunInfo) -> None:
+        self._file = self.path.open("w", encoding="utf-8", newline="\n")
+        self._file.write(",".join(COLUMN_NAMES) + "\n")
+        self._file.flush()
+        self._outlet = BlockOutlet(self._write_block, self._background, f"csv-{self.path.name}")
+
+    def write(self, block: TraceBlock) -> None:
+        if self._file is None or self._outlet is None or block.stop <= block.start:
+            return
+        self._outlet.put(block)
+
+    def _write_block(self, block: TraceBlock) -> None:
+        table = np.column_stack([block.columns[name].astype(np.float64) for name in COLUMN_NAMES])
+        buffer = io.StringIO()
+        np.savetxt(buffer, table, fmt=self._fmt, delimiter=",")
+        self._file.write(buffer.getvalue())
+        self._file.flush()
+
+    def close(self, summary: Mapping[str, Any] | None) -> None:
+        try:
+            if self._outlet is not None:
+                self._outlet.finish()
+        finally:
+            self._outlet = None
+            if self._file is not None:
+                self._file.close()
+                self._file = None
+
+
+def read_trace_csv(path: str | Path) -> dict[str, np.ndarray]:
+    """Columns of a ``trace.csv`` with the dtypes of ``trace.COLUMNS`` (a partial last line is
+    dropped, as after a crash)."""
+    path = Path(path)
+    try:
+        lines = path.read_text(encoding="utf-8").splitlines()
+    except OSError as error:
+        raise RecordingError(f"{path}: cannot read: {error.strerror or error}") from None
+    if not lines or lines[0].split(",") != list(COLUMN_NAMES):
+        raise RecordingError(f"{path}: header does not match the trace columns")
+    rows = [line for line in lines[1:] if line.count(",") == len(COLUMN_NAMES) - 1]
+    if not rows:
+        return {c.name: np.zeros(0, dtype=c.dtype) for c in COLUMNS}
+    table = np.loadtxt(io.StringIO("\n".join(rows)), delimiter=",", ndmin=2, dtype=np.float64)
+    out: dict[str, np.ndarray] = {}
+    for i, c in enumerate(COLUMNS):
+        if c.dtype == "int64":
+            out[c.name] = np.array([int(row.split(",", i + 1)[i]) for row in rows], dtype=np.int64)
+        else:
+            out[c.name] = table[:, i].astype(c.dtype)
+    return out

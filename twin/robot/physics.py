@@ -1,0 +1,306 @@
+"""The one accessor over MjModel/MjData: no other module knows MuJoCo names or indices."""
+
+from __future__ import annotations
+
+import ctypes
+import math
+from collections.abc import Callable
+from functools import lru_cache
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import mujoco
+import numpy as np
+
+from twin import paths
+from twin.errors import ScenarioError, SimulationDivergedError
+
+ROBOT_BODY = "khepera4"
+WHEEL_JOINTS = ("left_wheel", "right_wheel")
+"""Hinge joints and, by the Menagerie convention, their velocity actuators."""
+TYRE_GEOMS = ("left_tyre", "right_tyre")
+SHELL_GEOM = "shell"
+HOME_KEY = "home"
+TARGET_SITE = "target"
+CIRCLE_SITES = ("circle_desired", "circle_auxiliary", "circle_safety")
+SOLREF_TIMESTEP_RATIO = 2.0
+"""Contact time constant kept at >= this many physics steps (MuJoCo's stability rule)."""
+SETTLE_S = 0.2
+"""Time the robot is left to settle on its contacts at construction [s] (contact tau <= 0.02 s)."""
+
+
+class PhysicsInputError(ScenarioError, ValueError):
+    """A physics setting or command outside its domain (``key``, ``value``, ``rule``)."""
+
+
+def _require_finite(key: str, value: Any) -> float:
+    """Return ``value`` as a float, or raise ``PhysicsInputError`` unless it is a finite real."""
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise PhysicsInputError(key, value, "must be a real number") from None
+    if not math.isfinite(number):
+        raise PhysicsInputError(key, value, "must be finite")
+    return number
+
+
+def _require_positive(key: str, value: Any) -> float:
+    number = _require_finite(key, value)
+    if number <= 0.0:
+        raise PhysicsInputError(key, value, "must be > 0")
+    return number
+
+
+def _id(model: mujoco.MjModel, kind: mujoco.mjtObj, name: str) -> int:
+    index = mujoco.mj_name2id(model, kind, name)
+    if index < 0:
+        raise ValueError(f"scene has no {kind.name.removeprefix('mjOBJ_').lower()} named {name!r}")
+    return index
+
+
+class RawHandles(NamedTuple):
+    """``KheperaPhysics.raw_handles()``: what C code needs to step and read this model.
+
+    The arrays are numpy views onto mjData (valid as long as the ``KheperaPhysics`` lives):
+    ``qfree`` the free joint's qpos (x, y, z, qw, qx, qy, qz), ``warning_counts`` the int32
+    warning counters (strided), ``warnings_seen`` a copy of them when the handles were taken.
+    """
+
+    model_address: int
+    data_address: int
+    qfree: np.ndarray
+    qvel: np.ndarray
+    ctrl: np.ndarray
+    left_dof: int
+    right_dof: int
+    left_actuator: int
+    right_actuator: int
+    wheel_radius_m: float
+    warning_counts: np.ndarray
+    warnings_seen: np.ndarray
+
+
+@lru_cache(maxsize=1)
+def mj_step_address() -> int | None:
+    """Address of ``mj_step`` in the MuJoCo library the bindings already loaded, or None where
+    it cannot be found (a compiled loop then cannot run)."""
+    here = Path(mujoco.__file__).parent
+    for pattern in ("libmujoco.so*", "libmujoco*.dylib", "mujoco*.dll"):
+        for path in sorted(here.glob(pattern)):
+            try:
+                return ctypes.cast(ctypes.CDLL(str(path)).mj_step, ctypes.c_void_p).value
+            except (OSError, AttributeError):
+                continue
+    return None
+
+
+class StepHandles(NamedTuple):
+    """``KheperaPhysics.step_handles()``: the stepping function, its arguments and the warning
+    counters with their bytes at the start of the run."""
+
+    mj_step: Callable[..., None]
+    model: mujoco.MjModel
+    data: mujoco.MjData
+    warning_counts: np.ndarray
+    warning_bytes: bytes
+
+
+class KheperaPhysics:
+    """The Khepera IV scene: load, place markers, reset, command wheels, step, read the pose.
+
+    Units: positions [m], angles [rad], wheel speeds are rim speeds [m/s] (joint rate x radius).
+    The tracked point is the origin of the free body ``khepera4``: the axle midpoint, on the floor.
+
+    timestep_s: physics time step [s], > 0. Every robot contact's solref time constant is raised
+        to max(model value, 2 x timestep_s) so the soft contacts stay stable at long steps.
+    scene_xml: MJCF scene that includes ``khepera4.xml`` and defines the marker sites.
+    """
+
+    def __init__(self, timestep_s: float = 0.002, scene_xml: Path = paths.SCENE_XML) -> None:
+        timestep_s = _require_positive("physics.timestep_s", timestep_s)
+        self.model = mujoco.MjModel.from_xml_path(str(scene_xml))
+        self.model.opt.timestep = timestep_s
+        self.data = mujoco.MjData(self.model)
+        self._bind_names()
+        self._stiffen_contacts(SOLREF_TIMESTEP_RATIO * timestep_s)
+        self._warnings_seen = self.data.warning.number.copy()
+        self._warning_bytes = self._warnings_seen.tobytes()
+        self._rest_height_m = self._settle()
+        self.reset(0.0, 0.0, 0.0)
+
+    def _bind_names(self) -> None:
+        m, d = self.model, self.data
+        joint = [_id(m, mujoco.mjtObj.mjOBJ_JOINT, name) for name in WHEEL_JOINTS]
+        self._actuators = np.array([_id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, n) for n in WHEEL_JOINTS])
+        self._wheel_dofs = np.array([m.jnt_dofadr[j] for j in joint])
+        self._left_dof, self._right_dof = (int(i) for i in self._wheel_dofs)
+        self._qvel = d.qvel
+        self._warning_counts = d.warning.number
+        self._body = _id(m, mujoco.mjtObj.mjOBJ_BODY, ROBOT_BODY)
+        free = m.body_jntadr[self._body]
+        if free < 0 or m.jnt_type[free] != mujoco.mjtJoint.mjJNT_FREE:
+            raise ValueError(f"body {ROBOT_BODY!r} must carry a free joint")
+        self._qfree = d.qpos[m.jnt_qposadr[free] : m.jnt_qposadr[free] + 7]
+        self._vfree = d.qvel[m.jnt_dofadr[free] : m.jnt_dofadr[free] + 6]
+        self._home = _id(m, mujoco.mjtObj.mjOBJ_KEY, HOME_KEY)
+        self._target = _id(m, mujoco.mjtObj.mjOBJ_SITE, TARGET_SITE)
+        self._circles = [_id(m, mujoco.mjtObj.mjOBJ_SITE, name) for name in CIRCLE_SITES]
+        tyre = _id(m, mujoco.mjtObj.mjOBJ_GEOM, TYRE_GEOMS[0])
+        left, right = (m.jnt_bodyid[j] for j in joint)
+        self.wheel_radius_m = float(m.geom_size[tyre][0])
+        self.wheel_base_m = float(np.linalg.norm(m.body_pos[left] - m.body_pos[right]))
+        self.body_radius_m = float(m.geom_size[_id(m, mujoco.mjtObj.mjOBJ_GEOM, SHELL_GEOM)][0])
+        top_rate = float(m.actuator_ctrlrange[self._actuators[0]][1])
+        self.max_wheel_speed_mps = top_rate * self.wheel_radius_m
+
+    def _stiffen_contacts(self, min_timeconst_s: float) -> None:
+        """Raise solref[0] of every colliding geom of the robot to ``min_timeconst_s`` [s]."""
+        m = self.model
+        for geom in range(m.ngeom):
+            body = m.geom_bodyid[geom]
+            on_robot = body == self._body or m.body_parentid[body] == self._body
+            collides = m.geom_contype[geom] or m.geom_conaffinity[geom]
+            if on_robot and collides and m.geom_solref[geom][0] > 0.0:
+                m.geom_solref[geom][0] = max(m.geom_solref[geom][0], min_timeconst_s)
+
+    def _settle(self, duration_s: float = SETTLE_S) -> float:
+        """Height [m] of the body origin once the robot rests on its soft contacts at this step.
+
+        Resets use it so that a robot placed at any time step starts in equilibrium instead of
+        dropping onto the floor (a few micrometres at 2 ms, tens at 10 ms).
+        """
+        mujoco.mj_resetDataKeyframe(self.model, self.data, self._home)
+        self.step(max(1, round(duration_s / self.model.opt.timestep)))
+        return float(self._qfree[2])
+
+    def place_markers(
+        self,
+        target_xy: tuple[float, float],
+        desired_m: float,
+        auxiliary_m: float,
+        safety_m: float,
+    ) -> None:
+        """Move the target post to ``target_xy`` [m] and centre the three circle discs on it.
+
+        desired_m, auxiliary_m, safety_m: circle radii r_d, r_a, r_s [m], each > 0 (Assumption 1
+        is the scenario's business, not checked here). Visual only: sites make no contacts.
+        """
+        x = _require_finite("target.x_m", target_xy[0])
+        y = _require_finite("target.y_m", target_xy[1])
+        radii = (
+            _require_positive("circles.desired_m", desired_m),
+            _require_positive("circles.auxiliary_m", auxiliary_m),
+            _require_positive("circles.safety_m", safety_m),
+        )
+        m = self.model
+        m.site_pos[self._target][:2] = (x, y)
+        for site, radius in zip(self._circles, radii, strict=True):
+            m.site_pos[site][:2] = (x, y)
+            m.site_size[site][0] = radius
+        mujoco.mj_kinematics(m, self.data)
+
+    def reset(self, x_m: float, y_m: float, heading_rad: float, speed_mps: float = 0.0) -> None:
+        """Home keyframe, then the pose (x_m, y_m) [m], yaw heading_rad [rad] about world z.
+
+        speed_mps [m/s]: initial speed along the heading; the body velocity, the wheel rates
+        (speed / R) and the velocity set-points all match, so rolling starts without a transient.
+        """
+        x = _require_finite("reset.x_m", x_m)
+        y = _require_finite("reset.y_m", y_m)
+        heading = _require_finite("reset.heading_rad", heading_rad)
+        speed = _require_finite("reset.speed_mps", speed_mps)
+        m, d = self.model, self.data
+        mujoco.mj_resetDataKeyframe(m, d, self._home)
+        self._qfree[:3] = (x, y, self._rest_height_m)
+        self._qfree[3:] = (math.cos(heading / 2.0), 0.0, 0.0, math.sin(heading / 2.0))
+        self._vfree[:] = (speed * math.cos(heading), speed * math.sin(heading), 0.0, 0.0, 0.0, 0.0)
+        rate = speed / self.wheel_radius_m
+        d.qvel[self._wheel_dofs] = rate
+        d.ctrl[self._actuators] = rate
+        mujoco.mj_forward(m, d)
+        self._warnings_seen[:] = d.warning.number
+        self._warning_bytes = self._warnings_seen.tobytes()
+
+    def set_wheel_speeds(self, left_mps: float, right_mps: float) -> None:
+        """Velocity set-points as rim speeds [m/s]; MuJoCo clamps them to the ctrlrange."""
+        if not (math.isfinite(left_mps) and math.isfinite(right_mps)):
+            raise PhysicsInputError("wheel_speeds_mps", (left_mps, right_mps), "must be finite")
+        ctrl = self.data.ctrl
+        ctrl[self._actuators[0]] = left_mps / self.wheel_radius_m
+        ctrl[self._actuators[1]] = right_mps / self.wheel_radius_m
+
+    def step(self, nstep: int = 1) -> None:
+        """Advance ``nstep`` physics steps; raise ``SimulationDivergedError`` on any new MuJoCo
+        warning or a non-finite qpos/qvel (MuJoCo may already have auto-reset the state).
+
+        The check is cheap enough for every call: the warning counters' bytes are compared with
+        those seen last; a NaN state always raises a warning (and MuJoCo's auto-reset rewinds
+        time).
+        """
+        if nstep < 1:
+            raise PhysicsInputError("nstep", nstep, "must be an integer >= 1")
+        d = self.data
+        start_s = d.time
+        mujoco.mj_step(self.model, d, nstep)
+        if self._warning_counts.tobytes() == self._warning_bytes and d.time > start_s:
+            return
+        self.diverged(start_s, nstep)
+
+    def step_handles(self) -> StepHandles:
+        """What a hot loop needs to step in blocks without a Python call per block: call
+        ``h.mj_step(h.model, h.data, n)``, then compare ``h.warning_counts.tobytes()`` with
+        ``h.warning_bytes`` and call ``diverged`` if they differ (exactly the check ``step``
+        makes; every MuJoCo auto-reset raises a warning first)."""
+        return StepHandles(
+            mujoco.mj_step, self.model, self.data, self._warning_counts, self._warning_bytes
+        )
+
+    def raw_handles(self) -> RawHandles:
+        """Addresses and views for a compiled loop that calls ``mj_step`` itself
+        (``compiled_loop``; ``mj_step_address`` gives the function)."""
+        return RawHandles(
+            self.model._address,
+            self.data._address,
+            self._qfree,
+            self._qvel,
+            self.data.ctrl,
+            self._left_dof,
+            self._right_dof,
+            int(self._actuators[0]),
+            int(self._actuators[1]),
+            self.wheel_radius_m,
+            self._warning_counts,
+            self._warnings_seen.copy(),
+        )
+
+    def diverged(self, start_s: float, nstep: int) -> None:
+        """Raise ``SimulationDivergedError`` for the ``nstep`` steps from ``start_s`` [s] that
+        raised a MuJoCo warning, naming the warnings."""
+        d = self.data
+        warnings = d.warning.number
+        finite = math.isfinite(d.qpos.sum() + d.qvel.sum())
+        fired = tuple(
+            mujoco.mjtWarning(i).name for i in np.flatnonzero(warnings > self._warnings_seen)
+        )
+        self._warnings_seen[:] = warnings
+        self._warning_bytes = self._warnings_seen.tobytes()
+        detail = f"during {nstep} step(s) of {self.model.opt.timestep:g} s from t = {start_s:.4f} s"
+        if not finite:
+            detail += "; qpos/qvel not finite"
+        raise SimulationDivergedError(start_s, detail, fired)
+
+    def pose(self) -> tuple[float, float, float]:
+        """(x_m, y_m, yaw_rad) of the tracked point; yaw = atan2(2(wz + xy), 1 - 2(y^2 + z^2))."""
+        x, y, _, qw, qx, qy, qz = self._qfree.tolist()
+        yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+        return x, y, yaw
+
+    def wheel_speeds(self) -> tuple[float, float]:
+        """Actual rim speeds (left, right) [m/s]: wheel joint rate [rad/s] x wheel radius [m]."""
+        qvel, radius = self._qvel, self.wheel_radius_m
+        return qvel.item(self._left_dof) * radius, qvel.item(self._right_dof) * radius
+
+    @property
+    def time_s(self) -> float:
+        """Simulation time [s]."""
+        return float(self.data.time)

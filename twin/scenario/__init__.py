@@ -1,0 +1,39 @@
+"""Scenarios: the TOML schema, loading with ``--set`` overrides, validation, expectations, and
+the design step from a scenario to the paper's parameters (``design``).
+
+The public names a caller needs are re-exported here: ``load_scenario``, ``Scenario`` and its
+config dataclasses, ``parse_overrides``, ``scenario_to_dict``, ``read_toml``.
+"""
+
+from twin.scenario.config import (
+    ControllerConfig,
+    LabConfig,
+    LinkConfig,
+    MocapConfig,
+    PhysicsConfig,
+    RobotConfig,
+    Scenario,
+    SummaryConfig,
+    TargetConfig,
+)
+from twin.scenario.overrides import apply_overrides, parse_overrides
+from twin.scenario.toml_io import read_toml, scenario_to_dict
+from twin.scenario.validate import load_scenario, validate
+
+__all__ = [
+    "ControllerConfig",
+    "LabConfig",
+    "LinkConfig",
+    "MocapConfig",
+    "PhysicsConfig",
+    "RobotConfig",
+    "Scenario",
+    "SummaryConfig",
+    "TargetConfig",
+    "apply_overrides",
+    "load_scenario",
+    "parse_overrides",
+    "read_toml",
+    "scenario_to_dict",
+    "validate",
+]

@@ -1,0 +1,128 @@
+"""A validated scenario as frozen dataclasses (SI units; the dataclasses hold radians)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+from twin.control.circles import Circles
+from twin.robot.mocap import MocapConfig
+from twin.scenario.expectations import Expectation
+from twin.units import NS_PER_S
+
+__all__ = ["MocapConfig"]  # the sensor's own config, part of a Scenario
+
+
+@dataclass(frozen=True)
+class TargetConfig:
+    """Hostile target position H in the world frame [m]."""
+
+    x_m: float
+    y_m: float
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    """Initial pose and forward speed; heading anticlockwise from +x [rad]."""
+
+    x_m: float
+    y_m: float
+    heading_rad: float
+    speed_mps: float
+    start_from_rest: bool
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Turn-rate law and its loop: rate [Hz], uniform jitter [s], watchdog [s]."""
+
+    law: str
+    delta: float
+    kappa: float
+    direction: str
+    rate_hz: float
+    jitter_s: float
+    stale_after_s: float
+    bearing_source: str
+    range_rate_clock: str
+
+    @property
+    def period_ns(self) -> int:
+        return round(NS_PER_S / self.rate_hz)
+
+
+@dataclass(frozen=True)
+class LinkConfig:
+    """Command link PC -> robot: latency [s]."""
+
+    latency_s: float
+
+
+@dataclass(frozen=True)
+class PhysicsConfig:
+    """MuJoCo time step [s]."""
+
+    timestep_s: float
+
+    @property
+    def timestep_ns(self) -> int:
+        return round(self.timestep_s * NS_PER_S)
+
+
+@dataclass(frozen=True)
+class LabConfig:
+    """Lab interlocks: stop within geofence_margin_m of r_s, or beyond arena_radius_m of H [m]."""
+
+    geofence_margin_m: float
+    arena_radius_m: float
+
+
+@dataclass(frozen=True)
+class SummaryConfig:
+    """How the summary judges convergence: final averaging window [s] and tolerances."""
+
+    final_window_s: float
+    converged_range_tol_m: float
+    converged_bearing_tol_rad: float
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A validated scenario. ``resolved`` is the TOML-ready dict with every default filled in."""
+
+    name: str
+    description: str
+    duration_s: float
+    seed: int
+    target: TargetConfig
+    robot: RobotConfig
+    circles: Circles
+    controller: ControllerConfig
+    mocap: MocapConfig
+    link: LinkConfig
+    physics: PhysicsConfig
+    lab: LabConfig
+    summary: SummaryConfig
+    expect: tuple[Expectation, ...]
+    resolved: Mapping[str, Any] = field(repr=False, compare=False)
+    source: str = ""
+
+    @property
+    def duration_ns(self) -> int:
+        return round(self.duration_s * NS_PER_S)
+
+    @property
+    def initial_range_m(self) -> float:
+        return math.hypot(self.robot.x_m - self.target.x_m, self.robot.y_m - self.target.y_m)
+
+    @property
+    def initial_los_rad(self) -> float:
+        """Line-of-sight angle gamma from the robot to the target [rad]."""
+        return math.atan2(self.target.y_m - self.robot.y_m, self.target.x_m - self.robot.x_m)
+
+    @property
+    def initial_bearing_rad(self) -> float:
+        """True bearing theta0 = psi - gamma, wrapped to [0, 2 pi) [rad]."""
+        return (self.robot.heading_rad - self.initial_los_rad) % (2 * math.pi)

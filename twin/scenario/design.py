@@ -1,0 +1,60 @@
+"""Glue from a validated ``Scenario`` to the paper's maths: certificate, law, reference model."""
+
+from __future__ import annotations
+
+import math
+
+from twin.control.certificate import Certificate, certify
+from twin.control.laws import BLFParams
+from twin.control.reference import ReferenceTrajectory, simulate_reference
+from twin.robot.hardware import MAX_WHEEL_SPEED_MPS, WHEEL_BASE_M
+from twin.scenario.config import Scenario
+
+
+def _optional(value: float) -> float | None:
+    """The loader stores an absent delta / kappa (allowed for law = "cao") as NaN."""
+    return None if value is None or math.isnan(value) else float(value)
+
+
+def certificate_for(scenario: Scenario) -> Certificate:
+    """The design certificate of a scenario on a Khepera IV (d_w, wheel limit from hardware.py)."""
+    c = scenario.controller
+    return certify(
+        scenario.circles,
+        scenario.robot.speed_mps,
+        _optional(c.delta),
+        _optional(c.kappa),
+        scenario.initial_range_m,
+        scenario.initial_bearing_rad,
+        direction=c.direction,
+        law=c.law,
+        wheel_base_m=WHEEL_BASE_M,
+        wheel_limit_mps=MAX_WHEEL_SPEED_MPS,
+    )
+
+
+def blf_params_for(scenario: Scenario) -> BLFParams:
+    """The BLF law's parameters of a scenario (its controller must have delta and kappa)."""
+    c = scenario.controller
+    return BLFParams(scenario.circles, scenario.robot.speed_mps, c.delta, c.kappa, c.direction)
+
+
+def reference_for(scenario: Scenario, dt_s: float = 1e-3) -> ReferenceTrajectory:
+    """The ideal trajectory of a scenario over its duration (the "theory" curve), RK4 step dt_s [s].
+
+    x_m, y_m of the result are relative to the target; add ``scenario.target`` for world frame.
+    """
+    c = scenario.controller
+    return simulate_reference(
+        c.law,
+        scenario.circles,
+        scenario.robot.speed_mps,
+        scenario.initial_range_m,
+        scenario.initial_bearing_rad,
+        scenario.duration_s,
+        delta=_optional(c.delta),
+        kappa=_optional(c.kappa),
+        direction=c.direction,
+        dt_s=dt_s,
+        gamma0_rad=scenario.initial_los_rad,
+    )

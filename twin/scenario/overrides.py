@@ -1,0 +1,85 @@
+"""``--set section.key=value`` overrides, applied to a raw scenario dict before validation."""
+
+from __future__ import annotations
+
+import copy
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import tomllib
+
+from twin.errors import ScenarioError
+from twin.scenario.schema import POSITION_FORMS, SCHEMA, SECTIONS
+
+
+def parse_overrides(items: Sequence[str]) -> dict[str, Any]:
+    """``["controller.kappa=0.05", "controller.law=cao"]`` -> ``{"controller.kappa": 0.05, ...}``.
+
+    The value is parsed as a TOML value; a bare word that is not valid TOML is taken as a string.
+    """
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise ScenarioError(item, None, "an override must look like section.key=value")
+        try:
+            value = tomllib.loads(f"v = {text.strip()}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = text.strip()
+        out[key] = value
+    return out
+
+
+def _split_key(dotted: str, value: Any = None) -> tuple[str, str]:
+    section, _, key = dotted.rpartition(".")
+    if section not in SCHEMA:
+        raise ScenarioError(
+            dotted, value, f"unknown section {section!r}; known: {', '.join(SECTIONS)}"
+        )
+    if key not in SCHEMA[section] and section != "expect":
+        known = ", ".join(SCHEMA[section])
+        raise ScenarioError(dotted, value, f"unknown key; [{section or 'top level'}] has: {known}")
+    return section, key
+
+
+def _to_polar(raw: dict[str, Any]) -> None:
+    robot, target = raw.setdefault("robot", {}), raw.get("target", {})
+    if "x_m" in robot and "y_m" in robot:
+        dx = float(robot.pop("x_m")) - float(target.get("x_m", 0.0))
+        dy = float(robot.pop("y_m")) - float(target.get("y_m", 0.0))
+        robot["range_m"], robot["angle_deg"] = math.hypot(dx, dy), math.degrees(math.atan2(dy, dx))
+
+
+def _to_cartesian(raw: dict[str, Any]) -> None:
+    robot, target = raw.setdefault("robot", {}), raw.get("target", {})
+    if "range_m" in robot and "angle_deg" in robot:
+        r, a = float(robot.pop("range_m")), math.radians(float(robot.pop("angle_deg")))
+        robot["x_m"] = float(target.get("x_m", 0.0)) + r * math.cos(a)
+        robot["y_m"] = float(target.get("y_m", 0.0)) + r * math.sin(a)
+
+
+def apply_overrides(raw: Mapping[str, Any], overrides: Mapping[str, Any]) -> dict[str, Any]:
+    """A deep copy of ``raw`` with dotted-key overrides applied.
+
+    An override of one form of the robot's position or direction replaces the other form: the file's
+    (x_m, y_m) is first converted to (range_m, angle_deg) around the target, or the reverse, so a
+    single polar key can be overridden on a file that gives Cartesian coordinates.
+    """
+    merged = copy.deepcopy(dict(raw))
+    for dotted, value in overrides.items():
+        section, key = _split_key(dotted, value)
+        if section == "robot":
+            if key in POSITION_FORMS[1]:
+                _to_polar(merged)
+            elif key in POSITION_FORMS[0]:
+                _to_cartesian(merged)
+            elif key in ("bearing_deg", "heading_deg"):
+                other = "heading_deg" if key == "bearing_deg" else "bearing_deg"
+                merged.setdefault("robot", {}).pop(other, None)
+        table = merged if section == "" else merged.setdefault(section, {})
+        if not isinstance(table, dict):
+            raise ScenarioError(section, table, "must be a table")
+        table[key] = value
+    return merged

@@ -1,0 +1,67 @@
+"""The scenario file's schema: every section, key, type and default.
+
+Every key carries its unit in its name; angles typed by a user are in degrees (``*_deg``).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+# Section -> key -> (type, default). ``REQUIRED`` marks keys without a default; ``None`` marks keys
+# that are optional with no default (one of a pair of alternative forms).
+REQUIRED = object()
+SCHEMA: dict[str, dict[str, tuple[type | tuple[type, ...], Any]]] = {
+    "": {
+        "name": (str, REQUIRED),
+        "description": (str, ""),
+        "duration_s": (float, REQUIRED),
+        "seed": (int, 0),
+    },
+    "target": {"x_m": (float, 0.0), "y_m": (float, 0.0)},
+    "robot": {
+        "x_m": (float, None),
+        "y_m": (float, None),
+        "range_m": (float, None),
+        "angle_deg": (float, None),
+        "bearing_deg": (float, None),
+        "heading_deg": (float, None),
+        "speed_mps": (float, REQUIRED),
+        "start_from_rest": (bool, False),
+    },
+    "circles": {
+        "desired_m": (float, REQUIRED),
+        "auxiliary_m": (float, REQUIRED),
+        "safety_m": (float, REQUIRED),
+    },
+    "controller": {
+        "law": (str, "blf"),
+        "delta": (float, None),
+        "kappa": (float, None),
+        "direction": (str, "cw"),
+        "rate_hz": (float, 50.0),
+        "jitter_s": (float, 0.002),
+        "stale_after_s": (float, 0.1),
+        "bearing_source": (str, "range_only"),
+        "range_rate_clock": (str, "loop"),
+    },
+    "mocap": {
+        "rate_hz": (float, 100.0),
+        "position_noise_m": (float, 0.0003),
+        "yaw_noise_deg": (float, 0.1),
+        "latency_s": (float, 0.006),
+        "dropout_rate": (float, 0.0),
+        "dropout_burst_s": (float, 0.05),
+        "blackouts_s": (list, []),
+    },
+    "link": {"latency_s": (float, 0.010)},
+    "physics": {"timestep_s": (float, 0.002)},
+    "lab": {"geofence_margin_m": (float, 0.02), "arena_radius_m": (float, 2.5)},
+    "summary": {
+        "final_window_s": (float, 10.0),
+        "converged_range_tol_m": (float, 0.03),
+        "converged_bearing_tol_deg": (float, 5.0),
+    },
+}
+SECTIONS = tuple(s for s in SCHEMA if s)
+POSITION_FORMS = (("x_m", "y_m"), ("range_m", "angle_deg"))
+DIRECTION_FORMS = (("bearing_deg",), ("heading_deg",))

@@ -1,0 +1,34 @@
+"""Many runs of one scenario: sweep files, local or Dask execution, results table, report.
+
+``spec`` (sweep file -> runs), ``table`` (results.csv), ``execute`` (executors, ``run_sweep``),
+``report`` (sweep.json, report.md), ``plots`` (its PNGs), ``theta`` (the set Theta for plots),
+``progress`` (the bar on stderr).
+"""
+
+from twin.sweep.execute import (
+    DaskExecutor,
+    ProcessExecutor,
+    SerialExecutor,
+    execute_run,
+    make_executor,
+    run_sweep,
+)
+from twin.sweep.spec import RunSpec, SweepError, SweepSpec, expand, load_sweep, run_seed
+from twin.sweep.table import ResultsTable, columns_for
+
+__all__ = [
+    "DaskExecutor",
+    "ProcessExecutor",
+    "ResultsTable",
+    "RunSpec",
+    "SerialExecutor",
+    "SweepError",
+    "SweepSpec",
+    "columns_for",
+    "execute_run",
+    "expand",
+    "load_sweep",
+    "make_executor",
+    "run_seed",
+    "run_sweep",
+]

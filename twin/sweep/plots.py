@@ -1,0 +1,245 @@
+"""The sweep report's figures (matplotlib, Agg): initial-condition plane, closest approach, entries.
+
+- ``plane.png``: initial range r0 [m] against initial bearing theta0 [deg], one panel per grid
+  point (up to 16), coloured by closest approach (red below r_s, green above), with the
+  boundary of Theta (eta = delta, and r = r_a) drawn; o safe, x breached, grey square failed.
+- ``closest_approach.png``: histogram of closest approach, certified and not, with r_s and r_a.
+- ``aux_entries.png``: entries into C_a against kappa / threshold, by regime (Theorem 6 / proven).
+- ``by_grid.png``: per value of each numeric grid key, the closest approach and breach count.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from twin.sweep.table import is_breach, is_failed, is_number
+from twin.sweep.theta import clockwise_bearing, theta_region
+
+Row = Mapping[str, Any]
+MAX_PANELS = 16
+
+
+@dataclass(frozen=True)
+class Panel:
+    """One grid point: its title, its rows and the geometry that fixes Theta there."""
+
+    title: str
+    rows: Sequence[Row]
+    circles: Any
+    delta: float
+    direction: str
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _finite(rows: Sequence[Row], key: str) -> list[Row]:
+    return [r for r in rows if is_number(r.get(key))]
+
+
+def plot_plane(path: Path, panels: Sequence[Panel], safety_m: float) -> Path:
+    """The initial-condition plane with the boundary of Theta; see the module docstring."""
+    plt = _pyplot()
+    from matplotlib.colors import TwoSlopeNorm
+    from matplotlib.lines import Line2D
+
+    shown = list(panels)[:MAX_PANELS]
+    cols = 4 if len(shown) > 9 else min(len(shown), 3)
+    nrows = math.ceil(len(shown) / cols)
+    fig, axes = plt.subplots(nrows, cols, figsize=(4.6 * cols + 1.2, 3.9 * nrows + 0.8),
+                             squeeze=False, layout="constrained")
+    done = [r for p in shown for r in _finite(p.rows, "min_range_m") if not is_failed(r)]
+    values = [r["min_range_m"] for r in done] or [safety_m]
+    low, high = min(min(values), safety_m - 1e-3), max(max(values), safety_m + 1e-3)
+    norm = TwoSlopeNorm(vmin=low, vcenter=safety_m, vmax=high)
+    mappable = None
+    for ax, panel in zip(axes.flat, shown, strict=False):
+        mappable = _plane_panel(ax, panel, norm) or mappable
+    for ax in list(axes.flat)[len(shown):]:
+        ax.set_visible(False)
+    if mappable is not None:
+        bar = fig.colorbar(mappable, ax=axes, shrink=0.8)
+        bar.set_label(f"closest approach [m] (colour change at r_s = {safety_m:g} m)")
+    handles = [
+        Line2D([], [], color="navy", lw=1.2, label="boundary of Theta: eta = delta, and r = r_a"),
+        Line2D([], [], ls="", marker="o", color="tab:green", label="safe"),
+        Line2D([], [], ls="", marker="X", color="tab:red", mec="k", label="breached r_s"),
+        Line2D([], [], ls="", marker="s", color="0.6", label="failed"),
+    ]
+    fig.legend(handles=handles, loc="outside lower center", ncols=4, fontsize=8)
+    more = f" (first {len(shown)} of {len(panels)} grid points)" if len(panels) > len(shown) else ""
+    fig.suptitle("Initial conditions coloured by closest approach; Theta shaded" + more)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def _plane_panel(ax: Any, panel: Panel, norm: Any) -> Any:
+    rows = _finite(_finite(panel.rows, "initial_range_m"), "initial_bearing_rad")
+    r0 = np.array([r["initial_range_m"] for r in rows] or [panel.circles.desired_m])
+    theta = np.degrees([r["initial_bearing_rad"] for r in rows] or [math.pi / 2])
+    r_a = panel.circles.auxiliary_m
+    r_lo, r_hi = min(r0.min(), r_a) * 0.95, max(r0.max(), panel.circles.desired_m) * 1.05
+    t_lo, t_hi = min(0.0, theta.min()), max(180.0, theta.max())
+    _theta_boundary(ax, panel, (r_lo, r_hi), (t_lo, t_hi))
+    mappable = None
+    counts = {}
+    for kind, marker in (("safe", "o"), ("breached", "X")):
+        pick = [r for r in rows if not is_failed(r) and (is_breach(r) == (kind == "breached"))]
+        pick = _finite(pick, "min_range_m")
+        counts[kind] = len(pick)
+        if pick:
+            mappable = ax.scatter(
+                [r["initial_range_m"] for r in pick],
+                np.degrees([r["initial_bearing_rad"] for r in pick]),
+                c=[r["min_range_m"] for r in pick], cmap="RdYlGn", norm=norm, marker=marker,
+                s=22 if kind == "safe" else 46, edgecolors="k" if kind == "breached" else "none",
+                linewidths=0.5, zorder=3,
+            )
+    failed = [r for r in rows if is_failed(r)]
+    if failed:
+        ax.scatter([r["initial_range_m"] for r in failed],
+                   np.degrees([r["initial_bearing_rad"] for r in failed]), marker="s", s=20,
+                   color="0.6", zorder=3)
+    title = f"{panel.title}\n{counts['safe']} safe, {counts['breached']} breached"
+    title += f", {len(failed)} failed" if failed else ""
+    ax.set(xlim=(r_lo, r_hi), ylim=(t_lo, t_hi), xlabel="initial range r0 [m]",
+           ylabel="initial bearing theta0 [deg]")
+    ax.set_title(title, fontsize=9)
+    return mappable
+
+
+def _theta_boundary(ax: Any, panel: Panel, r_span: tuple, t_span: tuple) -> None:
+    r = np.linspace(max(r_span[0], panel.circles.auxiliary_m), r_span[1], 240)
+    theta_deg = np.linspace(t_span[0], t_span[1], 240)
+    theta_cw = clockwise_bearing(np.radians(theta_deg), panel.direction)
+    if math.isfinite(panel.delta):
+        region = theta_region(panel.circles, panel.delta, r, np.asarray(theta_cw))
+        ax.contourf(r, theta_deg, region, levels=[-np.inf, 0.0], colors=["#d8e8ff"], zorder=0)
+        ax.contour(r, theta_deg, region, levels=[0.0], colors="navy", linewidths=1.2, zorder=1)
+    ax.axvline(panel.circles.auxiliary_m, color="navy", ls="--", lw=0.8, zorder=1)
+
+
+def plot_closest(path: Path, rows: Sequence[Row], safety_m: float, auxiliary_m: float) -> Path:
+    """Histogram of closest approach, certified and not, with r_s and r_a marked."""
+    plt = _pyplot()
+    done = _finite([r for r in rows if not is_failed(r)], "min_range_m")
+    fig, ax = plt.subplots(figsize=(7, 4))
+    groups = [
+        ([r["min_range_m"] for r in done if r.get("certified") is True], "certified", "tab:blue"),
+        ([r["min_range_m"] for r in done if r.get("certified") is not True], "not certified",
+         "tab:orange"),
+    ]
+    values = [v for g, _, _ in groups for v in g]
+    if values:
+        bins = np.linspace(min(min(values), safety_m), max(values), 40)
+        ax.hist([g for g, _, _ in groups], bins=bins, stacked=True,
+                label=[f"{name} ({len(g)})" for g, name, _ in groups],
+                color=[c for _, _, c in groups])
+    ax.axvline(safety_m, color="red", lw=1.5, label=f"r_s = {safety_m:g} m")
+    ax.axvline(auxiliary_m, color="0.3", ls="--", lw=1, label=f"r_a = {auxiliary_m:g} m")
+    ax.set(xlabel="closest approach min r [m]", ylabel="runs", title="Closest approach to H")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_entries(path: Path, rows: Sequence[Row]) -> Path:
+    """Entries into C_a against kappa / kappa_thr, coloured by regime (see ``report.entry_counts``);
+    shaded: kappa >= kappa_thr, where Theorem 6 as printed allows at most one entry."""
+    plt = _pyplot()
+    done = [r for r in _finite(rows, "kappa_ratio") if not is_failed(r)]
+    done = [r for r in done if isinstance(r.get("aux_entries"), int)]
+    fig, ax = plt.subplots(figsize=(7.5, 4.2))
+    if done:
+        ratio = np.array([r["kappa_ratio"] for r in done])
+        entries = np.array([r["aux_entries"] for r in done])
+        proven = np.array([r.get("single_entry_proven") is True for r in done])
+        ax.axvspan(1.0, max(ratio.max() * 1.1, 1.1), color="#e6f2e6", zorder=0,
+                   label="kappa >= kappa_thr: at most one entry by Theorem 6")
+        groups = (
+            (ratio < 1.0, "kappa < kappa_thr", "tab:blue"),
+            ((ratio >= 1.0) & ~proven, "Theorem 6 only (kappa < k V delta^2)", "tab:orange"),
+            (proven, "proven: kappa >= k V delta^2", "tab:green"),
+        )
+        for mask, label, colour in groups:
+            if mask.any():
+                ax.scatter(ratio[mask], entries[mask], s=20, alpha=0.65, color=colour,
+                           label=f"{label} ({int(mask.sum())})", zorder=2)
+        wrong = (ratio >= 1.0) & (entries > 1)
+        if wrong.any():
+            ax.scatter(ratio[wrong], entries[wrong], s=70, facecolors="none", edgecolors="red",
+                       label=f"more than one entry at kappa >= kappa_thr ({int(wrong.sum())})",
+                       zorder=3)
+        if ratio.max() / max(ratio.min(), 1e-12) > 20:
+            ax.set_xscale("log")
+        ax.axhline(1, color="0.4", lw=0.8, ls=":")
+    else:
+        ax.text(0.5, 0.5, "no finished run started in Theta (no kappa threshold)", ha="center",
+                transform=ax.transAxes)
+    ax.axvline(1.0, color="green", lw=1.2)
+    ax.set(xlabel="kappa / kappa_thr,  kappa_thr = k V delta^2 exp(-2 W(0))",
+           ylabel="entries into C_a", title="Auxiliary-circle entries against the kappa threshold")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_by_grid(
+    path: Path, rows: Sequence[Row], grid_keys: Sequence[str], safety_m: float
+) -> Path:
+    """For each numeric grid key: worst closest approach (certified and not) and breached runs per
+    value, the values equally spaced and labelled."""
+    plt = _pyplot()
+    keys = [k for k in grid_keys if all(is_number(r.get(k)) for r in rows)]
+    count = max(len(keys), 1)
+    widest = max((len({r[k] for r in rows}) for k in keys), default=1)
+    width = max(6.5, 0.5 * widest + 2.5)
+    fig, axes = plt.subplots(1, count, figsize=(width * count, 4.2), squeeze=False)
+    most = 0
+    for ax, key in zip(axes.flat, keys, strict=False):
+        values = sorted({r[key] for r in rows})
+        x = np.arange(len(values))
+        twin = ax.twinx()
+        for offset, (name, certified, colour) in enumerate(
+            (("certified", True, "tab:blue"), ("not certified", False, "tab:orange"))
+        ):
+            worst, breached = [], []
+            for value in values:
+                group = [r for r in rows if r[key] == value and (r.get("certified") is True)
+                         == certified]
+                done = _finite([r for r in group if not is_failed(r)], "min_range_m")
+                worst.append(min((r["min_range_m"] for r in done), default=np.nan))
+                breached.append(sum(is_breach(r) for r in group))
+            ax.plot(x, worst, "o-", color=colour, label=f"worst closest approach, {name}")
+            twin.bar(x + (offset - 0.5) * 0.35, breached, width=0.35, color=colour, alpha=0.3)
+            most = max(most, *breached)
+        ax.axhline(safety_m, color="red", lw=1.2, label=f"r_s = {safety_m:g} m")
+        ax.set_xticks(x, [f"{v:g}" for v in values], rotation=45 if len(values) > 6 else 0)
+        ax.set(xlabel=key, ylabel="closest approach [m]", title=f"by {key}")
+        twin.set_ylabel("breached runs (bars)")
+        twin.set_ylim(0, max(most, 1) * 1.15)
+        twin.yaxis.get_major_locator().set_params(integer=True)
+        ax.set_zorder(twin.get_zorder() + 1)
+        ax.patch.set_visible(False)
+        ax.legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

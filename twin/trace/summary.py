@@ -1,0 +1,157 @@
+"""The summary of a run (``summary.json``), computed from the trace alone.
+
+Closest approach and circle entries are taken over the straight segments between consecutive
+controller ticks (the robot moves 1.2 cm per tick at 0.6 m/s and straight inside C_a), so a
+graze of the auxiliary or safety circle between two ticks is not missed.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from twin.robot.hardware import BODY_RADIUS_M
+from twin.scenario import Scenario
+from twin.scenario.expectations import evaluate
+from twin.trace.columns import Trace
+
+
+def segment_distances(x: np.ndarray, y: np.ndarray, hx: float, hy: float) -> np.ndarray:
+    """Smallest distance from H to each segment p_i -> p_{i+1} [m] (length n - 1)."""
+    px, py = x[:-1] - hx, y[:-1] - hy
+    dx, dy = np.diff(x), np.diff(y)
+    length2 = dx * dx + dy * dy
+    with np.errstate(invalid="ignore", divide="ignore"):
+        s = np.where(length2 > 0, -(px * dx + py * dy) / length2, 0.0)
+    s = np.clip(s, 0.0, 1.0)
+    return np.hypot(px + s * dx, py + s * dy)
+
+
+def count_entries(start_inside: bool, segment_inside: np.ndarray) -> int:
+    """Rising edges of 'inside' over the segments, the start state counting as the first."""
+    states = np.concatenate(([start_inside], segment_inside))
+    return int(np.count_nonzero(states[1:] & ~states[:-1]))
+
+
+def rising_edges(flags: np.ndarray) -> int:
+    flags = np.asarray(flags, dtype=bool)
+    return int(np.count_nonzero(flags[1:] & ~flags[:-1]) + (1 if flags.size and flags[0] else 0))
+
+
+def converged_at(t: np.ndarray, ok: np.ndarray) -> float | None:
+    """First time after which ``ok`` holds at every remaining tick (None if it fails at the end)."""
+    if not ok.size or not ok[-1]:
+        return None
+    bad = np.flatnonzero(~ok)
+    return float(t[bad[-1] + 1]) if bad.size else float(t[0])
+
+
+def _mean(values: np.ndarray) -> float | None:
+    return float(np.mean(values)) if values.size else None
+
+
+def _finite(value: float | None) -> float | None:
+    return value if value is not None and math.isfinite(value) else None
+
+
+def trace_metrics(scenario: Scenario, columns: dict[str, np.ndarray]) -> dict[str, Any]:
+    """Closest approach, entries, convergence and wheel figures of a trace (rows of one run)."""
+    t, x, y = columns["t_s"], columns["x_m"], columns["y_m"]
+    r, bearing = columns["range_m"], columns["bearing_rad"]
+    c, hx, hy = scenario.circles, scenario.target.x_m, scenario.target.y_m
+    n = t.size
+    if n == 0:
+        return {"min_range_m": None, "aux_entries": 0, "safety_breaches": 0}
+    seg = segment_distances(x, y, hx, hy) if n > 1 else np.empty(0)
+    min_range = float(min(r.min(), seg.min())) if seg.size else float(r.min())
+    goal = math.pi / 2 if scenario.controller.direction == "cw" else 3 * math.pi / 2
+    ok = (np.abs(r - c.desired_m) <= scenario.summary.converged_range_tol_m) & (
+        np.abs(bearing - goal) <= scenario.summary.converged_bearing_tol_rad
+    )
+    window = t >= t[-1] - scenario.summary.final_window_s
+    wheels = np.abs(np.concatenate((columns["wheel_left_mps"], columns["wheel_right_mps"])))
+    cmds = np.abs(np.concatenate((columns["wheel_left_cmd_mps"], columns["wheel_right_cmd_mps"])))
+    at = converged_at(t, ok)
+    return {
+        "min_range_m": min_range,
+        "min_hull_range_m": min_range - BODY_RADIUS_M,
+        "aux_entries": count_entries(bool(r[0] < c.auxiliary_m), seg < c.auxiliary_m),
+        "safety_breaches": count_entries(bool(r[0] < c.safety_m), seg < c.safety_m),
+        "final_range_m": _mean(r[window]),
+        "final_bearing_deg": _mean(np.degrees(bearing[window])),
+        "final_turn_rate_radps": _mean(columns["turn_rate_cmd_radps"][window]),
+        "max_wheel_speed_mps": float(wheels.max()),
+        "max_wheel_cmd_mps": float(cmds.max()),
+        "saturated_fraction": float(np.mean(columns["saturated"])),
+        "converged_at_s": at,
+        "converged": at is not None,
+        "barrier_breaches": rising_edges(columns["barrier_breach"]),
+        "watchdog_stops": rising_edges(columns["stale"]),
+    }
+
+
+def loop_timing(columns: dict[str, np.ndarray]) -> dict[str, float | None]:
+    periods = columns["loop_period_s"][1:]
+    if not periods.size:
+        return {"loop_period_mean_s": None, "loop_period_std_s": None, "loop_period_max_s": None}
+    return {
+        "loop_period_mean_s": float(periods.mean()),
+        "loop_period_std_s": float(periods.std()),
+        "loop_period_max_s": float(periods.max()),
+    }
+
+
+def summarize(
+    scenario: Scenario,
+    trace: Trace,
+    *,
+    status: str,
+    error: str | None,
+    timing: dict[str, Any],
+    mocap_lost: int = 0,
+    certificate: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """The ``summary.json`` dict of a run; ``expectations`` evaluated against it."""
+    from twin.scenario.design import certificate_for
+
+    columns = trace.view()
+    metrics = trace_metrics(scenario, columns)
+    summary: dict[str, Any] = {
+        "scenario": scenario.name,
+        "seed": scenario.seed,
+        "duration_s": float(columns["t_s"][-1]) if trace.n else 0.0,
+        "planned_duration_s": scenario.duration_s,
+        "ticks": trace.n,
+        **metrics,
+        "safe": status == "ok"
+        and metrics["min_range_m"] is not None
+        and metrics["min_range_m"] >= scenario.circles.safety_m,
+        "stale_frames": _stale_ticks(columns),
+        "mocap_frames_lost": mocap_lost,
+        **loop_timing(columns),
+        "certificate": certificate
+        if certificate is not None
+        else certificate_for(scenario).to_dict(),
+        "status": status,
+        "error": error,
+        "events": _event_counts(trace),
+        "timing": timing,
+    }
+    for key in ("final_range_m", "final_bearing_deg", "final_turn_rate_radps"):
+        summary[key] = _finite(summary.get(key))
+    summary["expectations"] = evaluate(scenario.expect, summary)
+    return summary
+
+
+def _stale_ticks(columns: dict[str, np.ndarray]) -> int:
+    """Controller ticks whose newest MoCap frame was lost (the previous command was held)."""
+    return int(np.count_nonzero(columns["frame_lost"]))
+
+
+def _event_counts(trace: Trace) -> dict[str, int]:
+    counts: dict[str, int] = {}
+    for event in trace.events:
+        counts[event.kind] = counts.get(event.kind, 0) + 1
+    return counts
