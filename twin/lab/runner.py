@@ -43,7 +43,8 @@ from twin.lab.robot_client import RobotClient, RobotStream, send_stop_blocking
 from twin.robot.drive import STOP, from_speed_units
 from twin.robot.hardware import MAX_SPEED_UNITS
 from twin.scenario import Scenario
-from twin.sim.loop import RunGenerators, RunResult, run_info, tick_times_ns
+from twin.sim.loop import RunResult, run_info
+from twin.sim.streams import RunGenerators, tick_times_ns
 from twin.trace.columns import Event, Trace, TraceSink
 from twin.trace.summary import summarize
 from twin.trace.writer import LAB_BLOCK_S, TraceWriter

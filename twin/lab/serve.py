@@ -35,7 +35,8 @@ from twin.robot.drive import from_speed_units
 from twin.robot.hardware import SPEED_UNIT_MPS
 from twin.robot.mocap import MocapFrame
 from twin.scenario import Scenario
-from twin.sim.loop import Plant, RunGenerators
+from twin.sim.plant import Plant
+from twin.sim.streams import RunGenerators
 from twin.units import NS_PER_S
 
 LOG = logging.getLogger("twin.lab.serve")

@@ -28,7 +28,7 @@ from twin.trace.writer import TraceWriter, column_step
 from twin.units import NS_PER_S
 
 if TYPE_CHECKING:
-    from twin.sim.loop import Plant
+    from twin.sim.plant import Plant
 
 try:
     from twin.sim.compiled._loop import Loop
