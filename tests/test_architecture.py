@@ -42,11 +42,14 @@ def _first_paragraph(path: Path) -> str:
     return doc.split("\n\n")[0]
 
 
-@pytest.mark.parametrize("path", sorted(PACKAGE.rglob("*.py")), ids=lambda p: str(p.relative_to(ROOT)))
+MODULES = sorted(PACKAGE.rglob("*.py"))
+
+
+@pytest.mark.parametrize("path", MODULES, ids=lambda p: str(p.relative_to(ROOT)))
 def test_modules_stay_small_or_say_why(path):
     lines = path.read_text().count("\n")
     if lines <= MAX_LINES:
         return
     why = _first_paragraph(path).lower()
-    assert "one file" in why, (f"{path.relative_to(ROOT)} has {lines} lines (> {MAX_LINES}) and "
-                               "its docstring's first paragraph does not say why it must be one file")
+    assert "one file" in why, (f"{path.relative_to(ROOT)} has {lines} lines (> {MAX_LINES}); its "
+                               "docstring's first paragraph does not say why it must be one file")
