@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import os
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -16,13 +17,15 @@ from twin.sim.compiled import glue as compiled_loop
 
 PAPER_MULTI = SCENARIOS_DIR / "paper_multi_entry.toml"
 PAPER_SINGLE = SCENARIOS_DIR / "paper_single_entry.toml"
-ENGINES = [
-    "python",
-    pytest.param(
-        "compiled",
-        marks=pytest.mark.skipif(not compiled_loop.available(), reason="extension not built"),
-    ),
-]
+UNDER_CI = os.environ.get("CI") == "true"
+requires_compiled_loop = pytest.mark.skipif(
+    not compiled_loop.available() and not UNDER_CI,
+    reason="the extension twin.sim.compiled._loop was not built (under CI=true this fails)",
+)
+"""Skips a test that needs the compiled loop where it was not built; under ``CI=true`` the test
+runs anyway and fails, so a CI machine that lost its compiler cannot pass by skipping."""
+
+ENGINES = ["python", pytest.param("compiled", marks=requires_compiled_loop)]
 """Both closed-loop engines, for tests that must hold for each."""
 
 

@@ -8,14 +8,12 @@ import pytest
 from twin.errors import ScenarioError
 from twin.paths import SCENARIOS_DIR
 from twin.scenario import load_scenario
-from twin.sim.compiled import glue as compiled_loop
-from twin.sim.loop import choose_engine, run_scenario
+from twin.sim.engine import choose_engine
+from twin.sim.loop import run_scenario
 
-from .conftest import PAPER_MULTI
+from .conftest import PAPER_MULTI, requires_compiled_loop
 
-pytestmark = pytest.mark.skipif(
-    not compiled_loop.available(), reason="twin.sim.compiled._loop was not built"
-)
+pytestmark = requires_compiled_loop
 
 LAB_NOISY = SCENARIOS_DIR / "lab_noisy.toml"
 

@@ -13,7 +13,7 @@ from twin.cli.common import add_scenario_arguments
 from twin.recording.run_folder import RECORDERS, execute, prepare_run_dir
 from twin.scenario import load_scenario
 from twin.sim.compiled.glue import ENGINES
-from twin.sim.loop import choose_engine
+from twin.sim.engine import engine_choice
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -80,7 +80,9 @@ def format_summary(summary: dict[str, Any], out_dir: Path, judge_expectations: b
 
 def run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario, args.overrides)
-    choose_engine(scenario, args.engine)  # a refused engine fails before the run folder exists
+    choice = engine_choice(scenario, args.engine)  # a refusal comes before the run folder exists
+    if choice.stale:
+        print(f"twin: note: running the Python loop: {choice.reason}", file=sys.stderr)
     out_dir = prepare_run_dir(scenario, args.out)
     summary = execute(scenario, out_dir, record=not args.no_record, plot=args.plot,
                       recorder=args.recorder, engine=args.engine)

@@ -13,6 +13,8 @@ import sys
 from pathlib import Path
 
 from twin.paths import LOGS_DIR
+from twin.scenario import Scenario
+from twin.sim.engine import engine_choice
 from twin.sweep.execute import SweepInterruptedError, make_executor, run_sweep
 from twin.sweep.progress import ProgressBar
 from twin.sweep.report import exit_status, write_report
@@ -49,6 +51,14 @@ def _refuse_retired_executor(args: argparse.Namespace) -> None:
                          "loop are as fast (docs/sweeps.md); use auto or process")
 
 
+def _note_a_stale_compiled_loop(scenarios: Sequence[Scenario]) -> None:
+    """One line when the runs will take the Python loop because the compiled one is stale."""
+    if scenarios:
+        choice = engine_choice(scenarios[0], "auto")
+        if choice.stale:
+            print(f"twin sweep: note: running the Python loop: {choice.reason}", file=sys.stderr)
+
+
 def run(args: argparse.Namespace) -> int:
     if args.workers is not None and args.workers < 1:
         raise SweepError("--workers", args.workers, "must be >= 1")
@@ -57,7 +67,8 @@ def run(args: argparse.Namespace) -> int:
     for note in spec.notes:
         print(f"twin sweep: note: {note}", file=sys.stderr)
     runs = expand(spec)
-    check_runs(spec, runs)
+    scenarios = check_runs(spec, runs)
+    _note_a_stale_compiled_loop(scenarios)
     out_dir = args.out if args.out is not None else LOGS_DIR / "sweeps" / spec.name
     try:
         out_dir.mkdir(parents=True, exist_ok=True)

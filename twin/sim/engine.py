@@ -1,22 +1,85 @@
 """Which closed loop runs a scenario: the compiled one where it applies and is current, else
-the Python one."""
+the Python one, and why (``summary.json``'s ``timing`` records the choice).
+
+The compiled loop is *current* when the fingerprint it was built with equals the fingerprint of
+the Python sources it mirrors (``compiled.fingerprint``). ``engine = "auto"`` falls back to the
+Python loop when it is not, naming what changed; ``engine = "compiled"`` refuses.
+"""
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
+from typing import Any
+
 from twin.errors import ScenarioError
 from twin.scenario import Scenario
+from twin.sim.compiled import fingerprint
 from twin.sim.compiled import glue as compiled_loop
+
+NOT_BUILT = ("the extension twin.sim.compiled._loop was not built, or MuJoCo's mj_step cannot "
+             "be found for it")
+NOT_COVERED = 'it runs only controller.law = "blf" with bearing_source = "range_only"'
+
+
+@dataclass(frozen=True)
+class EngineChoice:
+    """The loop that runs (``"compiled"`` or ``"python"``), why, and the fingerprints."""
+
+    engine: str
+    reason: str
+    changed: tuple[str, ...] = ()
+    source_fingerprint: str = ""
+    built_fingerprint: str = ""
+    stale: bool = field(default=False)
+
+    def to_timing(self) -> dict[str, Any]:
+        """The fields ``summary.json["timing"]`` records about the choice."""
+        return {"engine": self.engine, "engine_reason": self.reason,
+                "fingerprint": {"sources": self.source_fingerprint,
+                                "built": self.built_fingerprint or None},
+                "changed_since_build": list(self.changed)}
+
+
+def _stale_reason(changed: list[str]) -> str:
+    shown = ", ".join(changed[:6]) + (f" and {len(changed) - 6} more" if len(changed) > 6 else "")
+    return (f"the compiled loop is stale: changed since it was built: {shown}; "
+            "rebuild it with `pip install -e .`")
+
+
+def engine_choice(scenario: Scenario, engine: str) -> EngineChoice:
+    """Choose the loop for ``run_scenario(engine=...)``; a clear error before any work.
+
+    Raises:
+        ScenarioError: an unknown engine, or ``"compiled"`` where it is not built, does not
+            cover the scenario, or is stale.
+    """
+    if engine not in compiled_loop.ENGINES:
+        raise ScenarioError("engine", engine, f"must be one of {', '.join(compiled_loop.ENGINES)}")
+    sources = fingerprint.combined(compiled_loop.source_fingerprint())
+    built_items = compiled_loop.built_fingerprint()
+    built = fingerprint.combined(built_items) if built_items else ""
+    if engine == "python":
+        return EngineChoice("python", "requested (--engine python)", (), sources, built)
+    if not compiled_loop.available():
+        return _refuse_or_python(engine, NOT_BUILT, sources, built)
+    if not compiled_loop.supports(scenario):
+        return _refuse_or_python(engine, NOT_COVERED, sources, built)
+    changed = tuple(compiled_loop.drift())
+    if changed:
+        why = _stale_reason(list(changed))
+        if engine == "compiled":
+            raise ScenarioError("engine", engine, why)
+        return EngineChoice("python", f"auto: {why}", changed, sources, built, stale=True)
+    reason = "requested" if engine == "compiled" else "auto: covered and current"
+    return EngineChoice("compiled", reason, (), sources, built)
+
+
+def _refuse_or_python(engine: str, why: str, sources: str, built: str) -> EngineChoice:
+    if engine == "compiled":
+        raise ScenarioError("engine", engine, why)
+    return EngineChoice("python", f"auto: {why}", (), sources, built)
 
 
 def choose_engine(scenario: Scenario, engine: str) -> str:
-    """"python" or "compiled" for ``run_scenario(engine=...)``; a clear error before any work."""
-    if engine not in compiled_loop.ENGINES:
-        raise ScenarioError("engine", engine, f"must be one of {', '.join(compiled_loop.ENGINES)}")
-    fits = compiled_loop.available() and compiled_loop.supports(scenario)
-    if engine == "compiled" and not fits:
-        why = ("the extension twin.sim.compiled._loop was not built, or MuJoCo's "
-               "mj_step cannot be found for it"
-               if not compiled_loop.available()
-               else 'it runs only controller.law = "blf" with bearing_source = "range_only"')
-        raise ScenarioError("engine", engine, why)
-    return "compiled" if engine == "compiled" or (engine == "auto" and fits) else "python"
+    """``"python"`` or ``"compiled"`` (``engine_choice(...).engine``)."""
+    return engine_choice(scenario, engine).engine

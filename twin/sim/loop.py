@@ -30,7 +30,7 @@ from twin.robot.hardware import BODY_RADIUS_M, MAX_WHEEL_SPEED_MPS
 from twin.scenario import Scenario, scenario_to_dict
 from twin.sim.closed_loop import _closed_loop
 from twin.sim.compiled import glue as compiled_loop
-from twin.sim.engine import choose_engine
+from twin.sim.engine import EngineChoice, engine_choice
 from twin.sim.interrupts import DeferredInterrupt
 from twin.sim.plant import Plant
 from twin.sim.schedule import loop_schedule
@@ -87,13 +87,14 @@ def run_scenario(
     it is held until the next tick boundary (``DeferredInterrupt``), so the trace and every
     sink end on whole rows and whole blocks.
     """
-    engine = choose_engine(scenario, engine)
+    choice = engine_choice(scenario, engine)
     with DeferredInterrupt() as interrupt:
-        return _run(scenario, sinks, interrupt, engine)
+        return _run(scenario, sinks, interrupt, choice)
 
 
 def _run(
-    scenario: Scenario, sinks: Sequence[TraceSink], interrupt: DeferredInterrupt, engine: str
+    scenario: Scenario, sinks: Sequence[TraceSink], interrupt: DeferredInterrupt,
+    choice: EngineChoice,
 ) -> RunResult:
     wall_start = time.perf_counter()
     generators = RunGenerators.from_seed(scenario.seed)
@@ -114,7 +115,7 @@ def _run(
         lat, per = round(scenario.mocap.latency_s * NS_PER_S), scenario.mocap.period_ns
         frame_for_tick = np.where(ticks >= lat, (ticks - lat) // per, -1)
         plant = Plant(scenario, generators, capture=np.unique(frame_for_tick[frame_for_tick >= 0]))
-        if engine == "compiled":
+        if choice.engine == "compiled":
             schedule = loop_schedule(ticks, frame_for_tick, plant)
             compiled_loop.run_compiled(plant, scenario, schedule, frame_for_tick, writer, interrupt)
         else:
@@ -134,7 +135,7 @@ def _run(
             t_ns = max(t_ns, writer.last_t_ns + 1)
         writer.add_event(Event(t_ns, "error", error, {}))
     writer.sinks = opened
-    result = _finish(scenario, writer, plant, status, error, wall_start, engine)
+    result = _finish(scenario, writer, plant, status, error, wall_start, choice)
     if interrupted or interrupt.requested:
         raise RunInterrupted(result)
     return result
@@ -147,7 +148,7 @@ def _finish(
     status: str,
     error: str | None,
     wall_start: float,
-    engine: str,
+    choice: EngineChoice,
 ) -> RunResult:
     """Last flush, summary, and every sink closed, whatever fails on the way."""
     summary: dict[str, Any] | None = None
@@ -161,7 +162,7 @@ def _finish(
         timing = {
             "wall_s": time.perf_counter() - wall_start,
             "physics_steps": plant.steps if plant else 0,
-            "engine": engine,
+            **choice.to_timing(),
         }
         summary = summarize(
             scenario,

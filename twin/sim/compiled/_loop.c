@@ -25,6 +25,18 @@
 #include <math.h>
 #include <stdint.h>
 
+/* The drift guard (fingerprint.py): setup.py writes twin_fingerprint.h at build time with the
+ * fingerprint of the Python code this file mirrors. Built any other way, the fingerprint is
+ * empty and never matches, so the Python loop runs. */
+#if defined(__has_include)
+#if __has_include("twin_fingerprint.h")
+#include "twin_fingerprint.h"
+#endif
+#endif
+#ifndef TWIN_FINGERPRINT
+#define TWIN_FINGERPRINT ""
+#endif
+
 typedef void (*mj_step_fn)(const void *model, void *data);
 
 enum { CAPTURE = 0, COMMAND = 1, TICK = 2 };
@@ -450,6 +462,10 @@ PyMODINIT_FUNC PyInit__loop(void) {
     if (PyType_Ready(&LoopType) < 0) return NULL;
     PyObject *m = PyModule_Create(&module);
     if (m == NULL) return NULL;
+    if (PyModule_AddStringConstant(m, "FINGERPRINT", TWIN_FINGERPRINT) < 0) {
+        Py_DECREF(m);
+        return NULL;
+    }
     Py_INCREF(&LoopType);
     if (PyModule_AddObject(m, "Loop", (PyObject *)&LoopType) < 0) {
         Py_DECREF(&LoopType);

@@ -14,15 +14,19 @@ Python code would reject ends the call; Python raises the same error the Python 
 from __future__ import annotations
 
 import math
+from functools import cache
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from twin.control.laws import BLFParams, blf_range_only_scalar
+from twin.control.laws import blf_range_only_scalar
 from twin.robot.drive import unicycle_to_wheels
 from twin.robot.hardware import MAX_SPEED_UNITS, SPEED_UNIT_MPS, WHEEL_BASE_M
 from twin.robot.physics import mj_step_address
 from twin.scenario import Scenario
+from twin.scenario.design import blf_params_for
+from twin.sim.compiled import fingerprint
 from twin.sim.interrupts import DeferredInterrupt
 from twin.trace.writer import TraceWriter, column_step
 from twin.units import NS_PER_S
@@ -31,9 +35,11 @@ if TYPE_CHECKING:
     from twin.sim.plant import Plant
 
 try:
-    from twin.sim.compiled._loop import Loop
+    from twin.sim.compiled._loop import FINGERPRINT, Loop
 except ImportError:  # built without a C compiler: the Python loop runs instead
-    Loop = None
+    FINGERPRINT, Loop = "", None
+
+PACKAGE_ROOT = Path(__file__).resolve().parents[2]
 
 BLOCK_DONE, RUN_DONE, DIVERGED, LAW_INPUT = 0, 1, 2, 3
 
@@ -44,6 +50,23 @@ ENGINES = ("auto", "compiled", "python")
 def available() -> bool:
     """Whether the extension was built and MuJoCo's ``mj_step`` can be found for it."""
     return Loop is not None and mj_step_address() is not None
+
+
+@cache
+def source_fingerprint() -> dict[str, str]:
+    """The fingerprint of the mirrored sources as they are on disk now (once per process)."""
+    return fingerprint.compute(PACKAGE_ROOT)
+
+
+def built_fingerprint() -> dict[str, str]:
+    """The fingerprint the extension was built with (empty without the extension)."""
+    return fingerprint.decode(FINGERPRINT)
+
+
+def drift() -> list[str]:
+    """What changed since the extension was built: ``file:name`` of every mirrored Python
+    definition and ``_loop.c`` whose hash differs (empty when the build is current)."""
+    return fingerprint.changed(built_fingerprint(), source_fingerprint())
 
 
 def supports(scenario: Scenario) -> bool:
@@ -75,7 +98,7 @@ def _config(
     seen = np.ascontiguousarray(raw.warnings_seen, dtype=np.int32)
     keep += [times, kinds, indices, nsteps, frame_for_tick, lost, seen, *capture.values(), *units]
     c = scenario.controller
-    params = BLFParams(scenario.circles, scenario.robot.speed_mps, c.delta, c.kappa, c.direction)
+    params = blf_params_for(scenario)
     g, V = params.geometry, params.speed_mps
     delta2 = params.delta * params.delta
     config: dict[str, Any] = {
@@ -165,8 +188,7 @@ def run_compiled(
 
 def _raise_law_input(scenario: Scenario, loop: Any) -> None:
     """The error the Python controller raises for the tick the C code refused."""
-    c = scenario.controller
-    params = BLFParams(scenario.circles, scenario.robot.speed_mps, c.delta, c.kappa, c.direction)
+    params = blf_params_for(scenario)
     blf_range_only_scalar(loop.fail_r, loop.fail_rdot, params)
     unicycle_to_wheels(scenario.robot.speed_mps, loop.fail_omega)
     raise RuntimeError(f"compiled loop refused r = {loop.fail_r}, rdot = {loop.fail_rdot}")
