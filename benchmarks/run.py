@@ -11,7 +11,7 @@ so a noisy moment hits every line alike), with the peak resident memory of the w
   physics the twin cannot avoid, since a changing command costs the solver extra iterations;
 - the twin's paper run (``twin run``) without and with recording, 150 s and 600 s, and 600 s with
   the Python loop (``--engine python``) beside the compiled one;
-- a sweep of 64 paper runs with 1 and 2 worker processes, and the batched many-worlds path;
+- a sweep of 64 paper runs with 1 and 2 worker processes (each run on the compiled loop);
 - ratios: each twin line against the bare floor for the same simulated time.
 
 ``cpu s`` is user + system time of the whole process tree (the recorder child included), so a
@@ -198,9 +198,6 @@ def lines(workdir: Path, quick: bool) -> list[Line]:
             out.append(Line(f"sweep 64 x 150 s, {workers} worker(s)",
                             [*sweep, "--workers", str(workers), "--executor", "process",
                              "--out", str(workdir / f"s{workers}")], 64 * 150.0))
-        out.append(Line("sweep 64 x 150 s, batched",
-                        [*sweep, "--executor", "batched", "--out", str(workdir / "sb")],
-                        64 * 150.0))
     return out
 
 

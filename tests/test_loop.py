@@ -118,6 +118,7 @@ def test_divergence_ends_the_run_with_status_error_and_the_trace_so_far(monkeypa
 def test_paper_scenarios_meet_their_expectations(path):
     summary = run_scenario(load_scenario(path)).summary
     failed = [e for e in summary["expectations"] if not e["pass"]]
+    assert len(summary["expectations"]) >= 5  # the scenario's [expect] gates were all judged
     assert summary["status"] == "ok" and not failed
     assert summary["min_range_m"] > 0.4
     assert summary["final_turn_rate_radps"] == pytest.approx(-0.6, abs=0.02)
