@@ -139,3 +139,17 @@ def test_a_stale_build_refuses_engine_compiled_before_any_folder(tmp_path):
     assert "engine = 'compiled'" in done.stderr and fingerprint.C_SOURCE in done.stderr
     assert "Traceback" not in done.stderr
     assert not out.exists()
+
+
+def test_a_docstring_edit_of_the_law_keeps_the_build_current(tmp_path):
+    root = _copy_checkout(tmp_path)
+    law = root / "twin" / LAW_FILE
+    text = law.read_text()
+    law.write_text(text.replace('"""', '"""Reworded. ', 1) + "\n# a trailing comment\n")
+    built = compiled_loop.source_fingerprint()
+    current = fingerprint.compute(root / "twin", built)
+    assert current[LAW_FILE + fingerprint.RAW] != built[LAW_FILE + fingerprint.RAW]
+    assert fingerprint.changed(built, current) == []
+    _edit_function(law, LAW_FUNCTION, KAPPA_TERM, "2.0 * " + KAPPA_TERM)
+    assert fingerprint.changed(built, fingerprint.compute(root / "twin", built)) == [
+        f"{LAW_FILE}:{LAW_FUNCTION}"]

@@ -106,16 +106,32 @@ def c_source_hash(text: str) -> str:
     return _digest("".join(_C_COMMENT.sub(" ", text).split()))
 
 
-def compute(package_root: Path) -> dict[str, str]:
-    """``{"file:name": hash}`` for every mirrored item and the C source, read from disk."""
+RAW = "#raw"
+"""Suffix of the per-file hash of the raw bytes: a shortcut, not part of the comparison."""
+
+
+def compute(package_root: Path, built: Mapping[str, str] | None = None) -> dict[str, str]:
+    """``{"file:name": hash}`` for every mirrored item and the C source, read from disk, plus
+    ``{"file#raw": hash}`` of each file's bytes.
+
+    built: a fingerprint to take item hashes from for files whose bytes are unchanged, so the
+        common case (nothing edited since the build) parses nothing.
+    """
     out: dict[str, str] = {}
-    sources: dict[str, str | None] = {}
+    trees: dict[str, str | None] = {}
     for relative, name in MIRRORED:
-        if relative not in sources:
+        if relative not in trees:
             path = package_root / relative
-            sources[relative] = path.read_text(encoding="utf-8") if path.exists() else None
-        source = sources[relative]
-        out[f"{relative}:{name}"] = MISSING if source is None else python_item_hash(source, name)
+            data = path.read_bytes() if path.exists() else None
+            out[relative + RAW] = MISSING if data is None else hashlib.sha256(data).hexdigest()
+            trees[relative] = None if data is None else data.decode("utf-8")
+        key, source = f"{relative}:{name}", trees[relative]
+        if source is None:
+            out[key] = MISSING
+        elif built is not None and built.get(relative + RAW) == out[relative + RAW] and key in built:
+            out[key] = built[key]
+        else:
+            out[key] = python_item_hash(source, name)
     c_path = package_root / C_SOURCE
     out[C_SOURCE] = (c_source_hash(c_path.read_text(encoding="utf-8"))
                      if c_path.exists() else MISSING)
@@ -133,12 +149,18 @@ def decode(text: str) -> dict[str, str]:
     return {key: value for key, _, value in pairs}
 
 
+def _items(fingerprint: Mapping[str, str]) -> dict[str, str]:
+    return {key: value for key, value in fingerprint.items() if not key.endswith(RAW)}
+
+
 def combined(items: Mapping[str, str]) -> str:
-    """One short digest of the whole fingerprint (what ``summary.json`` records)."""
-    return _digest(encode(items))
+    """One short digest of the fingerprint's items (what ``summary.json`` records)."""
+    return _digest(encode(_items(items)))
 
 
 def changed(built: Mapping[str, str], current: Mapping[str, str]) -> list[str]:
-    """The items whose hash differs between the build and the sources (sorted)."""
+    """The items whose hash differs between the build and the sources (sorted); a file whose
+    bytes changed only in comments or docstrings has no changed item."""
+    built, current = _items(built), _items(current)
     keys: Iterable[str] = set(built) | set(current)
     return sorted(key for key in keys if built.get(key) != current.get(key))

@@ -55,7 +55,7 @@ def available() -> bool:
 @cache
 def source_fingerprint() -> dict[str, str]:
     """The fingerprint of the mirrored sources as they are on disk now (once per process)."""
-    return fingerprint.compute(PACKAGE_ROOT)
+    return fingerprint.compute(PACKAGE_ROOT, built_fingerprint())
 
 
 def built_fingerprint() -> dict[str, str]:
