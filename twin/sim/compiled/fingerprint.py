@@ -126,9 +126,10 @@ def compute(package_root: Path, built: Mapping[str, str] | None = None) -> dict[
             out[relative + RAW] = MISSING if data is None else hashlib.sha256(data).hexdigest()
             trees[relative] = None if data is None else data.decode("utf-8")
         key, source = f"{relative}:{name}", trees[relative]
+        unchanged = built is not None and built.get(relative + RAW) == out[relative + RAW]
         if source is None:
             out[key] = MISSING
-        elif built is not None and built.get(relative + RAW) == out[relative + RAW] and key in built:
+        elif unchanged and key in built:
             out[key] = built[key]
         else:
             out[key] = python_item_hash(source, name)
