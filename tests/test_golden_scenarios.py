@@ -33,7 +33,7 @@ def _differences(expected: object, actual: object, where: str = "") -> list[str]
 
 
 def test_every_shipped_scenario_has_a_golden_summary():
-    assert NAMES == sorted(path.stem for path in SCENARIOS_DIR.glob("*.toml"))
+    assert sorted(path.stem for path in SCENARIOS_DIR.glob("*.toml")) == NAMES
 
 
 @pytest.mark.parametrize("name", NAMES)
