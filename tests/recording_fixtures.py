@@ -12,6 +12,8 @@ from typing import Any
 
 import numpy as np
 
+from twin.control.circles import Circles
+from twin.control.phi import phi
 from twin.trace.columns import COLUMNS, Event, RunInfo, TraceBlock, TraceSink
 
 NS_PER_S = 1_000_000_000
@@ -44,10 +46,8 @@ def run_info(duration_s: float, name: str = "synthetic") -> RunInfo:
 
 
 def _eta(r: float, theta: float, r_d: float, r_a: float, k: float) -> float:
-    """eta = 1 - sin(theta) + phi(r), phi in the paper's closed form (r >= r_a)."""
-    s, s_d = math.sqrt(max(r * r - r_a * r_a, 0.0)), math.sqrt(r_d * r_d - r_a * r_a)
-    phi = k * (s - s_d) - k * r_a * (math.atan(s / r_a) - math.atan(s_d / r_a)) + math.log(r_d / r)
-    return 1.0 - math.sin(theta) + phi
+    """eta = 1 - sin(theta) + phi(r) (``twin.control.phi``, the one phi), r >= r_a."""
+    return 1.0 - math.sin(theta) + phi(r, Circles(r_d, r_a, 0.5 * r_a))
 
 
 def synthetic_columns(
