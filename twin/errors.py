@@ -75,3 +75,20 @@ class RecordingError(TwinError):
 
 class ProtocolError(TwinError):
     """A peer sent something the QTM or robot protocol does not allow."""
+
+
+class LawError(TwinError):
+    """A control law (built-in or a user's ``module:attribute``) misbehaved while running: it
+    raised, or returned something that is not a finite turn rate with its declared diagnostics.
+
+    Attributes:
+        reference: the law as ``controller.law`` names it.
+        value: what it returned (or the exception it raised).
+        rule: what it must do, in words.
+    """
+
+    def __init__(self, reference: str, value: Any, rule: str) -> None:
+        self.reference = reference
+        self.value = value
+        self.rule = rule
+        super().__init__(f"law {reference!r} returned {value!r}: {rule}")

@@ -6,15 +6,19 @@ the same code. Per tick:
 1. If the newest MoCap frame is new and valid, update r and rdot (``estimator``; T is the measured
    loop time as in the paper, or the MoCap frame timestamps with ``range_rate_clock = "frame"``,
    which removes the aliasing of the loop-time difference when the MoCap rate is not a whole
-   multiple of the loop rate), and evaluate the
-   law: the BLF law in range-only form (or from the measured bearing, ``bearing_source = "true"``),
-   or the Cao et al. baseline. Omega = 0 inside the auxiliary circle.
+   multiple of the loop rate), and evaluate the scenario's law (``twin.law``, docs/laws.md) on a
+   ``Measurement``: the BLF law in range-only form (or from the measured bearing,
+   ``bearing_source = "true"``), the Cao et al. baseline, or a user's ``module:attribute``. The
+   BLF range-only law is called directly (``blf_range_only_scalar``, the function ``BLFLaw``
+   calls), without building the record: the same floats, every tick of the paper's runs.
 2. If the frame is lost (NaN) or not new, hold the previous command.
 3. Watchdog: if no valid frame has arrived for ``stale_after_s``, command both wheels to zero;
    resume with a fresh range-rate (rdot = 0) when frames return.
 4. Wheel command V +- Omega d_w / 2 in integer Khepera speed units, clamped (``drive``).
 
-Before the first valid frame the robot is commanded straight ahead at V (Omega = 0).
+Before the first valid frame the robot is commanded straight ahead at V (Omega = 0) and the law's
+diagnostics are NaN; a held command holds them too. The law is built and ``reset()`` once per
+controller, that is once per run.
 """
 
 from __future__ import annotations
@@ -22,14 +26,11 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-from twin.control.laws import (
-    BLFParams,
-    blf_range_only_scalar,
-    blf_turn_rate,
-    cao_turn_rate,
-    cao_turn_rate_from_bearing,
-)
+from twin.control.blf import blf_range_only_scalar
 from twin.controller.estimator import RangeRateEstimator
+from twin.law.binding import bind_law
+from twin.law.builtin import BLFLaw
+from twin.law.record import Measurement
 from twin.robot.drive import STOP, WheelCommand, unicycle_to_wheels
 from twin.robot.mocap import MocapFrame
 from twin.scenario import Scenario
@@ -53,66 +54,41 @@ class ControlStep(NamedTuple):
     frame_lost: bool
     watchdog: bool
     command: WheelCommand
-
-
-class TurnRateLaw:
-    """The scenario's law on measured quantities; returns (Omega, eta, inside_aux, breach)."""
-
-    def __init__(self, scenario: Scenario) -> None:
-        c = scenario.controller
-        self.law = c.law
-        self.use_bearing = c.bearing_source == "true"
-        self.circles = scenario.circles
-        self.speed_mps = scenario.robot.speed_mps
-        self.direction = c.direction
-        self.target_xy = (scenario.target.x_m, scenario.target.y_m)
-        self.params = (
-            BLFParams(scenario.circles, self.speed_mps, c.delta, c.kappa, c.direction)
-            if c.law == "blf"
-            else None
-        )
-
-    def bearing(self, frame: MocapFrame) -> float:
-        los = math.atan2(self.target_xy[1] - frame.y_m, self.target_xy[0] - frame.x_m)
-        return (frame.yaw_rad - los) % (2 * math.pi)
-
-    def evaluate(self, r: float, rdot: float, frame: MocapFrame) -> tuple[float, float, bool, bool]:
-        if self.law == "blf":
-            if self.use_bearing:
-                out = blf_turn_rate(r, self.bearing(frame), self.params)
-            else:
-                return blf_range_only_scalar(r, rdot, self.params)
-        elif self.use_bearing:
-            out = cao_turn_rate_from_bearing(
-                r, self.bearing(frame), self.circles, self.speed_mps, self.direction
-            )
-        else:
-            out = cao_turn_rate(r, rdot, self.circles, self.speed_mps, self.direction)
-        return (
-            float(out.turn_rate_radps),
-            float(out.eta),
-            bool(out.inside_aux),
-            bool(out.barrier_breach),
-        )
+    diagnostics: tuple[float, ...] = ()
+    """The law's diagnostic values, in its declared order (the trace columns ``law_<name>``)."""
 
 
 class CircumnavigationController:
     """Estimator + law + watchdog + wheel conversion, on the controller's own clock [ns]."""
 
     def __init__(self, scenario: Scenario) -> None:
+        c = scenario.controller
         self.speed_mps = scenario.robot.speed_mps
-        self.stale_after_ns = round(scenario.controller.stale_after_s * NS_PER_S)
+        self.stale_after_ns = round(c.stale_after_s * NS_PER_S)
         self.estimator = RangeRateEstimator((scenario.target.x_m, scenario.target.y_m))
-        self.law = TurnRateLaw(scenario)
-        law = self.law
-        self._blf_range_only = law.params if law.law == "blf" and not law.use_bearing else None
-        self.frame_clock = scenario.controller.range_rate_clock == "frame"
+        self.law = bind_law(scenario)
+        self.law.reset()
+        self.use_bearing = c.bearing_source == "true"
+        self.target_xy = (scenario.target.x_m, scenario.target.y_m)
+        inner = self.law.law
+        self._blf_range_only = (
+            inner.params if isinstance(inner, BLFLaw) and not inner.use_bearing else None
+        )
+        self._record = (self.speed_mps, scenario.circles, c.direction, self.law.params)
+        self.frame_clock = c.range_rate_clock == "frame"
         self._last_frame_number = -1
         self._last_valid_ns = 0
+        self._last_tick_s = math.nan
         self._watchdog = False
         self._held = (math.nan, math.nan, 0.0, math.nan, False, False)
+        self._diagnostics = self.law.nan_diagnostics
         self._command = unicycle_to_wheels(self.speed_mps, 0.0)
         self._omega = 0.0
+
+    def bearing(self, frame: MocapFrame) -> float:
+        """Measured bearing theta = (yaw - LoS angle) mod 2 pi [rad] of a frame."""
+        los = math.atan2(self.target_xy[1] - frame.y_m, self.target_xy[0] - frame.x_m)
+        return (frame.yaw_rad - los) % (2 * math.pi)
 
     @property
     def watchdog_active(self) -> bool:
@@ -124,6 +100,8 @@ class CircumnavigationController:
         Runs every tick of every run, so the fresh-frame path is written out in one function.
         """
         lost = False
+        now_s = now_ns / NS_PER_S
+        tick_period_s, self._last_tick_s = now_s - self._last_tick_s, now_s
         if frame is not None and frame.frame_number != self._last_frame_number:
             self._last_frame_number = frame.frame_number
             if frame.valid:
@@ -138,7 +116,9 @@ class CircumnavigationController:
                         r, rdot, self._blf_range_only
                     )
                 else:
-                    omega, eta, inside, breach = self.law.evaluate(r, rdot, frame)
+                    bearing = self.bearing(frame) if self.use_bearing else math.nan
+                    m = _new(Measurement, (now_s, tick_period_s, r, rdot, bearing, *self._record))
+                    omega, eta, inside, breach, self._diagnostics = self.law.evaluate(m)
                 self._held = (r, rdot, period, eta, inside, breach)
                 self._command = unicycle_to_wheels(self.speed_mps, omega)
                 self._omega = omega
@@ -147,9 +127,12 @@ class CircumnavigationController:
         if now_ns - self._last_valid_ns > self.stale_after_ns:
             self._watchdog = True
         r, rdot, period, eta, inside, breach = self._held
+        diagnostics = self._diagnostics
         if self._watchdog:
-            return _new(ControlStep, (r, rdot, period, 0.0, eta, inside, breach, lost, True, STOP))
+            return _new(ControlStep,
+                        (r, rdot, period, 0.0, eta, inside, breach, lost, True, STOP, diagnostics))
         return _new(
             ControlStep,
-            (r, rdot, period, self._omega, eta, inside, breach, lost, False, self._command),
+            (r, rdot, period, self._omega, eta, inside, breach, lost, False, self._command,
+             diagnostics),
         )

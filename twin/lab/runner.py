@@ -40,6 +40,7 @@ from twin.lab import robot_protocol as rp
 from twin.lab.frames import FrameReceiver, LabError, body_index
 from twin.lab.interlocks import Geofence, LoopTiming, clamp_command
 from twin.lab.robot_client import RobotClient, RobotStream, send_stop_blocking
+from twin.law.binding import law_columns
 from twin.robot.drive import STOP, from_speed_units
 from twin.robot.hardware import MAX_SPEED_UNITS
 from twin.scenario import Scenario
@@ -101,7 +102,7 @@ class LabRunner:
         self.sinks = list(sinks)
         c = scenario.controller
         self.period_ns = c.period_ns
-        self.trace = Trace(len(self.deadlines_ns()))
+        self.trace = Trace(len(self.deadlines_ns()), law_columns(scenario))
         self.writer = TraceWriter(scenario, self.trace, [], block_s=LAB_BLOCK_S)
         self.timing = LoopTiming(self.period_ns / NS_PER_S, 0.25 * self.period_ns / NS_PER_S)
         self.controller = CircumnavigationController(scenario)

@@ -44,6 +44,7 @@ class _Recorder:
         self.last_ns = 0
         self.rows = 0
         self.layout: Layout | None = None
+        self.law_columns: tuple[str, ...] = ()
 
     def serve(self, frames: Iterator[bytes | None]) -> int:
         """Exit status: 0 closed as asked (or finalised after the parent died), 1 a sink
@@ -65,6 +66,7 @@ class _Recorder:
         return 0
 
     def open(self, info: RunInfo, specs: Sequence[SinkSpec]) -> bool:
+        self.law_columns = tuple(getattr(info, "law_columns", ()))
         for spec in specs:
             try:
                 sink = spec.build()
@@ -126,10 +128,11 @@ class _Recorder:
 
     def abandon(self, message: str) -> None:
         """One last block with an ``error`` event at ``last_ns``, then close without summary."""
-        from twin.trace.columns import COLUMNS, Event
+        from twin.trace.columns import Event, trace_columns
 
-        names, dtypes = self.layout or (tuple(c.name for c in COLUMNS),
-                                        tuple(_dtype_str(c.dtype) for c in COLUMNS))
+        columns = trace_columns(self.law_columns)
+        names, dtypes = self.layout or (tuple(c.name for c in columns),
+                                        tuple(_dtype_str(c.dtype) for c in columns))
         event = Event(self.last_ns, "error", message, {})
         empty = (self.rows, self.rows, (names, dtypes), b"", (event,))
         for spec, sink in list(self.sinks):

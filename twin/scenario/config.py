@@ -36,7 +36,11 @@ class RobotConfig:
 
 @dataclass(frozen=True)
 class ControllerConfig:
-    """Turn-rate law and its loop: rate [Hz], uniform jitter [s], watchdog [s]."""
+    """Turn-rate law and its loop: rate [Hz], uniform jitter [s], watchdog [s].
+
+    ``law``: "blf", "cao" or "package.module:attribute"; ``params``: the ``[controller.params]``
+    table handed to a user's law (empty for the built-in laws).
+    """
 
     law: str
     delta: float
@@ -47,6 +51,7 @@ class ControllerConfig:
     stale_after_s: float
     bearing_source: str
     range_rate_clock: str
+    params: Mapping[str, Any] = field(default_factory=dict, hash=False)
 
     @property
     def period_ns(self) -> int:

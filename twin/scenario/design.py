@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 from twin.control.certificate import Certificate, certify
 from twin.control.laws import BLFParams
 from twin.control.reference import ReferenceTrajectory, simulate_reference
+from twin.errors import LawError
+from twin.law.reference import resolve_law
 from twin.robot.hardware import MAX_WHEEL_SPEED_MPS, WHEEL_BASE_M
 from twin.scenario.config import Scenario
 
@@ -31,6 +34,25 @@ def certificate_for(scenario: Scenario) -> Certificate:
         wheel_base_m=WHEEL_BASE_M,
         wheel_limit_mps=MAX_WHEEL_SPEED_MPS,
     )
+
+
+def law_certificate(scenario: Scenario) -> dict[str, Any] | None:
+    """The scenario's certificate as a dict: the paper's for "blf" and "cao" (``certify``), the
+    law module's ``certify(scenario)`` for a user's law, None when its module offers none.
+    ``LawError`` when the module's ``certify`` raises or returns something other than a dict."""
+    spec = resolve_law(scenario.controller.law)
+    if spec.builtin:
+        return certificate_for(scenario).to_dict()
+    if spec.certify is None:
+        return None
+    try:
+        out = spec.certify(scenario)
+    except Exception as error:
+        raise LawError(spec.reference, error, f"its module's certify(scenario) raised "
+                       f"{type(error).__name__}: {error}") from None
+    if not isinstance(out, dict):
+        raise LawError(spec.reference, out, "its module's certify(scenario) must return a dict")
+    return out
 
 
 def blf_params_for(scenario: Scenario) -> BLFParams:

@@ -12,6 +12,9 @@ import tomllib
 from twin.errors import ScenarioError
 from twin.scenario.schema import POSITION_FORMS, SCHEMA, SECTIONS
 
+PARAMS_PREFIX = "controller.params."
+"""``--set controller.params.<name>=value`` sets one key of a user law's params table."""
+
 
 def parse_overrides(items: Sequence[str]) -> dict[str, Any]:
     """``["controller.kappa=0.05", "controller.law=cao"]`` -> ``{"controller.kappa": 0.05, ...}``.
@@ -69,6 +72,12 @@ def apply_overrides(raw: Mapping[str, Any], overrides: Mapping[str, Any]) -> dic
     """
     merged = copy.deepcopy(dict(raw))
     for dotted, value in overrides.items():
+        if dotted.startswith(PARAMS_PREFIX) and len(dotted) > len(PARAMS_PREFIX):
+            params = merged.setdefault("controller", {}).setdefault("params", {})
+            if not isinstance(params, dict):
+                raise ScenarioError("controller.params", params, "must be a table")
+            params[dotted[len(PARAMS_PREFIX):]] = value  # a user law's own key: it checks it
+            continue
         section, key = _split_key(dotted, value)
         if section == "robot":
             if key in POSITION_FORMS[1]:

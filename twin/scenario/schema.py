@@ -34,7 +34,8 @@ SCHEMA: dict[str, dict[str, tuple[type | tuple[type, ...], Any]]] = {
         "safety_m": (float, REQUIRED),
     },
     "controller": {
-        "law": (str, "blf"),
+        "law": (str, "blf"),  # "blf" | "cao" | "package.module:attribute" (docs/laws.md)
+        "params": (dict, {}),  # [controller.params]: handed to a user's law
         "delta": (float, None),
         "kappa": (float, None),
         "direction": (str, "cw"),

@@ -13,6 +13,8 @@ from typing import Any
 
 from twin.control.circles import Circles
 from twin.errors import AssumptionError, ScenarioError
+from twin.law.binding import bind_law
+from twin.law.reference import resolve_law
 from twin.robot.hardware import MAX_WHEEL_SPEED_MPS
 from twin.scenario.config import (
     ControllerConfig,
@@ -44,7 +46,8 @@ def _typed(dotted: str, value: Any, kind: type | tuple[type, ...]) -> Any:
             raise ScenarioError(dotted, value, "must be an integer")
         return value
     if not isinstance(value, kind):
-        raise ScenarioError(dotted, value, f"must be a {kind.__name__}")
+        what = "table" if kind is dict else kind.__name__
+        raise ScenarioError(dotted, value, f"must be a {what}")
     return value
 
 
@@ -137,9 +140,26 @@ def _circles(table: dict[str, Any]) -> Circles:
     return circles
 
 
+def _law(table: dict[str, Any]) -> None:
+    """The law reference resolves; params only for a user's law; delta/kappa only for the
+    built-in ones (a user's law takes everything from [controller.params])."""
+    law, params = table["law"], table["params"]
+    resolve_law(law)
+    if any(not isinstance(key, str) for key in params):
+        raise ScenarioError("controller.params", params, "must be a table")
+    if law in ("blf", "cao"):
+        if params:
+            raise ScenarioError("controller.params", params, f'must be empty for law = "{law}" '
+                                "(its parameters are controller.delta and controller.kappa)")
+        return
+    for key in ("delta", "kappa"):
+        if table[key] is not None:
+            raise ScenarioError(f"controller.{key}", table[key], f"is read only by law = "
+                                f'"blf"; law {law!r} takes its parameters from [controller.params]')
+
+
 def _controller(table: dict[str, Any]) -> ControllerConfig:
-    if table["law"] not in ("blf", "cao"):
-        raise ScenarioError("controller.law", table["law"], 'must be "blf" or "cao"')
+    _law(table)
     if table["direction"] not in ("cw", "ccw"):
         raise ScenarioError("controller.direction", table["direction"], 'must be "cw" or "ccw"')
     if table["bearing_source"] not in ("range_only", "true"):
@@ -175,6 +195,7 @@ def _controller(table: dict[str, Any]) -> ControllerConfig:
         stale_after_s=table["stale_after_s"],
         bearing_source=table["bearing_source"],
         range_rate_clock=table["range_rate_clock"],
+        params=table["params"],
     )
 
 
@@ -288,7 +309,7 @@ def validate(raw: Mapping[str, Any], source: str = "") -> Scenario:
     )
     expect = parse_expectations(raw.get("expect", {}))
     resolved = _resolved(top, sections, raw.get("expect", {}))
-    return Scenario(
+    scenario = Scenario(
         name=top["name"],
         description=top["description"],
         duration_s=top["duration_s"],
@@ -306,12 +327,16 @@ def validate(raw: Mapping[str, Any], source: str = "") -> Scenario:
         resolved=resolved,
         source=source,
     )
+    bind_law(scenario)  # params the law rejects: exit 2 here, before any work
+    return scenario
 
 
 def _resolved(top: dict, sections: dict[str, dict], expect: Mapping[str, Any]) -> dict[str, Any]:
     out: dict[str, Any] = dict(top)
     for name, table in sections.items():
         out[name] = {k: v for k, v in table.items() if v is not None}
+    if not out["controller"].get("params"):
+        out["controller"].pop("params", None)  # the built-in laws: as before the interface
     if expect:
         out["expect"] = copy.deepcopy(dict(expect))
     return out

@@ -20,3 +20,17 @@ def choose_engine(scenario: Scenario, engine: str) -> str:
                else 'it runs only controller.law = "blf" with bearing_source = "range_only"')
         raise ScenarioError("engine", engine, why)
     return "compiled" if engine == "compiled" or (engine == "auto" and fits) else "python"
+
+
+def engine_reason(scenario: Scenario, requested: str, chosen: str) -> str:
+    """Why ``chosen`` runs the scenario (``summary.json``'s ``timing.engine_reason``)."""
+    c = scenario.controller
+    if chosen == "compiled":
+        return ('the compiled loop covers controller.law = "blf" with bearing_source = '
+                f'"range_only" (engine = "{requested}")')
+    if requested == "python":
+        return 'engine = "python" was requested'
+    if not compiled_loop.supports(scenario):
+        return ('the compiled loop covers only controller.law = "blf" with bearing_source = '
+                f'"range_only"; this run has law {c.law!r}, bearing_source {c.bearing_source!r}')
+    return "the compiled extension twin.sim.compiled._loop is not available"

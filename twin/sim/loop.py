@@ -26,11 +26,12 @@ import numpy as np
 
 from twin.controller.controller import CircumnavigationController
 from twin.errors import SimulationDivergedError
+from twin.law.binding import law_columns
 from twin.robot.hardware import BODY_RADIUS_M, MAX_WHEEL_SPEED_MPS
 from twin.scenario import Scenario, scenario_to_dict
 from twin.sim.closed_loop import _closed_loop
 from twin.sim.compiled import glue as compiled_loop
-from twin.sim.engine import choose_engine
+from twin.sim.engine import choose_engine, engine_reason
 from twin.sim.interrupts import DeferredInterrupt
 from twin.sim.plant import Plant
 from twin.sim.schedule import loop_schedule
@@ -69,6 +70,7 @@ def run_info(scenario: Scenario) -> RunInfo:
         scenario=scenario_to_dict(scenario),
         geometry=run_geometry(scenario),
         recording_id=f"{scenario.name}-seed{scenario.seed}-{uuid.uuid4().hex[:8]}",
+        law_columns=law_columns(scenario),
     )
 
 
@@ -87,13 +89,14 @@ def run_scenario(
     it is held until the next tick boundary (``DeferredInterrupt``), so the trace and every
     sink end on whole rows and whole blocks.
     """
-    engine = choose_engine(scenario, engine)
+    requested, engine = engine, choose_engine(scenario, engine)
     with DeferredInterrupt() as interrupt:
-        return _run(scenario, sinks, interrupt, engine)
+        return _run(scenario, sinks, interrupt, engine, engine_reason(scenario, requested, engine))
 
 
 def _run(
-    scenario: Scenario, sinks: Sequence[TraceSink], interrupt: DeferredInterrupt, engine: str
+    scenario: Scenario, sinks: Sequence[TraceSink], interrupt: DeferredInterrupt, engine: str,
+    reason: str = "",
 ) -> RunResult:
     wall_start = time.perf_counter()
     generators = RunGenerators.from_seed(scenario.seed)
@@ -101,7 +104,7 @@ def _run(
     ticks = tick_times_ns(
         scenario.duration_ns, c.period_ns, round(c.jitter_s * NS_PER_S), generators.loop_jitter
     )
-    trace = Trace(len(ticks))
+    trace = Trace(len(ticks), law_columns(scenario))
     status, error, interrupted = "ok", None, False
     plant = None
     writer = TraceWriter(scenario, trace, sinks)
@@ -134,7 +137,7 @@ def _run(
             t_ns = max(t_ns, writer.last_t_ns + 1)
         writer.add_event(Event(t_ns, "error", error, {}))
     writer.sinks = opened
-    result = _finish(scenario, writer, plant, status, error, wall_start, engine)
+    result = _finish(scenario, writer, plant, status, error, wall_start, engine, reason)
     if interrupted or interrupt.requested:
         raise RunInterrupted(result)
     return result
@@ -148,6 +151,7 @@ def _finish(
     error: str | None,
     wall_start: float,
     engine: str,
+    reason: str = "",
 ) -> RunResult:
     """Last flush, summary, and every sink closed, whatever fails on the way."""
     summary: dict[str, Any] | None = None
@@ -162,6 +166,7 @@ def _finish(
             "wall_s": time.perf_counter() - wall_start,
             "physics_steps": plant.steps if plant else 0,
             "engine": engine,
+            "engine_reason": reason,
         }
         summary = summarize(
             scenario,

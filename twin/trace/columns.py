@@ -49,6 +49,23 @@ COLUMNS: tuple[Column, ...] = (
 )
 COLUMN_NAMES: tuple[str, ...] = tuple(c.name for c in COLUMNS)
 
+LAW_PREFIX = "law_"
+"""A law's diagnostic ``h`` is the float64 trace column ``law_h``, after the columns above."""
+
+
+def law_column(name: str) -> str:
+    """The trace column of a law diagnostic: ``law_<name>``."""
+    return LAW_PREFIX + name
+
+
+def trace_columns(law_columns: tuple[str, ...] = ()) -> tuple[Column, ...]:
+    """``COLUMNS`` and then one float64 column per law diagnostic name, in the law's order."""
+    return COLUMNS + tuple(
+        Column(law_column(n), "float64",
+               f"the law's diagnostic {n!r} (NaN before the first valid frame) [law's unit]")
+        for n in law_columns
+    )
+
 EVENT_KINDS: tuple[str, ...] = (
     "aux_entry",  # true range crossed r_a inwards
     "aux_exit",  # true range crossed r_a outwards
@@ -77,12 +94,16 @@ class Event:
 
 
 class Trace:
-    """Preallocated trace columns; ``n`` rows are filled, ``capacity`` are reserved."""
+    """Preallocated trace columns; ``n`` rows are filled, ``capacity`` are reserved.
 
-    def __init__(self, capacity: int) -> None:
+    ``law_columns``: the law's diagnostic names; each adds the column ``law_<name>``.
+    """
+
+    def __init__(self, capacity: int, law_columns: tuple[str, ...] = ()) -> None:
         self.capacity = int(capacity)
+        self.law_columns = tuple(law_columns)
         self.columns: dict[str, np.ndarray] = {
-            c.name: np.zeros(self.capacity, dtype=c.dtype) for c in COLUMNS
+            c.name: np.zeros(self.capacity, dtype=c.dtype) for c in trace_columns(self.law_columns)
         }
         self.n = 0
         self.events: list[Event] = []
@@ -109,6 +130,8 @@ class RunInfo:
     ``scenario`` is the resolved scenario as a plain dict (the same content as scenario.toml in the
     run folder). ``geometry`` holds the drawable fixed things in metres: ``target_xy``,
     ``desired_m``, ``auxiliary_m``, ``safety_m``, ``body_radius_m``, ``wheel_limit_mps``.
+    ``law_columns``: the law's diagnostic names in order; every block carries them as the
+    float64 columns ``law_<name>`` (``law_column``), after ``COLUMNS``.
     """
 
     name: str
@@ -117,6 +140,7 @@ class RunInfo:
     scenario: Mapping[str, Any]
     geometry: Mapping[str, Any]
     recording_id: str
+    law_columns: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)

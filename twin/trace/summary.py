@@ -12,8 +12,11 @@ from typing import Any
 
 import numpy as np
 
+from twin.errors import LawError
+from twin.law.binding import law_summary
 from twin.robot.hardware import BODY_RADIUS_M
 from twin.scenario import Scenario
+from twin.scenario.design import law_certificate
 from twin.scenario.expectations import evaluate
 from twin.trace.columns import Trace
 
@@ -113,8 +116,8 @@ def summarize(
     mocap_lost: int = 0,
     certificate: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """The ``summary.json`` dict of a run; ``expectations`` evaluated against it."""
-    from twin.scenario.design import certificate_for
+    """The ``summary.json`` dict of a run; ``expectations`` evaluated against it. ``law`` names
+    the law and its params; ``certificate`` is the law's (None: its module offers none)."""
 
     columns = trace.view()
     metrics = trace_metrics(scenario, columns)
@@ -131,9 +134,8 @@ def summarize(
         "stale_frames": _stale_ticks(columns),
         "mocap_frames_lost": mocap_lost,
         **loop_timing(columns),
-        "certificate": certificate
-        if certificate is not None
-        else certificate_for(scenario).to_dict(),
+        "law": law_summary(scenario),
+        "certificate": certificate if certificate is not None else _certificate(scenario),
         "status": status,
         "error": error,
         "events": _event_counts(trace),
@@ -143,6 +145,13 @@ def summarize(
         summary[key] = _finite(summary.get(key))
     summary["expectations"] = evaluate(scenario.expect, summary)
     return summary
+
+
+def _certificate(scenario: Scenario) -> dict[str, Any] | None:
+    try:
+        return law_certificate(scenario)
+    except LawError as error:  # a user's certify that fails must not lose the run's summary
+        return {"certified": False, "error": str(error)}
 
 
 def _stale_ticks(columns: dict[str, np.ndarray]) -> int:

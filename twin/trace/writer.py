@@ -19,11 +19,11 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from twin.control.laws import eta
+from twin.control.phi import eta
 from twin.controller.controller import ControlStep
 from twin.robot.drive import WheelCommand
 from twin.scenario import Scenario
-from twin.trace.columns import Event, Trace, TraceBlock, TraceSink
+from twin.trace.columns import LAW_PREFIX, Event, Trace, TraceBlock, TraceSink, law_column
 from twin.trace.geometry import frame_bearing, hypot
 from twin.units import NS_PER_S
 
@@ -42,7 +42,8 @@ PENDING_COLUMNS = (
     "saturated",
 )  # fmt: skip
 """What ``TraceWriter.row`` keeps per tick, in tuple order (``_period`` is the estimator's T,
-which the trace does not keep: ``loop_period_s`` is the tick-to-tick time)."""
+which the trace does not keep: ``loop_period_s`` is the tick-to-tick time); the law's diagnostics
+follow, one per ``law_<name>`` column."""
 
 _COPIED = tuple(
     (i, name) for i, name in enumerate(PENDING_COLUMNS) if name not in ("t_ns", "_period")
@@ -57,6 +58,7 @@ def column_step(
     """Row k's ``ControlStep`` rebuilt from filled trace columns and the commanded wheel units
     (for ``settle_filled``; called only for rows with a flag edge). The estimator's T is not in
     the trace and comes back as NaN; no event uses it."""
+    law = [array for name, array in cols.items() if name.startswith(LAW_PREFIX)]
 
     def step_at(k: int) -> ControlStep:
         command = WheelCommand(
@@ -77,6 +79,7 @@ def column_step(
             bool(cols["frame_lost"][k]),
             bool(cols["stale"][k]),
             command,
+            tuple(float(a[k]) for a in law),
         )
 
     return step_at
@@ -104,6 +107,9 @@ class TraceWriter:
         self._flags = dict.fromkeys(_FLAG_NAMES, False)
         self._last_flags = np.zeros(6, dtype=bool)
         self._cols = trace.columns
+        self._law_copied = tuple(
+            (len(PENDING_COLUMNS) + j, law_column(n)) for j, n in enumerate(trace.law_columns)
+        )
         self._pending: list[tuple] = []
         self._steps: list[ControlStep] = []
         self.last_t_ns = 0
@@ -122,7 +128,8 @@ class TraceWriter:
         ``pose`` (x [m], y [m], heading [rad]), actual rim ``wheels`` [m/s] and the tick's step."""
         cmd = step.command
         self._pending.append(
-            (t_ns, period_s, *pose, *wheels, *step[:9], cmd.left_mps, cmd.right_mps, cmd.saturated)
+            (t_ns, period_s, *pose, *wheels, *step[:9], cmd.left_mps, cmd.right_mps, cmd.saturated,
+             *step.diagnostics)
         )
         self._steps.append(step)
         self.trace.n = k + 1
@@ -144,7 +151,7 @@ class TraceWriter:
         steps, self._pending, self._steps = self._steps, [], []
         cols = self._cols
         cols["t_ns"][start:stop] = table[:, 0]
-        for i, name in _COPIED:
+        for i, name in _COPIED + self._law_copied:
             cols[name][start:stop] = table[:, i]
         self._derive(stop, lambda k: steps[k - start])
 

@@ -1,0 +1,69 @@
+"""The paper's two laws written against the law interface: ``BLFLaw`` and ``CaoLaw``.
+
+Both are classes ``Law(params, context)``; with ``bearing_source = "true"`` they use the measured
+bearing, else range and range-rate only. They return ``LawResult`` with the trace's own ``eta``,
+``inside_aux`` and ``barrier_breach`` filled, and no extra diagnostics. The controller runs the
+BLF range-only form through ``blf_range_only_scalar`` directly (the same function ``BLFLaw``
+calls, so the same floats), skipping the per-tick record.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+from twin.control.blf import BLFParams, blf_range_only_scalar, blf_turn_rate
+from twin.control.cao import cao_turn_rate, cao_turn_rate_from_bearing
+from twin.law.record import NO_DIAGNOSTICS, LawContext, LawResult, Measurement
+
+
+def _result(out: Any) -> LawResult:
+    return LawResult(float(out.turn_rate_radps), NO_DIAGNOSTICS, float(out.eta),
+                     bool(out.inside_aux), bool(out.barrier_breach))
+
+
+class BLFLaw:
+    """The BLF law (eq. control_new); params: delta [-], kappa [rad/s] (``controller.delta``,
+    ``controller.kappa``)."""
+
+    diagnostics = ()
+
+    def __init__(self, params: Mapping[str, Any], context: LawContext) -> None:
+        self.params = BLFParams(context.circles, context.speed_mps, params["delta"],
+                                params["kappa"], context.direction)
+        self.use_bearing = context.bearing_source == "true"
+
+    def reset(self) -> None:
+        """The law has no state."""
+
+    def __call__(self, m: Measurement) -> LawResult:
+        if self.use_bearing:
+            return _result(blf_turn_rate(m.range_m, m.bearing_rad, self.params))
+        omega, eta, inside, breach = blf_range_only_scalar(m.range_m, m.range_rate_mps,
+                                                           self.params)
+        return LawResult(omega, NO_DIAGNOSTICS, eta, inside, breach)
+
+
+class CaoLaw:
+    """Cao et al.'s baseline (eq. control_old); no params."""
+
+    diagnostics = ()
+
+    def __init__(self, params: Mapping[str, Any], context: LawContext) -> None:
+        self.context = context
+        self.use_bearing = context.bearing_source == "true"
+
+    def reset(self) -> None:
+        """The law has no state."""
+
+    def __call__(self, m: Measurement) -> LawResult:
+        c = self.context
+        if self.use_bearing:
+            out = cao_turn_rate_from_bearing(m.range_m, m.bearing_rad, c.circles, c.speed_mps,
+                                             c.direction)
+        else:
+            out = cao_turn_rate(m.range_m, m.range_rate_mps, c.circles, c.speed_mps, c.direction)
+        return _result(out)
+
+
+BUILTIN_LAWS = {"blf": BLFLaw, "cao": CaoLaw}

@@ -1,0 +1,74 @@
+"""The values a law sees and returns: ``Measurement``, ``LawContext``, ``LawResult``."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from types import MappingProxyType
+from typing import Any, NamedTuple
+
+from twin.control.circles import Circles
+
+NO_DIAGNOSTICS: Mapping[str, float] = MappingProxyType({})
+
+
+class Measurement(NamedTuple):
+    """What the controller knows at a tick with a new valid MoCap frame (a frozen record).
+
+    t_s: controller time of the tick [s].
+    period_s: time since the previous controller tick [s] (NaN at the first tick).
+    range_m: measured range r to the target [m] (NaN when no valid frame).
+    range_rate_mps: range-rate estimate (r(K) - r(K-1)) / T [m/s] (0 after a reset).
+    bearing_rad: measured bearing theta in [0, 2 pi) [rad]; NaN unless
+        ``controller.bearing_source = "true"``.
+    speed_mps: the robot's forward speed V [m/s].
+    circles: desired_m, auxiliary_m, safety_m [m].
+    direction: "cw" or "ccw".
+    params: the scenario's ``[controller.params]`` table (read-only).
+    """
+
+    t_s: float
+    period_s: float
+    range_m: float
+    range_rate_mps: float
+    bearing_rad: float
+    speed_mps: float
+    circles: Circles
+    direction: str
+    params: Mapping[str, Any]
+
+
+@dataclass(frozen=True)
+class LawContext:
+    """What a class law is built with besides its params (fixed for the run).
+
+    circles: the three radii [m]; speed_mps: V [m/s]; direction: "cw" | "ccw";
+    rate_hz: controller rate [Hz]; bearing_source: "range_only" | "true"; seed: the run's seed
+    (a law that draws random numbers must seed them from it, or runs are not repeatable).
+    """
+
+    circles: Circles
+    speed_mps: float
+    direction: str
+    rate_hz: float
+    bearing_source: str
+    seed: int
+
+
+class LawResult(NamedTuple):
+    """A law's output when it reports more than the turn rate.
+
+    turn_rate_radps: Omega [rad/s], positive anticlockwise (finite).
+    diagnostics: named values, one per name the law declares in ``diagnostics``; each becomes
+        the float64 trace column ``law_<name>``.
+    eta, inside_aux, barrier_breach: fill the trace's own ``eta``, ``inside_aux`` and
+        ``barrier_breach`` columns (the built-in laws use them); by default NaN, measured
+        r < r_a, and False.
+    """
+
+    turn_rate_radps: float
+    diagnostics: Mapping[str, float] = NO_DIAGNOSTICS
+    eta: float = math.nan
+    inside_aux: bool | None = None
+    barrier_breach: bool = False
