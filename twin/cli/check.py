@@ -1,6 +1,10 @@
-"""``twin check``: the paper's design certificate for a scenario, as text or one JSON object.
+"""``twin check``: the design certificate of a scenario's law, as text or one JSON object.
 
-Exit status: 0 certified; 1 valid but not certified (reasons listed); 2 invalid input.
+For "blf" and "cao" it is the paper's certificate; for a user's law (``module:attribute``) it is
+what the module's ``certify(scenario) -> dict`` returns (certified when its ``"certified"`` is
+true), and a law whose module offers none has no certificate.
+Exit status: 0 certified; 1 valid but not certified (reasons listed) or no certificate; 2 invalid
+input.
 """
 
 from __future__ import annotations
@@ -13,8 +17,9 @@ from twin.cli import EXIT_FAILED, EXIT_OK
 from twin.cli.common import add_scenario_arguments
 from twin.control.certificate import Certificate
 from twin.errors import ScenarioError
+from twin.law.reference import resolve_law
 from twin.scenario import Scenario, load_scenario
-from twin.scenario.design import certificate_for
+from twin.scenario.design import certificate_for, law_certificate
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -29,6 +34,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario, args.overrides)
+    if not resolve_law(scenario.controller.law).builtin:
+        return _user_law(scenario, args)
     cert = certificate_for(scenario)
     failed = [c for c in cert.assumption_1 if not c.holds]
     if failed:  # the loader refuses these; kept so `check` can never certify such radii
@@ -41,6 +48,28 @@ def run(args: argparse.Namespace) -> int:
     else:
         print(format_certificate(cert, scenario))
     return EXIT_OK if cert.certified else EXIT_FAILED
+
+
+def _user_law(scenario: Scenario, args: argparse.Namespace) -> int:
+    """The certificate of a user's law: its module's ``certify(scenario)``, or none."""
+    law = scenario.controller.law
+    cert = law_certificate(scenario)
+    certified = bool(cert and cert.get("certified") is True)
+    if args.json:
+        out = {"scenario": scenario.name, "source": str(args.scenario), "law": law,
+               "certificate": cert, "certified": certified}
+        print(json.dumps(out, indent=2, default=str))
+    elif cert is None:
+        print(f"{scenario.name}: law {law}: no certificate for this law (its module offers no "
+              "certify(scenario) function)")
+    else:
+        lines = [f"{scenario.name}: law {law}: certificate from its module's certify()"]
+        lines += [f"  {key} = {value}" for key, value in cert.items()
+                  if key not in ("certified", "reasons")]
+        lines.append("CERTIFIED" if certified else "NOT CERTIFIED")
+        lines += [f"  - {reason}" for reason in cert.get("reasons", ())]
+        print("\n".join(lines))
+    return EXIT_OK if certified else EXIT_FAILED
 
 
 def _yes(flag: bool) -> str:

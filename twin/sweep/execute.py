@@ -25,7 +25,7 @@ from typing import Any, Protocol
 
 from twin.errors import TwinError
 from twin.scenario import load_scenario
-from twin.scenario.design import certificate_for
+from twin.scenario.design import certificate_for, law_certificate
 from twin.sim.loop import run_scenario
 from twin.sweep.spec import RunSpec, SweepError
 from twin.sweep.table import SUMMARY_COLUMNS, ResultsTable, is_breach, is_failed
@@ -63,7 +63,10 @@ def prepare_row(row: Row, run: RunSpec) -> Any:
     scenario = load_scenario(run.base, run.override_map())
     row["initial_range_m"] = scenario.initial_range_m
     row["initial_bearing_rad"] = scenario.initial_bearing_rad
-    row.update(certificate_fields(certificate_for(scenario)))
+    if scenario.controller.law in ("blf", "cao"):
+        row.update(certificate_fields(certificate_for(scenario)))
+    else:
+        row.update(law_certificate_fields(scenario))
     return scenario
 
 
@@ -113,6 +116,23 @@ def certificate_fields(certificate: Any) -> Row:
         "kappa_ratio": kappa / threshold if threshold and kappa is not None else None,
         "single_entry_proven": bool(certificate.single_entry_proven),
     }
+
+
+def law_certificate_fields(scenario: Any) -> Row:
+    """The certificate columns for a user's law: its module's ``certify(scenario)`` verdict and
+    reasons (not certified without one); the paper's quantities are None."""
+    try:
+        cert = law_certificate(scenario)
+    except TwinError as error:
+        cert = {"certified": False, "reasons": [str(error)]}
+    if cert is None:
+        cert = {"certified": False,
+                "reasons": [f"no certificate for law {scenario.controller.law!r}"]}
+    row: Row = dict.fromkeys(("eta0", "guaranteed_min_range_m", "kappa_threshold",
+                              "kappa_ratio"))
+    return {**row, "certified": cert.get("certified") is True,
+            "certificate_reasons": [str(r) for r in cert.get("reasons", ())],
+            "in_theta": False, "single_entry_proven": False}
 
 
 def summary_fields(summary: dict[str, Any]) -> Row:
