@@ -89,7 +89,7 @@ def test_resolved_scenario_round_trips(write_scenario, tmp_path):
         ({"robot.speed_mps": 0.9}, "robot.speed_mps", "wheel limit"),
         ({"circles.auxiliary_m": 0.45}, "circles", "Assumption 1"),
         ({"circles.safety_m": 0.8}, "circles", "Assumption 1"),
-        ({"controller.law": "pid"}, "controller.law", '"blf" or "cao"'),
+        ({"controller.law": "pid"}, "controller.law", '"blf", "cao" or "package.module:attribute"'),
         ({"controller.direction": "left"}, "controller.direction", '"cw" or "ccw"'),
         ({"controller.kappa": "big"}, "controller.kappa", "number"),
         ({"controller.jitter_s": 0.011}, "controller.jitter_s", "half the period"),

@@ -14,7 +14,6 @@ from typing import Any
 from twin.control.circles import Circles
 from twin.errors import AssumptionError, ScenarioError
 from twin.law.binding import bind_law
-from twin.law.reference import resolve_law
 from twin.robot.hardware import MAX_WHEEL_SPEED_MPS
 from twin.scenario.config import (
     ControllerConfig,
@@ -28,6 +27,7 @@ from twin.scenario.config import (
     TargetConfig,
 )
 from twin.scenario.expectations import parse_expectations
+from twin.scenario.law_keys import check_law_keys
 from twin.scenario.overrides import apply_overrides, parse_overrides
 from twin.scenario.schema import DIRECTION_FORMS, POSITION_FORMS, REQUIRED, SCHEMA, SECTIONS
 from twin.scenario.toml_io import read_toml
@@ -140,26 +140,8 @@ def _circles(table: dict[str, Any]) -> Circles:
     return circles
 
 
-def _law(table: dict[str, Any]) -> None:
-    """The law reference resolves; params only for a user's law; delta/kappa only for the
-    built-in ones (a user's law takes everything from [controller.params])."""
-    law, params = table["law"], table["params"]
-    resolve_law(law)
-    if any(not isinstance(key, str) for key in params):
-        raise ScenarioError("controller.params", params, "must be a table")
-    if law in ("blf", "cao"):
-        if params:
-            raise ScenarioError("controller.params", params, f'must be empty for law = "{law}" '
-                                "(its parameters are controller.delta and controller.kappa)")
-        return
-    for key in ("delta", "kappa"):
-        if table[key] is not None:
-            raise ScenarioError(f"controller.{key}", table[key], f"is read only by law = "
-                                f'"blf"; law {law!r} takes its parameters from [controller.params]')
-
-
 def _controller(table: dict[str, Any]) -> ControllerConfig:
-    _law(table)
+    check_law_keys(table)
     if table["direction"] not in ("cw", "ccw"):
         raise ScenarioError("controller.direction", table["direction"], 'must be "cw" or "ccw"')
     if table["bearing_source"] not in ("range_only", "true"):

@@ -1,0 +1,27 @@
+"""The ``controller.law`` and ``controller.params`` keys: the law resolves, and each kind of law
+gets only the keys it reads (docs/laws.md)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from twin.errors import ScenarioError
+from twin.law.reference import resolve_law
+
+
+def check_law_keys(table: dict[str, Any]) -> None:
+    """The law reference resolves; params only for a user's law; delta/kappa only for the
+    built-in ones (a user's law takes everything from [controller.params])."""
+    law, params = table["law"], table["params"]
+    resolve_law(law)
+    if any(not isinstance(key, str) for key in params):
+        raise ScenarioError("controller.params", params, "must be a table")
+    if law in ("blf", "cao"):
+        if params:
+            raise ScenarioError("controller.params", params, f'must be empty for law = "{law}" '
+                                "(its parameters are controller.delta and controller.kappa)")
+        return
+    for key in ("delta", "kappa"):
+        if table[key] is not None:
+            raise ScenarioError(f"controller.{key}", table[key], f"is read only by law = "
+                                f'"blf"; law {law!r} takes its parameters from [controller.params]')
