@@ -239,3 +239,24 @@ def test_circles_in_the_record_are_the_scenario_circles(tmp_path, laws):
     controller = CircumnavigationController(scenario)
     assert controller._record[1] == Circles(1.0, 0.7, 0.4)
     assert controller.law.names == ("e", "t")
+
+
+def test_the_example_of_docs_laws_md_runs(tmp_path, monkeypatch):
+    from twin.paths import REPO_ROOT
+    from twin.sim.loop import run_scenario
+
+    text = (REPO_ROOT / "docs" / "laws.md").read_text()
+    source = text.split("`~/laws/pdlaw.py`:\n\n```python\n", 1)[1].split("```", 1)[0]
+    folder = tmp_path / "doclaws"
+    folder.mkdir()
+    (folder / "pdlaw.py").write_text(source)
+    monkeypatch.syspath_prepend(str(folder))
+    importlib.invalidate_caches()
+    scenario = load_scenario(write_scenario(tmp_path, law="pdlaw:PDLaw",
+                                            params="gain = 0.5\ntau_s = 0.1", duration_s=6.0))
+    result = run_scenario(scenario)
+    assert result.summary["status"] == "ok", result.summary["error"]
+    assert result.summary["certificate"] == {"certified": False,
+                                             "reasons": ["no proof for this law"]}
+    h = result.trace.view()["law_h"]
+    assert np.isfinite(h).sum() > 200

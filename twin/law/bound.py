@@ -19,6 +19,7 @@ from __future__ import annotations
 import copy
 import math
 from collections.abc import Mapping
+from numbers import Real
 from types import MappingProxyType
 from typing import Any
 
@@ -80,9 +81,7 @@ class BoundLaw:
             omega, diagnostics = out
         else:
             omega = out
-        if isinstance(omega, bool) or not isinstance(omega, (int, float)) or not math.isfinite(
-            omega
-        ):
+        if isinstance(omega, bool) or not isinstance(omega, Real) or not math.isfinite(omega):
             raise LawError(self.reference, out, f"at t = {m.t_s:.6f} s: the turn rate must be a "
                            "finite number [rad/s] (or (turn_rate, {name: value}), or LawResult)")
         if inside is None:
