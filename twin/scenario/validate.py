@@ -13,6 +13,7 @@ from typing import Any
 
 from twin.control.circles import Circles
 from twin.errors import AssumptionError, ScenarioError
+from twin.law.binding import bind_law
 from twin.robot.hardware import MAX_WHEEL_SPEED_MPS
 from twin.scenario.config import (
     ControllerConfig,
@@ -26,6 +27,7 @@ from twin.scenario.config import (
     TargetConfig,
 )
 from twin.scenario.expectations import parse_expectations
+from twin.scenario.law_keys import check_law_keys
 from twin.scenario.overrides import apply_overrides, parse_overrides
 from twin.scenario.schema import DIRECTION_FORMS, POSITION_FORMS, REQUIRED, SCHEMA, SECTIONS
 from twin.scenario.toml_io import read_toml
@@ -44,7 +46,8 @@ def _typed(dotted: str, value: Any, kind: type | tuple[type, ...]) -> Any:
             raise ScenarioError(dotted, value, "must be an integer")
         return value
     if not isinstance(value, kind):
-        raise ScenarioError(dotted, value, f"must be a {kind.__name__}")
+        what = "table" if kind is dict else kind.__name__
+        raise ScenarioError(dotted, value, f"must be a {what}")
     return value
 
 
@@ -138,8 +141,7 @@ def _circles(table: dict[str, Any]) -> Circles:
 
 
 def _controller(table: dict[str, Any]) -> ControllerConfig:
-    if table["law"] not in ("blf", "cao"):
-        raise ScenarioError("controller.law", table["law"], 'must be "blf" or "cao"')
+    check_law_keys(table)
     if table["direction"] not in ("cw", "ccw"):
         raise ScenarioError("controller.direction", table["direction"], 'must be "cw" or "ccw"')
     if table["bearing_source"] not in ("range_only", "true"):
@@ -175,6 +177,7 @@ def _controller(table: dict[str, Any]) -> ControllerConfig:
         stale_after_s=table["stale_after_s"],
         bearing_source=table["bearing_source"],
         range_rate_clock=table["range_rate_clock"],
+        params=table["params"],
     )
 
 
@@ -288,7 +291,7 @@ def validate(raw: Mapping[str, Any], source: str = "") -> Scenario:
     )
     expect = parse_expectations(raw.get("expect", {}))
     resolved = _resolved(top, sections, raw.get("expect", {}))
-    return Scenario(
+    scenario = Scenario(
         name=top["name"],
         description=top["description"],
         duration_s=top["duration_s"],
@@ -306,12 +309,16 @@ def validate(raw: Mapping[str, Any], source: str = "") -> Scenario:
         resolved=resolved,
         source=source,
     )
+    bind_law(scenario)  # params the law rejects: exit 2 here, before any work
+    return scenario
 
 
 def _resolved(top: dict, sections: dict[str, dict], expect: Mapping[str, Any]) -> dict[str, Any]:
     out: dict[str, Any] = dict(top)
     for name, table in sections.items():
         out[name] = {k: v for k, v in table.items() if v is not None}
+    if not out["controller"].get("params"):
+        out["controller"].pop("params", None)  # the built-in laws: as before the interface
     if expect:
         out["expect"] = copy.deepcopy(dict(expect))
     return out

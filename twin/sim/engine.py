@@ -63,7 +63,9 @@ def engine_choice(scenario: Scenario, engine: str) -> EngineChoice:
     if not compiled_loop.available():
         return _refuse_or_python(engine, NOT_BUILT, sources, built)
     if not compiled_loop.supports(scenario):
-        return _refuse_or_python(engine, NOT_COVERED, sources, built)
+        c = scenario.controller
+        why = f"{NOT_COVERED}; this run has law {c.law!r}, bearing_source {c.bearing_source!r}"
+        return _refuse_or_python(engine, why, sources, built)
     changed = tuple(compiled_loop.drift())
     if changed:
         why = _stale_reason(list(changed))

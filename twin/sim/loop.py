@@ -26,6 +26,7 @@ import numpy as np
 
 from twin.controller.controller import CircumnavigationController
 from twin.errors import SimulationDivergedError
+from twin.law.binding import law_columns
 from twin.robot.hardware import BODY_RADIUS_M, MAX_WHEEL_SPEED_MPS
 from twin.scenario import Scenario, scenario_to_dict
 from twin.sim.closed_loop import _closed_loop
@@ -69,6 +70,7 @@ def run_info(scenario: Scenario) -> RunInfo:
         scenario=scenario_to_dict(scenario),
         geometry=run_geometry(scenario),
         recording_id=f"{scenario.name}-seed{scenario.seed}-{uuid.uuid4().hex[:8]}",
+        law_columns=law_columns(scenario),
     )
 
 
@@ -102,7 +104,7 @@ def _run(
     ticks = tick_times_ns(
         scenario.duration_ns, c.period_ns, round(c.jitter_s * NS_PER_S), generators.loop_jitter
     )
-    trace = Trace(len(ticks))
+    trace = Trace(len(ticks), law_columns(scenario))
     status, error, interrupted = "ok", None, False
     plant = None
     writer = TraceWriter(scenario, trace, sinks)
