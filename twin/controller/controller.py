@@ -4,9 +4,10 @@ Shared by the offline twin (``loop``) and the lab runner (``lab.runner``), so a 
 the same code. Per tick:
 
 1. If the newest MoCap frame is new and valid, update r and rdot (``estimator``; T is the measured
-   loop time as in the paper, or the MoCap frame timestamps with ``range_rate_clock = "frame"``,
-   which removes the aliasing of the loop-time difference when the MoCap rate is not a whole
-   multiple of the loop rate), and evaluate the
+   loop time as in the paper, or the MoCap frame timestamps with ``estimator.kind =
+   "euler_stamp"``, which removes the aliasing of the loop-time difference when the MoCap rate is
+   not a whole multiple of the loop rate; or a filter, or range from a ranging radio:
+   ``range_pipeline``), and evaluate the
    law: the BLF law in range-only form (or from the measured bearing, ``bearing_source = "true"``),
    or the Cao et al. baseline. Omega = 0 inside the auxiliary circle.
 2. If the frame is lost (NaN) or not new, hold the previous command.
@@ -29,7 +30,7 @@ from twin.control.laws import (
     cao_turn_rate,
     cao_turn_rate_from_bearing,
 )
-from twin.controller.estimator import RangeRateEstimator
+from twin.controller.range_pipeline import make_estimator
 from twin.robot.drive import STOP, WheelCommand, unicycle_to_wheels
 from twin.robot.mocap import MocapFrame
 from twin.scenario import Scenario
@@ -102,11 +103,11 @@ class CircumnavigationController:
     def __init__(self, scenario: Scenario) -> None:
         self.speed_mps = scenario.robot.speed_mps
         self.stale_after_ns = round(scenario.controller.stale_after_s * NS_PER_S)
-        self.estimator = RangeRateEstimator((scenario.target.x_m, scenario.target.y_m))
+        self.estimator = make_estimator(scenario)
+        self._await_range = scenario.ranging.radio  # until the radio's first reading arrives
         self.law = TurnRateLaw(scenario)
         law = self.law
         self._blf_range_only = law.params if law.law == "blf" and not law.use_bearing else None
-        self.frame_clock = scenario.controller.range_rate_clock == "frame"
         self._last_frame_number = -1
         self._last_valid_ns = 0
         self._watchdog = False
@@ -124,6 +125,11 @@ class CircumnavigationController:
         Runs every tick of every run, so the fresh-frame path is written out in one function.
         """
         lost = False
+        if self._await_range and frame is not None:
+            if self.estimator.has_range(frame, now_ns):
+                self._await_range = False
+            else:
+                frame = None  # no range yet: as before the first frame
         if frame is not None and frame.frame_number != self._last_frame_number:
             self._last_frame_number = frame.frame_number
             if frame.valid:
@@ -131,15 +137,14 @@ class CircumnavigationController:
                 if self._watchdog:
                     self._watchdog = False
                     self.estimator.reset()
-                stamp_ns = frame.capture_ns if self.frame_clock else now_ns
-                r, rdot, period = self.estimator.update(frame.x_m, frame.y_m, stamp_ns / NS_PER_S)
+                r, rdot, period, reading = self.estimator.update_frame(frame, now_ns)
                 if self._blf_range_only is not None:
                     omega, eta, inside, breach = blf_range_only_scalar(
                         r, rdot, self._blf_range_only
                     )
                 else:
                     omega, eta, inside, breach = self.law.evaluate(r, rdot, frame)
-                self._held = (r, rdot, period, eta, inside, breach)
+                self._held = (reading, rdot, period, eta, inside, breach)
                 self._command = unicycle_to_wheels(self.speed_mps, omega)
                 self._omega = omega
             else:

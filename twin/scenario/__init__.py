@@ -7,10 +7,12 @@ config dataclasses, ``parse_overrides``, ``scenario_to_dict``, ``read_toml``.
 
 from twin.scenario.config import (
     ControllerConfig,
+    EstimatorConfig,
     LabConfig,
     LinkConfig,
     MocapConfig,
     PhysicsConfig,
+    RangingConfig,
     RobotConfig,
     Scenario,
     SummaryConfig,
@@ -22,10 +24,12 @@ from twin.scenario.validate import load_scenario, validate
 
 __all__ = [
     "ControllerConfig",
+    "EstimatorConfig",
     "LabConfig",
     "LinkConfig",
     "MocapConfig",
     "PhysicsConfig",
+    "RangingConfig",
     "RobotConfig",
     "Scenario",
     "SummaryConfig",

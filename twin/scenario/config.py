@@ -9,10 +9,11 @@ from typing import Any
 
 from twin.control.circles import Circles
 from twin.robot.mocap import MocapConfig
+from twin.robot.ranging import RangingConfig
 from twin.scenario.expectations import Expectation
 from twin.units import NS_PER_S
 
-__all__ = ["MocapConfig"]  # the sensor's own config, part of a Scenario
+__all__ = ["MocapConfig", "RangingConfig"]  # the sensors' own configs, part of a Scenario
 
 
 @dataclass(frozen=True)
@@ -89,6 +90,25 @@ class SummaryConfig:
 
 
 @dataclass(frozen=True)
+class EstimatorConfig:
+    """The range-rate estimator (``twin.scenario.sensing`` fills the tuning, docs/estimators.md).
+
+    kind: "euler_loop", "euler_stamp", "kalman", "alpha_beta" or "line_fit".
+    noise_std_m: range noise the filter assumes [m]; accel_std_mps2: range-acceleration std of
+    its constant-velocity model [m/s^2]; window_s: the line fit's window [s]; gate_sigma:
+    innovation gate [std] (0: off); sample_rate_hz: readings per second it sees [Hz]. NaN where
+    the kind does not use the value.
+    """
+
+    kind: str = "euler_loop"
+    noise_std_m: float = math.nan
+    accel_std_mps2: float = math.nan
+    window_s: float = math.nan
+    gate_sigma: float = math.nan
+    sample_rate_hz: float = math.nan
+
+
+@dataclass(frozen=True)
 class Scenario:
     """A validated scenario. ``resolved`` is the TOML-ready dict with every default filled in."""
 
@@ -108,6 +128,8 @@ class Scenario:
     expect: tuple[Expectation, ...]
     resolved: Mapping[str, Any] = field(repr=False, compare=False)
     source: str = ""
+    ranging: RangingConfig = field(default_factory=RangingConfig)
+    estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
 
     @property
     def duration_ns(self) -> int:

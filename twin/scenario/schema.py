@@ -42,7 +42,7 @@ SCHEMA: dict[str, dict[str, tuple[type | tuple[type, ...], Any]]] = {
         "jitter_s": (float, 0.002),
         "stale_after_s": (float, 0.1),
         "bearing_source": (str, "range_only"),
-        "range_rate_clock": (str, "loop"),
+        "range_rate_clock": (str, None),  # the old name of estimator.kind (sensing.py)
     },
     "mocap": {
         "rate_hz": (float, 100.0),
@@ -60,6 +60,29 @@ SCHEMA: dict[str, dict[str, tuple[type | tuple[type, ...], Any]]] = {
         "final_window_s": (float, 10.0),
         "converged_range_tol_m": (float, 0.03),
         "converged_bearing_tol_deg": (float, 5.0),
+    },
+    # Range sensor and range-rate estimator; defaults and tuning rules in sensing.py.
+    "ranging": {
+        "source": (str, "mocap"),
+        **dict.fromkeys(
+            (
+                "rate_hz",
+                "latency_s",
+                "noise_std_m",
+                "bias_m",
+                "scale_error",
+                "outlier_probability",
+                "outlier_mean_m",
+                "loss_probability",
+            ),
+            (float, None),
+        ),
+    },
+    "estimator": {
+        "kind": (str, None),
+        **dict.fromkeys(
+            ("noise_std_m", "accel_std_mps2", "window_s", "gate_sigma"), (float, None)
+        ),
     },
 }
 SECTIONS = tuple(s for s in SCHEMA if s)

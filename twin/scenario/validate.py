@@ -28,6 +28,7 @@ from twin.scenario.config import (
 from twin.scenario.expectations import parse_expectations
 from twin.scenario.overrides import apply_overrides, parse_overrides
 from twin.scenario.schema import DIRECTION_FORMS, POSITION_FORMS, REQUIRED, SCHEMA, SECTIONS
+from twin.scenario.sensing import ranging_and_estimator
 from twin.scenario.toml_io import read_toml
 from twin.units import NS_PER_S
 
@@ -146,10 +147,6 @@ def _controller(table: dict[str, Any]) -> ControllerConfig:
         raise ScenarioError(
             "controller.bearing_source", table["bearing_source"], 'must be "range_only" or "true"'
         )
-    if table["range_rate_clock"] not in ("loop", "frame"):
-        raise ScenarioError(
-            "controller.range_rate_clock", table["range_rate_clock"], 'must be "loop" or "frame"'
-        )
     if table["law"] == "blf":
         for key in ("delta", "kappa"):
             if table[key] is None:
@@ -264,6 +261,9 @@ def validate(raw: Mapping[str, Any], source: str = "") -> Scenario:
     circles = _circles(sections["circles"])
     controller = _controller(sections["controller"])
     mocap = _mocap(sections["mocap"], top["duration_s"])
+    ranging, estimator, controller = ranging_and_estimator(
+        sections, controller, mocap, robot, circles
+    )
     link = LinkConfig(**sections["link"])
     _non_negative("link.latency_s", link.latency_s)
     physics = PhysicsConfig(**sections["physics"])
@@ -305,6 +305,8 @@ def validate(raw: Mapping[str, Any], source: str = "") -> Scenario:
         expect=expect,
         resolved=resolved,
         source=source,
+        ranging=ranging,
+        estimator=estimator,
     )
 
 

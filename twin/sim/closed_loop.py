@@ -1,4 +1,8 @@
-"""The closed loop in Python: the reference the compiled loop must match, tick by tick."""
+"""The closed loop in Python: the reference the compiled loop must match, tick by tick.
+
+It also runs what the compiled loop does not cover, among them range from a ranging radio: the
+radio's readings are taken at their own instants from the true range (``range_events``) and
+reach the controller's estimator through the plant's ``RangeFeed``."""
 
 from __future__ import annotations
 
@@ -11,6 +15,7 @@ from twin.robot.drive import WheelCommand
 from twin.robot.mocap import MocapFrame
 from twin.sim.interrupts import DeferredInterrupt
 from twin.sim.plant import Plant
+from twin.sim.range_events import RANGE, with_range_captures
 from twin.sim.schedule import COMMAND, TICK, loop_schedule
 from twin.trace.writer import TraceWriter
 from twin.units import NS_PER_S
@@ -32,6 +37,12 @@ def _closed_loop(
     """
     physics, mocap, step_ns = plant.physics, plant.mocap, plant.step_ns
     schedule = loop_schedule(ticks, frame_for_tick, plant)
+    feed, hx, hy = plant.ranging, plant.scenario.target.x_m, plant.scenario.target.y_m
+    if feed is not None:
+        last = int(ticks[-1]) + 1 if ticks.size else 0
+        captures = feed.sensor.capture_times_ns(last)
+        schedule = with_range_captures(schedule, captures, step_ns, plant.now_ns)
+        controller.estimator.attach(feed)
     times, kinds, indices, nsteps = (a.tolist() for a in schedule)
     frame_numbers = frame_for_tick.tolist()
     frames: dict[int, MocapFrame] = {}
@@ -60,6 +71,9 @@ def _closed_loop(
             elif kind == COMMAND:
                 command = commands[i]
                 physics.set_wheel_speeds(command.left_mps, command.right_mps)
+            elif kind == RANGE:
+                x, y, _ = pose()
+                feed.capture(i, math.hypot(x - hx, y - hy))
             else:
                 frames[i] = mocap.measure(i, *pose())
     finally:

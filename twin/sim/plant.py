@@ -9,6 +9,7 @@ from twin.errors import SimulationDivergedError
 from twin.robot.drive import CommandLink
 from twin.robot.mocap import MocapFrame, MocapSensor
 from twin.robot.physics import KheperaPhysics
+from twin.robot.ranging import RadioRanging, RangeFeed
 from twin.scenario import Scenario
 from twin.sim.streams import RunGenerators
 from twin.units import NS_PER_S
@@ -19,7 +20,7 @@ class Plant:
 
     Args:
         scenario: the validated scenario.
-        generators: random streams (only the MoCap ones are used here).
+        generators: random streams (the MoCap ones, and the radio's with ``[ranging]`` radio).
         capture: frame numbers to capture, ascending; ``None`` captures every frame.
         physics: an existing accessor to reuse (reset here), else a new one.
     """
@@ -42,6 +43,12 @@ class Plant:
         self.mocap = MocapSensor(
             scenario.mocap, scenario.duration_ns, generators.mocap_noise, generators.mocap_dropout
         )
+        self.ranging: RangeFeed | None = None
+        """The radio's readings on their way to the controller (``ranging.source = "radio"``);
+        the offline loop captures them (``closed_loop``)."""
+        if scenario.ranging.radio:
+            radio = RadioRanging(scenario.ranging, scenario.duration_ns, generators.ranging)
+            self.ranging = RangeFeed(radio)
         self.link = CommandLink(round(scenario.link.latency_s * NS_PER_S), self.step_ns)
         if capture is None:
             capture = np.arange(self.mocap.frame_count, dtype=np.int64)

@@ -9,19 +9,23 @@ import numpy as np
 
 @dataclass(frozen=True)
 class RunGenerators:
-    """Independent random streams of one run, derived from the scenario seed in a fixed order."""
+    """Independent random streams of one run, derived from the scenario seed in a fixed order:
+    children 0-3 of ``SeedSequence(seed)``. ``ranging`` (child 3, the radio's readings) came
+    last, so the first three are those of runs before it existed."""
 
     mocap_noise: np.random.Generator
     mocap_dropout: np.random.Generator
     loop_jitter: np.random.Generator
+    ranging: np.random.SeedSequence
 
     @classmethod
     def from_seed(cls, seed: int) -> RunGenerators:
-        noise, dropout, jitter = np.random.SeedSequence(seed).spawn(3)
+        noise, dropout, jitter, ranging = np.random.SeedSequence(seed).spawn(4)
         return cls(
             np.random.default_rng(noise),
             np.random.default_rng(dropout),
             np.random.default_rng(jitter),
+            ranging,
         )
 
 

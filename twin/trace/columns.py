@@ -31,7 +31,7 @@ COLUMNS: tuple[Column, ...] = (
     Column("heading_rad", "float64", "true heading psi, anticlockwise from +x [rad]"),
     Column("range_m", "float64", "true range r to the target [m]"),
     Column("bearing_rad", "float64", "true bearing theta = psi - LoS angle, in [0, 2 pi) [rad]"),
-    Column("range_meas_m", "float64", "range from the newest MoCap frame (NaN if none) [m]"),
+    Column("range_meas_m", "float64", "newest range reading, MoCap or radio (NaN if none) [m]"),
     Column("range_rate_est_mps", "float64", "range-rate estimate (r(K) - r(K-1)) / T [m/s]"),
     Column("loop_period_s", "float64", "measured controller period T [s]"),
     Column("turn_rate_cmd_radps", "float64", "turn-rate command Omega [rad/s]"),
@@ -46,6 +46,11 @@ COLUMNS: tuple[Column, ...] = (
     Column("frame_lost", "bool", "the newest MoCap frame at this tick was lost (NaN body)"),
     Column("stale", "bool", "no valid MoCap frame for stale_after_s: wheels commanded to zero"),
     Column("barrier_breach", "bool", "eta >= delta in the controller (bounded fallback used)"),
+    Column(
+        "range_rate_true_mps",
+        "float64",
+        "true range-rate -v cos(theta), v the mean of the actual rim speeds [m/s]",
+    ),
 )
 COLUMN_NAMES: tuple[str, ...] = tuple(c.name for c in COLUMNS)
 

@@ -6,6 +6,7 @@ Per tick the loop hands over only what it measured (true pose, wheel speeds, the
     range_m      r = |p - H| (element-wise ``math.hypot``, as the estimator computes it)
     bearing_rad  theta = (psi - atan2(H_y - y, H_x - x)) mod 2 pi
     eta_true     eta(r, theta) in the controller's frame (NaN inside C_a)
+    range_rate_true_mps  rdot = -v cos(theta), v = (v_left + v_right) / 2 the rim speeds
 
 and the rows where one of the six flags (inside C_a, inside C_s, saturated, barrier breach,
 frame lost, watchdog) changes become events, in row order and, within a row, in that flag order.
@@ -167,6 +168,8 @@ class TraceWriter:
         cols["range_m"][s] = r
         cols["bearing_rad"][s] = bearing
         cols["eta_true"][s] = eta(r, bearing * self.mirror, self.scenario.circles)
+        speed = 0.5 * (cols["wheel_left_mps"][s] + cols["wheel_right_mps"][s])
+        cols["range_rate_true_mps"][s] = -speed * np.cos(bearing)
         flags = np.empty((stop - start + 1, 6), dtype=bool)
         flags[0] = self._last_flags
         np.less(r, self.r_a, out=flags[1:, 0])

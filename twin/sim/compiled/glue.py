@@ -47,9 +47,15 @@ def available() -> bool:
 
 
 def supports(scenario: Scenario) -> bool:
-    """Whether the compiled loop covers this scenario's controller (the BLF range-only law)."""
+    """Whether the compiled loop covers this scenario's controller: the BLF range-only law on
+    range from MoCap, with the Euler difference over loop time or frame stamps."""
     c = scenario.controller
-    return c.law == "blf" and c.bearing_source == "range_only"
+    return (
+        c.law == "blf"
+        and c.bearing_source == "range_only"
+        and scenario.ranging.source == "mocap"
+        and scenario.estimator.kind in ("euler_loop", "euler_stamp")
+    )
 
 
 def _address(array: np.ndarray, dtype: type, writeable: bool = False) -> int:
