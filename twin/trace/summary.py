@@ -103,6 +103,23 @@ def loop_timing(columns: dict[str, np.ndarray]) -> dict[str, float | None]:
     }
 
 
+def _rms(values: np.ndarray) -> float | None:
+    values = values[np.isfinite(values)]
+    return float(np.sqrt(np.mean(values * values))) if values.size else None
+
+
+def estimation_errors(columns: dict[str, np.ndarray]) -> dict[str, float | None]:
+    """RMS of the range reading minus the true range at the tick [m] and of the range-rate
+    estimate minus the true range-rate [m/s], over the ticks where both are defined (a reading's
+    age, from its capture to the tick, counts in the range error)."""
+    return {
+        "range_error_rms_m": _rms(columns["range_meas_m"] - columns["range_m"]),
+        "range_rate_error_rms_mps": _rms(
+            columns["range_rate_est_mps"] - columns["range_rate_true_mps"]
+        ),
+    }
+
+
 def summarize(
     scenario: Scenario,
     trace: Trace,
@@ -131,6 +148,7 @@ def summarize(
         "stale_frames": _stale_ticks(columns),
         "mocap_frames_lost": mocap_lost,
         **loop_timing(columns),
+        **estimation_errors(columns),
         "certificate": certificate
         if certificate is not None
         else certificate_for(scenario).to_dict(),
