@@ -17,9 +17,10 @@ n-th reading since a start) it uses the gains of the least-squares line through 
 alpha_n = 2 (2n - 1) / (n (n + 1)), beta_n = 6 / (n (n + 1)), while they exceed the steady ones:
 the usual start of an alpha-beta tracker (the second reading sets rdot by a two-point
 difference), without which rdot would start at 0 and creep up at the steady gains. The
-steady-state innovation variance is S = sigma^2 / (1 - alpha); a reading with nu^2 > g^2 S is
-gated out as in ``kalman`` (``MAX_REJECTS`` in a row restart the range from the reading), from
-the third reading on.
+innovation variance is S = sigma^2 / (1 - alpha) in the steady state and
+sigma^2 (1 + (4n + 2) / (n (n - 1))) after n start-up readings (a line through n readings,
+predicted one period on); a reading with nu^2 > g^2 S is gated out as in ``kalman``
+(``MAX_REJECTS`` in a row restart the range from the reading), from the third reading on.
 """
 
 from __future__ import annotations
@@ -53,7 +54,8 @@ class AlphaBetaFilter:
     ) -> None:
         self.period_s = period_s
         self.alpha, self.beta = kalata_gains(accel_std_mps2 * period_s**2 / noise_std_m)
-        self.innovation_var = noise_std_m**2 / (1.0 - self.alpha)
+        self.noise_var = noise_std_m**2
+        self.innovation_var = self.noise_var / (1.0 - self.alpha)
         self.gate2 = gate_sigma * gate_sigma
         self.rejected = 0
         self.reset()
@@ -78,8 +80,11 @@ class AlphaBetaFilter:
         nu = z - r
         self.t_s = t_s
         n = self.count + 1
-        gated = self.gate2 > 0.0 and n > 2
-        if gated and nu * nu > self.gate2 * self.innovation_var:
+        m = self.count  # readings behind the prediction
+        s = self.innovation_var
+        if m >= 2:
+            s = max(s, self.noise_var * (1.0 + (4 * m + 2) / (m * (m - 1))))
+        if self.gate2 > 0.0 and m >= 2 and nu * nu > self.gate2 * s:
             self.range_m = r
             self.rejected += 1
             self.rejects_in_row += 1

@@ -8,9 +8,9 @@ newest stamp t_n:
 For N readings spread evenly over W, the slope's noise variance is 12 sigma^2 / (N W^2) and a
 range acceleration a makes the slope lag by a W / 2 (it is the slope at the window's middle);
 ``twin.scenario.sensing`` picks the W that minimises their sum. Gate: a reading farther from the
-line's prediction than g * sqrt(sigma^2 (1 + 4 / N) + (sigma_a W^2 / 4)^2) (noise at the window's
-end, plus what the line's curvature lag can reach) is an outlier and is left out; ``MAX_REJECTS``
-in a row restart the window from the reading.
+line's prediction than g * sqrt(sigma^2 (1 + (4N + 2) / (N (N - 1))) + (sigma_a W^2 / 4)^2) (the
+noise of a line through N readings predicted one reading on, plus what its curvature lag can
+reach) is an outlier and is left out; ``MAX_REJECTS`` in a row restart the window from it.
 """
 
 from __future__ import annotations
@@ -55,7 +55,8 @@ class SlidingLineFit:
         n = len(self.points)
         if self.gate2 > 0.0 and n >= 2:
             predicted = self.range_m + self.rate_mps * (t_s - self.t_s)
-            limit2 = self.gate2 * (self.noise_var * (1.0 + 4.0 / n) + self.lag_var)
+            spread = 1.0 + (4 * n + 2) / (n * (n - 1))
+            limit2 = self.gate2 * (self.noise_var * spread + self.lag_var)
             if (z - predicted) ** 2 > limit2:
                 self.rejected += 1
                 self.rejects_in_row += 1

@@ -42,6 +42,7 @@ from twin.lab.interlocks import Geofence, LoopTiming, clamp_command
 from twin.lab.robot_client import RobotClient, RobotStream, send_stop_blocking
 from twin.robot.drive import STOP, from_speed_units
 from twin.robot.hardware import MAX_SPEED_UNITS
+from twin.robot.ranging import RadioRanging, RangeFeed
 from twin.scenario import Scenario
 from twin.sim.loop import RunResult, run_info
 from twin.sim.streams import RunGenerators, tick_times_ns
@@ -105,6 +106,10 @@ class LabRunner:
         self.writer = TraceWriter(scenario, self.trace, [], block_s=LAB_BLOCK_S)
         self.timing = LoopTiming(self.period_ns / NS_PER_S, 0.25 * self.period_ns / NS_PER_S)
         self.controller = CircumnavigationController(scenario)
+        if scenario.ranging.radio:  # emulate the field's radio on the measured MoCap range
+            seed = RunGenerators.from_seed(scenario.seed).ranging
+            radio = RadioRanging(scenario.ranging, scenario.duration_ns, seed)
+            self.controller.estimator.attach(RangeFeed(radio, emulate=True))
         self.geofence = Geofence(scenario)
         self.receiver: FrameReceiver | None = None
         self.robot: RobotClient | None = None

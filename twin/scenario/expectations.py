@@ -45,6 +45,8 @@ SUMMARY_FIELDS = (
     "loop_period_max_s",
     "certificate.certified",
     "duration_s",
+    "range_error_rms_m",
+    "range_rate_error_rms_mps",
 )
 
 

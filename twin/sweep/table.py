@@ -63,6 +63,8 @@ SUMMARY_COLUMNS = (
     "loop_period_std_s",
     "loop_period_max_s",
     "expectations_ok",
+    "range_error_rms_m",
+    "range_rate_error_rms_mps",
 )
 """Summary fields of ``twin run`` in the table (``expectations_ok``: every expectation held)."""
 TEXT_COLUMNS = frozenset({"status", "error", "certificate_reasons", "scenario"})
