@@ -1,0 +1,36 @@
+"""The lab runner with ``ranging.source = "radio"``: the radio model on the measured MoCap range,
+over real loopback sockets (the synthetic robot of ``test_lab_runner`` circles at r = 1 m)."""
+
+from __future__ import annotations
+
+import asyncio
+
+import numpy as np
+
+from twin.lab.runner import run_lab
+from twin.robot.ranging import RadioRanging
+from twin.sim.streams import RunGenerators
+
+from .test_lab_runner import Lab, scenario
+
+
+def test_lab_run_takes_its_range_from_the_emulated_radio():
+    sc = scenario(2.0, "ranging.source=radio", "ranging.rate_hz=50", "ranging.noise_std_m=0.05",
+                  "estimator.kind=kalman")  # fmt: skip
+    setup = Lab()
+    try:
+        result = asyncio.run(run_lab(sc, setup.config()))
+    finally:
+        setup.close()
+    assert result.summary["status"] == "ok", result.summary["error"]
+    cols = result.trace.view()
+    readings = cols["range_meas_m"][np.isfinite(cols["range_meas_m"])]
+    distinct = np.unique(readings)
+    assert 70 <= distinct.size <= 101  # 50 readings per second, 2 s
+    # Each reading is the radio's draw on the measured 1 m range: 1 + noise_n of reading n.
+    radio = RadioRanging(sc.ranging, sc.duration_ns, RunGenerators.from_seed(sc.seed).ranging)
+    draws = 1.0 + radio._noise
+    nearest = np.abs(distinct[:, None] - draws[None, :]).min(axis=1)
+    assert nearest.max() < 1e-4  # QTM positions are float32 millimetres
+    assert 0.03 < np.std(readings - cols["range_m"][np.isfinite(cols["range_meas_m"])]) < 0.07
+    assert result.summary["range_error_rms_m"] > 0.03
