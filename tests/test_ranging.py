@@ -65,7 +65,8 @@ def test_reading_times():
     sensor = radio()
     reading = sensor.measure(7, 1.0)
     assert (reading.capture_ns, reading.arrival_ns) == (350_000_000, 360_000_000)
-    np.testing.assert_array_equal(sensor.capture_times_ns(120_000_000), [0, 50_000_000, 100_000_000])
+    times = sensor.capture_times_ns(120_000_000)
+    np.testing.assert_array_equal(times, [0, 50_000_000, 100_000_000])
 
 
 def test_feed_delivers_readings_once_they_have_arrived():

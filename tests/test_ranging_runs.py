@@ -57,8 +57,9 @@ def test_radio_outliers_in_the_trace_have_the_configured_rate():
     overrides = {**RADIO_5CM_20HZ, "ranging.outlier_probability": p, "ranging.outlier_mean_m": mean}
     scenario = load_scenario(PAPER_MULTI, overrides)
     errors = _reading_errors(run_scenario(scenario), scenario.ranging)
-    # An outlier adds Exp(mean) to N(0, sigma^2); it reads above the threshold with probability
-    # P(N + E > c) = Phi(-c / sigma) + exp(-c / mean + sigma^2 / (2 mean^2)) Phi(c / sigma - sigma / mean).
+    # An outlier adds Exp(mean) to N(0, sigma^2); it reads above the threshold c with probability
+    # P(N + E > c) = Phi(-c / sigma)
+    #                + exp(-c / mean + sigma^2 / (2 mean^2)) Phi(c / sigma - sigma / mean).
     phi = lambda x: 0.5 * math.erfc(-x / math.sqrt(2))  # noqa: E731
     seen = phi(-threshold / sigma) + math.exp(
         -threshold / mean + sigma**2 / (2 * mean**2)

@@ -43,7 +43,8 @@ def test_old_clock_key_maps_to_the_euler_kinds():
          "controller.range_rate_clock", 'conflicts with estimator.kind = "kalman"'),
         ({"estimator.kind": "ekf"}, "estimator.kind", '"kalman"'),
         ({"ranging.source": "uwb"}, "ranging.source", '"radio"'),
-        ({"ranging.noise_std_m": 0.05}, "ranging.noise_std_m", 'only with ranging.source = "radio"'),
+        ({"ranging.noise_std_m": 0.05}, "ranging.noise_std_m",
+         'only with ranging.source = "radio"'),
         ({"ranging.source": "radio", "ranging.rate_hz": 0.0}, "ranging.rate_hz", "(0, 1000]"),
         ({"ranging.source": "radio", "ranging.noise_std_m": -0.01}, "ranging.noise_std_m", ">= 0"),
         ({"ranging.source": "radio", "ranging.outlier_probability": 1.0},
@@ -61,7 +62,7 @@ def test_old_clock_key_maps_to_the_euler_kinds():
          ">= 0"),
         ({"ranging.source": "radio", "ranging.rate_hz": "fast"}, "ranging.rate_hz", "number"),
         ({"ranging.sorce": "radio"}, "ranging.sorce", "unknown key"),
-    ],  # fmt: skip
+    ],
 )
 def test_bad_values_name_the_key_the_value_and_the_rule(overrides, key, words):
     with pytest.raises(ScenarioError) as error:
@@ -71,7 +72,8 @@ def test_bad_values_name_the_key_the_value_and_the_rule(overrides, key, words):
 
 
 def test_radio_defaults_and_filter_tuning_rules():
-    s = load(**{"ranging.source": "radio", "ranging.noise_std_m": 0.02, "estimator.kind": "line_fit"})
+    s = load(**{"ranging.source": "radio", "ranging.noise_std_m": 0.02,
+                "estimator.kind": "line_fit"})  # fmt: skip
     r, e = s.ranging, s.estimator
     assert (r.rate_hz, r.latency_s, r.outlier_probability, r.loss_probability) == (50, 0.005, 0, 0)
     V, r_d, f = s.robot.speed_mps, s.circles.desired_m, r.rate_hz
