@@ -15,7 +15,8 @@ the same code. Per tick:
    resume with a fresh range-rate (rdot = 0) when frames return.
 4. Wheel command V +- Omega d_w / 2 in integer Khepera speed units, clamped (``drive``).
 
-Before the first valid frame the robot is commanded straight ahead at V (Omega = 0).
+Before the first valid frame (and, with a ranging radio, its first reading) the robot is commanded
+straight ahead at V (Omega = 0).
 """
 
 from __future__ import annotations
