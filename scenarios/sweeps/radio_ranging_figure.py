@@ -4,9 +4,11 @@
     python scenarios/sweeps/radio_ranging_figure.py logs/sweeps/radio_ranging docs/figures/radio_ranging.png
 
 One column per estimator, one heat map per row over radio noise (x) and reading rate (y):
-the worst closest approach of the runs at that point [m] (red below r_s = 0.4 m), the share of
+the worst closest approach of the runs at that point [m] (red below r_s = 0.4 m; green is far
+from the target, which with a noisy estimate also means not on the circle), the share of
 runs that breached r_s, the median RMS range-rate error [m/s] and the median distance of the
-final range (last 10 s) from r_d = 1 m [m]. Prints the same as a table.
+final range (last 10 s) from r_d = 1 m [m] (both on a log colour scale). Prints the same as a
+table.
 """
 
 from __future__ import annotations
@@ -75,7 +77,7 @@ def main(folder: Path, out: Path) -> None:
     titles = ("worst closest approach [m]", "runs that breached r_s", "median RMS rdot error [m/s]",
               "median |final r - r_d| [m]")
     maps = (("RdYlGn", SAFETY_M - 0.25, SAFETY_M + 0.45), ("Reds", 0.0, 1.0),
-            ("viridis", None, None), ("viridis", None, None))
+            ("YlOrRd", None, None), ("YlOrRd", None, None))
     for m in range(ROWS):
         cmap, lo, hi = maps[m]
         values = grids[m]
