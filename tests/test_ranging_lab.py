@@ -29,7 +29,7 @@ def test_lab_run_takes_its_range_from_the_emulated_radio():
     assert 70 <= distinct.size <= 101  # 50 readings per second, 2 s
     # Each reading is the radio's draw on the measured 1 m range: 1 + noise_n of reading n.
     radio = RadioRanging(sc.ranging, sc.duration_ns, RunGenerators.from_seed(sc.seed).ranging)
-    draws = 1.0 + radio._noise
+    draws = np.array([radio.measure(n, 1.0).range_m for n in range(radio.count)])
     nearest = np.abs(distinct[:, None] - draws[None, :]).min(axis=1)
     assert nearest.max() < 1e-4  # QTM positions are float32 millimetres
     assert 0.03 < np.std(readings - cols["range_m"][np.isfinite(cols["range_meas_m"])]) < 0.07
