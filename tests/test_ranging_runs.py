@@ -140,3 +140,17 @@ def test_radio_runs_are_deterministic_and_the_seed_matters():
     # the MoCap streams are those of a MoCap run: the radio's stream came last
     m = run_scenario(load_scenario(PAPER_MULTI, {"duration_s": 8.0}), engine="python")
     assert a.summary["mocap_frames_lost"] == m.summary["mocap_frames_lost"]
+
+
+def test_before_the_radios_first_reading_the_robot_goes_straight_then_steers():
+    radio = {"duration_s": 2.0, "ranging.source": "radio", "ranging.latency_s": 0.07,
+             "ranging.loss_probability": 0.2, "estimator.kind": "alpha_beta"}  # fmt: skip
+    result = run_scenario(load_scenario(PAPER_MULTI, radio))
+    cols = result.trace.view()
+    early = cols["t_s"] < 0.07
+    assert np.isnan(cols["range_meas_m"][early]).all()
+    assert (cols["turn_rate_cmd_radps"][early] == 0).all() and not cols["stale"][early].any()
+    later = cols["t_s"] > 0.2
+    assert np.isfinite(cols["range_meas_m"][later]).all()
+    assert np.abs(cols["turn_rate_cmd_radps"][later]).max() > 0.05
+    assert result.summary["status"] == "ok" and result.summary["watchdog_stops"] == 0
