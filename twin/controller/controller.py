@@ -4,9 +4,10 @@ Shared by the offline twin (``loop``) and the lab runner (``lab.runner``), so a 
 the same code. Per tick:
 
 1. If the newest MoCap frame is new and valid, update r and rdot (``estimator``; T is the measured
-   loop time as in the paper, or the MoCap frame timestamps with ``range_rate_clock = "frame"``,
-   which removes the aliasing of the loop-time difference when the MoCap rate is not a whole
-   multiple of the loop rate), and evaluate the scenario's law (``twin.law``, docs/laws.md) on a
+   loop time as in the paper, or the MoCap frame timestamps with ``estimator.kind =
+   "euler_stamp"``, which removes the aliasing of the loop-time difference when the MoCap rate is
+   not a whole multiple of the loop rate; or a filter, or range from a ranging radio:
+   ``range_pipeline``), and evaluate the scenario's law (``twin.law``, docs/laws.md) on a
    ``Measurement``: the BLF law in range-only form (or from the measured bearing,
    ``bearing_source = "true"``), the Cao et al. baseline, or a user's ``module:attribute``. The
    BLF range-only law is called directly (``blf_range_only_scalar``, the function ``BLFLaw``
@@ -16,9 +17,9 @@ the same code. Per tick:
    resume with a fresh range-rate (rdot = 0) when frames return.
 4. Wheel command V +- Omega d_w / 2 in integer Khepera speed units, clamped (``drive``).
 
-Before the first valid frame the robot is commanded straight ahead at V (Omega = 0) and the law's
-diagnostics are NaN; a held command holds them too. The law is built and ``reset()`` once per
-controller, that is once per run.
+Before the first valid frame (and, with a ranging radio, its first reading) the robot is
+commanded straight ahead at V (Omega = 0) and the law's diagnostics are NaN; a held command holds
+them too. The law is built and ``reset()`` once per controller, that is once per run.
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ import math
 from typing import NamedTuple
 
 from twin.control.blf import blf_range_only_scalar
-from twin.controller.estimator import RangeRateEstimator
+from twin.controller.range_pipeline import make_estimator
 from twin.law.binding import bind_law
 from twin.law.builtin import BLFLaw
 from twin.law.record import Measurement
@@ -65,7 +66,8 @@ class CircumnavigationController:
         c = scenario.controller
         self.speed_mps = scenario.robot.speed_mps
         self.stale_after_ns = round(c.stale_after_s * NS_PER_S)
-        self.estimator = RangeRateEstimator((scenario.target.x_m, scenario.target.y_m))
+        self.estimator = make_estimator(scenario)
+        self._await_range = scenario.ranging.radio  # until the radio's first reading arrives
         self.law = bind_law(scenario)
         self.law.reset()
         self.use_bearing = c.bearing_source == "true"
@@ -75,7 +77,6 @@ class CircumnavigationController:
             inner.params if isinstance(inner, BLFLaw) and not inner.use_bearing else None
         )
         self._record = (self.speed_mps, scenario.circles, c.direction, self.law.params)
-        self.frame_clock = c.range_rate_clock == "frame"
         self._last_frame_number = -1
         self._last_valid_ns = 0
         self._last_tick_s = math.nan
@@ -102,6 +103,11 @@ class CircumnavigationController:
         lost = False
         now_s = now_ns / NS_PER_S
         tick_period_s, self._last_tick_s = now_s - self._last_tick_s, now_s
+        if self._await_range and frame is not None:
+            if self.estimator.has_range(frame, now_ns):
+                self._await_range = False
+            else:
+                frame = None  # no range yet: as before the first frame
         if frame is not None and frame.frame_number != self._last_frame_number:
             self._last_frame_number = frame.frame_number
             if frame.valid:
@@ -109,8 +115,7 @@ class CircumnavigationController:
                 if self._watchdog:
                     self._watchdog = False
                     self.estimator.reset()
-                stamp_ns = frame.capture_ns if self.frame_clock else now_ns
-                r, rdot, period = self.estimator.update(frame.x_m, frame.y_m, stamp_ns / NS_PER_S)
+                r, rdot, period, reading = self.estimator.update_frame(frame, now_ns)
                 if self._blf_range_only is not None:
                     omega, eta, inside, breach = blf_range_only_scalar(
                         r, rdot, self._blf_range_only
@@ -119,7 +124,7 @@ class CircumnavigationController:
                     bearing = self.bearing(frame) if self.use_bearing else math.nan
                     m = _new(Measurement, (now_s, tick_period_s, r, rdot, bearing, *self._record))
                     omega, eta, inside, breach, self._diagnostics = self.law.evaluate(m)
-                self._held = (r, rdot, period, eta, inside, breach)
+                self._held = (reading, rdot, period, eta, inside, breach)
                 self._command = unicycle_to_wheels(self.speed_mps, omega)
                 self._omega = omega
             else:

@@ -18,7 +18,8 @@ from twin.sim.compiled import glue as compiled_loop
 
 NOT_BUILT = ("the extension twin.sim.compiled._loop was not built, or MuJoCo's mj_step cannot "
              "be found for it")
-NOT_COVERED = 'it runs only controller.law = "blf" with bearing_source = "range_only"'
+NOT_COVERED = ('the compiled loop covers only controller.law = "blf" with bearing_source = '
+               '"range_only", on ranging.source = "mocap" with an Euler estimator')
 
 
 @dataclass(frozen=True)
@@ -64,7 +65,9 @@ def engine_choice(scenario: Scenario, engine: str) -> EngineChoice:
         return _refuse_or_python(engine, NOT_BUILT, sources, built)
     if not compiled_loop.supports(scenario):
         c = scenario.controller
-        why = f"{NOT_COVERED}; this run has law {c.law!r}, bearing_source {c.bearing_source!r}"
+        why = (f"{NOT_COVERED}; this run has law {c.law!r}, bearing_source "
+               f"{c.bearing_source!r}, ranging {scenario.ranging.source!r}, estimator "
+               f"{scenario.estimator.kind!r}")
         return _refuse_or_python(engine, why, sources, built)
     changed = tuple(compiled_loop.drift())
     if changed:

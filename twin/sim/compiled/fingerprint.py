@@ -39,6 +39,7 @@ MIRRORED: tuple[tuple[str, str], ...] = (
     ("control/blf.py", "blf_range_only_scalar"),
     ("law/builtin.py", "BLFLaw"),
     ("controller/estimator.py", "RangeRateEstimator"),
+    ("controller/range_pipeline.py", "make_estimator"),
     ("controller/controller.py", "CircumnavigationController"),
     ("robot/drive.py", "to_speed_units"),
     ("robot/drive.py", "wheel_command"),
