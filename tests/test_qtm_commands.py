@@ -1,8 +1,6 @@
-"""QTM command parsing, frame decimation and the GetParameters XML."""
+"""QTM command parsing (rates, components, UDP, versions) and frame decimation."""
 
 from __future__ import annotations
-
-import xml.etree.ElementTree as ET
 
 import pytest
 
@@ -10,8 +8,8 @@ from twin.errors import ProtocolError
 from twin.lab.qtm_commands import (
     FrameSelector,
     StreamMode,
-    parameters_xml,
     parse_stream_frames,
+    parse_version,
     split_command,
 )
 
@@ -43,12 +41,14 @@ def test_parse_stream_frames_stop():
 @pytest.mark.parametrize(
     ("args", "message"),
     [
-        (("allframes", "3d"), "component 3d"),
+        (("allframes", "2d"), "component 2d is not available"),
+        (("allframes", "analog:1,2", "6d"), "component analog:1,2 is not available"),
+        (("allframes", "udp:80", "6d"), "port 80 outside"),
+        (("allframes", "udp:", "6d"), "not UDP"),
         (("frequency:abc", "6d"), "not a number"),
         (("frequency:-5", "6d"), "positive"),
         (("frequencydivisor:2.5", "6d"), "whole number"),
-        (("allframes", "udp:4545", "6d"), "UDP"),
-        (("allframes",), "needs a component"),
+        (("allframes",), "a component is needed"),
         (("allframes", "banana"), "unknown"),
     ],
 )
@@ -78,15 +78,24 @@ def test_frequency_above_source_sends_all():
     assert len(_count(StreamMode("allframes"), 50)) == 50
 
 
-def test_parameters_xml_lists_bodies_in_order():
-    xml = ET.fromstring(parameters_xml(("6d",), ("khepera", "target & co"), 100.0, 0.0))
-    assert xml.tag == "QTM_Parameters_Ver_1.25"
-    names = [n.text for n in xml.findall("*/Body/Name")]
-    assert names == ["khepera", "target & co"]
-    assert xml.find("General") is None
+def test_components_any_combination_in_request_order_without_duplicates():
+    request = parse_stream_frames(("frequency:50", "6deuler", "3d", "6d", "6deuler", "3dres"))
+    assert request.components == ("6deuler", "3d", "6d", "3dres")
+    assert len(parse_stream_frames(("all",)).components) == 8
 
 
-def test_parameters_xml_all_has_general_frequency():
-    xml = ET.fromstring(parameters_xml(("all",), ("khepera",), 200.0, 30.0))
-    assert xml.find("General/Frequency").text == "200"
-    assert len(xml.findall("The_6D/Body")) == 1
+def test_udp_targets():
+    assert parse_stream_frames(("allframes", "udp:4545", "6d")).udp == (None, 4545)
+    assert parse_stream_frames(("udp:127.0.0.1:4545", "6d")).udp == ("127.0.0.1", 4545)
+    assert parse_stream_frames(("allframes", "6d")).udp is None
+
+
+@pytest.mark.parametrize("text", ["1.8", "1.19", "1.25"])
+def test_versions_accepted(text):
+    assert parse_version((text,)) == tuple(int(p) for p in text.split("."))
+
+
+@pytest.mark.parametrize("text", ["1.7", "1.26", "2.0", "one"])
+def test_versions_refused(text):
+    with pytest.raises(ProtocolError, match="Version NOT supported"):
+        parse_version((text,))

@@ -139,7 +139,7 @@ def test_connect_parameters_stream_rate_positions_nan_and_stop(served):
         assert header.body_count == 2
         (position, rotation) = bodies[0]
         n = packet.framenumber
-        assert packet.timestamp == n * 10_000
+        assert packet.timestamp == (n - 1) * 10_000  # the server's capture clock
         if occluded(n):
             seen_nan += 1
             assert math.isnan(position.x) and math.isnan(rotation.matrix[0])
@@ -172,9 +172,9 @@ def test_unsupported_component_and_commands_get_error_packets(served):
         connection = await _connect(served)
         errors = []
         for call in (
-            lambda: connection.stream_frames(components=["3d"], on_packet=print),
-            lambda: connection.get_parameters(["3d"]),
-            lambda: connection.take_control("secret"),
+            lambda: connection.stream_frames(components=["2d"], on_packet=print),
+            lambda: connection.get_parameters(["analog"]),
+            lambda: connection.new(),
         ):
             with pytest.raises(qtm_rt.QRTCommandException) as info:
                 await call()
@@ -185,9 +185,10 @@ def test_unsupported_component_and_commands_get_error_packets(served):
         return errors, state, byte_order
 
     errors, state, byte_order = asyncio.run(session())
-    assert b"3d" in errors[0] and b"3d" in errors[1]
-    assert b"not supported" in errors[2]
-    assert state == qtm_rt.QRTEvent.EventCaptureStarted
+    assert b"2d is not available" in errors[0] and b"6DEulerRes" in errors[0]
+    assert errors[1] == b"Parameters not available: analog (the twin has General, 3D, 6D)"
+    assert errors[2] == b"You must be master to issue this command"
+    assert state == qtm_rt.QRTEvent.EventConnected  # RT preview
     assert byte_order == b"Byte order is little endian"
     good_client_works(served)
 
@@ -266,7 +267,7 @@ def test_unknown_command_and_bad_packets_keep_the_connection(served):
         sock.sendall(qp.encode_packet(qp.PacketType.DATA, b"\0" * 16))
         assert _read_packet(sock)[0] == 0
         sock.sendall(qp.encode_command("version 9.9"))
-        assert _read_packet(sock) == (0, b"Version NOT supported\0")
+        assert _read_packet(sock)[1].startswith(b"Version NOT supported")
         sock.sendall(qp.encode_command("VERSION 1.25"))
         assert _read_packet(sock) == (1, b"Version set to 1.25\0")
     good_client_works(served)

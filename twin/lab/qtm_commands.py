@@ -4,29 +4,25 @@ Commands are case-insensitive words separated by spaces (``StreamFrames Frequenc
 Frame selection follows the RT documentation: ``AllFrames`` sends every frame,
 ``FrequencyDivisor:n`` every n-th, ``Frequency:f`` approximately f Hz by skipping frames
 (an accumulator adds f / f_source per source frame and sends when it reaches 1).
+``UDP[:address]:port`` sends the frames over UDP instead of the TCP connection.
 """
 
 from __future__ import annotations
 
-import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 
 from twin.errors import ProtocolError
-from twin.lab.qtm_protocol import PROTOCOL_VERSION
+from twin.lab.qtm_components import is_component_word, parse_components
 
-STREAMABLE_COMPONENTS = ("6d", "all")
-"""Components the twin can stream; ``All`` means every component the twin has, i.e. 6D."""
+MIN_VERSION = (1, 8)
+MAX_VERSION = (1, 25)
+"""Protocol versions the twin speaks (the stock ``qtm-rt`` asks for 1.25 and supports >= 1.8)."""
 
-KNOWN_COMPONENTS = (
-    "2d", "2dlin", "3d", "3dres", "3dnolabels", "3dnolabelsres", "analog", "analogsingle",
-    "force", "forcesingle", "6d", "6dres", "6deuler", "6deulerres", "gazevector", "eyetracker",
-    "image", "timecode", "skeleton", "skeleton:global", "all",
-)
+MIN_UDP_PORT = 1023
 
 UNSUPPORTED_QTM_COMMANDS = (
-    "takecontrol", "releasecontrol", "new", "close", "start", "stop", "load", "save",
-    "loadproject", "getcapturec3d", "getcaptureqtm", "trig", "setqtmevent", "event",
-    "reprocess", "led", "calibrate", "quit",
+    "loadproject", "getcapturec3d", "getcaptureqtm", "getcapture", "reprocess", "led",
+    "calibrate", "quit",
 )
 """Real QTM commands the twin does not implement: answered with an error packet."""
 
@@ -49,6 +45,7 @@ class StreamRequest:
 
     mode: StreamMode | None
     components: tuple[str, ...] = ()
+    udp: tuple[str | None, int] | None = None  # (address or None = the client's, port)
 
 
 def split_command(text: str) -> tuple[str, tuple[str, ...]]:
@@ -83,31 +80,54 @@ def parse_rate(word: str) -> StreamMode | None:
     return None
 
 
+def parse_udp(word: str) -> tuple[str | None, int]:
+    """``udp:port`` or ``udp:address:port`` -> (address or None, port); ProtocolError if bad."""
+    parts = word.split(":")
+    if len(parts) not in (2, 3) or not parts[-1].isdigit():
+        raise ProtocolError(f"UDP streaming: {word!r} is not UDP[:address]:port")
+    port = int(parts[-1])
+    if not MIN_UDP_PORT <= port <= 65535:
+        raise ProtocolError(f"UDP streaming: port {port} outside {MIN_UDP_PORT}..65535")
+    address = parts[1] if len(parts) == 3 else None
+    if address == "":
+        raise ProtocolError(f"UDP streaming: {word!r} has an empty address")
+    return address, port
+
+
 def parse_stream_frames(args: tuple[str, ...]) -> StreamRequest:
     """Parse the arguments of ``StreamFrames`` (already lower case).
 
-    Raises ProtocolError naming the problem for UDP streaming, unknown or unsupported components,
-    a bad rate, or no component at all.
+    Raises ProtocolError naming the problem: an unsupported component, a bad rate or UDP target,
+    an unknown word, or no component at all.
     """
     if args == ("stop",):
         return StreamRequest(None)
     mode = StreamMode("allframes")
-    components: list[str] = []
+    udp = None
+    words: list[str] = []
     for word in args:
         rate = parse_rate(word)
         if rate is not None:
             mode = rate
         elif word.startswith("udp"):
-            raise ProtocolError("UDP streaming is not supported by the twin; stream over TCP")
-        elif word.split(":", 1)[0] in KNOWN_COMPONENTS or word in KNOWN_COMPONENTS:
-            if word not in STREAMABLE_COMPONENTS:
-                raise ProtocolError(f"component {word} is not available (the twin streams 6D)")
-            components.append(word)
+            udp = parse_udp(word)
+        elif is_component_word(word):
+            words.append(word)
         else:
             raise ProtocolError(f"unknown StreamFrames argument {word!r}")
-    if not components:
-        raise ProtocolError("StreamFrames needs a component (6D)")
-    return StreamRequest(mode, tuple(components))
+    return StreamRequest(mode, parse_components(words), udp)
+
+
+def parse_version(args: tuple[str, ...]) -> tuple[int, int]:
+    """``Version 1.19`` -> (1, 19); ProtocolError outside 1.8 ... 1.25."""
+    try:
+        major, minor = (int(p) for p in args[0].split("."))
+    except (ValueError, IndexError) as error:
+        raise ProtocolError("Version NOT supported") from error
+    if not MIN_VERSION <= (major, minor) <= MAX_VERSION:
+        raise ProtocolError(f"Version NOT supported (the twin speaks 1.8 ... 1.25, not "
+                            f"{major}.{minor})")
+    return major, minor
 
 
 class FrameSelector:
@@ -135,39 +155,3 @@ class FrameSelector:
             self._credit += value / self.source_rate_hz
             return send
         return True
-
-
-def parameters_xml(sections: tuple[str, ...], body_names: tuple[str, ...], frequency_hz: float,
-                   capture_time_s: float) -> str:
-    """The XML answer to ``GetParameters``: root ``QTM_Parameters_Ver_1.25``.
-
-    sections: lower-case words among ``all``, ``general``, ``6d``.
-    Clients find bodies with ``findall('*/Body/Name')``; the order is the data order.
-    """
-    root = ET.Element(f"QTM_Parameters_Ver_{PROTOCOL_VERSION}")
-    if "all" in sections or "general" in sections:
-        general = ET.SubElement(root, "General")
-        ET.SubElement(general, "Frequency").text = f"{frequency_hz:g}"
-        ET.SubElement(general, "Capture_Time").text = f"{capture_time_s:g}"
-        ET.SubElement(general, "Start_On_External_Trigger").text = "false"
-    if "all" in sections or "6d" in sections:
-        six = ET.SubElement(root, "The_6D")
-        for name in body_names:
-            _body_xml(ET.SubElement(six, "Body"), name)
-    return ET.tostring(root, encoding="unicode")
-
-
-def _body_xml(body: ET.Element, name: str) -> None:
-    ET.SubElement(body, "Name").text = name
-    ET.SubElement(body, "Enabled").text = "true"
-    ET.SubElement(body, "Color", R="255", G="0", B="0")
-    ET.SubElement(body, "MaximumResidual").text = "10.000000"
-    ET.SubElement(body, "MinimumMarkersInBody").text = "3"
-    ET.SubElement(body, "BoneLengthTolerance").text = "5.000000"
-    ET.SubElement(body, "Filter", Preset="No filter")
-    ET.SubElement(body, "Points")
-    ET.SubElement(body, "Data_origin", X="0.000000", Y="0.000000", Z="0.000000",
-                  Relative_body="0").text = "0"
-    ET.SubElement(body, "Data_orientation", R11="1.000000", R12="0.000000", R13="0.000000",
-                  R21="0.000000", R22="1.000000", R23="0.000000", R31="0.000000",
-                  R32="0.000000", R33="1.000000", Relative_body="0").text = "0"

@@ -1,146 +1,81 @@
-"""An asyncio TCP server speaking enough QTM RT protocol 1.25 for the stock ``qtm-rt`` client.
+"""An asyncio TCP server speaking the QTM RT protocol 1.8 ... 1.25 as the stock ``qtm-rt`` sees it.
 
 Handshake, as QTM does it: on accept the server sends ``QTM RT Interface connected``; then it
-answers ``Version n.n``, ``QTMVersion``, ``ByteOrder``, ``GetState`` (an event packet),
-``GetParameters [All|General|6D]`` (XML), ``GetCurrentFrame 6D`` (the next frame),
-``StreamFrames AllFrames|Frequency:f|FrequencyDivisor:n 6D`` (no text reply: frames follow) and
-``StreamFrames Stop``. Anything else gets an error packet (``Parse error`` for unknown words).
+answers ``Version n.n``, ``QTMVersion``, ``ByteOrder``, ``GetState`` (an event packet; its
+pre-1.10 name ``GetLastEvent`` too), ``GetParameters [All|General|3D|6D]`` (XML in the layout of
+the client's version, ``qtm_params``), ``GetCurrentFrame <components>`` (the next frame),
+``StreamFrames AllFrames|Frequency:f|FrequencyDivisor:n [UDP[:address]:port] <components>``
+(no text reply: frames follow; components in ``qtm_components``) and ``StreamFrames Stop``; the
+measurement commands (``TakeControl`` ... ``Save``) are in ``qtm_control`` on the state machine
+of ``qtm_state``. Anything else gets an error packet (``Parse error`` for unknown words).
 
-A producer calls :meth:`QtmServer.publish` once per MoCap frame. ``publish`` and ``finish`` are
-thread-safe: they may be called from any thread (or from the server's loop) and never block.
+The server numbers the frames on its capture clock: frame k of a measurement has number k and
+timestamp round((k - 1) 10^6 / f) us (exactly 10,000 us steps at 100 Hz); ``New`` and
+``Start RTFromFile`` restart it at 1. A producer calls :meth:`QtmServer.publish` once per MoCap
+frame (its numbers are replaced); ``publish`` and ``finish`` are thread-safe and never block.
+Frames go out only while the measurement streams (preview, capture, RT from file).
 Each client's outgoing bytes are bounded (``max_buffered_bytes``): a client that does not read
 loses frames (counted and logged), it never slows the producer or other clients. A header whose
 size field is below 8 or above 16 KiB closes that connection after an error packet (the byte
-stream cannot be re-synchronised); every other bad input (non-ASCII or unknown commands, bad
-arguments, packet types a client must not send) gets an error packet and the connection stays
-open. A client that vanishes is dropped with a log line. At most ``max_clients``
-clients are served at once; one more gets ``Connection refused. Max number of clients reached.``
+stream cannot be re-synchronised); every other bad input gets an error packet and the connection
+stays open. At most ``max_clients`` clients are served at once; one more gets ``Connection
+refused. Max number of clients reached.`` On ``close`` every client gets QTM Shutting Down.
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import dataclasses
 import logging
 import socket
-from dataclasses import dataclass, field
+from collections.abc import Callable
 
 from twin.errors import ProtocolError
 from twin.lab import qtm_protocol as qp
 from twin.lab.endpoints import close_connection
-from twin.lab.qtm_commands import (
-    UNSUPPORTED_QTM_COMMANDS,
-    FrameSelector,
-    parameters_xml,
-    parse_stream_frames,
-    split_command,
-)
+from twin.lab.qtm_client import QtmClient
+from twin.lab.qtm_commands import UNSUPPORTED_QTM_COMMANDS, split_command
+from twin.lab.qtm_components import encode_data
+from twin.lab.qtm_config import DEFAULT_QTM_PORT, QtmServerConfig, ServerStats
+from twin.lab.qtm_control import HANDLERS as CONTROL_HANDLERS
+from twin.lab.qtm_export import Capture
+from twin.lab.qtm_markers import MarkerFrame, MarkerModel, marker_sets_for
+from twin.lab.qtm_queries import HANDLERS as QUERY_HANDLERS
+from twin.lab.qtm_state import Event, Measurement, Outcome, Phase
 
 LOG = logging.getLogger("twin.lab.qtm")
 
-DEFAULT_QTM_PORT = 22223
-EVENT_CONNECTED = 1
-EVENT_CAPTURE_STARTED = 3
+__all__ = ["DEFAULT_QTM_PORT", "QtmServer", "QtmServerConfig", "ServerStats"]
+
 FULL_MESSAGE = "Connection refused. Max number of clients reached."
-
-
-@dataclass(frozen=True)
-class QtmServerConfig:
-    """Settings of the twin's QTM RT server.
-
-    host: address to bind (loopback unless told otherwise).
-    port: TCP port; 0 picks a free one (see ``QtmServer.port`` after ``start``).
-    body_names: rigid bodies in data order (``GetParameters 6D``).
-    frequency_hz: rate at which the producer publishes frames [Hz].
-    capture_time_s: length of the "measurement" reported in the General settings [s].
-    max_clients: simultaneous connections served (QTM itself allows 10).
-    max_buffered_bytes: unsent bytes per client before frames to it are dropped [bytes].
-    qtm_version: text of the ``QTMVersion`` answer.
-    """
-
-    host: str = "127.0.0.1"
-    port: int = DEFAULT_QTM_PORT
-    body_names: tuple[str, ...] = ("khepera",)
-    frequency_hz: float = 100.0
-    capture_time_s: float = 0.0
-    max_clients: int = 10
-    max_buffered_bytes: int = 64 * 1024
-    qtm_version: str = "QTM Version is 2024.2 (khepera-twin)"
-
-
-@dataclass
-class ServerStats:
-    """Counters for tests and the log."""
-
-    accepted: int = 0
-    refused: int = 0
-    frames_published: int = 0
-    frames_sent: int = 0
-    frames_dropped: int = 0
-    errors_sent: int = 0
-    protocol_closes: int = 0
-    by_reason: dict[str, int] = field(default_factory=dict)
-
-
-class _Client:
-    """One connection: its transport, protocol version and stream selection."""
-
-    def __init__(self, server: QtmServer, writer: asyncio.StreamWriter) -> None:
-        self.server = server
-        self.writer = writer
-        peer = writer.get_extra_info("peername")
-        self.name = f"{peer[0]}:{peer[1]}" if isinstance(peer, tuple) else str(peer)
-        self.selector: FrameSelector | None = None
-        self.want_current = False
-        self.dropped = 0
-
-    @property
-    def closing(self) -> bool:
-        return self.writer.is_closing()
-
-    def buffered(self) -> int:
-        transport = self.writer.transport
-        return 0 if transport is None else transport.get_write_buffer_size()
-
-    def send(self, data: bytes) -> None:
-        """Write a reply; a client that stopped reading long ago is disconnected."""
-        if self.closing:
-            return
-        if self.buffered() > 4 * self.server.config.max_buffered_bytes:
-            LOG.warning("qtm: %s does not read its replies; closing", self.name)
-            self.writer.close()
-            return
-        self.writer.write(data)
-
-    def error(self, text: str) -> None:
-        self.server.stats.errors_sent += 1
-        LOG.info("qtm: %s: error reply: %s", self.name, text)
-        self.send(qp.encode_error(text))
-
-    def offer_frame(self, data: bytes) -> None:
-        """Write a frame unless this client's buffer is full (then drop and count it)."""
-        if self.closing:
-            return
-        if self.buffered() > self.server.config.max_buffered_bytes:
-            self.dropped += 1
-            self.server.stats.frames_dropped += 1
-            if self.dropped == 1 or self.dropped % 100 == 0:
-                LOG.warning("qtm: %s is not reading; %d frames dropped", self.name, self.dropped)
-            return
-        self.server.stats.frames_sent += 1
-        self.writer.write(data)
+EVENT_DELAY_S = 0.05
+"""Delay of a pushed event after the command reply [s] (see ``qtm_control``)."""
 
 
 class QtmServer:
-    """The twin's QTM RT server; ``await start()``, ``publish(frame)``, ``await close()``."""
+    """The twin's QTM RT server; ``await start()``, ``publish(frame)``, ``await close()``.
 
-    def __init__(self, config: QtmServerConfig | None = None) -> None:
+    on_phase: called on the loop with the new phase after every measurement change (``twin
+    serve`` starts the scenario clock when a capture or RT from file starts).
+    """
+
+    def __init__(self, config: QtmServerConfig | None = None,
+                 on_phase: Callable[[Phase], None] | None = None) -> None:
         self.config = config or QtmServerConfig()
         self.stats = ServerStats()
-        self._clients: set[_Client] = set()
+        self.measurement = Measurement(self.config.wait_for_trigger, self.config.password)
+        self.markers = MarkerModel(marker_sets_for(self.config.body_names),
+                                   self.config.marker_noise)
+        self.on_phase = on_phase
+        self.capture: Capture | None = None
+        self.last_capture: Capture | None = None
+        self._clients: set[QtmClient] = set()
         self._server: asyncio.base_events.Server | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._running = False
+        self._number = 0
+        self._sequence = 0
         self.port: int = self.config.port
 
     # -- lifecycle ---------------------------------------------------------------------------
@@ -155,10 +90,12 @@ class QtmServer:
                  ", ".join(self.config.body_names), self.config.frequency_hz)
 
     async def close(self) -> None:
-        """Stop listening and drop every client."""
+        """Tell every client QTM is shutting down, stop listening and drop them."""
         if self._server is not None:
             self._server.close()
         for client in list(self._clients):
+            client.event(Event.QTM_SHUTTING_DOWN)
+            client.stop_udp()
             client.writer.close()
         if self._server is not None:
             with contextlib.suppress(Exception):
@@ -168,6 +105,16 @@ class QtmServer:
     def client_count(self) -> int:
         return len(self._clients)
 
+    @property
+    def running(self) -> bool:
+        """True while a producer publishes (until ``finish``)."""
+        return self._running
+
+    @property
+    def frame_number(self) -> int:
+        """Number of the newest frame on the capture clock (0 before the first)."""
+        return self._number
+
     # -- producer side (thread-safe) ---------------------------------------------------------
     def publish(self, frame: qp.QtmFrame) -> None:
         """Hand one frame to every client whose stream mode selects it. Thread-safe."""
@@ -176,10 +123,10 @@ class QtmServer:
                 f"frame has {len(frame.bodies)} bodies, the server announces "
                 f"{len(self.config.body_names)} ({', '.join(self.config.body_names)})"
             )
-        self._call(self._dispatch, qp.encode_frame(frame))
+        self._call(self._dispatch, frame)
 
     def finish(self) -> None:
-        """The measurement ended: streaming clients get a no-more-data packet. Thread-safe."""
+        """The data ended (scenario over): a capture stops, streams get no-more-data."""
         self._call(self._finish)
 
     def _call(self, function, *args) -> None:
@@ -196,20 +143,76 @@ class QtmServer:
             with contextlib.suppress(RuntimeError):  # loop closed between the check and now
                 loop.call_soon_threadsafe(function, *args)
 
-    def _dispatch(self, data: bytes) -> None:
+    def _dispatch(self, frame: qp.QtmFrame) -> None:
+        if not self.measurement.streaming:
+            return
         self._running = True
+        self._number += 1
+        self._sequence += 1
         self.stats.frames_published += 1
+        stamp = round((self._number - 1) * 1e6 / self.config.frequency_hz)
+        frame = dataclasses.replace(frame, timestamp_us=stamp, frame_number=self._number)
+        sequence, marker_frames = self._sequence, []
+
+        def markers() -> MarkerFrame:  # only computed when a component or the capture needs it
+            if not marker_frames:
+                marker_frames.append(self.markers.measure(sequence, frame.bodies))
+            return marker_frames[0]
+
+        packets: dict[tuple[str, ...], bytes] = {}
         for client in list(self._clients):
-            current, client.want_current = client.want_current, False
+            current, client.current = client.current, None
             selected = client.selector is not None and client.selector.accept()
-            if selected or current:
-                client.offer_frame(data)
+            for components in ((client.components,) if selected else ()) + (
+                    (current,) if current else ()):
+                if components not in packets:
+                    packets[components] = encode_data(frame, components, markers)
+                client.offer_frame(packets[components])
+        if self.capture is not None:
+            self.capture.add(self._number, stamp, frame.bodies, markers().body_residuals_mm)
+            limit = self.config.capture_time_s * self.config.frequency_hz
+            if 0 < limit <= len(self.capture.frames):
+                self.apply(None, self.measurement.end_of_data())
 
     def _finish(self) -> None:
         self._running = False
+        self.apply(None, self.measurement.end_of_data())
         for client in list(self._clients):
             if client.selector is not None:
-                client.send(qp.encode_no_more_data())
+                client.no_more_data()
+
+    # -- measurement changes -----------------------------------------------------------------
+    def apply(self, client: QtmClient | None, outcome: Outcome) -> None:
+        """Answer ``client`` (if any), apply the clock and capture changes, push the events."""
+        was_streaming = self.measurement.streaming or outcome.capture
+        if client is not None:
+            if outcome.error is not None:
+                client.error(outcome.error)
+            else:
+                client.reply(outcome.reply or "")
+        if outcome.error is not None:
+            return
+        if outcome.new_clock:
+            self._number = 0
+        if outcome.capture:
+            self.capture = Capture(self.config.frequency_hz, self.config.body_names)
+        elif self.capture is not None and self.measurement.phase != Phase.CAPTURING:
+            self.last_capture, self.capture = self.capture, None
+        if was_streaming and not self.measurement.streaming:
+            for other in list(self._clients):
+                if other.selector is not None:
+                    other.no_more_data()
+        for i, number in enumerate(outcome.events):
+            self._loop.call_later(EVENT_DELAY_S * (1 + 0.1 * i), self._push_event, number)
+        if outcome.events:
+            LOG.info("qtm: measurement %s", self.measurement.phase.value)
+            if self.on_phase is not None:
+                self.on_phase(self.measurement.phase)
+
+    def _push_event(self, number: int) -> None:
+        for client in list(self._clients):
+            self.stats.events_sent += 1
+            client.event(number)
 
     # -- connections -------------------------------------------------------------------------
     async def _handle(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
@@ -217,7 +220,7 @@ class QtmServer:
         if sock is not None:
             with contextlib.suppress(OSError):
                 sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        client = _Client(self, writer)
+        client = QtmClient(self.stats, writer, self.config.max_buffered_bytes)
         if len(self._clients) >= self.config.max_clients:
             self.stats.refused += 1
             LOG.warning("qtm: refusing %s: %d clients already", client.name, len(self._clients))
@@ -236,10 +239,12 @@ class QtmServer:
             LOG.exception("qtm: %s: unexpected error; closing it", client.name)
         finally:
             self._clients.discard(client)
+            self.measurement.forget(client)
+            client.stop_udp()
             await close_connection(writer)
             LOG.info("qtm: %s disconnected (%d frames dropped)", client.name, client.dropped)
 
-    async def _serve(self, client: _Client, reader: asyncio.StreamReader) -> None:
+    async def _serve(self, client: QtmClient, reader: asyncio.StreamReader) -> None:
         packets = qp.PacketReader()
         while not client.closing:
             data = await reader.read(4096)
@@ -254,7 +259,7 @@ class QtmServer:
                 LOG.warning("qtm: %s: %s; closing the connection", client.name, error)
                 return
 
-    def _on_packet(self, client: _Client, kind: int, payload: bytes) -> None:
+    def _on_packet(self, client: QtmClient, kind: int, payload: bytes) -> None:
         if kind == qp.PacketType.COMMAND:
             try:
                 text = qp.decode_text(payload)
@@ -263,83 +268,22 @@ class QtmServer:
                 return
             self._on_command(client, text)
         elif kind == qp.PacketType.XML:
-            client.error("Setting parameters failed")
+            client.error("Setting parameters failed" if self.measurement.master is client
+                         else "You must be master to change settings")
         else:
             client.error(f"Unexpected packet type {kind} from client")
 
-    def _on_command(self, client: _Client, text: str) -> None:
+    def _on_command(self, client: QtmClient, text: str) -> None:
         word, args = split_command(text)
-        handler = _HANDLERS.get(word)
-        if handler is not None:
-            try:
-                handler(self, client, args)
-            except ProtocolError as error:
-                client.error(str(error))
-        elif word in UNSUPPORTED_QTM_COMMANDS:
-            client.error(f"Command not supported by the twin: {word}")
-        else:
-            client.error("Parse error")
-
-    # -- command handlers --------------------------------------------------------------------
-    def _cmd_version(self, client: _Client, args: tuple[str, ...]) -> None:
-        if not args:
-            client.send(qp.encode_command(f"Version is {qp.PROTOCOL_VERSION}"))
-            return
+        handler = QUERY_HANDLERS.get(word)
         try:
-            major, minor = (int(p) for p in args[0].split("."))
-        except ValueError:
-            client.error("Version NOT supported")
-            return
-        if major != 1 or not 1 <= minor <= 25:
-            client.error("Version NOT supported")
-            return
-        client.send(qp.encode_command(f"Version set to {major}.{minor}"))
-
-    def _cmd_qtmversion(self, client: _Client, args: tuple[str, ...]) -> None:
-        client.send(qp.encode_command(self.config.qtm_version))
-
-    def _cmd_byteorder(self, client: _Client, args: tuple[str, ...]) -> None:
-        client.send(qp.encode_command("Byte order is little endian"))
-
-    def _cmd_getstate(self, client: _Client, args: tuple[str, ...]) -> None:
-        client.send(qp.encode_event(EVENT_CAPTURE_STARTED if self._running else EVENT_CONNECTED))
-
-    def _cmd_getparameters(self, client: _Client, args: tuple[str, ...]) -> None:
-        sections = args or ("all",)
-        unknown = [s for s in sections if s not in ("all", "general", "6d")]
-        if unknown:
-            client.error(f"Parameters not available: {' '.join(unknown)}")
-            return
-        cfg = self.config
-        xml = parameters_xml(sections, cfg.body_names, cfg.frequency_hz, cfg.capture_time_s)
-        client.send(qp.encode_xml(xml))
-
-    def _cmd_getcurrentframe(self, client: _Client, args: tuple[str, ...]) -> None:
-        parse_stream_frames(("allframes", *args))  # same component check as StreamFrames
-        if not self._running:
-            client.send(qp.encode_no_more_data())
-        else:
-            client.want_current = True
-
-    def _cmd_streamframes(self, client: _Client, args: tuple[str, ...]) -> None:
-        request = parse_stream_frames(args)
-        if request.mode is None:
-            client.selector = None
-            LOG.info("qtm: %s stopped streaming", client.name)
-            return
-        client.selector = FrameSelector(request.mode, self.config.frequency_hz)
-        LOG.info("qtm: %s streams %s %g", client.name, request.mode.kind, request.mode.value)
-        if not self._running:
-            client.send(qp.encode_no_more_data())
-
-
-_HANDLERS = {
-    "version": QtmServer._cmd_version,
-    "qtmversion": QtmServer._cmd_qtmversion,
-    "byteorder": QtmServer._cmd_byteorder,
-    "getstate": QtmServer._cmd_getstate,
-    "getparameters": QtmServer._cmd_getparameters,
-    "getcurrentframe": QtmServer._cmd_getcurrentframe,
-    "streamframes": QtmServer._cmd_streamframes,
-}
-
+            if handler is not None:
+                handler(self, client, args)
+            elif word in CONTROL_HANDLERS:
+                CONTROL_HANDLERS[word](self, client, tuple(text.strip().split()[1:]))
+            elif word in UNSUPPORTED_QTM_COMMANDS:
+                client.error(f"Command not supported by the twin: {word}")
+            else:
+                client.error("Parse error")
+        except ProtocolError as error:
+            client.error(str(error))

@@ -1,0 +1,114 @@
+"""One RT client connection of the twin's QTM server: transport, protocol version, stream choice.
+
+Replies go over TCP. Frames go over TCP, or over UDP to ``(address, port)`` after
+``StreamFrames ... UDP[:address]:port`` (a non-blocking datagram socket: a datagram that cannot
+be sent is dropped and counted, as UDP loses it). A client whose TCP buffer holds more than
+``max_buffered_bytes`` loses frames, and one that stops reading its replies altogether is closed.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import socket
+from typing import Any
+
+from twin.lab import qtm_protocol as qp
+from twin.lab.qtm_commands import FrameSelector
+
+LOG = logging.getLogger("twin.lab.qtm")
+
+EVENT_MIN_VERSION = {13: (1, 10), 16: (1, 17), 11: (1, 8), 12: (1, 8)}
+"""Events a client only gets from the protocol version that introduced them."""
+
+
+class QtmClient:
+    """One connection: its transport, protocol version and stream selection."""
+
+    def __init__(self, stats: Any, writer: asyncio.StreamWriter, max_buffered: int) -> None:
+        self.stats = stats
+        self.writer = writer
+        self.max_buffered = max_buffered
+        peer = writer.get_extra_info("peername")
+        self.host = peer[0] if isinstance(peer, tuple) else "127.0.0.1"
+        self.name = f"{peer[0]} ({peer[1]})" if isinstance(peer, tuple) else str(peer)
+        self.version: tuple[int, int] = (1, 25)
+        self.selector: FrameSelector | None = None
+        self.components: tuple[str, ...] = ()
+        self.current: tuple[str, ...] | None = None  # GetCurrentFrame waiting for a frame
+        self.udp: tuple[socket.socket, tuple[str, int]] | None = None
+        self.dropped = 0
+
+    @property
+    def closing(self) -> bool:
+        return self.writer.is_closing()
+
+    def buffered(self) -> int:
+        transport = self.writer.transport
+        return 0 if transport is None else transport.get_write_buffer_size()
+
+    def send(self, data: bytes) -> None:
+        """Write a reply; a client that stopped reading long ago is disconnected."""
+        if self.closing:
+            return
+        if self.buffered() > 4 * self.max_buffered:
+            LOG.warning("qtm: %s does not read its replies; closing", self.name)
+            self.writer.close()
+            return
+        self.writer.write(data)
+
+    def reply(self, text: str) -> None:
+        self.send(qp.encode_command(text))
+
+    def error(self, text: str) -> None:
+        self.stats.errors_sent += 1
+        LOG.info("qtm: %s: error reply: %s", self.name, text)
+        self.send(qp.encode_error(text))
+
+    def event(self, number: int) -> None:
+        if self.version >= EVENT_MIN_VERSION.get(number, (1, 0)):
+            self.send(qp.encode_event(number))
+
+    def stream_to_udp(self, address: str | None, port: int) -> None:
+        """Frames of this stream go by UDP to ``address`` (default: the client's) and ``port``."""
+        self.stop_udp()
+        target = (address or self.host, port)
+        family = socket.AF_INET6 if ":" in target[0] else socket.AF_INET
+        sock = socket.socket(family, socket.SOCK_DGRAM)
+        sock.setblocking(False)
+        self.udp = (sock, target)
+
+    def stop_udp(self) -> None:
+        if self.udp is not None:
+            self.udp[0].close()
+            self.udp = None
+
+    def offer_frame(self, data: bytes) -> None:
+        """Send a frame unless the link is full (then drop and count it)."""
+        if self.closing:
+            return
+        if self.udp is not None:
+            try:
+                self.udp[0].sendto(data, self.udp[1])
+            except OSError:
+                self._drop()
+                return
+        elif self.buffered() > self.max_buffered:
+            self._drop()
+            return
+        else:
+            self.writer.write(data)
+        self.stats.frames_sent += 1
+
+    def no_more_data(self) -> None:
+        """The no-more-data marker, on the channel the frames use."""
+        if self.udp is not None:
+            self.offer_frame(qp.encode_no_more_data())
+        else:
+            self.send(qp.encode_no_more_data())
+
+    def _drop(self) -> None:
+        self.dropped += 1
+        self.stats.frames_dropped += 1
+        if self.dropped == 1 or self.dropped % 100 == 0:
+            LOG.warning("qtm: %s is not reading; %d frames dropped", self.name, self.dropped)

@@ -1,0 +1,158 @@
+"""The data components of a QTM RT data packet: names, parsing and encoding (protocol 1.8 ... 1.25).
+
+A data packet is ``<int64 timestamp [us], uint32 frame, uint32 component count>`` and components
+``<uint32 size (incl. its 8-byte header), uint32 type>``. The layouts (unchanged from 1.8, when
+QTM dropped the 64-bit floats and the padding, to 1.25; stock client ``qtm_rt/packet.py``):
+
+- 3D (1), 3DRes (9): ``<uint32 n, int16 drop, int16 out-of-sync>``, per labelled marker 3 float32
+  [mm] (+ float32 residual [mm]); an occluded labelled marker is NaN.
+- 3DNoLabels (2), 3DNoLabelsRes (10): the same header, per *visible* marker 3 float32 [mm],
+  uint32 id (+ float32 residual).
+- 6D (5), 6DRes (11): ``<int32 n, int16, int16>``, per body 3 float32 [mm], 9 float32 rotation
+  (column-major) (+ float32 residual [mm]).
+- 6DEuler (6), 6DEulerRes (12): per body 3 float32 [mm], 3 float32 Euler angles [deg] (+ residual).
+
+Euler angles are QTM's default ("Qualisys standard": roll about x, then pitch about the new y, then
+yaw about the newest z), R = Rx(roll) Ry(pitch) Rz(yaw), so pitch = asin(R13), roll = atan2(-R23,
+R33), yaw = atan2(-R12, R11), in degrees in (-180, 180]. For the planar robot roll = pitch = 0 and
+yaw is the heading.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from collections.abc import Callable
+
+from twin.errors import ProtocolError
+from twin.lab.qtm_markers import MarkerFrame
+from twin.lab.qtm_protocol import (
+    COMPONENT_HEADER,
+    FRAME_HEADER,
+    SIXD_HEADER,
+    Body6D,
+    PacketType,
+    QtmFrame,
+    encode_packet,
+)
+
+COMPONENT_TYPES = {
+    "3d": 1, "3dnolabels": 2, "6d": 5, "6deuler": 6, "3dres": 9, "3dnolabelsres": 10,
+    "6dres": 11, "6deulerres": 12,
+}
+"""The components the twin streams, with their type numbers."""
+
+SUPPORTED_COMPONENTS = ("3d", "3dres", "3dnolabels", "3dnolabelsres", "6d", "6dres", "6deuler",
+                        "6deulerres")
+DISPLAY_NAMES = {"3d": "3D", "3dres": "3DRes", "3dnolabels": "3DNoLabels",
+                 "3dnolabelsres": "3DNoLabelsRes", "6d": "6D", "6dres": "6DRes",
+                 "6deuler": "6DEuler", "6deulerres": "6DEulerRes"}
+UNSUPPORTED_COMPONENTS = ("2d", "2dlin", "analog", "analogsingle", "force", "forcesingle",
+                          "gazevector", "eyetracker", "image", "timecode", "skeleton",
+                          "skeleton:global")
+"""QTM components the twin has no data for: refused with an error packet."""
+
+THREED_HEADER = struct.Struct("<Ihh")
+MARKER = struct.Struct("<3f")
+MARKER_RES = struct.Struct("<4f")
+MARKER_NOLABEL = struct.Struct("<3fI")
+MARKER_NOLABEL_RES = struct.Struct("<3fIf")
+BODY_6D = struct.Struct("<12f")
+BODY_6D_RES = struct.Struct("<13f")
+BODY_EULER = struct.Struct("<6f")
+BODY_EULER_RES = struct.Struct("<7f")
+
+
+def available_text() -> str:
+    return ", ".join(DISPLAY_NAMES[c] for c in SUPPORTED_COMPONENTS)
+
+
+def is_component_word(word: str) -> bool:
+    """True for any QTM component name (``analog:1,2`` style channel lists included)."""
+    base = word.split(":", 1)[0]
+    return word in COMPONENT_TYPES or word == "all" or word in UNSUPPORTED_COMPONENTS or (
+        base in ("analog", "analogsingle"))
+
+
+def parse_components(words: list[str] | tuple[str, ...]) -> tuple[str, ...]:
+    """Lower-case component words -> supported components, in request order, duplicates dropped.
+
+    ``All`` means every component the twin has. Raises ProtocolError naming an unsupported one.
+    """
+    chosen: list[str] = []
+    for word in words:
+        names = SUPPORTED_COMPONENTS if word == "all" else (word,)
+        for name in names:
+            if name not in COMPONENT_TYPES:
+                raise ProtocolError(f"component {word} is not available; the twin streams "
+                                    f"{available_text()}")
+            if name not in chosen:
+                chosen.append(name)
+    if not chosen:
+        raise ProtocolError(f"a component is needed ({available_text()})")
+    return tuple(chosen)
+
+
+def euler_deg(rotation: tuple[float, ...]) -> tuple[float, float, float]:
+    """(roll, pitch, yaw) [deg] of a column-major rotation matrix, R = Rx Ry Rz; NaN stays NaN."""
+    r11, r12, r13 = rotation[0], rotation[3], rotation[6]
+    r23, r33 = rotation[7], rotation[8]
+    if any(math.isnan(v) for v in (r11, r12, r13, r23, r33)):
+        return (math.nan,) * 3
+    pitch = math.asin(max(-1.0, min(1.0, r13)))
+    return (math.degrees(math.atan2(-r23, r33)), math.degrees(pitch),
+            math.degrees(math.atan2(-r12, r11)))
+
+
+def _component(kind: str, body: bytes) -> bytes:
+    return COMPONENT_HEADER.pack(COMPONENT_HEADER.size + len(body), COMPONENT_TYPES[kind]) + body
+
+
+def _encode_3d(kind: str, frame: QtmFrame, markers: MarkerFrame) -> bytes:
+    head = (frame.drop_rate, frame.out_of_sync_rate)
+    if kind in ("3d", "3dres"):
+        rows = [MARKER.pack(*p) if kind == "3d" else MARKER_RES.pack(*p, r)
+                for p, r in zip(markers.positions_mm, markers.residuals_mm, strict=True)]
+    else:
+        rows = [MARKER_NOLABEL.pack(*markers.positions_mm[i], i + 1) if kind == "3dnolabels"
+                else MARKER_NOLABEL_RES.pack(*markers.positions_mm[i], i + 1,
+                                             markers.residuals_mm[i])
+                for i in markers.visible]
+    return _component(kind, THREED_HEADER.pack(len(rows), *head) + b"".join(rows))
+
+
+def _encode_6d(kind: str, frame: QtmFrame, residuals: tuple[float, ...]) -> bytes:
+    rows = []
+    for body, residual in zip(frame.bodies, residuals, strict=True):
+        rows.append(_body_row(kind, body, residual))
+    head = SIXD_HEADER.pack(len(frame.bodies), frame.drop_rate, frame.out_of_sync_rate)
+    return _component(kind, head + b"".join(rows))
+
+
+def _body_row(kind: str, body: Body6D, residual: float) -> bytes:
+    if kind == "6d":
+        return BODY_6D.pack(*body.position_mm, *body.rotation)
+    if kind == "6dres":
+        return BODY_6D_RES.pack(*body.position_mm, *body.rotation, residual)
+    angles = euler_deg(body.rotation)
+    if kind == "6deuler":
+        return BODY_EULER.pack(*body.position_mm, *angles)
+    return BODY_EULER_RES.pack(*body.position_mm, *angles, residual)
+
+
+def encode_data(frame: QtmFrame, components: tuple[str, ...],
+                markers: Callable[[], MarkerFrame]) -> bytes:
+    """A complete data packet of ``frame`` holding ``components`` in the order asked.
+
+    markers: returns the frame's markers; called only for 3D components and residuals.
+    """
+    parts = []
+    for kind in components:
+        if kind.startswith("3d"):
+            parts.append(_encode_3d(kind, frame, markers()))
+        elif kind.endswith("res"):
+            parts.append(_encode_6d(kind, frame, markers().body_residuals_mm))
+        else:
+            parts.append(_encode_6d(kind, frame, (math.nan,) * len(frame.bodies)))
+    header = FRAME_HEADER.pack(frame.timestamp_us, frame.frame_number, len(parts))
+    return encode_packet(PacketType.DATA, header + b"".join(parts))
