@@ -42,6 +42,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                         help="keep serving this long after the scenario ends [s]")
     parser.add_argument("--robot-timeout-ms", type=int, default=1000,
                         help="initial on-robot command timeout [ms] (0: none)")
+    parser.add_argument("--wait-for-trigger", action="store_true",
+                        help="a QTM Start waits for a Trig command (QTM's external trigger)")
     parser.add_argument("--truth", type=Path, default=None,
                         help="write the ground truth CSV here (and serve.json beside it)")
     parser.add_argument("--quiet", action="store_true", help="log warnings only")
@@ -59,7 +61,8 @@ def run(args: argparse.Namespace) -> int:
                         format="%(asctime)s %(message)s")
     config = ServeConfig(host=args.host, qtm_port=args.qtm_port, robot_port=args.robot_port,
                          body=args.body, target_body=args.target_body, start=args.start,
-                         linger_s=args.linger_s, robot_timeout_ms=args.robot_timeout_ms)
+                         linger_s=args.linger_s, robot_timeout_ms=args.robot_timeout_ms,
+                         wait_for_trigger=args.wait_for_trigger)
 
     def ready(server: TwinServer) -> None:
         print(ready_line(server), flush=True)

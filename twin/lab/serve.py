@@ -28,7 +28,9 @@ from typing import Any
 
 from twin.errors import ScenarioError, SimulationDivergedError
 from twin.lab import qtm_protocol as qp
+from twin.lab.qtm_markers import MarkerNoise
 from twin.lab.qtm_server import DEFAULT_QTM_PORT, QtmServer, QtmServerConfig
+from twin.lab.qtm_state import Phase
 from twin.lab.robot_protocol import DEFAULT_ROBOT_PORT
 from twin.lab.robot_server import RobotServer, RobotServerConfig
 from twin.robot.drive import from_speed_units
@@ -61,6 +63,8 @@ class ServeConfig:
     start: ``"command"`` (the clock starts at the first non-zero wheel command) or ``"now"``.
     linger_s: how long both servers stay up after the scenario ended [s].
     robot_timeout_ms: initial on-robot command timeout [ms] (clients set theirs with ``T``).
+    wait_for_trigger: a QTM ``Start`` waits for ``Trig`` (``--wait-for-trigger``).
+    save_dir: where QTM ``Save`` writes its TSV export (None: the working directory).
     """
 
     host: str = "127.0.0.1"
@@ -71,6 +75,8 @@ class ServeConfig:
     start: str = "command"
     linger_s: float = 2.0
     robot_timeout_ms: int = 1000
+    wait_for_trigger: bool = False
+    save_dir: Path | None = None
 
 
 class TwinServer:
@@ -87,7 +93,9 @@ class TwinServer:
         self.qtm = QtmServer(QtmServerConfig(
             host=self.config.host, port=self.config.qtm_port, body_names=names,
             frequency_hz=scenario.mocap.rate_hz, capture_time_s=scenario.duration_s,
-        ))
+            wait_for_trigger=self.config.wait_for_trigger, scenario_name=scenario.name,
+            save_dir=self.config.save_dir or Path(), marker_noise=MarkerNoise(seed=scenario.seed),
+        ), on_phase=self._on_qtm_phase)
         self.robot = RobotServer(self._on_speeds, self._read_speeds, RobotServerConfig(
             host=self.config.host, port=self.config.robot_port,
             timeout_ms=self.config.robot_timeout_ms,
@@ -147,18 +155,24 @@ class TwinServer:
             self._started.set()
             LOG.info("serve: clock started (%s)", self.config.start)
 
+    def _on_qtm_phase(self, phase: Phase) -> None:
+        if phase in (Phase.CAPTURING, Phase.PLAYING):  # a QTM capture starts the clock too
+            self._start_clock()
+
     async def _idle(self) -> None:
-        """Until the start: frames of the robot at rest at its initial pose, at the MoCap rate."""
+        """Until the start: frames of the robot at rest at its initial pose, at the MoCap rate,
+        frame k on the absolute deadline origin + k T_m (no drift; a late wake-up catches up)."""
         loop = asyncio.get_running_loop()
         x, y, yaw = self.plant.physics.pose()
         bodies = self._bodies(qp.pose_to_body6d(x, y, BODY_HEIGHT_M, yaw))
         period_s = self.plant.mocap.period_ns / NS_PER_S
         while not self._started.is_set():
             self._pre_frames += 1
-            stamp_us = round((loop.time() - self._origin) * 1e6)
+            stamp_us = round((self._pre_frames - 1) * period_s * 1e6)
             self.qtm.publish(qp.QtmFrame(stamp_us, self._pre_frames, bodies))
+            delay = self._origin + self._pre_frames * period_s - loop.time()
             with contextlib.suppress(asyncio.TimeoutError):
-                await asyncio.wait_for(self._started.wait(), period_s)
+                await asyncio.wait_for(self._started.wait(), max(delay, 0.0))
 
     def wall_elapsed_s(self) -> float:
         """Wall time since the clock started [s] (0 before)."""
