@@ -27,10 +27,11 @@ BODY = "khepera"
 
 @pytest.fixture
 def serve(tmp_path):
-    """Start ``twin serve`` in ``tmp_path`` (where QTM ``Save`` writes); yields a starter."""
+    """Start ``twin serve`` in ``tmp_path`` (where QTM ``Save`` writes); yields a starter that
+    returns the (qtm, robot) ports."""
     processes: list[subprocess.Popen] = []
 
-    def start(*extra: str) -> int:
+    def start(*extra: str) -> tuple[int, int]:
         argv = [sys.executable, "-c", "import sys; from twin.cli import main; sys.exit(main())",
                 "serve", "--set", "duration_s=30", "--qtm-port", "0", "--robot-port", "0",
                 "--linger-s", "0.2", "--quiet", *extra]
@@ -38,7 +39,7 @@ def serve(tmp_path):
         processes.append(process)
         match = READY.search(process.stdout.readline())
         assert match, "no ready line from twin serve"
-        return int(match[1])
+        return int(match[1]), int(match[2])
 
     yield start
     for process in processes:
@@ -56,7 +57,7 @@ def body_index(xml_string: bytes) -> dict[str, int]:
 
 
 def test_basic_example_streams_3d_markers(serve):
-    port = serve()
+    port, _ = serve()
 
     async def basic():
         connection = await qtm_rt.connect("127.0.0.1", port)
@@ -74,7 +75,7 @@ def test_basic_example_streams_3d_markers(serve):
 
 
 def test_6dof_example_take_control_load_rtfromfile(serve):
-    port = serve()
+    port, _ = serve()
 
     async def six_dof():
         connection = await qtm_rt.connect("127.0.0.1", port)
@@ -100,7 +101,7 @@ def test_6dof_example_take_control_load_rtfromfile(serve):
 
 
 def test_control_example_capture_stop_save(serve, tmp_path):
-    port = serve()
+    port, _ = serve()
 
     async def control():
         connection = await qtm_rt.connect("127.0.0.1", port)
@@ -184,7 +185,7 @@ async def _everything_round(port: int, events: list) -> dict:
 
 
 def test_asyncio_everything_example_twice_round(serve, tmp_path):
-    port = serve("--wait-for-trigger")
+    port, _ = serve("--wait-for-trigger")
     events: list = []
 
     async def everything():
