@@ -1,0 +1,142 @@
+"""Data components (read back by the stock parser), Euler angles, markers and the versioned XML."""
+
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+
+import numpy as np
+import pytest
+from qtm_rt.packet import QRTPacket
+
+from twin.errors import ProtocolError
+from twin.lab import qtm_protocol as qp
+from twin.lab.qtm_components import SUPPORTED_COMPONENTS, encode_data, euler_deg, parse_components
+from twin.lab.qtm_markers import (
+    KHEPERA_CAP_MM,
+    MarkerModel,
+    MarkerNoise,
+    marker_sets_for,
+)
+from twin.lab.qtm_params import ParameterSource, parameters_xml, requested_sections
+
+BODIES = ("khepera", "target")
+
+
+def _model(**noise) -> MarkerModel:
+    return MarkerModel(marker_sets_for(BODIES), MarkerNoise(**noise))
+
+
+def _frame(occluded: bool = False) -> qp.QtmFrame:
+    robot = qp.occluded_body() if occluded else qp.pose_to_body6d(0.5, -0.25, 0.058, 2.5)
+    return qp.QtmFrame(1_230_000, 124, (robot, qp.pose_to_body6d(0.0, 0.0, 0.0, 0.0)))
+
+
+def _rotation(roll: float, pitch: float, yaw: float) -> tuple[float, ...]:
+    def rx(a):
+        return np.array([[1, 0, 0], [0, math.cos(a), -math.sin(a)], [0, math.sin(a), math.cos(a)]])
+
+    def ry(a):
+        return np.array([[math.cos(a), 0, math.sin(a)], [0, 1, 0], [-math.sin(a), 0, math.cos(a)]])
+
+    def rz(a):
+        return np.array([[math.cos(a), -math.sin(a), 0], [math.sin(a), math.cos(a), 0], [0, 0, 1]])
+
+    return tuple((rx(roll) @ ry(pitch) @ rz(yaw)).flatten(order="F"))
+
+
+@pytest.mark.parametrize("angles", [(0.0, 0.0, 143.0), (10.0, -20.0, 30.0), (-170.0, 5.0, -90.0)])
+def test_euler_is_qualisys_standard_rx_ry_rz(angles):
+    rotation = _rotation(*(math.radians(a) for a in angles))
+    assert euler_deg(rotation) == pytest.approx(angles, abs=1e-9)
+
+
+def test_every_component_parsed_by_the_stock_client():
+    model = _model(occlusion_p=0.0)
+    frame = _frame()
+    markers = model.measure(7, frame.bodies)
+    packet = QRTPacket(encode_data(frame, SUPPORTED_COMPONENTS, lambda: markers)[8:])
+    assert (packet.timestamp, packet.framenumber, len(packet.components)) == (1_230_000, 124, 8)
+    (position, rotation), _ = packet.get_6d()[1]
+    (_, angles, residual), _ = packet.get_6d_euler_residual()[1]
+    assert angles.a3 == pytest.approx(math.degrees(2.5), abs=1e-4)
+    assert math.degrees(math.atan2(rotation.matrix[1], rotation.matrix[0])) == pytest.approx(
+        angles.a3, abs=1e-4)
+    assert residual.residual == pytest.approx(markers.body_residuals_mm[0], rel=1e-6)
+    labelled = packet.get_3d_markers()[1]
+    assert len(labelled) == 7
+    for marker, offset in zip(labelled[:4], KHEPERA_CAP_MM, strict=True):
+        distance = math.dist((marker.x, marker.y, marker.z), (position.x, position.y, position.z))
+        assert distance == pytest.approx(math.hypot(*offset), abs=1.5)
+    front = labelled[0]  # on the heading, 50 mm ahead
+    assert math.atan2(front.y - position.y, front.x - position.x) == pytest.approx(2.5, abs=0.02)
+    assert [m.id for m in packet.get_3d_markers_no_label()[1]] == list(range(1, 8))
+
+
+def test_an_occluded_body_loses_its_markers():
+    markers = _model(occlusion_p=0.0).measure(3, _frame(occluded=True).bodies)
+    assert all(math.isnan(p[0]) for p in markers.positions_mm[:4])
+    assert markers.visible == (4, 5, 6)
+    assert math.isnan(markers.body_residuals_mm[0])
+    packet = QRTPacket(encode_data(_frame(True), ("3dnolabels", "6dres"), lambda: markers)[8:])
+    assert len(packet.get_3d_markers_no_label()[1]) == 3
+
+
+def test_markers_are_deterministic_and_have_their_own_noise():
+    bodies = _frame().bodies
+    a, b = _model(seed=5), _model(seed=5)
+    assert a.measure(10, bodies) == b.measure(10, bodies)
+    assert a.measure(10, bodies) != a.measure(11, bodies)
+    assert _model(seed=6).measure(10, bodies) != a.measure(10, bodies)
+    lost = [math.isnan(r) for n in range(2000) for r in
+            _model(seed=1, occlusion_p=0.05).measure(n, bodies).residuals_mm]
+    assert 0.04 < sum(lost) / len(lost) < 0.06
+    residuals = [r for n in range(500) for r in _model(noise_m=0.001).measure(n, bodies)
+                 .residuals_mm if not math.isnan(r)]
+    assert np.mean(residuals) == pytest.approx(1.0 * math.sqrt(8 / math.pi), rel=0.1)  # Maxwell
+
+
+@pytest.mark.parametrize(("words", "message"), [
+    (["2d"], "2d is not available"), (["6d", "force"], "force is not available"),
+    ([], "a component is needed")])
+def test_components_refused(words, message):
+    with pytest.raises(ProtocolError, match=message):
+        parse_components(words)
+
+
+SOURCE = ParameterSource(100.0, 30.0, True, marker_sets_for(BODIES))
+
+
+@pytest.mark.parametrize("minor", [8, 15, 16, 19, 20, 21, 23, 24, 25])
+def test_parameters_in_the_layout_of_each_version(minor):
+    root = ET.fromstring(parameters_xml(requested_sections(("all",)), SOURCE, (1, minor)))
+    assert root.tag == f"QTM_Parameters_Ver_1.{minor}"
+    assert [n.text for n in root.findall("*/Body/Name")] == list(BODIES)
+    six, three, general = root.find("The_6D"), root.find("The_3D"), root.find("General")
+    assert general.find("Frequency").text == "100"
+    assert general.find("Start_On_External_Trigger").text == "True"
+    assert (general.find("Start_On_Trigger_Software") is not None) == (minor >= 15)
+    assert (general.find("EulerAngles") is not None) == (minor >= 21)
+    assert int(three.find("Labels").text) == len(three.findall("Label")) == 7
+    assert three.find("Label/Name").text == "khepera - 1"
+    assert (three.find("CalibrationTime") is not None) == (minor >= 10)
+    assert (six.find("Euler") is not None) == (minor >= 16)
+    body = six.find("Body")
+    if minor <= 20:
+        assert six.find("Bodies").text == "2" and body.find("RGBColor") is not None
+        assert len(body.findall("Point")) == 4 and body.find("Point/X").text == "50.000000"
+    else:
+        assert six.find("Bodies") is None and body.find("Color").get("R") == "255"
+        points = body.findall("Points/Point")
+        assert len(points) == 4 and points[0].get("Name") == "khepera - 1"
+        assert body.find("Data_orientation").get("R11") == "1.000000"
+        assert (body.find("Enabled") is not None) == (minor >= 24)
+
+
+def test_parameter_sections():
+    assert requested_sections(()) == ("general", "3d", "6d")
+    assert requested_sections(("6d", "6d")) == ("6d",)
+    with pytest.raises(ProtocolError, match="Parameters not available: analog"):
+        requested_sections(("6d", "analog"))
+    with pytest.raises(ProtocolError, match="unknown parameter section banana"):
+        requested_sections(("banana",))
