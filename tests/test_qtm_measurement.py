@@ -251,3 +251,23 @@ def test_udp_port_out_of_range_is_refused(served):
         return text
 
     assert asyncio.run(session()) == b"UDP streaming: port 80 outside 1023..65535"
+
+
+def test_close_sends_no_more_data_then_the_event(served):
+    from tests.test_qtm_server import _read_packet
+
+    server = served()
+    with socket.create_connection(("127.0.0.1", server.port), timeout=2) as sock:
+        assert _read_packet(sock) == (1, b"QTM RT Interface connected\0")
+        sock.sendall(qp.encode_command("TakeControl"))
+        assert _read_packet(sock) == (1, b"You are now master\0")
+        sock.sendall(qp.encode_command("StreamFrames AllFrames 6D"))
+        assert _read_packet(sock)[0] == qp.PacketType.DATA
+        sock.sendall(qp.encode_command("Close"))
+        kinds = []
+        while qp.PacketType.EVENT not in kinds:
+            kind, payload = _read_packet(sock)
+            kinds.append(kind)
+        assert payload == bytes([2])  # Connection Closed
+        tail = [k for k in kinds if k != qp.PacketType.DATA]
+        assert tail == [qp.PacketType.COMMAND, qp.PacketType.NO_MORE_DATA, qp.PacketType.EVENT]

@@ -74,6 +74,7 @@ class QtmServer:
         self._server: asyncio.base_events.Server | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._running = False
+        self._streaming = self.measurement.streaming  # as of the last change
         self._number = 0
         self._sequence = 0
         self.port: int = self.config.port
@@ -176,15 +177,15 @@ class QtmServer:
 
     def _finish(self) -> None:
         self._running = False
-        self.apply(None, self.measurement.end_of_data())
-        for client in list(self._clients):
-            if client.selector is not None:
-                client.no_more_data()
+        self.apply(None, self.measurement.end_of_data())  # a capture stops: no-more-data sent
+        if self.measurement.streaming:  # preview: the frames stop all the same
+            for client in list(self._clients):
+                if client.selector is not None:
+                    client.no_more_data()
 
     # -- measurement changes -----------------------------------------------------------------
     def apply(self, client: QtmClient | None, outcome: Outcome) -> None:
         """Answer ``client`` (if any), apply the clock and capture changes, push the events."""
-        was_streaming = self.measurement.streaming or outcome.capture
         if client is not None:
             if outcome.error is not None:
                 client.error(outcome.error)
@@ -198,10 +199,11 @@ class QtmServer:
             self.capture = Capture(self.config.frequency_hz, self.config.body_names)
         elif self.capture is not None and self.measurement.phase != Phase.CAPTURING:
             self.last_capture, self.capture = self.capture, None
-        if was_streaming and not self.measurement.streaming:
+        if self._streaming and not self.measurement.streaming:  # the frames stop
             for other in list(self._clients):
                 if other.selector is not None:
                     other.no_more_data()
+        self._streaming = self.measurement.streaming
         for i, number in enumerate(outcome.events):
             self._loop.call_later(EVENT_DELAY_S * (1 + 0.1 * i), self._push_event, number)
         if outcome.events:
