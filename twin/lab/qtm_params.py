@@ -102,7 +102,7 @@ def _rgb(index: int) -> tuple[int, int, int]:
     return COLORS[index % len(COLORS)]
 
 
-def _hex(rgb: tuple[int, int, int]) -> str:
+def _rgb_int(rgb: tuple[int, int, int]) -> str:
     """QTM's RGBColor: the integer R + 256 G + 65536 B, as text."""
     return str(rgb[0] | rgb[1] << 8 | rgb[2] << 16)
 
@@ -116,7 +116,7 @@ def _three_d(three: ET.Element, source: ParameterSource, minor: int) -> None:
     for label, body in labels:
         element = ET.SubElement(three, "Label")
         _text(element, "Name", label)
-        _text(element, "RGBColor", _hex(_rgb(body)))
+        _text(element, "RGBColor", _rgb_int(_rgb(body)))
         if minor >= 21:
             _text(element, "Trajectory_Type", "Measured")
     if minor >= 13:
@@ -128,7 +128,7 @@ def _six_d_old(six: ET.Element, source: ParameterSource) -> None:
     for i, marker_set in enumerate(source.marker_sets):
         body = ET.SubElement(six, "Body")
         _text(body, "Name", marker_set.body)
-        _text(body, "RGBColor", _hex(_rgb(i)))
+        _text(body, "RGBColor", _rgb_int(_rgb(i)))
         for x, y, z in marker_set.offsets_mm:
             point = ET.SubElement(body, "Point")
             _text(point, "X", f"{x:.6f}")

@@ -1,4 +1,4 @@
-"""Pure encode/decode of Qualisys QTM real-time (RT) protocol packets, little-endian, version 1.25.
+"""Pure encode/decode of Qualisys QTM real-time (RT) protocol packets, little-endian (1.8 ... 1.25).
 
 Every packet is an 8-byte header ``<uint32 size, uint32 type>`` (size counts the header) followed
 by ``size - 8`` bytes of payload. Text payloads (command, error, XML) are NUL-terminated ASCII.
@@ -7,6 +7,8 @@ count>`` and components ``<uint32 size (incl. its 8-byte header), uint32 type>``
 (type 5) is ``<int32 body count, int16 2-D drop rate, int16 out-of-sync rate>`` and per body 3
 float32 position [mm] and 9 float32 rotation matrix entries in column-major order. An occluded
 body is all NaN. See /work/shared/facts/qtm-rt.md and the stock client ``qtm_rt/packet.py``.
+The other components (3D, residuals, Euler) are encoded in ``qtm_components``; ``encode_frame``
+here is the plain 6D packet.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ from enum import IntEnum
 from twin.errors import ProtocolError
 
 PROTOCOL_VERSION = "1.25"
-"""RT protocol version the twin speaks (the stock ``qtm-rt`` 3.x client asks for it)."""
+"""Newest RT protocol version the twin speaks (the stock ``qtm-rt`` 3.x client asks for it)."""
 
 WELCOME = "QTM RT Interface connected"
 """First command packet after accept; the stock client compares these exact bytes."""
