@@ -268,6 +268,9 @@ def test_unknown_command_and_bad_packets_keep_the_connection(served):
         assert _read_packet(sock)[0] == 0
         sock.sendall(qp.encode_command("version 9.9"))
         assert _read_packet(sock)[1].startswith(b"Version NOT supported")
+        sock.sendall(qp.encode_command("GetCurrentFrame UDP:4545 6D"))
+        kind, text = _read_packet(sock)
+        assert kind == 0 and b"GetCurrentFrame takes components, not 'udp:4545'" in text
         sock.sendall(qp.encode_command("VERSION 1.25"))
         assert _read_packet(sock) == (1, b"Version set to 1.25\0")
     good_client_works(served)

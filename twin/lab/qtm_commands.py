@@ -1,4 +1,4 @@
-"""QTM RT command parsing, per-client frame selection, and the ``GetParameters`` XML.
+"""QTM RT command parsing (rates, components, UDP targets, versions) and frame selection.
 
 Commands are case-insensitive words separated by spaces (``StreamFrames Frequency:50 6D``).
 Frame selection follows the RT documentation: ``AllFrames`` sends every frame,

@@ -4,8 +4,9 @@
 ``Stop``, ``Load <file>``, ``Save <file> [Overwrite]``, ``Trig``, ``SetQTMEvent [label]`` (and
 its pre-1.8 name ``Event``). Each handler takes (server, client, original words) and answers with
 QTM's reply text (command packet) or an error packet; the state machine is ``qtm_state``. The
-events a command causes are pushed to every client a little later (``EVENT_DELAY_S``): QTM's own
-take tens of milliseconds, and the stock client only sees an event it is already waiting for.
+events a command causes are pushed to every client a little later (``EVENT_DELAY_S``, 0.2 s,
+and 0.1 s apart): QTM's own take as long (a capture takes time to start), and the stock client
+only sees an event it is already waiting for.
 """
 
 from __future__ import annotations

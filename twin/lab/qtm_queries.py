@@ -14,6 +14,7 @@ from twin.errors import ProtocolError
 from twin.lab import qtm_protocol as qp
 from twin.lab.qtm_client import QtmClient
 from twin.lab.qtm_commands import FrameSelector, parse_stream_frames, parse_version
+from twin.lab.qtm_components import is_component_word, parse_components
 from twin.lab.qtm_params import ParameterSource, parameters_xml, requested_sections
 from twin.lab.qtm_state import STATE_EVENT
 
@@ -49,13 +50,14 @@ def getparameters(server: Any, client: QtmClient, args: tuple[str, ...]) -> None
 
 
 def getcurrentframe(server: Any, client: QtmClient, args: tuple[str, ...]) -> None:
-    request = parse_stream_frames(("allframes", *args))
-    if request.udp is not None:
-        raise ProtocolError("GetCurrentFrame answers over TCP; UDP is for StreamFrames")
+    others = [word for word in args if not is_component_word(word)]
+    if others:
+        raise ProtocolError(f"Parse error: GetCurrentFrame takes components, not {others[0]!r}")
+    components = parse_components(args)
     if not (server.running and server.measurement.streaming):
         client.send(qp.encode_no_more_data())
     else:
-        client.current = request.components
+        client.current = components
 
 
 def streamframes(server: Any, client: QtmClient, args: tuple[str, ...]) -> None:

@@ -49,8 +49,11 @@ LOG = logging.getLogger("twin.lab.qtm")
 __all__ = ["DEFAULT_QTM_PORT", "QtmServer", "QtmServerConfig", "ServerStats"]
 
 FULL_MESSAGE = "Connection refused. Max number of clients reached."
-EVENT_DELAY_S = 0.05
-"""Delay of a pushed event after the command reply [s] (see ``qtm_control``)."""
+EVENT_DELAY_S = 0.2
+EVENT_SPACING_S = 0.1
+"""Delay of a pushed event after the command reply, and between the events of one command [s]:
+the stock client sees only an event it is already waiting for, and re-arms its wait one loop
+iteration after the previous event (see ``qtm_control``)."""
 
 
 class QtmServer:
@@ -205,7 +208,7 @@ class QtmServer:
                     other.no_more_data()
         self._streaming = self.measurement.streaming
         for i, number in enumerate(outcome.events):
-            self._loop.call_later(EVENT_DELAY_S * (1 + 0.1 * i), self._push_event, number)
+            self._loop.call_later(EVENT_DELAY_S + EVENT_SPACING_S * i, self._push_event, number)
         if outcome.events:
             LOG.info("qtm: measurement %s", self.measurement.phase.value)
             if self.on_phase is not None:
