@@ -99,6 +99,7 @@ def test_refusals_are_error_packets_and_the_connection_stays(served):
             await _refused(connection.start(rtfromfile=True)),
             await _refused(connection.load("")),
             await _refused(connection.get_current_frame(components=["image"])),
+            await _refused(connection.calibrate()),  # the SDK's calibration example
         ]
         await connection.start()
         refusals.append(await _refused(connection.start()))
@@ -112,7 +113,8 @@ def test_refusals_are_error_packets_and_the_connection_stays(served):
     assert refusals[:5] == [b"No measurement to save", b"QTM is not capturing",
                             b"QTM not waiting for trig", b"No file open", b"Missing file name"]
     assert b"image is not available" in refusals[5]
-    assert refusals[6:] == [b"Measurement is already running", b"Event label too long",
+    assert refusals[6] == b"Command not supported by the twin: calibrate"
+    assert refusals[7:] == [b"Measurement is already running", b"Event label too long",
                             b"Measurement is running; Stop it first"]
     assert order == b"Byte order is little endian"
 
