@@ -40,13 +40,13 @@ from twin.lab.qtm_components import encode_data
 from twin.lab.qtm_config import DEFAULT_QTM_PORT, QtmServerConfig, ServerStats
 from twin.lab.qtm_control import HANDLERS as CONTROL_HANDLERS
 from twin.lab.qtm_export import Capture
-from twin.lab.qtm_markers import MarkerFrame, MarkerModel, marker_sets_for
+from twin.lab.qtm_markers import MarkerFrame, MarkerModel, MarkerNoise, marker_sets_for
 from twin.lab.qtm_queries import HANDLERS as QUERY_HANDLERS
 from twin.lab.qtm_state import Event, Measurement, Outcome, Phase
 
 LOG = logging.getLogger("twin.lab.qtm")
 
-__all__ = ["DEFAULT_QTM_PORT", "QtmServer", "QtmServerConfig", "ServerStats"]
+__all__ = ["DEFAULT_QTM_PORT", "MarkerNoise", "QtmServer", "QtmServerConfig", "ServerStats"]
 
 FULL_MESSAGE = "Connection refused. Max number of clients reached."
 EVENT_DELAY_S = 0.2
@@ -59,18 +59,18 @@ iteration after the previous event (see ``qtm_control``)."""
 class QtmServer:
     """The twin's QTM RT server; ``await start()``, ``publish(frame)``, ``await close()``.
 
-    on_phase: called on the loop with the new phase after every measurement change (``twin
-    serve`` starts the scenario clock when a capture or RT from file starts).
+    on_start: called on the loop when a capture or RT from file starts (``twin serve`` starts
+    the scenario clock then).
     """
 
     def __init__(self, config: QtmServerConfig | None = None,
-                 on_phase: Callable[[Phase], None] | None = None) -> None:
+                 on_start: Callable[[], None] | None = None) -> None:
         self.config = config or QtmServerConfig()
         self.stats = ServerStats()
         self.measurement = Measurement(self.config.wait_for_trigger, self.config.password)
         self.markers = MarkerModel(marker_sets_for(self.config.body_names),
                                    self.config.marker_noise)
-        self.on_phase = on_phase
+        self.on_start = on_start
         self.capture: Capture | None = None
         self.last_capture: Capture | None = None
         self._clients: set[QtmClient] = set()
@@ -211,8 +211,9 @@ class QtmServer:
             self._loop.call_later(EVENT_DELAY_S + EVENT_SPACING_S * i, self._push_event, number)
         if outcome.events:
             LOG.info("qtm: measurement %s", self.measurement.phase.value)
-            if self.on_phase is not None:
-                self.on_phase(self.measurement.phase)
+            playing = self.measurement.phase in (Phase.CAPTURING, Phase.PLAYING)
+            if playing and self.on_start is not None:
+                self.on_start()
 
     def _push_event(self, number: int) -> None:
         for client in list(self._clients):

@@ -28,9 +28,7 @@ from typing import Any
 
 from twin.errors import ScenarioError, SimulationDivergedError
 from twin.lab import qtm_protocol as qp
-from twin.lab.qtm_markers import MarkerNoise
-from twin.lab.qtm_server import DEFAULT_QTM_PORT, QtmServer, QtmServerConfig
-from twin.lab.qtm_state import Phase
+from twin.lab.qtm_server import DEFAULT_QTM_PORT, MarkerNoise, QtmServer, QtmServerConfig
 from twin.lab.robot_protocol import DEFAULT_ROBOT_PORT
 from twin.lab.robot_server import RobotServer, RobotServerConfig
 from twin.robot.drive import from_speed_units
@@ -63,8 +61,7 @@ class ServeConfig:
     start: ``"command"`` (the clock starts at the first non-zero wheel command) or ``"now"``.
     linger_s: how long both servers stay up after the scenario ended [s].
     robot_timeout_ms: initial on-robot command timeout [ms] (clients set theirs with ``T``).
-    wait_for_trigger: a QTM ``Start`` waits for ``Trig`` (``--wait-for-trigger``).
-    save_dir: where QTM ``Save`` writes its TSV export (None: the working directory).
+    wait_for_trigger: QTM ``Start`` waits for ``Trig``; save_dir: where ``Save`` writes (None: cwd).
     """
 
     host: str = "127.0.0.1"
@@ -95,7 +92,7 @@ class TwinServer:
             frequency_hz=scenario.mocap.rate_hz, capture_time_s=scenario.duration_s,
             wait_for_trigger=self.config.wait_for_trigger, scenario_name=scenario.name,
             save_dir=self.config.save_dir or Path(), marker_noise=MarkerNoise(seed=scenario.seed),
-        ), on_phase=self._on_qtm_phase)
+        ), on_start=self._start_clock)  # a QTM capture or RT from file starts the clock too
         self.robot = RobotServer(self._on_speeds, self._read_speeds, RobotServerConfig(
             host=self.config.host, port=self.config.robot_port,
             timeout_ms=self.config.robot_timeout_ms,
@@ -155,13 +152,8 @@ class TwinServer:
             self._started.set()
             LOG.info("serve: clock started (%s)", self.config.start)
 
-    def _on_qtm_phase(self, phase: Phase) -> None:
-        if phase in (Phase.CAPTURING, Phase.PLAYING):  # a QTM capture starts the clock too
-            self._start_clock()
-
     async def _idle(self) -> None:
-        """Until the start: frames of the robot at rest at its initial pose, at the MoCap rate,
-        frame k on the absolute deadline origin + k T_m (no drift; a late wake-up catches up)."""
+        """Until the start: the robot at rest at its initial pose, frame k at origin + k T_m."""
         loop = asyncio.get_running_loop()
         x, y, yaw = self.plant.physics.pose()
         bodies = self._bodies(qp.pose_to_body6d(x, y, BODY_HEIGHT_M, yaw))
