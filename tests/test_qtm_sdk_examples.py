@@ -127,7 +127,7 @@ def test_control_example_capture_stop_save(serve, tmp_path):
     assert stopped_state == qtm_rt.QRTEvent.EventCaptureStopped
     lines = (tmp_path / "Demo_6d.tsv").read_text().splitlines()
     frames = int(lines[0].split("\t")[1])
-    assert 80 <= frames <= 130  # about 1 s at 100 Hz
+    assert 100 <= frames <= 250  # 0.2 s (the event's delay) + 1 s of sleep + Stop, at 100 Hz
     header = lines.index(next(line for line in lines if line.startswith("Frame\t")))
     rows = [line.split("\t") for line in lines[header + 1:]]
     assert len(rows) == frames and [r[0] for r in rows] == [str(i) for i in range(1, frames + 1)]
