@@ -75,3 +75,34 @@ class RecordingError(TwinError):
 
 class ProtocolError(TwinError):
     """A peer sent something the QTM or robot protocol does not allow."""
+
+
+class SweepError(ScenarioError):
+    """A sweep file, or the folder a sweep writes to, is invalid (exit status 2).
+
+    ``key`` names the sweep-file key (``grid.controller.kappa``, ``runs``, ``--out``), ``value`` the
+    offending value and ``rule`` what it must satisfy.
+    """
+
+
+class RunFolderError(ScenarioError):
+    """An output folder cannot be used: not empty, locked by another run, or not writable.
+
+    ``key`` is the option (``--out``), ``value`` the folder, ``rule`` why it is refused (exit 2).
+    """
+
+
+class BudgetError(ScenarioError):
+    """A value that sets time, memory or work would cost more than the twin allows.
+
+    ``key``/``value`` name the value; ``rule`` gives the arithmetic estimate and the limit.
+    """
+
+
+class DamagedRunError(RecordingError):
+    """A run folder's files are missing or damaged; ``problems`` lists what is wrong."""
+
+    def __init__(self, run_dir: str, problems: tuple[str, ...]) -> None:
+        self.run_dir = run_dir
+        self.problems = tuple(problems)
+        super().__init__(f"{run_dir}: damaged run folder: {'; '.join(problems)}")

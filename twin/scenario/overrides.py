@@ -33,6 +33,8 @@ def parse_overrides(items: Sequence[str]) -> dict[str, Any]:
 
 
 def _split_key(dotted: str, value: Any = None) -> tuple[str, str]:
+    if dotted.startswith("expect.") and len(dotted) > len("expect."):
+        return "expect", dotted[len("expect."):]  # summary fields may be dotted themselves
     section, _, key = dotted.rpartition(".")
     if section not in SCHEMA:
         raise ScenarioError(

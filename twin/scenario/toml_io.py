@@ -19,6 +19,11 @@ def read_toml(path: str | Path) -> dict[str, Any]:
         text = path.read_text(encoding="utf-8")
     except OSError as error:
         raise ScenarioFileError(str(path), f"cannot read: {error.strerror or error}") from None
+    except UnicodeDecodeError as error:
+        raise ScenarioFileError(
+            str(path), f"not UTF-8 text (byte {error.object[error.start]:#04x} at offset "
+            f"{error.start}); TOML files are UTF-8"
+        ) from None
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as error:

@@ -1,0 +1,97 @@
+"""Bounds on every scenario value that sets time, memory or work, checked before work starts.
+
+The cost of a run is estimated by arithmetic, never by allocating:
+
+- physics steps  N_step  = duration_s / physics.timestep_s   (CPU: about ``STEP_COST_S`` each);
+- MoCap frames   N_frame = duration_s * mocap.rate_hz + 2;
+- control ticks  N_tick  = duration_s * controller.rate_hz;
+- memory         M = ``BYTES_PER_SAMPLE`` * (N_frame + N_tick) (the precomputed frame and tick
+  arrays: noise, dropouts, capture and arrival times, jittered deadlines).
+
+A value over its limit is ``BudgetError(key, value, rule)`` (a ``ScenarioError``: exit 2).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+from twin.errors import BudgetError
+
+MAX_DURATION_S = 86_400.0
+"""Longest run: one day [s] (the paper's runs are 150 s; a lab session is minutes)."""
+MIN_TIMESTEP_S = 1e-6
+"""Shortest physics step [s]: the schedule works on a nanosecond grid, and MuJoCo below 1 us is
+only round-off."""
+MAX_RATE_HZ = 10_000.0
+"""Fastest MoCap (and so controller) rate [Hz]: above any Qualisys camera's full-frame rate."""
+MAX_LATENCY_S = 10.0
+"""Longest MoCap or command-link latency [s] (a real one is milliseconds)."""
+MAX_HOLD_S = 60.0
+"""Longest stale-frame threshold and dropout burst [s]."""
+MAX_BLACKOUTS = 10_000
+"""Most entries in ``mocap.blackouts_s``."""
+MAX_PHYSICS_STEPS = 200_000_000
+"""Most physics steps in one run (about 50 min of CPU at ``STEP_COST_S``)."""
+STEP_COST_S = 15e-6
+"""Measured CPU time of one step of the Python loop [s] (1.15 s for the 75 000 steps of the
+150 s paper run), used only to say how long a refused run would have taken."""
+BYTES_PER_SAMPLE = 96
+"""Memory per MoCap frame or control tick held in the precomputed arrays [bytes] (12 float64)."""
+MAX_MEMORY_BYTES = 2_000_000_000
+"""Most memory the precomputed arrays of one run may take [bytes]."""
+MAX_NAME_CHARS = 120
+"""Longest scenario or sweep name [characters] (it becomes a folder name with a time stamp)."""
+
+
+def _hours(seconds: float) -> str:
+    return f"{seconds / 3600:.3g} h" if seconds >= 3600 else f"{seconds:.3g} s"
+
+
+def check_cost(top: Mapping[str, Any], sections: Mapping[str, Mapping[str, Any]]) -> None:
+    """Refuse a run whose steps or memory exceed the budget (after the per-key limits)."""
+    duration = top["duration_s"]
+    timestep = sections["physics"]["timestep_s"]
+    steps = duration / timestep
+    if steps > MAX_PHYSICS_STEPS:
+        rule = (f"duration_s / physics.timestep_s = {duration:g} / {timestep:g} = {steps:.3g} "
+                f"physics steps (about {_hours(steps * STEP_COST_S)} of CPU); the limit is "
+                f"{MAX_PHYSICS_STEPS:.3g} steps per run")
+        raise BudgetError("physics.timestep_s", timestep, rule)
+    frames = duration * sections["mocap"]["rate_hz"] + 2
+    ticks = duration * sections["controller"]["rate_hz"]
+    memory = BYTES_PER_SAMPLE * (frames + ticks)
+    if memory > MAX_MEMORY_BYTES:
+        rule = (f"duration_s x (mocap.rate_hz + controller.rate_hz) = {frames + ticks:.3g} frames "
+                f"and ticks, about {memory / 1e9:.3g} GB; the limit is "
+                f"{MAX_MEMORY_BYTES / 1e9:g} GB per run")
+        raise BudgetError("duration_s", duration, rule)
+
+
+def check_limits(top: Mapping[str, Any], sections: Mapping[str, Mapping[str, Any]]) -> None:
+    """Per-key limits on the values that set time or memory (types already checked)."""
+    if top["duration_s"] > MAX_DURATION_S:
+        raise BudgetError("duration_s", top["duration_s"],
+                          f"must be <= {MAX_DURATION_S:g} s (one day)")
+    timestep = sections["physics"]["timestep_s"]
+    if 0 < timestep < MIN_TIMESTEP_S:
+        raise BudgetError("physics.timestep_s", timestep,
+                          f"must be >= {MIN_TIMESTEP_S:g} s (the schedule's grid is 1 ns)")
+    for dotted in ("mocap.rate_hz", "controller.rate_hz"):
+        name, key = dotted.split(".")
+        if sections[name][key] > MAX_RATE_HZ:
+            raise BudgetError(dotted, sections[name][key], f"must be <= {MAX_RATE_HZ:g} Hz")
+    for dotted in ("mocap.latency_s", "link.latency_s"):
+        name, key = dotted.split(".")
+        if sections[name][key] > MAX_LATENCY_S:
+            raise BudgetError(dotted, sections[name][key], f"must be <= {MAX_LATENCY_S:g} s")
+    for dotted in ("controller.stale_after_s", "mocap.dropout_burst_s"):
+        name, key = dotted.split(".")
+        if sections[name][key] > MAX_HOLD_S:
+            raise BudgetError(dotted, sections[name][key], f"must be <= {MAX_HOLD_S:g} s")
+    blackouts = sections["mocap"]["blackouts_s"]
+    if len(blackouts) > MAX_BLACKOUTS:
+        raise BudgetError("mocap.blackouts_s", f"{len(blackouts)} entries",
+                          f"must hold at most {MAX_BLACKOUTS} intervals")
+    if len(top["name"]) > MAX_NAME_CHARS:
+        raise BudgetError("name", top["name"], f"must be at most {MAX_NAME_CHARS} characters")
