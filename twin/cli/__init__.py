@@ -1,15 +1,19 @@
 """The ``twin`` command line: one module per sub-command, each with ``add_parser`` and ``run``.
 
 Exit status everywhere: 0 success (certified / all expectations hold), 1 valid input but a failed
-verdict (not certified, expectation failed, run error), 2 invalid input (message names key, value
-and rule; no traceback).
+verdict (not certified, expectation failed, run error), 2 invalid input or an environment mistake
+(a folder that cannot be written, a port in use; one line naming key, value and rule), 3 an
+internal error (a bug: one line on the terminal, the traceback in a log file it names), 130
+interrupted (Ctrl-C or SIGTERM, handled the same way). No traceback ever reaches the terminal.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import os
+import signal
 import sys
 from collections.abc import Sequence
 
@@ -18,6 +22,8 @@ from twin.errors import ScenarioError, ScenarioFileError, TwinError
 EXIT_OK = 0
 EXIT_FAILED = 1
 EXIT_INVALID = 2
+EXIT_INTERNAL = 3
+EXIT_INTERRUPTED = 130
 
 COMMANDS = ("check", "run", "inspect", "plot", "view", "sweep", "serve", "lab", "dryrun")
 
@@ -44,8 +50,26 @@ def _command_word(argv: Sequence[str]) -> str | None:
     return first if first in COMMANDS else None
 
 
+def _on_sigterm(signum: int, frame: object) -> None:
+    """SIGTERM does what Ctrl-C does: the handler in force for SIGINT runs (asyncio's, which
+    cancels the served task so its ``finally`` writes the files; or the default, which raises
+    ``KeyboardInterrupt``)."""
+    handler = signal.getsignal(signal.SIGINT)
+    if callable(handler):
+        handler(signal.SIGINT, frame)
+    else:
+        raise KeyboardInterrupt
+
+
+def install_sigterm() -> None:
+    """Route SIGTERM to the SIGINT handling (main thread only; a no-op elsewhere)."""
+    with contextlib.suppress(ValueError):  # not the main thread (main() from a test thread)
+        signal.signal(signal.SIGTERM, _on_sigterm)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
+    install_sigterm()
     parser = build_parser(_command_word(argv))
     args = parser.parse_args(argv)
     try:
@@ -58,10 +82,28 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_FAILED
     except KeyboardInterrupt:
         print("twin: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
     except BrokenPipeError:  # `twin inspect RUN | head`: the reader left; nothing more to say
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return EXIT_OK
+    except OSError as error:  # the environment: a full disk, a read-only folder, a port in use
+        print(f"twin: error: {describe_os_error(error)}", file=sys.stderr)
+        return EXIT_INVALID
+    except Exception as error:  # a bug: one line here, the traceback in a file
+        from twin.cli.crash import write_crash_log
+
+        where = write_crash_log(error, argv)
+        text = " ".join(str(error).split())[:200]
+        print(f"twin: internal error: {type(error).__name__}: {text} (details in {where})",
+              file=sys.stderr)
+        return EXIT_INTERNAL
+
+
+def describe_os_error(error: OSError) -> str:
+    """``path: reason`` for an ``OSError`` (both file names for a rename)."""
+    reason = error.strerror or str(error) or type(error).__name__
+    names = [str(n) for n in (error.filename, error.filename2) if n is not None]
+    return f"{' -> '.join(names)}: {reason}" if names else reason
 
 
 if __name__ == "__main__":

@@ -9,7 +9,7 @@ from pathlib import Path
 from twin.cli import EXIT_FAILED, EXIT_OK
 from twin.cli.common import add_scenario_arguments
 from twin.cli.lab import add_lab_arguments, format_lab
-from twin.cli.run import format_summary, prepare_run_dir, verdict
+from twin.cli.run import add_overwrite_argument, format_summary, prepare_run_dir, verdict
 from twin.errors import ScenarioError
 from twin.lab.dryrun import DryRunOptions, format_report, run_dryrun
 from twin.scenario import load_scenario
@@ -26,6 +26,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     add_scenario_arguments(parser)
     add_lab_arguments(parser)
     parser.add_argument("--out", type=Path, help="run folder (default: logs/<name>-<UTC time>/)")
+    add_overwrite_argument(parser)
     parser.add_argument("--no-expect", action="store_true", help="do not judge [expect]")
     parser.add_argument("--no-record", action="store_true", help="skip run.rrd and run.mcap")
     parser.add_argument("--tolerance-m", type=float, default=0.02,
@@ -43,7 +44,7 @@ def run(args: argparse.Namespace) -> int:
         tolerance_m=args.tolerance_m, record=not args.no_record, body=args.body,
         max_wheel_units=args.max_wheel_units, schedule=args.schedule or "scenario",
     )
-    out_dir = prepare_run_dir(scenario, args.out)
+    out_dir = prepare_run_dir(scenario, args.out, overwrite=args.overwrite)
     lab, report = run_dryrun(scenario, options, out_dir)
     code = verdict(lab, not args.no_expect)
     if not report["pass"]:

@@ -9,7 +9,7 @@ from typing import Any
 
 from twin.cli import EXIT_OK
 from twin.cli.common import add_scenario_arguments
-from twin.cli.run import format_summary, verdict
+from twin.cli.run import add_overwrite_argument, format_summary, verdict
 from twin.lab.endpoints import parse_endpoint
 from twin.lab.qtm_server import DEFAULT_QTM_PORT
 from twin.lab.robot_protocol import DEFAULT_ROBOT_PORT
@@ -34,6 +34,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--robot", required=True, metavar="HOST[:PORT]",
                         help=f"robot command server (port default {DEFAULT_ROBOT_PORT})")
     parser.add_argument("--out", type=Path, help="run folder (default: logs/<name>-<UTC time>/)")
+    add_overwrite_argument(parser)
     parser.add_argument("--no-expect", action="store_true", help="do not judge [expect]")
     parser.add_argument("--no-record", action="store_true", help="skip run.rrd and run.mcap")
     parser.add_argument("--quiet", action="store_true", help="print nothing on success")
@@ -74,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
                           robot_port=robot_port, body=args.body,
                           max_wheel_units=args.max_wheel_units,
                           schedule=args.schedule or "grid")
-    out_dir = prepare_run_dir(scenario, args.out)
+    out_dir = prepare_run_dir(scenario, args.out, overwrite=args.overwrite)
     summary = execute_lab(scenario, config, out_dir, record=not args.no_record)
     code = verdict(summary, not args.no_expect)
     if not args.quiet or code != EXIT_OK:

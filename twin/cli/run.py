@@ -22,6 +22,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     )
     add_scenario_arguments(parser)
     parser.add_argument("--out", type=Path, help="run folder (default: logs/<name>-<UTC time>/)")
+    add_overwrite_argument(parser)
     parser.add_argument("--no-expect", action="store_true", help="do not judge [expect]")
     parser.add_argument("--no-record", action="store_true", help="skip run.rrd and run.mcap")
     parser.add_argument("--plot", action="store_true", help="write PNG figures at the end")
@@ -36,12 +37,19 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run)
 
 
+def add_overwrite_argument(parser: argparse.ArgumentParser) -> None:
+    """``--overwrite``: reuse a non-empty --out folder (its previous run's files are removed)."""
+    parser.add_argument("--overwrite", action="store_true",
+                        help="reuse a non-empty --out folder: remove the files a run writes "
+                        "there (and only those) first; without it such a folder is refused")
+
+
 def verdict(summary: dict[str, Any], judge_expectations: bool) -> int:
     """EXIT_FAILED for a run in error, a recording that failed to close (``sink_errors``: the
     recorder process reports a sink's failure when it ends) or a failed expectation."""
-    if summary["status"] != "ok" or summary.get("sink_errors"):
+    if summary.get("status") != "ok" or summary.get("sink_errors"):
         return EXIT_FAILED
-    if judge_expectations and not all(e["pass"] for e in summary["expectations"]):
+    if judge_expectations and not all(e.get("pass") for e in summary.get("expectations", ())):
         return EXIT_FAILED
     return EXIT_OK
 
@@ -55,33 +63,42 @@ def _fmt(value: Any, unit: str = "", digits: int = 4) -> str:
 
 
 def format_summary(summary: dict[str, Any], out_dir: Path, judge_expectations: bool) -> str:
+    """The run's figures in five lines; a field the run never reached (a lab run that failed
+    before its first frame) shows as n/a."""
+    g = summary.get
     lines = [
-        f"{summary['scenario']} (seed {summary['seed']}): {summary['status']}"
-        + (f" - {summary['error']}" if summary["error"] else ""),
-        f"  closest approach {_fmt(summary['min_range_m'], ' m')}"
-        f" (hull {_fmt(summary['min_hull_range_m'], ' m')}), safe: {summary['safe']}",
-        f"  auxiliary-circle entries {summary['aux_entries']},"
-        f" converged at {_fmt(summary['converged_at_s'], ' s', 1)}",
-        f"  final range {_fmt(summary['final_range_m'], ' m')},"
-        f" bearing {_fmt(summary['final_bearing_deg'], ' deg', 2)},"
-        f" turn rate {_fmt(summary['final_turn_rate_radps'], ' rad/s')}",
-        f"  max wheel speed {_fmt(summary['max_wheel_speed_mps'], ' m/s')},"
-        f" saturated {_fmt(100 * summary['saturated_fraction'], ' %', 1)},"
-        f" stale frames {summary['stale_frames']}, watchdog stops {summary['watchdog_stops']}",
+        f"{g('scenario')} (seed {g('seed')}): {g('status')}"
+        + (f" - {g('error')}" if g("error") else ""),
+        f"  closest approach {_fmt(g('min_range_m'), ' m')}"
+        f" (hull {_fmt(g('min_hull_range_m'), ' m')}), safe: {_fmt(g('safe'))}",
+        f"  auxiliary-circle entries {_fmt(g('aux_entries'))},"
+        f" converged at {_fmt(g('converged_at_s'), ' s', 1)}",
+        f"  final range {_fmt(g('final_range_m'), ' m')},"
+        f" bearing {_fmt(g('final_bearing_deg'), ' deg', 2)},"
+        f" turn rate {_fmt(g('final_turn_rate_radps'), ' rad/s')}",
+        f"  max wheel speed {_fmt(g('max_wheel_speed_mps'), ' m/s')},"
+        f" saturated {_percent(g('saturated_fraction'))},"
+        f" stale frames {_fmt(g('stale_frames'))}, watchdog stops {_fmt(g('watchdog_stops'))}",
     ]
-    lines += [f"  recording failed: {error}" for error in summary.get("sink_errors", ())]
+    lines += [f"  recording failed: {error}" for error in g("sink_errors") or ()]
     if judge_expectations:
-        for e in summary["expectations"]:
-            mark = "pass" if e["pass"] else "FAIL"
-            lines.append(f"  [{mark}] {e['rule']} (value: {_fmt(e['value'])})")
+        for e in g("expectations") or ():
+            mark = "pass" if e.get("pass") else "FAIL"
+            lines.append(f"  [{mark}] {e.get('rule')} (value: {_fmt(e.get('value'))})")
     lines.append(f"  -> {out_dir}")
     return "\n".join(lines)
+
+
+def _percent(fraction: Any) -> str:
+    if isinstance(fraction, (int, float)) and not isinstance(fraction, bool):
+        return _fmt(100 * float(fraction), " %", 1)
+    return "n/a"
 
 
 def run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario, args.overrides)
     choose_engine(scenario, args.engine)  # a refused engine fails before the run folder exists
-    out_dir = prepare_run_dir(scenario, args.out)
+    out_dir = prepare_run_dir(scenario, args.out, overwrite=args.overwrite)
     summary = execute(scenario, out_dir, record=not args.no_record, plot=args.plot,
                       recorder=args.recorder, engine=args.engine)
     code = verdict(summary, not args.no_expect)

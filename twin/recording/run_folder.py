@@ -1,17 +1,28 @@
 """Run folders: the sinks ``twin run`` writes, the folder's scenario copy and summary, and one
-run into a folder (``execute``), for the CLI, sweeps that record their runs, and the dry-run."""
+run into a folder (``execute``), for the CLI, sweeps that record their runs, and the dry-run.
+
+A run folder is claimed before anything is written (``folder_claim``): a non-empty folder is
+refused unless ``overwrite`` (which removes ``RUN_OUTPUTS`` and nothing else), and a lock file
+keeps two runs out of one folder. Files are written whole: scenario.toml and summary.json go to
+a temporary file first, then ``os.replace``; a disk error ends the run with ``status: "error"``
+and a message naming the file.
+"""
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
 import tomli_w
 
+from twin.errors import RecordingError, RunFolderError
 from twin.paths import LOGS_DIR
 from twin.recording.csv_sink import CsvSink
+from twin.recording.folder_claim import claim_folder, release_folder
 from twin.recording.recorder_process import RecorderProcess, SinkSpec
 from twin.scenario import Scenario, scenario_to_dict
 from twin.sim.loop import RunInterrupted, run_scenario
@@ -29,6 +40,13 @@ def default_run_dir(name: str, root: Path = LOGS_DIR) -> Path:
 
 
 RECORDERS = ("process", "inline")
+FIGURES = ("trajectory.png", "range_bearing_control.png", "diagnostics.png")
+RUN_OUTPUTS = (
+    "scenario.toml", "summary.json", "trace.csv", "run.rrd", "run.mcap", *FIGURES,
+    "dryrun.json", "offline", "twin", "error.log", "scenario.toml.tmp", "summary.json.tmp",
+)
+"""Every entry a run (``twin run``, ``twin lab``, ``twin dryrun``) writes into its folder: what
+``--overwrite`` removes."""
 
 
 def recording_sinks(out_dir: Path, *, background: bool = False) -> list[TraceSink]:
@@ -65,21 +83,92 @@ def run_sinks(out_dir: Path, record: bool, recorder: str = "process") -> list[Tr
     sinks: list[TraceSink] = [CsvSink(out_dir / "trace.csv")]
     if record:
         sinks.extend(recording_sinks(out_dir))
-    return sinks
+    return [NamedSink(sink, name) for sink, name in
+            zip(sinks, ("trace.csv", "run.rrd", "run.mcap"), strict=False)]
 
 
-def prepare_run_dir(scenario: Scenario, out: Path | None) -> Path:
-    """Create the run folder and write the resolved scenario into it before anything runs."""
+class NamedSink:
+    """A sink whose disk errors name its file: ``OSError`` -> ``RecordingError("cannot write
+    trace.csv: No space left on device")``."""
+
+    def __init__(self, sink: TraceSink, name: str) -> None:
+        self.sink = sink
+        self.name = name
+
+    def _call(self, method: str, arg: Any) -> None:
+        try:
+            getattr(self.sink, method)(arg)
+        except OSError as error:
+            raise RecordingError(f"cannot write {self.name}: {error.strerror or error}") from None
+
+    def open(self, info: Any) -> None:
+        self._call("open", info)
+
+    def write(self, block: Any) -> None:
+        self._call("write", block)
+
+    def close(self, summary: Any) -> None:
+        self._call("close", summary)
+
+
+def prepare_run_dir(scenario: Scenario, out: Path | None, *, overwrite: bool = False) -> Path:
+    """Claim the run folder and write the resolved scenario into it before anything runs.
+
+    ``RunFolderError`` (exit 2) when the folder is not empty (without ``overwrite``), is being
+    written by another run, or cannot be created or written.
+    """
     out_dir = out if out is not None else default_run_dir(scenario.name)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    (out_dir / "scenario.toml").write_text(tomli_w.dumps(scenario_to_dict(scenario)))
+    claim_folder(out_dir, RUN_OUTPUTS, overwrite=overwrite)
+    try:
+        write_whole(out_dir / "scenario.toml", tomli_w.dumps(scenario_to_dict(scenario)))
+    except OSError as error:
+        release_folder(out_dir)
+        raise RunFolderError("--out", str(out_dir),
+                             f"cannot write scenario.toml: {error.strerror or error}") from None
     return out_dir
 
 
-def write_summary(out_dir: Path, summary: dict[str, Any]) -> Path:
-    path = out_dir / "summary.json"
-    path.write_text(json.dumps(summary, indent=2, allow_nan=False, default=_json_default) + "\n")
+def write_whole(path: Path, text: str) -> Path:
+    """Write ``text`` to ``path`` whole or not at all (temporary file, fsync, ``os.replace``);
+    an ``OSError`` leaves any previous file as it was and no temporary file behind."""
+    tmp = path.with_name(path.name + ".tmp")
+    try:
+        with open(tmp, "w", encoding="utf-8") as handle:
+            handle.write(text)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+        raise
     return path
+
+
+def write_summary(out_dir: Path, summary: dict[str, Any]) -> Path:
+    """summary.json, whole; on a disk error a short error summary is tried (it may fit), then
+    ``RecordingError`` naming the file."""
+    path = out_dir / "summary.json"
+    text = json.dumps(summary, indent=2, allow_nan=False, default=_json_default) + "\n"
+    try:
+        return write_whole(path, text)
+    except OSError as error:
+        why = f"cannot write {path}: {error.strerror or error}"
+        short = {"status": "error", "error": why, "scenario": summary.get("scenario"),
+                 "seed": summary.get("seed")}
+        with contextlib.suppress(OSError):
+            write_whole(path, json.dumps(short) + "\n")
+        raise RecordingError(why) from None
+
+
+def disk_verdict(summary: dict[str, Any]) -> dict[str, Any]:
+    """A run whose files could not all be written ends in ``status: "error"``, its error naming
+    the file (from ``sink_errors``); the figures of the run stay as computed."""
+    errors = summary.get("sink_errors") or []
+    if errors and summary.get("status") == "ok":
+        summary["status"] = "error"
+        summary["error"] = "recording failed: " + "; ".join(errors)
+    return summary
 
 
 def _json_default(value: Any) -> Any:
@@ -106,9 +195,9 @@ def execute(
     try:
         result = run_scenario(scenario, run_sinks(out_dir, record, recorder), engine)
     except RunInterrupted as interrupted:
-        write_summary(out_dir, interrupted.result.summary)
+        write_summary(out_dir, disk_verdict(interrupted.result.summary))
         raise
-    write_summary(out_dir, result.summary)
+    write_summary(out_dir, disk_verdict(result.summary))
     if plot:
         from twin.recording.plots import plot_run
 
