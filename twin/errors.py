@@ -106,3 +106,11 @@ class DamagedRunError(RecordingError):
         self.run_dir = run_dir
         self.problems = tuple(problems)
         super().__init__(f"{run_dir}: damaged run folder: {'; '.join(problems)}")
+
+
+class SweepInterruptedError(TwinError):
+    """The sweep stopped early (Ctrl-C, SIGTERM); the table holds every run that finished."""
+
+
+class WorkerLostError(TwinError):
+    """A worker process died (not an exception in a run): the runs it held are not recorded."""

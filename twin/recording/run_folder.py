@@ -203,3 +203,8 @@ def execute(
 
         plot_run(out_dir)
     return result.summary
+
+
+def release_run_dir(out_dir: Path) -> None:
+    """Give up the claim on a run folder (a sweep's recorded runs; a CLI run just exits)."""
+    release_folder(out_dir)

@@ -21,7 +21,8 @@ from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from twin.sweep.spec import RunSpec, SweepError, SweepSpec, toml_value
+from twin.errors import SweepError
+from twin.sweep.model import RunSpec, SweepSpec, toml_value
 
 HEAD_COLUMNS = ("run", "seed")
 VERDICT_COLUMNS = (

@@ -1,0 +1,122 @@
+"""One run of a sweep as one table row: load, certify, simulate; never raises.
+
+``execute_run`` is the default run function the executors map over the runs; ``guarded`` is what
+they call, turning anything a run function raises into a ``failed`` row.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from twin.scenario import load_scenario
+from twin.scenario.design import certificate_for
+from twin.sim.loop import run_scenario
+from twin.sweep.model import RunSpec
+from twin.sweep.table import SUMMARY_COLUMNS
+
+Row = dict[str, Any]
+RunFunction = Callable[[RunSpec], Row]
+"""Maps one run to its table row; must be a module-level function (it is pickled by name)."""
+
+
+def describe(error: BaseException) -> str:
+    """An exception as one line: ``TypeName: message``."""
+    text = " | ".join(str(error).splitlines())
+    return f"{type(error).__name__}: {text}" if text else type(error).__name__
+
+
+def base_row(run: RunSpec) -> Row:
+    """The part of a row known before the run: index, seed, swept values; status ``failed``."""
+    return {"run": run.index, "seed": run.seed, **dict(run.swept), "status": "failed"}
+
+
+def prepare_row(row: Row, run: RunSpec) -> Any:
+    """Load the run's scenario and fill what is known before simulating (initial condition,
+    certificate) into ``row``; returns the scenario. Raises what the loader raises."""
+    scenario = load_scenario(run.base, run.override_map())
+    row["initial_range_m"] = scenario.initial_range_m
+    row["initial_bearing_rad"] = scenario.initial_bearing_rad
+    row.update(certificate_fields(certificate_for(scenario)))
+    return scenario
+
+
+def execute_run(run: RunSpec, record_dir: str | None = None) -> Row:
+    """Load, certify and simulate one run; never raises (an exception becomes status ``failed``).
+
+    Args:
+        run: the run (base scenario, overrides including the derived seed).
+        record_dir: when given, the run is written as ``twin run`` writes it (scenario.toml,
+            summary.json, trace.csv, run.rrd, run.mcap) into ``record_dir/<index>/``.
+    """
+    row = base_row(run)
+    try:
+        scenario = prepare_row(row, run)
+        row.update(summary_fields(_simulate(scenario, run, record_dir)))
+    except Exception as error:  # a run that raises is recorded, never stops the sweep
+        row["status"], row["error"] = "failed", describe(error)
+    return row
+
+
+def _simulate(scenario: Any, run: RunSpec, record_dir: str | None) -> dict[str, Any]:
+    """The run's summary dict, with or without ``twin run``'s recordings."""
+    if record_dir is None:
+        return run_scenario(scenario).summary
+    from twin.recording.run_folder import execute, prepare_run_dir, release_run_dir
+
+    # overwrite: a run folder left by an interrupted session (its run is not in the table)
+    out_dir = prepare_run_dir(scenario, Path(record_dir) / f"run-{run.index:06d}", overwrite=True)
+    try:
+        return execute(scenario, out_dir, record=True)
+    finally:
+        release_run_dir(out_dir)
+
+
+def certificate_fields(certificate: Any) -> Row:
+    """The table's certificate columns: verdict, reasons, Theta membership, kappa thresholds.
+
+    ``kappa_ratio`` = kappa / (k V delta^2 e^(-2 W0)), Theorem 6's threshold as printed;
+    ``single_entry_proven``: kappa >= k V delta^2, the threshold the proof supports (see
+    ``control.certificate``).
+    """
+    threshold = _finite_or_none(certificate.kappa_threshold)
+    kappa = _finite_or_none(certificate.kappa)
+    return {
+        "certified": bool(certificate.certified),
+        "certificate_reasons": [str(reason) for reason in certificate.reasons],
+        "in_theta": bool(certificate.in_theta),
+        "eta0": _finite_or_none(certificate.eta0),
+        "guaranteed_min_range_m": _finite_or_none(certificate.guaranteed_min_range_m),
+        "kappa_threshold": threshold,
+        "kappa_ratio": kappa / threshold if threshold and kappa is not None else None,
+        "single_entry_proven": bool(certificate.single_entry_proven),
+    }
+
+
+def summary_fields(summary: dict[str, Any]) -> Row:
+    """The table's columns from a ``summary.json`` dict (status and error included)."""
+    out = {key: summary.get(key) for key in SUMMARY_COLUMNS if key in summary}
+    expectations = summary.get("expectations") or []
+    out["expectations_ok"] = all(bool(e.get("pass")) for e in expectations)
+    out["status"] = "ok" if summary.get("status") == "ok" else "error"
+    out["error"] = summary.get("error")
+    return out
+
+
+def _finite_or_none(value: Any) -> float | None:
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        return None
+    return value if math.isfinite(value) else None
+
+
+def guarded(fn: RunFunction, run: RunSpec) -> Row:
+    """``fn(run)``, turning anything it raises into a ``failed`` row (executors call this)."""
+    try:
+        row = fn(run)
+    except Exception as error:
+        row = {**base_row(run), "error": describe(error)}
+    return row
