@@ -14,7 +14,7 @@ from twin.lab.robot_server import RobotServer, RobotServerConfig
 async def _endpoint():
     state = {"speeds": (0, 0)}
     server = RobotServer(lambda left, right: state.update(speeds=(left, right)),
-                         lambda: state["speeds"], RobotServerConfig(port=0, timeout_ms=0))
+                         lambda: state["speeds"], RobotServerConfig(port=0, timeout_ms=60_000))
     await server.start()
     return server, state
 

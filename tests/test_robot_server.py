@@ -28,7 +28,7 @@ class Wheels:
         return self.speeds
 
 
-async def _server(timeout_ms: int = 0, **kw) -> tuple[RobotServer, Wheels]:
+async def _server(timeout_ms: int = 60_000, **kw) -> tuple[RobotServer, Wheels]:
     wheels = Wheels()
     server = RobotServer(wheels.set, wheels.read,
                          RobotServerConfig(port=0, timeout_ms=timeout_ms, **kw))

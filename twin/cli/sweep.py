@@ -2,7 +2,8 @@
 
 Exit status: 0 when no certified run breached r_s and no run failed; 1 when a certified run
 breached or any run failed; 2 for an invalid sweep file or output folder (nothing runs); 130 after
-Ctrl-C (the table holds every finished run; continue with ``--resume``).
+Ctrl-C or SIGTERM (the table holds every finished run; continue with ``--resume``, which refuses
+a sweep that differs in any way from the one the folder was started with).
 """
 
 from __future__ import annotations
@@ -12,8 +13,11 @@ import shutil
 import sys
 from pathlib import Path
 
+from twin.errors import SweepInterruptedError
 from twin.paths import LOGS_DIR
-from twin.sweep.execute import SweepInterruptedError, make_executor, run_sweep
+from twin.recording.folder_claim import claim_folder
+from twin.sweep.execute import make_executor, run_sweep
+from twin.sweep.identity import SWEEP_OUTPUTS, check_identity, write_identity
 from twin.sweep.progress import ProgressBar
 from twin.sweep.report import exit_status, write_report
 from twin.sweep.spec import SweepError, SweepSpec, check_runs, expand, load_sweep
@@ -34,6 +38,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                         help="run on this Dask distributed scheduler (tcp://host:port) instead")
     parser.add_argument("--resume", action="store_true",
                         help="continue the sweep in --out, skipping runs already in results.csv")
+    parser.add_argument("--overwrite", action="store_true",
+                        help="reuse a non-empty --out folder: remove what a sweep writes there "
+                        "(and only that) first")
     parser.add_argument("--record", action="store_true",
                         help="also write every run's folder as `twin run` does (runs/run-NNNNNN/)")
     parser.add_argument("--executor", choices=("auto", "process", "batched"), default="auto",
@@ -50,8 +57,11 @@ def _refuse_retired_executor(args: argparse.Namespace) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.workers is not None and args.workers < 1:
-        raise SweepError("--workers", args.workers, "must be >= 1")
+    if args.workers is not None and not 1 <= args.workers <= 1024:
+        raise SweepError("--workers", args.workers, "must be in 1..1024")
+    if args.resume and args.overwrite:
+        raise SweepError("--overwrite", True, "cannot go with --resume (it would remove the runs "
+                         "to resume)")
     _refuse_retired_executor(args)
     spec = load_sweep(args.sweep)
     for note in spec.notes:
@@ -59,14 +69,19 @@ def run(args: argparse.Namespace) -> int:
     runs = expand(spec)
     check_runs(spec, runs)
     out_dir = args.out if args.out is not None else LOGS_DIR / "sweeps" / spec.name
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-    except OSError as error:
-        raise SweepError("--out", str(out_dir), f"cannot be created: {error.strerror}") from None
+    claim_folder(out_dir, SWEEP_OUTPUTS, overwrite=args.overwrite, resume=args.resume,
+                 hint="pass --resume to continue the sweep in it, --overwrite to replace it, "
+                 "or choose another folder")
+    if args.resume:
+        note = check_identity(out_dir, spec)
+        if note:
+            print(f"twin sweep: note: {note}", file=sys.stderr)
     if args.scheduler and args.workers is not None:
         print("twin sweep: note: --workers is ignored with --scheduler", file=sys.stderr)
     table = ResultsTable.open(out_dir / "results.csv", columns_for(spec), resume=args.resume)
     table.verify(runs)
+    if not args.resume:
+        write_identity(out_dir, spec)
     _keep_sweep_file(spec, out_dir)
     executor = make_executor(args.workers, args.scheduler)
     fn = _run_function(out_dir if args.record else None)

@@ -5,6 +5,15 @@ right)`` [speed units]; ``E`` answers from ``read_speeds()``. Safety, as the spe
 the wheels stop (``on_speeds(0, 0)``) when the command timeout expires without a ``D``, and
 when the client that sent the last non-zero ``D`` disconnects. ``on_speeds`` and
 ``read_speeds`` are called on the server's event loop thread and must not block.
+
+The command timeout belongs to each connection: it starts at the server's (which must be
+positive), ``T,<ms>`` changes the sender's own, and the one in force is that of the connection
+that commands the wheels (sent the last non-zero ``D``). So a client that does not command the
+wheels cannot loosen (or switch off) the timeout of the one that does.
+
+Log lines about one client's bad input are rate-limited: the first ``LOG_BURST`` of each kind,
+then one summary when it disconnects (a client that pipelines 200 000 bad lines costs a few
+lines of log, not thousands).
 """
 
 from __future__ import annotations
@@ -16,10 +25,13 @@ import socket
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from twin.errors import ScenarioError
 from twin.lab import robot_protocol as rp
 from twin.lab.endpoints import close_connection
 
 LOG = logging.getLogger("twin.lab.robot")
+LOG_BURST = 5
+"""Log lines per kind of bad input per connection; the rest are counted and summarised."""
 
 
 @dataclass(frozen=True)
@@ -27,7 +39,8 @@ class RobotServerConfig:
     """Settings of the robot endpoint.
 
     host: address to bind (loopback unless told otherwise); port: TCP port, 0 picks a free one.
-    timeout_ms: initial command timeout [ms] (0: none); clients change it with ``T``.
+    timeout_ms: initial command timeout of every connection [ms], in 1..60000; a client
+        changes its own with ``T``.
     max_clients: simultaneous connections; one more gets ``!,busy,...`` and is closed.
     name: server name in the ``B`` reply (no commas).
     """
@@ -37,6 +50,16 @@ class RobotServerConfig:
     timeout_ms: int = 1000
     max_clients: int = 10
     name: str = "khepera-twin"
+
+    def __post_init__(self) -> None:
+        timeout = self.timeout_ms
+        if isinstance(timeout, bool) or not isinstance(timeout, int) or not (
+                1 <= timeout <= rp.MAX_TIMEOUT_MS):
+            raise ScenarioError("--robot-timeout-ms", timeout,
+                                f"must be an integer in 1..{rp.MAX_TIMEOUT_MS} ms: the robot's "
+                                "own safety timeout cannot be switched off")
+        if not 0 <= self.port <= 65535:
+            raise ScenarioError("--robot-port", self.port, "must be in 0..65535")
 
 
 SpeedsCallback = Callable[[int, int], None]
@@ -51,12 +74,13 @@ class RobotServer:
         self.config = config or RobotServerConfig()
         self._on_speeds = on_speeds
         self._read_speeds = read_speeds
-        self.timeout_ms = int(self.config.timeout_ms)
         self.port = self.config.port
         self.commanded: tuple[int, int] = (0, 0)
         self.timeouts = 0
         self.errors = 0
         self._owner: object | None = None  # connection that sent the last non-zero D
+        self._timeouts_ms: dict[object, int] = {}  # each connection's own command timeout
+        self._last_timeout_ms = int(self.config.timeout_ms)
         self._timer: asyncio.TimerHandle | None = None
         self._clients: set[object] = set()
         self._server: asyncio.base_events.Server | None = None
@@ -85,6 +109,18 @@ class RobotServer:
     def client_count(self) -> int:
         return len(self._clients)
 
+    @property
+    def timeout_ms(self) -> int:
+        """The command timeout in force [ms]: the commanding connection's (0: none); while no
+        one commands, the one last set by any client (the server's until then)."""
+        if self._owner is not None:
+            return self._timeouts_ms.get(self._owner, self.config.timeout_ms)
+        return self._last_timeout_ms
+
+    def timeout_of(self, connection: object) -> int:
+        """A connection's own command timeout [ms]."""
+        return self._timeouts_ms.get(connection, self.config.timeout_ms)
+
     # -- wheel state --------------------------------------------------------------------------
     def _apply(self, left: int, right: int, owner: object | None, why: str = "") -> None:
         changed = (left, right) != self.commanded
@@ -105,7 +141,8 @@ class RobotServer:
     def _expire(self) -> None:
         self._timer = None
         self.timeouts += 1
-        self._apply(0, 0, None, f"no D command for {self.timeout_ms} ms")
+        ms = self.timeout_ms
+        self._apply(0, 0, None, f"no D command for {ms} ms")
 
     # -- connections --------------------------------------------------------------------------
     async def _handle(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
@@ -121,9 +158,11 @@ class RobotServer:
             await close_connection(writer)
             return
         self._clients.add(writer)
+        self._timeouts_ms[writer] = self.config.timeout_ms
         LOG.info("robot: %s connected (%d clients)", name, len(self._clients))
+        noise = _Noise(name)
         try:
-            await self._serve(reader, writer, name)
+            await self._serve(reader, writer, name, noise)
         except (ConnectionError, OSError) as error:
             LOG.info("robot: %s vanished: %s", name, error)
         except Exception:  # a bug must cost one connection, never the server
@@ -133,11 +172,13 @@ class RobotServer:
             if self._owner is writer:
                 self._apply(0, 0, None, f"commanding client {name} disconnected")
                 self._arm_timer()
+            self._timeouts_ms.pop(writer, None)
             await close_connection(writer)
+            noise.summarise()
             LOG.info("robot: %s disconnected", name)
 
     async def _serve(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter,
-                     name: str) -> None:
+                     name: str, noise: _Noise) -> None:
         buffer = b""
         while not writer.is_closing():
             data = await reader.read(1024)
@@ -149,7 +190,9 @@ class RobotServer:
                 if len(raw.rstrip(b"\r")) > rp.MAX_LINE_BYTES:
                     self._too_long(writer, name)
                     return
-                reply = self._on_line(raw.rstrip(b"\r"), writer, name)
+                reply = self._on_line(raw.rstrip(b"\r"), writer, noise)
+                if writer.is_closing():  # the peer left: writing on would log once per reply
+                    return
                 if reply:
                     writer.write(reply.encode("ascii"))
             if len(buffer) > rp.MAX_LINE_BYTES:
@@ -164,18 +207,18 @@ class RobotServer:
         writer.write(rp.format_error("toolong", f"lines are at most {rp.MAX_LINE_BYTES} bytes")
                      .encode("ascii"))
 
-    def _on_line(self, raw: bytes, writer: object, name: str) -> str:
+    def _on_line(self, raw: bytes, writer: object, noise: _Noise) -> str:
         if not raw.strip():
             return ""
         try:
             command = rp.parse_command(raw.decode("ascii"))
         except UnicodeDecodeError:
             self.errors += 1
-            LOG.info("robot: %s: non-ASCII line %r", name, raw[:20])
+            noise.log("non-ASCII", f"non-ASCII line {raw[:20]!r}")
             return rp.format_error("syntax", "commands are ASCII")
         except rp.RobotProtocolError as error:
             self.errors += 1
-            LOG.info("robot: %s: %s", name, error)
+            noise.log(error.code, str(error))
             return rp.format_error(error.code, error.message)
         return self._execute(command, writer)
 
@@ -192,8 +235,33 @@ class RobotServer:
             left, right = self._read_speeds()
             return f"e,{int(left)},{int(right)}\n"
         if isinstance(command, rp.SetTimeout):
-            self.timeout_ms = command.ms
-            self._arm_timer()
+            self._timeouts_ms[writer] = command.ms  # the sender's own; in force while it commands
+            self._last_timeout_ms = command.ms
+            if self._owner is writer or self._owner is None:
+                self._arm_timer()
             return f"t,{command.ms}\n"
         return f"b,{rp.PROTOCOL_VERSION},{self.config.name}\n"
 
+
+
+class _Noise:
+    """Rate-limited logging of one connection's bad input: ``LOG_BURST`` lines per kind, then
+    a count when the connection ends."""
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+        self.counts: dict[str, int] = {}
+
+    def log(self, kind: str, message: str) -> None:
+        count = self.counts.get(kind, 0) + 1
+        self.counts[kind] = count
+        if count <= LOG_BURST:
+            LOG.info("robot: %s: %s", self.name, message)
+        if count == LOG_BURST:
+            LOG.info("robot: %s: further %s errors are counted, not logged", self.name, kind)
+
+    def summarise(self) -> None:
+        extra = {k: n - LOG_BURST for k, n in self.counts.items() if n > LOG_BURST}
+        if extra:
+            shown = ", ".join(f"{n} more {k}" for k, n in sorted(extra.items()))
+            LOG.warning("robot: %s: %s (not logged)", self.name, shown)

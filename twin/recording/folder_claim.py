@@ -26,12 +26,15 @@ def _why(error: OSError) -> str:
 
 
 def claim_folder(out_dir: Path, outputs: Iterable[str], *, overwrite: bool = False,
-                 option: str = "--out", resume: bool = False) -> Path:
+                 option: str = "--out", resume: bool = False,
+                 hint: str = "pass --overwrite to replace the run in it, or choose another "
+                 "folder") -> Path:
     """Create ``out_dir``, lock it, and check it is free to write; ``RunFolderError`` if not.
 
     outputs: names (files or folders) a run of this kind writes into the folder.
     overwrite: remove those entries first (and only those).
     resume: the folder may hold a previous run of the same kind (a sweep's ``--resume``).
+    hint: what the refusal of a non-empty folder tells the user to do.
     """
     shown = str(out_dir)
     if out_dir.exists() and not out_dir.is_dir():
@@ -49,8 +52,7 @@ def claim_folder(out_dir: Path, outputs: Iterable[str], *, overwrite: bool = Fal
     if entries and not (overwrite or resume):
         release_folder(out_dir)
         listed = ", ".join(entries[:4]) + (", ..." if len(entries) > 4 else "")
-        raise RunFolderError(option, shown, f"is not empty ({listed}): pass --overwrite to "
-                             "replace the run in it, or choose another folder")
+        raise RunFolderError(option, shown, f"is not empty ({listed}): {hint}")
     if overwrite:
         _clear(out_dir, set(outputs) & set(entries), option)
     return out_dir
