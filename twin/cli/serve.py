@@ -4,17 +4,21 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import errno
 import logging
+import socket
 import sys
 from pathlib import Path
 
 from twin.cli import EXIT_FAILED, EXIT_OK
 from twin.cli.common import add_scenario_arguments
+from twin.errors import ScenarioError
 from twin.lab.qtm_server import DEFAULT_QTM_PORT
-from twin.lab.robot_protocol import DEFAULT_ROBOT_PORT
+from twin.lab.robot_protocol import DEFAULT_ROBOT_PORT, MAX_TIMEOUT_MS
 from twin.lab.serve import ServeConfig, TwinServer, serve
 from twin.scenario import load_scenario
 
+BIND_ERRORS = (errno.EADDRINUSE, errno.EADDRNOTAVAIL, errno.EACCES, errno.EAFNOSUPPORT)
 READY_PREFIX = "twin serve: ready"
 """First stdout line once both ports are bound: ``twin serve: ready qtm=H:P robot=H:P``."""
 
@@ -41,9 +45,13 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--linger-s", type=float, default=2.0,
                         help="keep serving this long after the scenario ends [s]")
     parser.add_argument("--robot-timeout-ms", type=int, default=1000,
-                        help="initial on-robot command timeout [ms] (0: none)")
+                        help="on-robot command timeout of every connection [ms], 1..60000 "
+                        "(a client sets its own with T; the commanding client's is in force)")
     parser.add_argument("--truth", type=Path, default=None,
-                        help="write the ground truth CSV here (and serve.json beside it)")
+                        help="write the ground truth CSV here (and serve.json beside it); "
+                        "an existing file is refused unless --overwrite")
+    parser.add_argument("--overwrite", action="store_true",
+                        help="replace an existing --truth file (and its serve.json)")
     parser.add_argument("--quiet", action="store_true", help="log warnings only")
     parser.set_defaults(func=run)
 
@@ -53,7 +61,41 @@ def ready_line(server: TwinServer) -> str:
     return f"{READY_PREFIX} qtm={host}:{server.qtm_port} robot={host}:{server.robot_port}"
 
 
+def check_arguments(args: argparse.Namespace) -> None:
+    """Ports, timeout, linger and the truth file, refused before anything binds (exit 2)."""
+    for option, port in (("--qtm-port", args.qtm_port), ("--robot-port", args.robot_port)):
+        if not 0 <= port <= 65535:
+            raise ScenarioError(option, port, "must be a TCP port in 0..65535 (0: any free one)")
+    if not 1 <= args.robot_timeout_ms <= MAX_TIMEOUT_MS:
+        raise ScenarioError("--robot-timeout-ms", args.robot_timeout_ms,
+                            f"must be in 1..{MAX_TIMEOUT_MS} ms: the robot's safety timeout "
+                            "cannot be switched off")
+    if not 0 <= args.linger_s <= 3600:
+        raise ScenarioError("--linger-s", args.linger_s, "must be in [0, 3600] s")
+    if args.truth is not None:
+        check_truth_path(args.truth, args.overwrite)
+
+
+def check_truth_path(path: Path, overwrite: bool) -> None:
+    """The truth file can be written (its folder is created now) and replaces nothing unasked."""
+    if path.is_dir():
+        raise ScenarioError("--truth", str(path), "is a folder; give a file name (truth.csv)")
+    if not overwrite:
+        for existing in (path, path.parent / "serve.json"):
+            if existing.exists() and existing.stat().st_size > 0:
+                raise ScenarioError("--truth", str(path), f"{existing.name} already exists "
+                                    "there: pass --overwrite to replace it, or another path")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with open(path, "a", encoding="utf-8"):
+            pass
+    except OSError as error:
+        raise ScenarioError("--truth", str(path),
+                            f"cannot be written: {error.strerror or error}") from None
+
+
 def run(args: argparse.Namespace) -> int:
+    check_arguments(args)
     scenario = load_scenario(args.scenario, args.overrides)
     logging.basicConfig(level=logging.WARNING if args.quiet else logging.INFO, stream=sys.stderr,
                         format="%(asctime)s %(message)s")
@@ -67,7 +109,14 @@ def run(args: argparse.Namespace) -> int:
               f"{scenario.mocap.rate_hz:g} Hz, body {args.body!r}; clock starts "
               f"{'now' if args.start == 'now' else 'at the first wheel command'}", flush=True)
 
-    report = asyncio.run(serve(scenario, config, args.truth, ready))
+    try:
+        report = asyncio.run(serve(scenario, config, args.truth, ready))
+    except OSError as error:  # bind: a port in use, an address this host does not have
+        if not isinstance(error, socket.gaierror) and error.errno not in BIND_ERRORS:
+            raise
+        raise ScenarioError("--host/--qtm-port/--robot-port",
+                            f"{args.host}:{args.qtm_port},{args.robot_port}",
+                            f"cannot listen there: {error.strerror or error}") from None
     print(f"twin serve: {report['frames_published']} frames published "
           f"(late mean {_ms(report['publish_late_mean_s'])}, max "
           f"{_ms(report['publish_late_max_s'])}), {report['wheel_commands']} wheel commands, "
