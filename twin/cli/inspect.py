@@ -4,8 +4,9 @@ Prints the summary, the trace's extent, run.rrd's entities and run.mcap's channe
 and message counts and time spans, and the events; says when a recording is truncated (its
 writer never closed it, e.g. after SIGKILL) and reads it up to its last flush anyway.
 
-Exit status: 0 everything read and complete, 1 a recording is truncated or unreadable or the run
-ended in error, 2 not a run folder.
+Exit status: 0 everything read and complete; 1 any damage (a recording truncated or corrupt, a
+trace.csv cut short or malformed, a file missing, a summary.json that is not a summary, a folder
+that is not a run: ``twin.recording.damage``), or the run ended in error; 2 no such folder.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from twin.cli import EXIT_FAILED, EXIT_INVALID, EXIT_OK
+from twin.recording.damage import find_damage, is_run_folder
 from twin.recording.readback import (
     McapReport,
     RecordedEvent,
@@ -55,6 +57,8 @@ def _state(truncated: bool) -> str:
 def format_summary(summary: Mapping[str, Any] | None) -> list[str]:
     if summary is None:
         return ["summary.json: missing (the run did not finish)"]
+    if not isinstance(summary, Mapping):
+        return [f"summary.json: not a summary (a JSON {type(summary).__name__})"]
     lines = [f"summary.json: status {summary.get('status')}"
              + (f" - {summary['error']}" if summary.get("error") else "")
              + f" (scenario {summary.get('scenario')}, seed {summary.get('seed')})"]
@@ -137,6 +141,13 @@ def format_report(report: RunReport, event_limit: int = 20) -> str:
     return "\n".join(lines)
 
 
+def _usable(report: RunReport) -> RunReport:
+    """The report with a summary.json that is not a JSON object set aside (damage names it)."""
+    if report.summary is None or isinstance(report.summary, Mapping):
+        return report
+    return dataclasses.replace(report, summary=None)
+
+
 def report_dict(report: RunReport) -> dict[str, Any]:
     def convert(value: Any) -> Any:
         if isinstance(value, Path):
@@ -156,10 +167,10 @@ def report_dict(report: RunReport) -> dict[str, Any]:
     return out
 
 
-def verdict(report: RunReport) -> int:
+def verdict(report: RunReport, damage: Sequence[str] = ()) -> int:
     incomplete = any(r is not None and r.truncated for r in (report.rrd, report.mcap))
     failed = report.summary is not None and report.summary.get("status") != "ok"
-    return EXIT_FAILED if incomplete or failed or report.problems else EXIT_OK
+    return EXIT_FAILED if incomplete or failed or report.problems or damage else EXIT_OK
 
 
 def run(args: argparse.Namespace) -> int:
@@ -167,9 +178,18 @@ def run(args: argparse.Namespace) -> int:
         print(f"twin: error: {args.run_dir}: not a run folder (no such directory)",
               file=sys.stderr)
         return EXIT_INVALID
-    report = read_run(args.run_dir)
+    damage = find_damage(args.run_dir)
+    if not is_run_folder(args.run_dir):
+        if args.json:
+            print(json.dumps({"run_dir": str(args.run_dir), "damage": damage}, indent=2))
+        else:
+            print("\n".join(f"damage: {d}" for d in damage))
+        return EXIT_FAILED
+    report = _usable(read_run(args.run_dir))
     if args.json:
-        print(json.dumps(report_dict(report), indent=2, default=str))
+        print(json.dumps({**report_dict(report), "damage": damage}, indent=2, default=str))
     else:
         print(format_report(report, args.events))
-    return verdict(report)
+        if damage:
+            print("\n".join(f"damage: {d}" for d in damage))
+    return verdict(report, damage)

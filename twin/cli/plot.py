@@ -27,8 +27,14 @@ def run(args: argparse.Namespace) -> int:
         print(f"twin: error: {args.run_dir}: not a run folder (no such directory)",
               file=sys.stderr)
         return EXIT_INVALID
+    from twin.recording.damage import find_damage
     from twin.recording.plots import plot_run
 
+    damage = [d for d in find_damage(args.run_dir) if "run.rrd" not in d and "run.mcap" not in d]
+    if damage:  # the figures come from trace.csv, scenario.toml and summary.json
+        more = f" (and {len(damage) - 1} more: twin inspect)" if len(damage) > 1 else ""
+        print(f"twin: error: cannot plot: {damage[0]}{more}", file=sys.stderr)
+        return EXIT_INVALID
     for path in plot_run(args.run_dir):  # RecordingError -> exit 1 in cli.main
         print(path)
     return EXIT_OK
