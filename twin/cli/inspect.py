@@ -189,7 +189,6 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps({**report_dict(report), "damage": damage}, indent=2, default=str))
     else:
-        print(format_report(report, args.events))
-        if damage:
-            print("\n".join(f"damage: {d}" for d in damage))
+        first, _, rest = format_report(report, args.events).partition("\n")
+        print("\n".join([first, *(f"damage: {d}" for d in damage), rest]))
     return verdict(report, damage)

@@ -10,8 +10,9 @@
 - run.rrd: the message framing (``RRF2`` header, then messages of a 16-byte header ``kind``,
   ``length`` and a payload, ending with an end-of-stream message and a footer) is walked: where
   it breaks with bytes left the file is *corrupt*; where the file ends inside it, *truncated*;
-- run.mcap: the stream reader's error: the data ending (``EndOfFile``) is *truncated*, any other
-  (CRC, zstd, a bad record) is *corrupt*.
+  A whole framing that rerun cannot decode (a damaged payload) is corrupt too;
+- run.mcap: read with every chunk CRC checked: the data ending (``EndOfFile``) or no footer is
+  *truncated*, any other error (CRC, zstd, a bad record) *corrupt*.
 
 Each problem is one line naming the file and what is wrong.
 """
@@ -52,7 +53,7 @@ def find_damage(run_dir: Path) -> list[str]:
     if rrd.exists() != mcap.exists():
         problems.append(f"{mcap if rrd.exists() else rrd}: missing (its twin recording exists)")
     if rrd.exists():
-        problems += rrd_damage(rrd)
+        problems += rrd_damage(rrd) or rrd_payload_damage(rrd)
     if mcap.exists():
         problems += mcap_damage(mcap)
     return problems
@@ -141,15 +142,35 @@ def rrd_damage(path: Path) -> list[str]:
 
 
 def mcap_damage(path: Path) -> list[str]:
-    """Read the .mcap record by record: corrupt on a bad record, truncated where it ends."""
-    from twin.recording.readback import read_mcap
+    """Read the .mcap record by record with every CRC checked: corrupt on a bad record or CRC,
+    truncated where the data ends or the footer is missing."""
+    from mcap.records import Chunk, Footer
+    from mcap.stream_reader import StreamReader, breakup_chunk
 
-    data_head = path.read_bytes()[:8]
-    if data_head != MCAP_MAGIC:
-        return [f"{path}: corrupt: not an MCAP file (no magic)"]
-    report = read_mcap(path)
-    if report.error is None:
-        return [] if not report.truncated else [f"{path}: truncated (no footer)"]
-    if report.error.startswith("EndOfFile"):
-        return [f"{path}: truncated: the data ends mid-record (the writer never closed it)"]
-    return [f"{path}: corrupt: {report.error}"]
+    with path.open("rb") as file:
+        if file.read(8) != MCAP_MAGIC:
+            return [f"{path}: corrupt: not an MCAP file (no magic)"]
+        file.seek(0)
+        footer = False
+        try:
+            for record in StreamReader(file, emit_chunks=True, validate_crcs=True).records:
+                if isinstance(record, Chunk):
+                    breakup_chunk(record, validate_crc=True)
+                footer = footer or isinstance(record, Footer)
+        except Exception as error:  # EndOfFile, CRCValidationError, zstd, struct, McapError
+            if type(error).__name__ == "EndOfFile":
+                return [f"{path}: truncated: the data ends mid-record (the writer never "
+                        "closed it)"]
+            return [f"{path}: corrupt: {type(error).__name__}: {error}"]
+    return [] if footer else [f"{path}: truncated (no footer: the writer never closed it)"]
+
+
+def rrd_payload_damage(path: Path) -> list[str]:
+    """A .rrd whose framing is whole but which rerun cannot decode is corrupt."""
+    from twin.recording.readback import read_rrd
+
+    try:
+        read_rrd(path)
+    except Exception as error:  # rerun's decoder: a damaged message payload
+        return [f"{path}: corrupt: rerun cannot decode it ({type(error).__name__}: {error})"]
+    return []
