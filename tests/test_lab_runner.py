@@ -68,7 +68,8 @@ class RecordingRobot(RobotServer):
     def __init__(self) -> None:
         self.log: list[tuple[float, object]] = []
         self.speeds = (0, 0)
-        super().__init__(self._set, lambda: self.speeds, RobotServerConfig(port=0, timeout_ms=60_000))
+        super().__init__(self._set, lambda: self.speeds,
+                         RobotServerConfig(port=0, timeout_ms=60_000))
 
     def _set(self, left: int, right: int) -> None:
         self.speeds = (left, right)

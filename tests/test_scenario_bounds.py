@@ -43,7 +43,8 @@ def test_the_step_budget_is_an_arithmetic_estimate():
     with pytest.raises(BudgetError) as info:
         load_scenario(PAPER_MULTI, ["duration_s=86400", "physics.timestep_s=0.0001"])
     assert info.value.key == "physics.timestep_s"
-    assert "8.64e+08 physics steps" in info.value.rule and f"{MAX_PHYSICS_STEPS:.3g}" in info.value.rule
+    assert "8.64e+08 physics steps" in info.value.rule
+    assert f"{MAX_PHYSICS_STEPS:.3g}" in info.value.rule
 
 
 def test_the_memory_budget_is_an_arithmetic_estimate():
