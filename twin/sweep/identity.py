@@ -87,7 +87,8 @@ def check_identity(out_dir: Path, spec: SweepSpec) -> str | None:
         return None
     where, was, now = found
     label = f"base scenario {where[len('base.'):]}" if where.startswith("base.") else where
-    shown = {None: "absent"}
-    raise SweepError("--resume", label, f"was {shown.get(was, was)} when {out_dir} was started, "
-                     f"is {shown.get(now, now)} now: resume only the same sweep (or use "
-                     "another --out)")
+    def shown(value: Any) -> str:
+        return "absent" if value is None else str(value)
+
+    raise SweepError("--resume", label, f"was {shown(was)} when {out_dir} was started, is "
+                     f"{shown(now)} now: resume only the same sweep (or use another --out)")
