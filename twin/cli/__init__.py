@@ -73,6 +73,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser(_command_word(argv))
     args = parser.parse_args(argv)
     try:
+        return _run(args, argv)
+    finally:
+        _release_folders()
+
+
+def _release_folders() -> None:
+    """Give up the output folders the command claimed (the process may go on: tests, scripts)."""
+    claim = sys.modules.get("twin.recording.folder_claim")
+    if claim is not None:
+        for folder in claim.held_folders():
+            claim.release_folder(folder)
+
+
+def _run(args: argparse.Namespace, argv: Sequence[str]) -> int:
+    try:
         return int(args.func(args))
     except (ScenarioError, ScenarioFileError) as error:
         print(f"twin: error: {error}", file=sys.stderr)

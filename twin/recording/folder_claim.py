@@ -99,4 +99,4 @@ def release_folder(out_dir: Path) -> None:
 
 def held_folders() -> tuple[Path, ...]:
     """Folders this process holds, oldest first (where an internal error's log goes)."""
-    return tuple(_HELD)
+    return tuple(_HELD)  # resolved paths
