@@ -179,3 +179,89 @@ def test_blocking_stop_from_another_thread():
         loop.run(client.close())
         loop.run(server.close())
     assert not send_stop_blocking("127.0.0.1", server.port, timeout_s=0.2)
+
+
+def test_only_the_commanding_client_sets_the_timeout_in_force():
+    """Issue 17 case 4: A sends T,300 and D and goes silent; B sends T,0 and leaves: the wheels
+    stop 300 ms after A's last D all the same."""
+    async def session():
+        server, wheels = await _server(timeout_ms=1000)
+        a = await RobotClient.connect("127.0.0.1", server.port)
+        b = await RobotClient.connect("127.0.0.1", server.port)
+        await a.set_command_timeout(0.3)
+        await a.set_speeds(300, 300)
+        start = asyncio.get_running_loop().time()
+        await b.set_command_timeout(0.0)  # B's own; A commands, so A's 300 ms stays in force
+        assert server.timeout_ms == 300
+        await b.close()
+        while wheels.speeds != (0, 0) and asyncio.get_running_loop().time() - start < 2.0:
+            await asyncio.sleep(0.01)
+        stopped_after = asyncio.get_running_loop().time() - start
+        assert wheels.speeds == (0, 0) and server.timeouts == 1
+        assert 0.25 < stopped_after < 0.6
+        await a.close()
+        await server.close()
+
+    asyncio.run(session())
+
+
+def test_a_client_timeout_applies_to_its_own_commands():
+    async def session():
+        server, wheels = await _server(timeout_ms=100)
+        b = await RobotClient.connect("127.0.0.1", server.port)
+        await b.set_command_timeout(0.5)
+        await b.set_speeds(200, 200)
+        await asyncio.sleep(0.25)  # past the server's 100 ms, within B's own 500 ms
+        assert wheels.speeds == (200, 200) and server.timeouts == 0
+        await asyncio.sleep(0.4)
+        assert wheels.speeds == (0, 0) and server.timeouts == 1
+        await b.close()
+        await server.close()
+
+    asyncio.run(session())
+
+
+@pytest.mark.parametrize("timeout_ms", [0, -5, 60_001, True])
+def test_the_server_timeout_must_be_positive(timeout_ms):
+    from twin.errors import ScenarioError
+
+    with pytest.raises(ScenarioError) as info:
+        RobotServerConfig(port=0, timeout_ms=timeout_ms)
+    assert info.value.key == "--robot-timeout-ms"
+
+
+def test_a_client_that_pipelines_and_leaves_costs_a_few_log_lines(caplog):
+    """Issue 17 case 11: 200 000 pipelined E, then a reset: no line per unsent reply."""
+    import threading
+
+    def flood(port: int) -> None:
+        with socket.create_connection(("127.0.0.1", port)) as sock:
+            sock.sendall(b"E\n" * 200_000)
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, b"\1\0\0\0\0\0\0\0")
+
+    async def session():
+        server, _ = await _server()
+        thread = threading.Thread(target=flood, args=(server.port,))
+        thread.start()
+        while thread.is_alive():
+            await asyncio.sleep(0.05)
+        await asyncio.sleep(0.5)
+        await _still_works(server)
+        await server.close()
+
+    with caplog.at_level("INFO"):
+        asyncio.run(session())
+    assert len(caplog.records) < 20, [r.getMessage() for r in caplog.records[:5]]
+
+
+def test_bad_lines_are_logged_a_few_times_then_counted(caplog):
+    async def session():
+        server, _ = await _server()
+        await _raw(server, b"X\n" * 500)
+        await server.close()
+
+    with caplog.at_level("INFO"):
+        asyncio.run(session())
+    messages = [r.getMessage() for r in caplog.records]
+    assert sum("unknown command" in m for m in messages) == 5
+    assert any("495 more unknown" in m for m in messages)
