@@ -114,3 +114,7 @@ class SweepInterruptedError(TwinError):
 
 class WorkerLostError(TwinError):
     """A worker process died (not an exception in a run): the runs it held are not recorded."""
+
+
+class LabError(TwinError):
+    """The lab link failed: QTM or the robot unreachable, the body missing, a lost connection."""

@@ -8,14 +8,12 @@ import time
 import xml.etree.ElementTree as ET
 from typing import Any
 
-from twin.errors import TwinError
+from twin.errors import LabError
 from twin.lab.qtm_protocol import body6d_to_pose
 from twin.robot.mocap import MocapFrame
 from twin.units import NS_PER_S
 
-
-class LabError(TwinError):
-    """The lab link failed: QTM or the robot unreachable, the body missing, a lost connection."""
+__all__ = ["FrameReceiver", "LabError", "body_index"]
 
 
 def body_index(xml_text: str | bytes, name: str) -> int:
