@@ -168,3 +168,29 @@ def test_crash_log_goes_to_a_temporary_folder_when_logs_cannot_be_written(monkey
     where = crash.write_crash_log(RuntimeError("x"), ["run"])
     assert Path(where).read_text().startswith("twin run")
     Path(where).unlink()
+
+
+def test_sigterm_of_twin_lab_is_ctrl_c_and_stops_the_robot(tmp_path):
+    from twin.lab import robot_protocol as rp
+
+    from .test_lab_runner import Lab
+
+    lab = Lab()
+    try:
+        argv = [*TWIN, "lab", "--set", "duration_s=30", "--no-record", "--out", str(tmp_path),
+                "--qtm", f"127.0.0.1:{lab.qtm.port}", "--robot", f"127.0.0.1:{lab.robot.port}"]
+        process = subprocess.Popen(argv, cwd=REPO_ROOT, stderr=subprocess.PIPE, text=True)
+        deadline = time.monotonic() + 20
+        while len(lab.robot.drives()) < 25 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert len(lab.robot.drives()) >= 25, "twin lab never started driving"
+        process.send_signal(signal.SIGTERM)
+        _, err = process.communicate(timeout=20)
+        assert process.returncode == 130 and "Traceback" not in err
+        last_drive = max(t for t, _ in lab.robot.drives())
+        stops = [t for t, c in lab.robot.log if isinstance(c, rp.Stop)]
+        assert stops and stops[-1] > last_drive
+        summary = json.loads((tmp_path / "summary.json").read_text())
+        assert summary["status"] == "error" and summary["lab"]["stop_sent"] is True
+    finally:
+        lab.close()
