@@ -162,9 +162,19 @@ def test_a_folder_where_the_file_should_be_closes_the_others_with_the_error(tmp_
     assert last.kind == "error" and "recording failed: mcap sink" in last.message
 
 
-def test_a_twin_run_whose_trace_cannot_be_written_exits_1_naming_it(tmp_path, capsys):
+def test_a_twin_run_whose_trace_cannot_be_written_exits_1_naming_it(tmp_path, capsys,
+                                                                   monkeypatch):
+    from twin.cli import run as run_command
+
     out = tmp_path / "run"
-    (out / "trace.csv").mkdir(parents=True)
+    claim = run_command.prepare_run_dir
+
+    def then_block_the_trace(*args, **kwargs):  # a non-empty --out is refused before this
+        folder = claim(*args, **kwargs)
+        (folder / "trace.csv").mkdir()
+        return folder
+
+    monkeypatch.setattr(run_command, "prepare_run_dir", then_block_the_trace)
     code = main(["run", str(DEFAULT_SCENARIO), "--out", str(out), "--set", "duration_s=20",
                  "--no-record", "--no-expect"])
     assert code == 1

@@ -213,3 +213,27 @@ def test_sigterm_of_a_sweep_is_ctrl_c(tmp_path):
     assert process.returncode == 130, err
     assert "continue with --resume" in err and "Traceback" not in err
     assert (out / "sweep.json").exists()
+
+
+def test_a_folder_from_before_identity_files_resumes_with_a_note(tmp_path, capsys):
+    sweep = write(tmp_path, BODY.replace("runs = 2", "runs = 1"))
+    out = tmp_path / "out"
+    assert main(["sweep", str(sweep), "--out", str(out), "--workers", "1", "--quiet"]) in (0, 1)
+    (out / "sweep-identity.json").unlink()
+    results = (out / "results.csv").read_bytes()
+    capsys.readouterr()
+    assert main(["sweep", str(sweep), "--out", str(out), "--resume", "--quiet"]) in (0, 1)
+    assert "an older sweep" in capsys.readouterr().err
+    assert (out / "results.csv").read_bytes() == results
+    assert (out / "sweep-identity.json").exists()
+
+
+def test_a_refused_resume_writes_no_identity_into_the_other_folder(tmp_path):
+    out = tmp_path / "out"
+    first = write(tmp_path, BODY.replace("runs = 2", "runs = 1"), name="a.toml")
+    assert main(["sweep", str(first), "--out", str(out), "--workers", "1", "--quiet"]) in (0, 1)
+    (out / "sweep-identity.json").unlink()
+    before = snapshot(out)
+    other = write(tmp_path, BODY.replace("seed = 3", "seed = 9"), name="b.toml")
+    assert main(["sweep", str(other), "--out", str(out), "--resume", "--quiet"]) == 2
+    assert snapshot(out) == before

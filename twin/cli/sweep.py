@@ -17,7 +17,7 @@ from twin.errors import SweepInterruptedError
 from twin.paths import LOGS_DIR
 from twin.recording.folder_claim import claim_folder
 from twin.sweep.execute import make_executor, run_sweep
-from twin.sweep.identity import SWEEP_OUTPUTS, check_identity, write_identity
+from twin.sweep.identity import IDENTITY_NAME, SWEEP_OUTPUTS, check_identity, write_identity
 from twin.sweep.progress import ProgressBar
 from twin.sweep.report import exit_status, write_report
 from twin.sweep.spec import SweepError, SweepSpec, check_runs, expand, load_sweep
@@ -80,7 +80,7 @@ def run(args: argparse.Namespace) -> int:
         print("twin sweep: note: --workers is ignored with --scheduler", file=sys.stderr)
     table = ResultsTable.open(out_dir / "results.csv", columns_for(spec), resume=args.resume)
     table.verify(runs)
-    if not args.resume:
+    if not (out_dir / IDENTITY_NAME).exists():
         write_identity(out_dir, spec)
     _keep_sweep_file(spec, out_dir)
     executor = make_executor(args.workers, args.scheduler)

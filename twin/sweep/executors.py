@@ -49,12 +49,18 @@ class SerialExecutor:
             yield guarded(fn, run)
 
 
-def worker_init() -> None:
+def worker_init(parent: int | None = None) -> None:
     """In each worker: leave Ctrl-C and SIGTERM to the parent (it stops the pool), and die
-    with the parent, even when it is SIGKILLed (no orphan keeps computing)."""
+    with the parent, even when it is SIGKILLed (no orphan keeps computing).
+
+    parent: the pool owner's pid, passed by it: a parent that died while this worker was still
+        starting (before ``prctl``) is noticed too.
+    """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    parent = os.getppid()
+    parent = os.getppid() if parent is None else parent
+    if os.getppid() != parent:  # the parent died while this worker was starting
+        os._exit(1)
     try:
         libc = ctypes.CDLL(None, use_errno=True)
         if libc.prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0) != 0:
@@ -83,7 +89,8 @@ class ProcessExecutor:
         if not runs:
             return
         context = multiprocessing.get_context("spawn")
-        pool = cf.ProcessPoolExecutor(self.workers, mp_context=context, initializer=worker_init)
+        pool = cf.ProcessPoolExecutor(self.workers, mp_context=context, initializer=worker_init,
+                                   initargs=(os.getpid(),))
         futures = {pool.submit(guarded, fn, run): run for run in runs}
         clean = False
         try:

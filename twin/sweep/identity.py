@@ -68,16 +68,15 @@ def check_identity(out_dir: Path, spec: SweepSpec) -> str | None:
     """Refuse ``--resume`` of a sweep that differs from the one ``out_dir`` was started with.
 
     Returns a note when the folder predates identity files (only the table's own check, of run
-    seeds and swept values, then applies); writes the identity when the folder holds none yet.
+    seeds and swept values, then applies). Writes nothing: the caller writes the identity once
+    the table, too, is known to be this sweep's.
     """
     path = out_dir / IDENTITY_NAME
     if not path.exists():
-        note = None
         if (out_dir / "results.csv").exists():
-            note = (f"{out_dir} has no {IDENTITY_NAME} (an older sweep): only run seeds and swept "
-                    "values are checked against it")
-        write_identity(out_dir, spec)
-        return note
+            return (f"{out_dir} has no {IDENTITY_NAME} (an older sweep): only run seeds and "
+                    "swept values are checked against it")
+        return None
     try:
         old = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, ValueError) as error:
