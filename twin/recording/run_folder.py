@@ -158,7 +158,8 @@ def write_summary(out_dir: Path, summary: dict[str, Any]) -> Path:
                  "seed": summary.get("seed")}
         with contextlib.suppress(OSError):
             write_whole(path, json.dumps(short) + "\n")
-        raise RecordingError(why) from None
+        first = summary.get("error")  # what failed before, e.g. the recordings on a full disk
+        raise RecordingError(f"{first}; {why}" if first else why) from None
 
 
 def disk_verdict(summary: dict[str, Any]) -> dict[str, Any]:
