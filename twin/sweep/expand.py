@@ -53,20 +53,23 @@ def expand(spec: SweepSpec) -> tuple[RunSpec, ...]:
 
 def check_runs(spec: SweepSpec, runs: Sequence[RunSpec]) -> list[Scenario]:
     """Load every run's scenario (cheap, no simulation) so a bad key or value fails before any run;
-    returns them in run order.
+    returns them in run order. The base file is read once; each run is ``validate`` of the base
+    with its overrides, which is what ``load_scenario`` does per run.
 
     A ``ScenarioError`` from the loader is re-raised as ``SweepError`` naming the sweep section the
     offending key came from (``grid.controller.rate_hz = 0.0: must be > 0``).
     """
-    from twin.scenario import load_scenario
+    from twin.scenario import apply_overrides, read_toml, validate
 
+    raw = read_toml(spec.base)  # once: every run is the base file plus its overrides
     sections = {k: "set" for k, _ in spec.fixed}
     sections.update({k: "grid" for k, _ in spec.grid})
     sections.update({k: "random" for k, _, _ in spec.random})
     scenarios = []
     for run in runs:
         try:
-            scenarios.append(load_scenario(spec.base, run.override_map()))
+            merged = apply_overrides(raw, run.override_map())
+            scenarios.append(validate(merged, source=str(spec.base)))
         except ScenarioError as error:
             section = sections.get(error.key)
             if section is not None:

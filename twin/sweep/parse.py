@@ -19,8 +19,9 @@ from twin.scenario.fields import folder_name
 from twin.sweep.model import DERIVED_KEYS, SECTIONS, SWEEP_KEYS, SweepSpec, toml_value
 
 MAX_RUNS = 100_000
-"""Most runs in one sweep: about 6 s and 200 MB for the checks before the first run, and on
-two cores some 30 h of runs of the paper's 150 s."""
+"""Most runs in one sweep. The checks before the first run cost about 0.15 ms and 4 kB per run
+(measured: 1.5 s and 40 MB for 10 000 runs), so at most some 15 s and 0.4 GB; the runs
+themselves, at about 1 s each for the paper's 150 s, some 14 h on two cores."""
 MAX_GRID_VALUES = 10_000
 """Most values of one grid key."""
 
