@@ -85,10 +85,13 @@ def check_truth_path(path: Path, overwrite: bool) -> None:
             if existing.exists() and existing.stat().st_size > 0:
                 raise ScenarioError("--truth", str(path), f"{existing.name} already exists "
                                     "there: pass --overwrite to replace it, or another path")
+    existed = path.exists()
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         with open(path, "a", encoding="utf-8"):
             pass
+        if not existed:  # a probe: serve writes it at the end
+            path.unlink()
     except OSError as error:
         raise ScenarioError("--truth", str(path),
                             f"cannot be written: {error.strerror or error}") from None
