@@ -16,6 +16,7 @@ import os
 import signal
 import sys
 from collections.abc import Sequence
+from typing import Any
 
 from twin.errors import ScenarioError, ScenarioFileError, TwinError
 
@@ -61,21 +62,23 @@ def _on_sigterm(signum: int, frame: object) -> None:
         raise KeyboardInterrupt
 
 
-def install_sigterm() -> None:
-    """Route SIGTERM to the SIGINT handling (main thread only; a no-op elsewhere)."""
+def install_sigterm() -> Any:
+    """Route SIGTERM to the SIGINT handling; returns the handler it replaced (main thread only;
+    elsewhere a no-op returning None)."""
     with contextlib.suppress(ValueError):  # not the main thread (main() from a test thread)
-        signal.signal(signal.SIGTERM, _on_sigterm)
+        return signal.signal(signal.SIGTERM, _on_sigterm)
+    return None
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
-    install_sigterm()
-    parser = build_parser(_command_word(argv))
-    args = parser.parse_args(argv)
+    previous = install_sigterm()
     try:
-        return _run(args, argv)
+        return _run(argv)
     finally:
         _release_folders()
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 def _release_folders() -> None:
@@ -86,8 +89,9 @@ def _release_folders() -> None:
             claim.release_folder(folder)
 
 
-def _run(args: argparse.Namespace, argv: Sequence[str]) -> int:
+def _run(argv: Sequence[str]) -> int:
     try:
+        args = build_parser(_command_word(argv)).parse_args(argv)
         return int(args.func(args))
     except (ScenarioError, ScenarioFileError) as error:
         print(f"twin: error: {error}", file=sys.stderr)
