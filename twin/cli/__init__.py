@@ -1,23 +1,30 @@
 """The ``twin`` command line: one module per sub-command, each with ``add_parser`` and ``run``.
 
 Exit status everywhere: 0 success (certified / all expectations hold), 1 valid input but a failed
-verdict (not certified, expectation failed, run error), 2 invalid input (message names key, value
-and rule; no traceback).
+verdict (not certified, expectation failed, run error), 2 invalid input or an environment mistake
+(a folder that cannot be written, a port in use; one line naming key, value and rule), 3 an
+internal error (a bug: one line on the terminal, the traceback in a log file it names), 130
+interrupted (Ctrl-C or SIGTERM, handled the same way). No traceback ever reaches the terminal.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import os
+import signal
 import sys
 from collections.abc import Sequence
+from typing import Any
 
 from twin.errors import ScenarioError, ScenarioFileError, TwinError
 
 EXIT_OK = 0
 EXIT_FAILED = 1
 EXIT_INVALID = 2
+EXIT_INTERNAL = 3
+EXIT_INTERRUPTED = 130
 
 COMMANDS = ("check", "run", "inspect", "plot", "view", "sweep", "serve", "lab", "dryrun")
 
@@ -44,11 +51,47 @@ def _command_word(argv: Sequence[str]) -> str | None:
     return first if first in COMMANDS else None
 
 
+def _on_sigterm(signum: int, frame: object) -> None:
+    """SIGTERM does what Ctrl-C does: the handler in force for SIGINT runs (asyncio's, which
+    cancels the served task so its ``finally`` writes the files; or the default, which raises
+    ``KeyboardInterrupt``)."""
+    handler = signal.getsignal(signal.SIGINT)
+    if callable(handler):
+        handler(signal.SIGINT, frame)
+    else:
+        raise KeyboardInterrupt
+
+
+def install_sigterm() -> Any:
+    """Route SIGTERM to the SIGINT handling; returns the handler it replaced (main thread only;
+    elsewhere a no-op returning None)."""
+    with contextlib.suppress(ValueError):  # not the main thread (main() from a test thread)
+        return signal.signal(signal.SIGTERM, _on_sigterm)
+    return None
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
-    parser = build_parser(_command_word(argv))
-    args = parser.parse_args(argv)
+    previous = install_sigterm()
     try:
+        return _run(argv)
+    finally:
+        _release_folders()
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _release_folders() -> None:
+    """Give up the output folders the command claimed (the process may go on: tests, scripts)."""
+    claim = sys.modules.get("twin.recording.folder_claim")
+    if claim is not None:
+        for folder in claim.held_folders():
+            claim.release_folder(folder)
+
+
+def _run(argv: Sequence[str]) -> int:
+    try:
+        args = build_parser(_command_word(argv)).parse_args(argv)
         return int(args.func(args))
     except (ScenarioError, ScenarioFileError) as error:
         print(f"twin: error: {error}", file=sys.stderr)
@@ -58,10 +101,28 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_FAILED
     except KeyboardInterrupt:
         print("twin: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
     except BrokenPipeError:  # `twin inspect RUN | head`: the reader left; nothing more to say
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return EXIT_OK
+    except OSError as error:  # the environment: a full disk, a read-only folder, a port in use
+        print(f"twin: error: {describe_os_error(error)}", file=sys.stderr)
+        return EXIT_INVALID
+    except Exception as error:  # a bug: one line here, the traceback in a file
+        from twin.cli.crash import write_crash_log
+
+        where = write_crash_log(error, argv)
+        text = " ".join(str(error).split())[:200]
+        print(f"twin: internal error: {type(error).__name__}: {text} (details in {where})",
+              file=sys.stderr)
+        return EXIT_INTERNAL
+
+
+def describe_os_error(error: OSError) -> str:
+    """``path: reason`` for an ``OSError`` (both file names for a rename)."""
+    reason = error.strerror or str(error) or type(error).__name__
+    names = [str(n) for n in (error.filename, error.filename2) if n is not None]
+    return f"{' -> '.join(names)}: {reason}" if names else reason
 
 
 if __name__ == "__main__":
