@@ -94,13 +94,30 @@ def test_summary_and_run_info_are_stored(run):
     assert report.info["geometry"]["desired_m"] == 1.0
 
 
-def test_trail_is_segments_not_the_growing_path(run):
-    """Each trail row holds only the points since the previous send (+1 joining point)."""
+def test_trail_is_one_two_point_segment_per_tick(run):
+    """Each tick adds the segment from the previous position to its own: no growing path."""
     path, cols, _, _ = run
-    _, strips = rrd_columns(path, "/world/trail", "LineStrips3D:strips")
-    points = sum(len(row[0]) for row in strips)
-    assert len(strips) >= 5
-    assert points == len(cols["t_ns"]) + len(strips) - 1
+    t, strips = rrd_columns(path, "/world/trail", "LineStrips3D:strips")
+    np.testing.assert_array_equal(t, cols["t_ns"])
+    assert all(len(row) == 1 and len(row[0]) == 2 for row in strips)
+    ends = np.array([row[0][1][:2] for row in strips])
+    starts = np.array([row[0][0][:2] for row in strips])
+    np.testing.assert_array_equal(starts[1:], ends[:-1])  # joined, no gap
+
+
+def test_newest_trail_point_is_the_robot_at_every_tick(run):
+    """The trail ends at the robot at every cursor position: at each tick time the newest
+    trail point read back from run.rrd is within 1 cm of the robot's logged translation."""
+    path, cols, _, _ = run
+    t_trail, strips = rrd_columns(path, "/world/trail", "LineStrips3D:strips")
+    t_robot, translation = rrd_columns(path, "/world/robot", "Transform3D:translation")
+    robot = np.array([row[0][:2] for row in translation])
+    newest = np.array([row[0][-1][:2] for row in strips])
+    for t in cols["t_ns"]:  # latest-at, as the viewer queries at a cursor on a tick
+        i, j = np.searchsorted(t_trail, t, "right") - 1, np.searchsorted(t_robot, t, "right") - 1
+        assert i >= 0 and j >= 0, t
+        assert np.hypot(*(newest[i] - robot[j])) < 0.01, t
+    assert len(t_trail) == len(cols["t_ns"])
 
 
 def test_rrd_size_grows_linearly_with_run_length(tmp_path):
@@ -124,7 +141,7 @@ def test_blueprint_holds_the_top_view_the_panels_and_the_log(run):
             views.append((kind, name))
     assert ("3D", "Arena (top view)") in views
     assert ("TextLog", "Events") in views
-    assert sorted(n for k, n in views if k == "TimeSeries") == sorted(p.title for p in PANELS)
+    assert sorted(n for k, n in views if k == "TimeSeries") == sorted(p.view_name for p in PANELS)
 
 
 def test_error_close_still_writes_a_complete_file(tmp_path):
@@ -152,8 +169,9 @@ def test_close_twice_and_unopened_close_are_harmless(tmp_path):
 def test_every_block_is_sent_when_flush_every_is_zero(tmp_path):
     path = tmp_path / "eager.rrd"
     drive([RerunSink(path, flush_every_s=0.0)], duration_s=5.0)
-    # 0.5 s blocks: one trail segment per block, less the first (a single point cannot draw)
-    assert read_rrd(path).entities["/world/trail"].rows == 10
+    report = read_rrd(path)
+    assert report.entities["/world/trail"].rows == report.entities["/world/robot"].rows == 250
+    assert report.entities["/world/trail"].chunks == 1 + 10  # the style, then one per block
 
 
 def test_a_slow_run_writes_every_block_through(tmp_path):

@@ -23,6 +23,11 @@ ROBOT_RGB: RGB = (31, 119, 180)
 TRAIL_RGB: RGB = (90, 150, 220)
 MEASURED_RGB: RGB = (148, 103, 189)
 REFERENCE_RGB: RGB = (140, 140, 140)
+# The arena in the rerun viewer: mid-luminance colours, readable on its dark and light themes
+# (contrast at least 2.5 against both backgrounds, tests/test_rerun_scene.py), each a distinct hue.
+ROBOT_BODY_RGB: RGB = (200, 30, 160)
+HEADING_RGB: RGB = (0, 150, 150)
+ARENA_TARGET_RGB: RGB = (130, 130, 130)
 
 _SEVERITY = {
     "aux_entry": "INFO",

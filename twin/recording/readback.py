@@ -15,6 +15,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import re
 import shutil
 import subprocess
 import sys
@@ -219,6 +220,10 @@ def _text_of(batch: Any, component: str) -> list[str]:
     return [item[0] if isinstance(item, list) else item for item in column]
 
 
+_EVENT_TIME = re.compile(r"^\s*-?\d+\.\d+ s  ")
+"""The time that leads an event's text in run.rrd (``rerun_scene.event_text``)."""
+
+
 def _events_from(batch: Any) -> list[RecordedEvent]:
     if TIMELINE not in batch.schema.names or "TextLog:text" not in batch.schema.names:
         return []  # not written by RerunSink (e.g. converted from MCAP)
@@ -228,7 +233,7 @@ def _events_from(batch: Any) -> list[RecordedEvent]:
     levels = _text_of(batch, "TextLog:level") if "TextLog:level" in names else ["INFO"] * len(texts)
     out = []
     for t, text, level in zip(times, texts, levels, strict=True):
-        kind, _, message = text.partition(": ")
+        kind, _, message = _EVENT_TIME.sub("", text, count=1).partition(": ")
         out.append(RecordedEvent(int(t), kind, level or "INFO", message))
     return out
 

@@ -1,0 +1,148 @@
+"""A picture of a recording as the rerun viewer shows it, taken without a display.
+
+``take_screenshot(rrd, png, at_s=4.0, size=(1280, 720))`` starts this environment's ``rerun``
+viewer headless (``--headless --window-size WxH``, rendering on the CPU where there is no GPU,
+e.g. Mesa's lavapipe Vulkan driver) on a free local port with the file, waits until the file is
+loaded, moves the time cursor through rerun's viewer-control API
+(``rerun.experimental.ViewerClient.set_time``, paused), asks the viewer to save the screenshot
+(it answers once it has painted the frame), and stops the viewer. About 2 s here.
+
+The viewer draws with the blueprint stored in the file, the same a person sees on opening it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import socket
+import subprocess
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from twin.errors import RecordingError
+from twin.recording.rerun_columns import TIMELINE
+from twin.units import NS_PER_S
+
+MIN_SIZE_PX = 200
+MAX_SIZE_PX = 8192
+
+
+@dataclass(frozen=True)
+class Shot:
+    """What was taken: the PNG, the cursor time [s] and the run's last time [s]."""
+
+    path: Path
+    at_s: float
+    end_s: float
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    """``"1280x720"`` -> (1280, 720); each side an integer in [MIN_SIZE_PX, MAX_SIZE_PX]."""
+    parts = text.lower().split("x")
+    try:
+        width, height = (int(p) for p in parts)
+    except ValueError:
+        raise ValueError(f"--size {text!r}: expected WIDTHxHEIGHT in pixels, e.g. 1280x720"
+                         ) from None
+    for side in (width, height):
+        if not MIN_SIZE_PX <= side <= MAX_SIZE_PX:
+            raise ValueError(f"--size {text!r}: each side must be in [{MIN_SIZE_PX}, "
+                             f"{MAX_SIZE_PX}] pixels, got {side}")
+    return width, height
+
+
+def _stop(process: subprocess.Popen) -> None:
+    """End the viewer and its children (the ``rerun`` launcher starts the binary as a child;
+    both are in the session started for them)."""
+    for sig in (signal.SIGTERM, signal.SIGKILL):
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(process.pid, sig)
+        try:
+            process.wait(timeout=5)
+            return
+        except subprocess.TimeoutExpired:
+            continue
+
+
+def _free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _viewer_problem(log: Path) -> str:
+    text = log.read_text(errors="replace") if log.exists() else ""
+    lines = [ln for ln in text.splitlines() if "panicked" in ln or "ERROR" in ln]
+    return (lines[-1] if lines else text.strip()[-300:]) or "no output"
+
+
+def _wait_loaded(url: str, process: subprocess.Popen, log: Path, deadline: float):
+    """(client, recording, timeline) once the viewer listens and has loaded ``sim_time``."""
+    from rerun.experimental import ViewerClient
+
+    client = None
+    while time.monotonic() < deadline:
+        if process.poll() is not None:
+            raise RecordingError(f"rerun viewer exited ({process.returncode}) before the "
+                                 f"screenshot: {_viewer_problem(log)}")
+        with contextlib.suppress(Exception):  # not listening yet, or still loading
+            client = client or ViewerClient.connect(url)
+            state = client.get_state()
+            for recording in state.recordings:
+                for timeline in recording.timelines:
+                    if timeline.name == TIMELINE and timeline.end is not None \
+                            and not state.loading:
+                        return client, recording, timeline
+        time.sleep(0.1)
+    raise RecordingError(f"rerun viewer did not load the recording in time: {_viewer_problem(log)}")
+
+
+def take_screenshot(rrd: str | Path, png: str | Path, *, at_s: float | None = None,
+                    size: tuple[int, int] = (1280, 720), executable: str | None = None,
+                    timeout_s: float = 60.0, settle_s: float = 1.0) -> Shot:
+    """Save ``png``: the viewer on ``rrd`` at ``size`` pixels with the cursor at ``at_s``
+    (seconds of simulation time; None: the end of the run). Raises ``RecordingError`` if the
+    viewer cannot start or render here, ``ValueError`` if ``at_s`` lies outside the run."""
+    from twin.recording.readback import rerun_executable
+
+    rrd, png = Path(rrd).resolve(), Path(png).resolve()
+    exe = executable or rerun_executable()
+    if exe is None:
+        raise RecordingError("no rerun viewer binary in this environment (pip install rerun-sdk)")
+    png.parent.mkdir(parents=True, exist_ok=True)
+    port = _free_port()
+    with tempfile.TemporaryDirectory() as tmp:
+        log = Path(tmp) / "viewer.log"
+        with log.open("wb") as sink:
+            process = subprocess.Popen(
+                [exe, "--headless", "--window-size", f"{size[0]}x{size[1]}", "--port", str(port),
+                 "--hide-welcome-screen", "--memory-limit", "2GB", str(rrd)],
+                stdin=subprocess.DEVNULL, stdout=sink, stderr=sink, start_new_session=True,
+            )
+        try:
+            client, recording, timeline = _wait_loaded(
+                f"rerun+http://127.0.0.1:{port}/proxy", process, log,
+                time.monotonic() + timeout_s)
+            end_s = timeline.end / NS_PER_S
+            at = end_s if at_s is None else float(at_s)
+            if not 0.0 <= at <= end_s + 1e-9:
+                raise ValueError(f"--at {at:g}: outside the recording's time, [0, {end_s:g}] s")
+            client.set_time(TIMELINE, duration=round(at * NS_PER_S) / NS_PER_S,
+                            play_state="paused", recording=recording.store_id)
+            time.sleep(settle_s)  # plots animate to their bounds; start-up notices fade
+            client.save_screenshot(str(png))
+        except RecordingError:
+            raise
+        except ValueError:
+            raise
+        except Exception as error:
+            raise RecordingError(f"rerun viewer screenshot failed: {error}; "
+                                 f"viewer said: {_viewer_problem(log)}") from None
+        finally:
+            _stop(process)
+    if not png.exists():
+        raise RecordingError(f"{png}: the viewer reported a screenshot but wrote no file")
+    return Shot(png, at, end_s)
