@@ -6,8 +6,10 @@ TraceSink API exactly as the loop does (``open``, one ``write`` per 0.5 s block,
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -41,6 +43,21 @@ def run_info(duration_s: float, name: str = "synthetic") -> RunInfo:
     scenario = dict(SCENARIO, name=name, duration_s=duration_s)
     return RunInfo(name=name, seed=3, duration_s=duration_s, scenario=scenario,
                    geometry=dict(GEOMETRY), recording_id=f"{name}-test")
+
+
+@dataclass(frozen=True)
+class LawInfo(RunInfo):
+    """A RunInfo carrying ``law_columns`` (the researcher's own diagnostic columns), whether or
+    not ``RunInfo`` has that field yet."""
+
+    law_columns: tuple[str, ...] = ()
+
+
+def law_run_info(duration_s: float, law_columns: tuple[str, ...],
+                 name: str = "synthetic") -> RunInfo:
+    base = run_info(duration_s, name)
+    fields = {f.name: getattr(base, f.name) for f in dataclasses.fields(base)}
+    return LawInfo(**dict(fields, law_columns=tuple(law_columns)))
 
 
 def _eta(r: float, theta: float, r_d: float, r_a: float, k: float) -> float:

@@ -10,8 +10,15 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
+from rerun.chunk import RrdReader
 
-from tests.recording_fixtures import blocks, drive, run_info, synthetic_columns
+from tests.recording_fixtures import (
+    blocks,
+    drive,
+    law_run_info,
+    run_info,
+    synthetic_columns,
+)
 from twin.recording import BlockOutlet, BlockWorker
 from twin.recording.mcap_sink import (
     METRICS_FIELDS,
@@ -19,7 +26,8 @@ from twin.recording.mcap_sink import (
     Metrics,
     encode_metrics,
 )
-from twin.recording.readback import read_rrd, rerun_executable
+from twin.recording.readback import mcap_metrics, read_rrd, rerun_executable
+from twin.trace.columns import EVENT_KINDS
 
 FOXGLOVE_SCHEMAS = {"foxglove.FrameTransforms", "foxglove.SceneUpdate", "foxglove.Log"}
 
@@ -67,12 +75,12 @@ def test_metrics_equal_the_trace_row_by_row(run):
 def test_frame_transforms_follow_the_true_pose(run):
     path, cols, _, _ = run
     messages = decoded(path, "/tf")
-    assert len(messages) == 40  # one per 0.5 s block
-    transforms = [tf for _, _, m in messages for tf in m.transforms]
-    assert len(transforms) == len(cols["t_ns"])
-    firsts = [m.transforms[0] for _, _, m in messages]
-    assert [t for t, _, _ in messages] == [f.timestamp.seconds * 10**9 + f.timestamp.nanos
-                                           for f in firsts]  # logged at the block's first tick
+    assert len(messages) == len(cols["t_ns"])  # one message per trace row
+    assert all(len(m.transforms) == 1 for _, _, m in messages)
+    transforms = [m.transforms[0] for _, _, m in messages]
+    log_times = np.array([t for t, _, _ in messages])
+    np.testing.assert_array_equal(log_times, cols["t_ns"])  # each logged at its own tick
+    assert len(np.unique(log_times)) == len(log_times)
     stamps = np.array([tf.timestamp.seconds * 10**9 + tf.timestamp.nanos for tf in transforms])
     np.testing.assert_array_equal(stamps, cols["t_ns"])
     np.testing.assert_array_equal([tf.translation.x for tf in transforms], cols["x_m"])
@@ -87,6 +95,7 @@ def test_events_are_logs_at_their_simulation_times(run):
     path, _, events, _ = run
     logs = decoded(path, "/events")
     assert [(t, m.name) for t, _, m in logs] == [(e.t_ns, e.kind) for e in events]
+    assert [m.message for _, _, m in logs] == [f"{e.kind}: {e.message}" for e in events]
     assert all(m.timestamp.seconds * 10**9 + m.timestamp.nanos == t for t, _, m in logs)
     assert all(m.level == 2 for _, _, m in logs)  # INFO
 
@@ -144,9 +153,49 @@ def test_rerun_converts_the_foxglove_messages(run, tmp_path):
     done = subprocess.run([rerun_executable(), "mcap", "convert", str(path), "-o", str(out)],
                           capture_output=True, text=True, check=False)
     assert done.returncode == 0, done.stderr[-500:]
-    entities = read_rrd(out).entities
+    report = read_rrd(out)
+    entities = report.entities
     assert entities["/tf"].rows == len(cols["t_ns"])
     assert entities["/events"].rows >= 2
+    assert entities["/points/arena"].rows == entities["/points/robot"].rows == 1
+    reader = RrdReader(out)
+    times = set()
+    for chunk in reader.stream().filter(content="/tf", has_timeline="message_log_time").to_chunks():
+        times.update(chunk.to_record_batch().column("message_log_time").cast("int64").to_pylist())
+    assert len(times) == len(cols["t_ns"])  # one time per pose: nothing shown ahead of its tick
+    texts = []
+    for chunk in reader.stream().filter(content="/events").to_chunks():
+        batch = chunk.to_record_batch()
+        if "TextLog:text" in batch.schema.names:
+            texts += [v[0] if isinstance(v, list) else v
+                      for v in batch.column("TextLog:text").to_pylist()]
+    assert texts and all(t.split(": ")[0] in EVENT_KINDS for t in texts)  # kinds kept
+
+
+def test_rerun_gets_the_arena_as_points(run, tmp_path):
+    path = run[0]
+    ((_, _, cloud),) = decoded(path, "/points/arena")
+    assert cloud.frame_id == "world" and cloud.point_stride == 16
+    xyz = np.frombuffer(cloud.data, dtype=[("p", "<f4", 3), ("c", "u1", 4)])["p"]
+    radii = np.round(np.hypot(xyz[:, 0], xyz[:, 1]).astype(float), 3)
+    assert set(radii.tolist()) == {0.0, 0.4, 0.7, 1.0}
+    ((_, _, robot),) = decoded(path, "/points/robot")
+    assert robot.frame_id == "robot"
+
+
+def test_law_columns_are_fields_of_the_metrics_channel(tmp_path):
+    path = tmp_path / "law.mcap"
+    info = law_run_info(2.0, ("law_sigma",))
+    cols = synthetic_columns(2.0)
+    cols["law_sigma"] = np.linspace(-1.0, 1.0, len(cols["t_ns"]))
+    sink = McapSink(path, background=False)
+    sink.open(info)
+    for block in blocks(cols, []):
+        sink.write(block)
+    sink.close({"status": "ok"})
+    metrics = mcap_metrics(path)
+    np.testing.assert_array_equal(metrics["law_sigma"], cols["law_sigma"])
+    np.testing.assert_array_equal(metrics["range_m"], cols["range_m"])
 
 
 def test_block_worker_keeps_order_and_one_block_in_flight():
