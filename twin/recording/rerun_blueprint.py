@@ -65,8 +65,10 @@ def events_view() -> rrb.TextLogView:
     )
 
 
-def build_blueprint(info: RunInfo, panels: Sequence[Panel] | None = None) -> rrb.Blueprint:
-    """The layout described in the module docstring, for this run's panels."""
+def build_blueprint(info: RunInfo, panels: Sequence[Panel] | None = None,
+                    active_tab: int = 0) -> rrb.Blueprint:
+    """The layout described in the module docstring, for this run's panels; ``active_tab``
+    0 opens on the paper's panels, 1 on the diagnostics."""
     panels = run_panels(info) if panels is None else tuple(panels)
     paper = [p for p in panels if p.name in ("range", "bearing", "turn_rate")]
     diagnostics = [p for p in panels if p not in paper]
@@ -88,6 +90,7 @@ def build_blueprint(info: RunInfo, panels: Sequence[Panel] | None = None) -> rrb
     plots = rrb.Tabs(
         rrb.Vertical(*(time_series_view(p, info) for p in paper), name=PAPER_TAB),
         rrb.Vertical(*(time_series_view(p, info) for p in diagnostics), name=DIAGNOSTICS_TAB),
+        active_tab=active_tab,
     )
     return rrb.Blueprint(
         rrb.Horizontal(

@@ -102,10 +102,13 @@ def _wait_loaded(url: str, process: subprocess.Popen, log: Path, deadline: float
 
 def take_screenshot(rrd: str | Path, png: str | Path, *, at_s: float | None = None,
                     size: tuple[int, int] = (1280, 720), executable: str | None = None,
-                    timeout_s: float = 60.0, settle_s: float = 1.0) -> Shot:
+                    timeout_s: float = 60.0, settle_s: float = 3.0,
+                    blueprint: str | Path | None = None) -> Shot:
     """Save ``png``: the viewer on ``rrd`` at ``size`` pixels with the cursor at ``at_s``
-    (seconds of simulation time; None: the end of the run). Raises ``RecordingError`` if the
-    viewer cannot start or render here, ``ValueError`` if ``at_s`` lies outside the run."""
+    (seconds of simulation time; None: the end of the run), after ``settle_s`` for the plots
+    to reach their bounds and the viewer's start-up notices to fade. ``blueprint``: an .rbl
+    to show instead of the stored one. Raises ``RecordingError`` if the viewer cannot start or
+    render here, ``ValueError`` if ``at_s`` lies outside the run."""
     from twin.recording.readback import rerun_executable
 
     rrd, png = Path(rrd).resolve(), Path(png).resolve()
@@ -119,7 +122,8 @@ def take_screenshot(rrd: str | Path, png: str | Path, *, at_s: float | None = No
         with log.open("wb") as sink:
             process = subprocess.Popen(
                 [exe, "--headless", "--window-size", f"{size[0]}x{size[1]}", "--port", str(port),
-                 "--hide-welcome-screen", "--memory-limit", "2GB", str(rrd)],
+                 "--hide-welcome-screen", "--memory-limit", "2GB", str(rrd),
+                 *([str(Path(blueprint).resolve())] if blueprint else [])],
                 stdin=subprocess.DEVNULL, stdout=sink, stderr=sink, start_new_session=True,
             )
         try:
