@@ -1,0 +1,172 @@
+"""What the rerun viewer shows of run.rrd: labels apart, colours readable on both themes, every
+time series over the whole run, the law's own columns in the diagnostics (read from the file)."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+from rerun.chunk import RrdReader
+
+from tests.recording_fixtures import blocks, drive, law_run_info, run_info, synthetic_columns
+from twin.recording import (
+    ARENA_TARGET_RGB,
+    AUXILIARY_RGB,
+    DESIRED_RGB,
+    HEADING_RGB,
+    ROBOT_BODY_RGB,
+    SAFETY_RGB,
+    TRAIL_RGB,
+)
+from twin.recording.readback import rrd_series
+from twin.recording.rerun_panels import PANELS, TRUE_RANGE_RATE, Constants, _range_rate_panel
+from twin.recording.rerun_panels import panel_values as values_of
+from twin.recording.rerun_scene import Label, circle_labels, label_box
+from twin.recording.rerun_sink import RerunSink
+
+DARK_BACKGROUND = (13, 13, 13)  # the 3D view's background, sampled from a screenshot
+LIGHT_BACKGROUND = (255, 255, 255)  # the light theme's, at its brightest
+PX_PER_M = {"1280x720": 140.0, "1920x1080": 230.0}  # the arena's scale, from the screenshots
+
+
+def _box(label: Label, px_per_m: float) -> tuple[float, float, float, float]:
+    """The text box where rerun draws a point's label: centred below the point (its top
+    3 px under it, 20 px tall, 7 px a character), as measured on the screenshots."""
+    x0, _, x1, _ = label_box(label, px_per_m)
+    top = label.y_m - 3.0 / px_per_m
+    return x0, top - 20.0 / px_per_m, x1, top
+
+
+def _overlap(a, b) -> bool:
+    return a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]
+
+
+@pytest.mark.parametrize("screen", sorted(PX_PER_M))
+def test_circle_labels_stand_apart_and_off_the_target(screen):
+    """At the paper's radii (1, 0.7, 0.4 m) the three labels overlap neither each other nor
+    the target's H, at the arena's scale on a 1280x720 and a 1920x1080 window."""
+    info = run_info(150.0)
+    scale = PX_PER_M[screen]
+    labels = circle_labels(info)
+    assert [lb.text for lb in labels] == ["C_d  r = 1 m", "C_a  r = 0.7 m", "C_s  r = 0.4 m"]
+    for lb, radius in zip(labels, (1.0, 0.7, 0.4), strict=True):
+        assert np.hypot(lb.x_m, lb.y_m) == pytest.approx(radius)  # on its rim
+    boxes = [_box(lb, scale) for lb in labels]
+    target = _box(Label(0.0, 0.0, "H", ARENA_TARGET_RGB), scale)
+    for a, b in itertools.combinations(boxes, 2):
+        assert not _overlap(a, b), (a, b)
+    for box in boxes:
+        assert not _overlap(box, target), box
+
+
+def _luminance(rgb) -> float:
+    channel = np.asarray(rgb, dtype=float) / 255
+    linear = np.where(channel <= 0.03928, channel / 12.92, ((channel + 0.055) / 1.055) ** 2.4)
+    return float(linear @ [0.2126, 0.7152, 0.0722])
+
+
+def _contrast(a, b) -> float:
+    la, lb = sorted((_luminance(a), _luminance(b)), reverse=True)
+    return (la + 0.05) / (lb + 0.05)
+
+
+ARENA = {"robot body": ROBOT_BODY_RGB, "heading": HEADING_RGB, "target": ARENA_TARGET_RGB,
+         "trail": TRAIL_RGB, "C_d": DESIRED_RGB, "C_a": AUXILIARY_RGB, "C_s": SAFETY_RGB}
+
+
+@pytest.mark.parametrize("name", sorted(ARENA))
+def test_arena_colours_read_on_the_dark_and_the_light_theme(name):
+    rgb = ARENA[name]
+    assert _contrast(rgb, DARK_BACKGROUND) >= 2.4, name
+    assert _contrast(rgb, LIGHT_BACKGROUND) >= 2.4, name
+
+
+def test_robot_heading_target_and_trail_are_distinct_colours():
+    for (a, ca), (b, cb) in itertools.combinations(ARENA.items(), 2):
+        assert np.linalg.norm(np.subtract(ca, cb)) > 60, (a, b)
+
+
+def _blueprint_views(path):
+    """{view id: (class, display name, {property entity: {component: value}})}."""
+    reader = RrdReader(path)
+    views, props = {}, {}
+    for chunk in reader.stream(store=reader.blueprints()[0]).to_chunks():
+        batch = chunk.to_record_batch()
+        parts = chunk.entity_path.strip("/").split("/")
+        if parts[0] != "view":
+            continue
+        row = {n: batch.column(n).to_pylist()[-1] for n in batch.schema.names if ":" in n}
+        if len(parts) == 2 and "ViewBlueprint:class_identifier" in row:
+            views[parts[1]] = (row["ViewBlueprint:class_identifier"][0],
+                               row["ViewBlueprint:display_name"][0])
+        elif len(parts) == 3:
+            props.setdefault(parts[1], {}).update(row)
+    return {k: (*v, props.get(k, {})) for k, v in views.items()}
+
+
+@pytest.fixture(scope="module")
+def law_run(tmp_path_factory):
+    path = tmp_path_factory.mktemp("law") / "run.rrd"
+    info = law_run_info(6.0, ("law_sigma", "law_gain"))
+    cols = synthetic_columns(6.0)
+    cols["law_sigma"] = np.sin(cols["t_s"])
+    cols["law_gain"] = np.linspace(0.0, 1.0, len(cols["t_s"]))
+    sink = RerunSink(path, background=False)
+    sink.open(info)
+    for block in blocks(cols, []):
+        sink.write(block)
+    sink.close({"status": "ok"})
+    return path, cols, info
+
+
+def test_every_time_series_view_shows_the_whole_run_by_default(law_run):
+    path, cols, info = law_run
+    series = [v for v in _blueprint_views(path).values() if v[0] == "TimeSeries"]
+    assert len(series) == len(PANELS) + 1  # and the law's panel
+    for _kind, name, props in series:
+        (x_range,) = props["TimeAxis:view_range"]
+        assert x_range["start"] <= 0 and x_range["end"] >= cols["t_ns"][-1], name
+        assert x_range["end"] == round(info.duration_s * 1e9), name
+        assert props["TimeAxis:link"] == [1], name  # independent: its own range applies
+        (visible,) = props["VisibleTimeRanges:ranges"]
+        assert visible["range"] == {"start": None, "end": None}, name  # all data queried
+        assert props["PlotLegend:visible"] == [False], name  # no box over the curves
+
+
+def test_law_columns_are_a_diagnostics_panel(law_run):
+    path, cols, _ = law_run
+    t, values = rrd_series(path, "/plots/law")
+    np.testing.assert_array_equal(t, cols["t_ns"])
+    np.testing.assert_array_equal(values[:, 0], cols["law_sigma"])
+    np.testing.assert_array_equal(values[:, 1], cols["law_gain"])
+    names = [v[1] for v in _blueprint_views(path).values()]
+    assert "Law diagnostics  ·  law_sigma blue, law_gain orange" in names
+
+
+def test_true_range_rate_is_drawn_beside_the_estimate_when_traced():
+    panel = _range_rate_panel(True)
+    cols = synthetic_columns(1.0)
+    cols[TRUE_RANGE_RATE] = np.gradient(cols["range_m"], cols["t_s"])
+    got = values_of(panel, cols, Constants.from_info(run_info(1.0)))
+    np.testing.assert_array_equal(got[:, 0], cols["range_rate_est_mps"])
+    np.testing.assert_array_equal(got[:, 1], cols[TRUE_RANGE_RATE])
+    assert [s.label for s in panel.series] == ["dr/dt (estimate)", "dr/dt (true)"]
+    assert [s.label for s in _range_rate_panel(False).series] == ["dr/dt (estimate)"]
+
+
+def test_events_table_hides_the_entity_and_time_columns_and_leads_with_the_time(tmp_path):
+    path = tmp_path / "run.rrd"
+    _, events, _ = drive([RerunSink(path)], duration_s=12.0)
+    reader = RrdReader(path)
+    texts = []
+    for chunk in reader.stream().filter(content="/events").to_chunks():
+        batch = chunk.to_record_batch()
+        if "TextLog:text" in batch.schema.names:
+            texts += [v[0] for v in batch.column("TextLog:text").to_pylist()]
+    assert texts == [f"{e.t_ns / 1e9:8.3f} s  {e.kind}: {e.message}" for e in events]
+    (events_view,) = [v for v in _blueprint_views(path).values() if v[0] == "TextLog"]
+    columns = events_view[2]
+    assert columns["TextLogColumns:timeline_columns"][0]["visible"] is False
+    kinds = {c["kind"]: c["visible"] for c in columns["TextLogColumns:text_log_columns"]}
+    assert kinds == {1: False, 2: True, 3: True}  # entity path hidden; level, body shown

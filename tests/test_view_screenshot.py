@@ -1,0 +1,72 @@
+"""``twin view RUN_DIR --screenshot PNG --at T``: a real picture from the headless rerun viewer."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from matplotlib.image import imread
+
+from tests.recording_fixtures import drive
+from twin.recording.readback import rerun_executable
+from twin.recording.rerun_sink import RerunSink
+from twin.recording.screenshot import parse_size
+
+NO_RENDERER = ("No graphics adapter", "Failed to get render context", "Failed to create render")
+
+
+def twin(*args: str, **kw) -> subprocess.CompletedProcess:
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    return subprocess.run([sys.executable, "-m", "twin.cli", *args], capture_output=True,
+                          text=True, env=env, check=False, timeout=120, **kw)
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("view")
+    drive([RerunSink(folder / "run.rrd")], duration_s=12.0)
+    return folder
+
+
+def test_screenshot_at_4_s_is_a_real_picture_of_the_requested_size(run_dir, tmp_path):
+    if rerun_executable() is None:
+        pytest.skip("no rerun viewer binary")
+    png = tmp_path / "out.png"
+    done = twin("view", str(run_dir), "--screenshot", str(png), "--at", "4", "--size", "960x540")
+    if done.returncode != 0 and any(s in done.stderr for s in NO_RENDERER):
+        pytest.skip(f"the rerun viewer cannot render here: {done.stderr.strip()[-200:]}")
+    assert done.returncode == 0, done.stderr
+    assert "at t = 4.000 s" in done.stdout
+    image = imread(png)
+    assert image.shape[:2] == (540, 960)
+    rgb = (image[..., :3] * 255).round().astype(np.uint8).reshape(-1, 3)
+    colours = np.unique(rgb, axis=0)
+    assert len(colours) > 500  # text, curves, circles: not a blank or single-colour frame
+    assert rgb.std(axis=0).max() > 10
+
+
+def test_bad_screenshot_options_are_refused_before_any_viewer_starts(run_dir, tmp_path):
+    png = tmp_path / "never.png"
+    done = twin("view", str(run_dir), "--screenshot", str(png), "--at", "-1")
+    assert done.returncode == 2 and "--at -1" in done.stderr
+    done = twin("view", str(run_dir), "--screenshot", str(png), "--size", "big")
+    assert done.returncode == 2 and "--size 'big'" in done.stderr
+    done = twin("view", str(run_dir), "--at", "4")
+    assert done.returncode == 2 and "--at needs --screenshot" in done.stderr
+    assert not png.exists()
+
+
+def test_sizes_parse_and_are_bounded():
+    assert parse_size("1920x1080") == (1920, 1080)
+    for bad in ("1920", "0x100", "1920x1080x3", "axb", "100000x100"):
+        with pytest.raises(ValueError, match="--size"):
+            parse_size(bad)
+
+
+def test_help_documents_the_screenshot():
+    done = twin("view", "--help")
+    assert "--screenshot PNG" in done.stdout and "--at T_S" in done.stdout
+    assert "--size WxH" in done.stdout
