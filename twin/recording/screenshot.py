@@ -79,8 +79,9 @@ def _viewer_problem(log: Path) -> str:
     return (lines[-1] if lines else text.strip()[-300:]) or "no output"
 
 
-def _wait_loaded(url: str, process: subprocess.Popen, log: Path, deadline: float):
-    """(client, recording, timeline) once the viewer listens and has loaded ``sim_time``."""
+def _wait_loaded(url: str, process: subprocess.Popen, log: Path, deadline: float,
+                 name: str = TIMELINE):
+    """(client, recording, timeline) once the viewer listens and has loaded timeline ``name``."""
     from rerun.experimental import ViewerClient
 
     client = None
@@ -93,7 +94,7 @@ def _wait_loaded(url: str, process: subprocess.Popen, log: Path, deadline: float
             state = client.get_state()
             for recording in state.recordings:
                 for timeline in recording.timelines:
-                    if timeline.name == TIMELINE and timeline.end is not None \
+                    if timeline.name == name and timeline.end is not None \
                             and not state.loading:
                         return client, recording, timeline
         time.sleep(0.1)
@@ -103,12 +104,14 @@ def _wait_loaded(url: str, process: subprocess.Popen, log: Path, deadline: float
 def take_screenshot(rrd: str | Path, png: str | Path, *, at_s: float | None = None,
                     size: tuple[int, int] = (1280, 720), executable: str | None = None,
                     timeout_s: float = 60.0, settle_s: float = 3.0,
-                    blueprint: str | Path | None = None) -> Shot:
+                    blueprint: str | Path | None = None, timeline: str = TIMELINE) -> Shot:
     """Save ``png``: the viewer on ``rrd`` at ``size`` pixels with the cursor at ``at_s``
     (seconds of simulation time; None: the end of the run), after ``settle_s`` for the plots
     to reach their bounds and the viewer's start-up notices to fade. ``blueprint``: an .rbl
-    to show instead of the stored one. Raises ``RecordingError`` if the viewer cannot start or
-    render here, ``ValueError`` if ``at_s`` lies outside the run."""
+    to show instead of the stored one. ``timeline``: the one to seek (``message_log_time``
+    for a run.mcap opened in rerun: its times are the run's nanoseconds after 1970). Raises
+    ``RecordingError`` if the viewer cannot start or render here, ``ValueError`` if ``at_s``
+    lies outside the run."""
     from twin.recording.readback import rerun_executable
 
     rrd, png = Path(rrd).resolve(), Path(png).resolve()
@@ -127,15 +130,16 @@ def take_screenshot(rrd: str | Path, png: str | Path, *, at_s: float | None = No
                 stdin=subprocess.DEVNULL, stdout=sink, stderr=sink, start_new_session=True,
             )
         try:
-            client, recording, timeline = _wait_loaded(
+            client, recording, line = _wait_loaded(
                 f"rerun+http://127.0.0.1:{port}/proxy", process, log,
-                time.monotonic() + timeout_s)
-            end_s = timeline.end / NS_PER_S
+                time.monotonic() + timeout_s, timeline)
+            end_s = line.end / NS_PER_S
             at = end_s if at_s is None else float(at_s)
             if not 0.0 <= at <= end_s + 1e-9:
                 raise ValueError(f"--at {at:g}: outside the recording's time, [0, {end_s:g}] s")
-            client.set_time(TIMELINE, duration=round(at * NS_PER_S) / NS_PER_S,
-                            play_state="paused", recording=recording.store_id)
+            cursor = round(at * NS_PER_S) / NS_PER_S
+            where = {"timestamp": cursor} if line.time_type == "timestamp" else {"duration": cursor}
+            client.set_time(timeline, play_state="paused", recording=recording.store_id, **where)
             time.sleep(settle_s)  # plots animate to their bounds; start-up notices fade
             client.save_screenshot(str(png))
         except RecordingError:
