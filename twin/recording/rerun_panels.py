@@ -65,12 +65,15 @@ class Constants:
 
 @dataclass(frozen=True)
 class Series:
-    """One line of a panel: legend label, colour, width [ui points] and its values per row."""
+    """One line of a panel: legend label, colour, width [ui points], its values per row, and
+    its opacity (0-255; a second estimate of the same quantity is drawn see-through over the
+    first, which stays visible)."""
 
     label: str
     color: RGB
     values: Callable[[Columns, Constants], np.ndarray | float]
     width: float = 1.5
+    alpha: int = 255
 
 
 @dataclass(frozen=True)
@@ -115,14 +118,15 @@ def _range_rate_panel(true_column: bool) -> Panel:
     if not true_column:
         return Panel("range_rate", "Range-rate estimate [m/s]", (estimate,))
     return Panel("range_rate", "Range rate [m/s]", (
-        estimate, Series("dr/dt (true)", MEASURED_RGB, _col(TRUE_RANGE_RATE), width=1.0),
+        estimate,
+        Series("dr/dt (true)", MEASURED_RGB, _col(TRUE_RANGE_RATE), width=1.0, alpha=120),
     ), "estimate blue, true purple")
 
 
 PAPER_PANELS: tuple[Panel, ...] = (
     Panel("range", "Range r [m]", (
         Series("r (true)", ROBOT_RGB, _col("range_m")),
-        Series("r (measured)", MEASURED_RGB, _col("range_meas_m"), width=1.0),
+        Series("r (measured)", MEASURED_RGB, _col("range_meas_m"), width=1.0, alpha=120),
         _ref("r_d", "desired_m", DESIRED_RGB),
         _ref("r_a", "auxiliary_m", AUXILIARY_RGB),
         _ref("r_s", "safety_m", SAFETY_RGB),
@@ -148,7 +152,7 @@ DIAGNOSTIC_PANELS: tuple[Panel, ...] = (
     ), "command L blue, R orange; rim L cyan, R red; ±limit grey"),
     Panel("eta", "η [-]", (
         Series("η (controller)", ROBOT_RGB, _col("eta")),
-        Series("η (true)", MEASURED_RGB, _col("eta_true"), width=1.0),
+        Series("η (true)", MEASURED_RGB, _col("eta_true"), width=1.0, alpha=120),
         _ref("δ", "delta", SAFETY_RGB),
     ), "controller blue, true purple, δ red"),
     Panel("barrier_margin", "Barrier margin δ² − η² [-]", (

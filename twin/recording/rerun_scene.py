@@ -112,7 +112,7 @@ def log_static_scene(rec: rr.RecordingStream, info: RunInfo, panels: Sequence[Pa
     for panel in panels:
         rec.log(panel.entity, rr.SeriesLines(
             names=[s.label for s in panel.series],
-            colors=[_rgb(s.color) for s in panel.series],
+            colors=[[*s.color, s.alpha] for s in panel.series],
             widths=[s.width for s in panel.series]), static=True)
     rec.log("run/info", rr.TextDocument(
         json.dumps(info_document(info), indent=2, default=json_default), media_type="text/plain"),

@@ -5,7 +5,8 @@ viewer headless (``--headless --window-size WxH``, rendering on the CPU where th
 e.g. Mesa's lavapipe Vulkan driver) on a free local port with the file, waits until the file is
 loaded, moves the time cursor through rerun's viewer-control API
 (``rerun.experimental.ViewerClient.set_time``, paused), asks the viewer to save the screenshot
-(it answers once it has painted the frame), and stops the viewer. About 2 s here.
+(it answers once it has painted the frame), and stops the viewer. About 7 s here, most of it
+waiting for the viewer's start-up notices to fade.
 
 The viewer draws with the blueprint stored in the file, the same a person sees on opening it.
 """
@@ -103,11 +104,12 @@ def _wait_loaded(url: str, process: subprocess.Popen, log: Path, deadline: float
 
 def take_screenshot(rrd: str | Path, png: str | Path, *, at_s: float | None = None,
                     size: tuple[int, int] = (1280, 720), executable: str | None = None,
-                    timeout_s: float = 60.0, settle_s: float = 3.0,
+                    timeout_s: float = 60.0, settle_s: float = 1.0, notices_s: float = 6.5,
                     blueprint: str | Path | None = None, timeline: str = TIMELINE) -> Shot:
     """Save ``png``: the viewer on ``rrd`` at ``size`` pixels with the cursor at ``at_s``
-    (seconds of simulation time; None: the end of the run), after ``settle_s`` for the plots
-    to reach their bounds and the viewer's start-up notices to fade. ``blueprint``: an .rbl
+    (seconds of simulation time; None: the end of the run), at least ``settle_s`` after the
+    cursor moved (the plots animate to their bounds) and ``notices_s`` after the viewer started
+    (its start-up notices cover the top right corner until then). ``blueprint``: an .rbl
     to show instead of the stored one. ``timeline``: the one to seek (``message_log_time``
     for a run.mcap opened in rerun: its times are the run's nanoseconds after 1970). Raises
     ``RecordingError`` if the viewer cannot start or render here, ``ValueError`` if ``at_s``
@@ -122,6 +124,7 @@ def take_screenshot(rrd: str | Path, png: str | Path, *, at_s: float | None = No
     port = _free_port()
     with tempfile.TemporaryDirectory() as tmp:
         log = Path(tmp) / "viewer.log"
+        started = time.monotonic()
         with log.open("wb") as sink:
             process = subprocess.Popen(
                 [exe, "--headless", "--window-size", f"{size[0]}x{size[1]}", "--port", str(port),
@@ -140,7 +143,8 @@ def take_screenshot(rrd: str | Path, png: str | Path, *, at_s: float | None = No
             cursor = round(at * NS_PER_S) / NS_PER_S
             where = {"timestamp": cursor} if line.time_type == "timestamp" else {"duration": cursor}
             client.set_time(timeline, play_state="paused", recording=recording.store_id, **where)
-            time.sleep(settle_s)  # plots animate to their bounds; start-up notices fade
+            # the plots animate to their bounds; the viewer's start-up notices fade after ~6 s
+            time.sleep(max(settle_s, started + notices_s - time.monotonic()))
             client.save_screenshot(str(png))
         except RecordingError:
             raise
