@@ -170,3 +170,29 @@ def test_events_table_hides_the_entity_and_time_columns_and_leads_with_the_time(
     assert columns["TextLogColumns:timeline_columns"][0]["visible"] is False
     kinds = {c["kind"]: c["visible"] for c in columns["TextLogColumns:text_log_columns"]}
     assert kinds == {1: False, 2: True, 3: True}  # entity path hidden; level, body shown
+
+
+def test_a_real_twin_run_has_its_trail_at_the_robot_at_every_tick(tmp_path):
+    """Through ``twin run`` (MuJoCo, the recorder process): the newest trail point at every
+    tick of trace.csv is within 1 cm of the robot's logged translation in run.rrd."""
+    import subprocess
+    import sys
+
+    from twin.recording.csv_sink import read_trace_csv
+    from twin.recording.readback import rrd_columns
+
+    out = tmp_path / "run"
+    done = subprocess.run([sys.executable, "-m", "twin.cli", "run", "--set", "duration_s=6",
+                           "--no-expect", "--quiet", "--out", str(out)],
+                          capture_output=True, text=True, check=False, timeout=300)
+    assert done.returncode == 0, done.stderr
+    ticks = read_trace_csv(out / "trace.csv")["t_ns"]
+    t_trail, strips = rrd_columns(out / "run.rrd", "/world/trail", "LineStrips3D:strips")
+    t_robot, translation = rrd_columns(out / "run.rrd", "/world/robot", "Transform3D:translation")
+    np.testing.assert_array_equal(t_trail, ticks)
+    newest = np.array([row[0][-1][:2] for row in strips])
+    robot = np.array([row[0][:2] for row in translation])
+    i = np.searchsorted(t_trail, ticks, "right") - 1
+    j = np.searchsorted(t_robot, ticks, "right") - 1
+    gap = np.hypot(*(newest[i] - robot[j]).T)
+    assert len(ticks) == 300 and gap.max() < 0.01
