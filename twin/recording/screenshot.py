@@ -77,7 +77,11 @@ def _free_port() -> int:
 def _viewer_problem(log: Path) -> str:
     text = log.read_text(errors="replace") if log.exists() else ""
     lines = [ln for ln in text.splitlines() if "panicked" in ln or "ERROR" in ln]
-    return (lines[-1] if lines else text.strip()[-300:]) or "no output"
+    problem = (lines[-1] if lines else text.strip()[-300:]) or "no output"
+    if any(s in problem for s in ("render context", "graphics adapter", "render state")):
+        problem += (" (no usable GPU here: the headless viewer needs a Vulkan driver, e.g. "
+                    "Mesa's software lavapipe, Debian package mesa-vulkan-drivers)")
+    return problem
 
 
 def _wait_loaded(url: str, process: subprocess.Popen, log: Path, deadline: float,
