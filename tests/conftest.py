@@ -67,3 +67,24 @@ def nan_in_physics_after(patch: pytest.MonkeyPatch, t_s: float) -> Iterator[None
         yield
     finally:
         mujoco.set_mjcb_control(None)
+
+
+@pytest.fixture(scope="session")
+def c_robot_server() -> Path:
+    """The robot's C server, host build (``make -C robot host``; .ci/run builds it first).
+
+    Built here when missing so a fresh checkout's tests run it too; skipped only where the
+    machine has no C compiler or make."""
+    import shutil
+    import subprocess
+
+    from twin.lab.robot_server_c import C_SERVER
+
+    if shutil.which("make") is None or shutil.which("cc") is None:
+        if not C_SERVER.is_file():
+            pytest.skip("no make/cc to build robot/ (make -C robot host)")
+        return C_SERVER
+    done = subprocess.run(["make", "-s", "-C", str(REPO_ROOT / "robot"), "host"],
+                          capture_output=True, text=True, check=False)
+    assert done.returncode == 0, done.stderr
+    return C_SERVER

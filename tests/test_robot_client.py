@@ -8,20 +8,29 @@ import pytest
 
 from twin.lab import robot_protocol as rp
 from twin.lab.robot_client import RobotClient, RobotStream
-from twin.lab.robot_server import RobotServer, RobotServerConfig
+from twin.lab.robot_server import RobotServerConfig, make_robot_server
 
 
-async def _endpoint():
+@pytest.fixture(params=["python", "c"])
+def kind(request) -> str:
+    """Against the Python endpoint and against the robot's own C server."""
+    if request.param == "c":
+        request.getfixturevalue("c_robot_server")
+    return request.param
+
+
+async def _endpoint(kind: str):
     state = {"speeds": (0, 0)}
-    server = RobotServer(lambda left, right: state.update(speeds=(left, right)),
-                         lambda: state["speeds"], RobotServerConfig(port=0, timeout_ms=0))
+    server = make_robot_server(kind, lambda left, right: state.update(speeds=(left, right)),
+                               lambda: state["speeds"],
+                               RobotServerConfig(port=0, timeout_ms=60_000))
     await server.start()
     return server, state
 
 
-def test_pipelined_commands_are_answered_in_order():
+def test_pipelined_commands_are_answered_in_order(kind):
     async def session():
-        server, state = await _endpoint()
+        server, state = await _endpoint(kind)
         client = await RobotClient.connect("127.0.0.1", server.port)
         stream = RobotStream(client)
         stream.start()
@@ -42,9 +51,9 @@ def test_pipelined_commands_are_answered_in_order():
     assert stopped and final == (0, 0)
 
 
-def test_a_refused_command_surfaces_at_check():
+def test_a_refused_command_surfaces_at_check(kind):
     async def session():
-        server, _ = await _endpoint()
+        server, _ = await _endpoint(kind)
         client = await RobotClient.connect("127.0.0.1", server.port)
         stream = RobotStream(client)
         stream.start()
@@ -60,7 +69,7 @@ def test_a_refused_command_surfaces_at_check():
     asyncio.run(session())
 
 
-def test_a_silent_robot_times_out_and_a_closed_one_is_reported():
+def test_a_silent_robot_times_out_and_a_closed_one_is_reported(kind):
     async def session():
         silent = await asyncio.start_server(lambda r, w: None, "127.0.0.1", 0)
         port = silent.sockets[0].getsockname()[1]
@@ -76,7 +85,7 @@ def test_a_silent_robot_times_out_and_a_closed_one_is_reported():
         await client.close()
         silent.close()
 
-        server, _ = await _endpoint()
+        server, _ = await _endpoint(kind)
         client = await RobotClient.connect("127.0.0.1", server.port)
         stream = RobotStream(client)
         stream.start()

@@ -10,7 +10,7 @@ import pytest
 from twin.lab import robot_protocol as rp
 from twin.lab.loop_thread import LoopThread
 from twin.lab.robot_client import RobotClient, send_stop_blocking
-from twin.lab.robot_server import RobotServer, RobotServerConfig
+from twin.lab.robot_server import RobotServer, RobotServerConfig, make_robot_server
 
 
 class Wheels:
@@ -28,10 +28,18 @@ class Wheels:
         return self.speeds
 
 
-async def _server(timeout_ms: int = 0, **kw) -> tuple[RobotServer, Wheels]:
+@pytest.fixture(params=["python", "c"])
+def kind(request) -> str:
+    """Every test runs against the Python endpoint and against the robot's own C server."""
+    if request.param == "c":
+        request.getfixturevalue("c_robot_server")
+    return request.param
+
+
+async def _server(kind: str, timeout_ms: int = 60_000, **kw) -> tuple[RobotServer, Wheels]:
     wheels = Wheels()
-    server = RobotServer(wheels.set, wheels.read,
-                         RobotServerConfig(port=0, timeout_ms=timeout_ms, **kw))
+    server = make_robot_server(kind, wheels.set, wheels.read,
+                               RobotServerConfig(port=0, timeout_ms=timeout_ms, **kw))
     await server.start()
     return server, wheels
 
@@ -56,9 +64,9 @@ async def _still_works(server: RobotServer) -> None:
     await client.close()
 
 
-def test_commands_and_replies():
+def test_commands_and_replies(kind):
     async def session():
-        server, wheels = await _server()
+        server, wheels = await _server(kind)
         client = await RobotClient.connect("127.0.0.1", server.port)
         await client.set_speeds(300, -150)
         assert wheels.speeds == (300, -150)
@@ -78,9 +86,9 @@ def test_commands_and_replies():
     asyncio.run(session())
 
 
-def test_bad_lines_get_error_replies_and_the_connection_stays():
+def test_bad_lines_get_error_replies_and_the_connection_stays(kind):
     async def session():
-        server, wheels = await _server()
+        server, wheels = await _server(kind)
         reply = await _raw(server, b"FLY\nD,5000,0\n\xff\xfe\n\nD,10,20\r\nE\n")
         await _still_works(server)
         await server.close()
@@ -95,9 +103,9 @@ def test_bad_lines_get_error_replies_and_the_connection_stays():
     assert (10, 20) in wheels.calls
 
 
-def test_overlong_line_closes_that_connection_only():
+def test_overlong_line_closes_that_connection_only(kind):
     async def session():
-        server, _ = await _server()
+        server, _ = await _server(kind)
         reply = await _raw(server, b"D" * 10_000)
         await _still_works(server)
         assert server.errors >= 1
@@ -107,9 +115,9 @@ def test_overlong_line_closes_that_connection_only():
     assert asyncio.run(session()).startswith(b"!,toolong,")
 
 
-def test_command_timeout_stops_the_wheels():
+def test_command_timeout_stops_the_wheels(kind):
     async def session():
-        server, wheels = await _server(timeout_ms=100)
+        server, wheels = await _server(kind, timeout_ms=100)
         client = await RobotClient.connect("127.0.0.1", server.port)
         for _ in range(5):  # commands faster than the timeout keep it moving
             await client.set_speeds(200, 200)
@@ -123,9 +131,9 @@ def test_command_timeout_stops_the_wheels():
     asyncio.run(session())
 
 
-def test_commanding_client_vanishing_stops_the_wheels_others_do_not():
+def test_commanding_client_vanishing_stops_the_wheels_others_do_not(kind):
     async def session():
-        server, wheels = await _server()
+        server, wheels = await _server(kind)
         driver = await RobotClient.connect("127.0.0.1", server.port)
         watcher = await RobotClient.connect("127.0.0.1", server.port)
         await driver.set_speeds(400, 400)
@@ -144,9 +152,9 @@ def test_commanding_client_vanishing_stops_the_wheels_others_do_not():
     asyncio.run(session())
 
 
-def test_ten_clients_and_the_eleventh_is_busy():
+def test_ten_clients_and_the_eleventh_is_busy(kind):
     async def session():
-        server, _ = await _server()
+        server, _ = await _server(kind)
         clients = [await RobotClient.connect("127.0.0.1", server.port) for _ in range(10)]
         await asyncio.gather(*(c.read_speeds() for c in clients))
         extra = await RobotClient.connect("127.0.0.1", server.port)
@@ -163,9 +171,9 @@ def test_ten_clients_and_the_eleventh_is_busy():
     asyncio.run(session())
 
 
-def test_blocking_stop_from_another_thread():
+def test_blocking_stop_from_another_thread(kind):
     with LoopThread() as loop:
-        server, wheels = loop.run(_server())
+        server, wheels = loop.run(_server(kind))
 
         async def drive():
             client = await RobotClient.connect("127.0.0.1", server.port)
@@ -179,3 +187,72 @@ def test_blocking_stop_from_another_thread():
         loop.run(client.close())
         loop.run(server.close())
     assert not send_stop_blocking("127.0.0.1", server.port, timeout_s=0.2)
+
+
+PARITY_PAYLOAD = (b"B\nT,500\nD,300,280\nE\nD,1500,0\nD,-1201,0\nD,0,1201\nFLY\nd,1,1\nD,1.5,0\n"
+                  b"D,0x10,0\nD,,\nD,1\nD,1,2,3\nE,1\nS,0\nT,-1\nT,60001\nT,1234567\n   \n\n"
+                  b"  D , +12 , -0 \r\nT,0\nB,1\n\xc3\xa9\nX,\xff\nE\nS\n")
+
+
+def test_both_servers_reply_byte_for_byte_alike():
+    """The C server's replies equal the Python reference's, error texts included."""
+    async def replies(kind: str) -> tuple[bytes, list[tuple[int, int]]]:
+        server, wheels = await _server(kind)
+        data = await _raw(server, PARITY_PAYLOAD)
+        await server.close()
+        return data, wheels.calls
+
+    python, c = asyncio.run(replies("python")), asyncio.run(replies("c"))
+    assert python[0].count(b"\n") == 26
+    assert c[0] == python[0]
+    assert c[1] == [(0, 0), *python[1]]  # the C server also stops the wheels at start
+
+
+@pytest.mark.usefixtures("c_robot_server")
+def test_c_server_only_the_commanding_client_loosens_its_timeout():
+    """Issue 17: A sends T,300 and D,300,300, then goes silent; B's T,0 must not keep the
+    wheels turning (B's T applies to B's own commands)."""
+    async def session():
+        server, wheels = await _server("c", timeout_ms=1000)
+        a = await RobotClient.connect("127.0.0.1", server.port)
+        b = await RobotClient.connect("127.0.0.1", server.port)
+        await a.set_command_timeout(0.3)
+        await a.set_speeds(300, 300)
+        await b.set_command_timeout(0.0)
+        await b.close()
+        await asyncio.sleep(0.15)
+        moving_before = wheels.speeds
+        await asyncio.sleep(0.4)
+        stopped = wheels.speeds, server.timeouts
+        await a.close()
+        await server.close()
+        return moving_before, stopped
+
+    moving_before, (speeds, timeouts) = asyncio.run(session())
+    assert moving_before == (300, 300)
+    assert speeds == (0, 0) and timeouts == 1
+
+
+@pytest.mark.parametrize("bad", ["0", "-5", "60001", "1e3", ""])
+def test_c_server_refuses_a_non_positive_own_timeout(c_robot_server, bad):
+    import subprocess
+
+    done = subprocess.run([str(c_robot_server), "--port", "0", "--timeout-ms", bad],
+                          capture_output=True, text=True, timeout=5, check=False)
+    assert done.returncode == 2
+    assert f"--timeout-ms = {bad}: must be an integer in [1, 60000]" in done.stderr
+
+
+@pytest.mark.usefixtures("c_robot_server")
+def test_c_server_stops_the_wheels_when_terminated():
+    async def session():
+        server, wheels = await _server("c")
+        client = await RobotClient.connect("127.0.0.1", server.port)
+        await client.set_speeds(500, -500)
+        assert wheels.speeds == (500, -500)
+        await server.close()  # SIGTERM
+        await client.close()
+        return wheels.calls
+
+    calls = asyncio.run(session())
+    assert calls[0] == (0, 0) and calls[-1] == (0, 0) and (500, -500) in calls

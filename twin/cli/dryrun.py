@@ -30,6 +30,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--no-record", action="store_true", help="skip run.rrd and run.mcap")
     parser.add_argument("--tolerance-m", type=float, default=0.02,
                         help="allowed closest-approach difference to offline [m] (default 0.02)")
+    parser.add_argument("--robot-server", choices=("python", "c"), default="python",
+                        help="the twin's robot endpoint: Python (default) or the robot's own "
+                        "C server on the libkhepera shim (robot/, `make -C robot host`)")
     parser.add_argument("--quiet", action="store_true", help="print nothing on success")
     parser.set_defaults(func=run)
 
@@ -41,7 +44,7 @@ def run(args: argparse.Namespace) -> int:
     options = DryRunOptions(
         scenario_path=str(args.scenario), overrides=tuple(args.overrides),
         tolerance_m=args.tolerance_m, record=not args.no_record, body=args.body,
-        max_wheel_units=args.max_wheel_units, schedule=args.schedule or "scenario",
+        max_wheel_units=args.max_wheel_units, schedule=args.schedule or "scenario", robot_server=args.robot_server,
     )
     out_dir = prepare_run_dir(scenario, args.out)
     lab, report = run_dryrun(scenario, options, out_dir)

@@ -42,6 +42,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                         help="keep serving this long after the scenario ends [s]")
     parser.add_argument("--robot-timeout-ms", type=int, default=1000,
                         help="initial on-robot command timeout [ms] (0: none)")
+    parser.add_argument("--robot-server", choices=("python", "c"), default="python",
+                        help="who serves the robot protocol: the twin's Python endpoint "
+                        "(default) or the robot's own C server (robot/, `make -C robot host`), "
+                        "its libkhepera shim driving the twin's wheels")
     parser.add_argument("--truth", type=Path, default=None,
                         help="write the ground truth CSV here (and serve.json beside it)")
     parser.add_argument("--quiet", action="store_true", help="log warnings only")
@@ -59,7 +63,8 @@ def run(args: argparse.Namespace) -> int:
                         format="%(asctime)s %(message)s")
     config = ServeConfig(host=args.host, qtm_port=args.qtm_port, robot_port=args.robot_port,
                          body=args.body, target_body=args.target_body, start=args.start,
-                         linger_s=args.linger_s, robot_timeout_ms=args.robot_timeout_ms)
+                         linger_s=args.linger_s, robot_timeout_ms=args.robot_timeout_ms,
+                         robot_server=args.robot_server)
 
     def ready(server: TwinServer) -> None:
         print(ready_line(server), flush=True)

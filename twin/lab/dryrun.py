@@ -56,6 +56,7 @@ class DryRunOptions:
     body: str = "khepera"
     max_wheel_units: int = 1200
     schedule: str = "scenario"
+    robot_server: str = "python"
 
 
 def offline_run(scenario: Scenario, out_dir: Path) -> dict[str, Any]:
@@ -79,7 +80,8 @@ class ServeProcess:
         for item in options.overrides:
             argv += ["--set", item]
         argv += ["--host", "127.0.0.1", "--qtm-port", "0", "--robot-port", "0", "--body", body,
-                 "--linger-s", str(SERVE_LINGER_S), "--truth", str(twin_dir / "truth.csv")]
+                 "--linger-s", str(SERVE_LINGER_S), "--truth", str(twin_dir / "truth.csv"),
+                 "--robot-server", options.robot_server]
         self.log_path = twin_dir / "serve.log"
         self._log = self.log_path.open("w", encoding="utf-8")
         self.process = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=self._log,

@@ -197,3 +197,22 @@ class RobotServer:
             return f"t,{command.ms}\n"
         return f"b,{rp.PROTOCOL_VERSION},{self.config.name}\n"
 
+
+
+ROBOT_SERVERS = ("python", "c")
+"""Who serves the robot protocol: this module, or the robot's own C server on the shim."""
+
+
+def make_robot_server(kind: str, on_speeds: SpeedsCallback, read_speeds: ReadSpeeds,
+                      config: RobotServerConfig | None = None) -> RobotServer:
+    """``RobotServer`` (``kind="python"``) or the C server of ``robot/`` behind the same
+    interface (``kind="c"``, ``robot_server_c.CRobotServer``), calling the same callbacks."""
+    if kind == "c":
+        from twin.lab.robot_server_c import CRobotServer
+
+        return CRobotServer(on_speeds, read_speeds, config)  # type: ignore[return-value]
+    if kind != "python":
+        from twin.errors import ScenarioError
+
+        raise ScenarioError("robot_server", kind, f"must be one of {', '.join(ROBOT_SERVERS)}")
+    return RobotServer(on_speeds, read_speeds, config)

@@ -30,7 +30,7 @@ from twin.errors import ScenarioError, SimulationDivergedError
 from twin.lab import qtm_protocol as qp
 from twin.lab.qtm_server import DEFAULT_QTM_PORT, QtmServer, QtmServerConfig
 from twin.lab.robot_protocol import DEFAULT_ROBOT_PORT
-from twin.lab.robot_server import RobotServer, RobotServerConfig
+from twin.lab.robot_server import RobotServerConfig, make_robot_server
 from twin.robot.drive import from_speed_units
 from twin.robot.hardware import SPEED_UNIT_MPS
 from twin.robot.mocap import MocapFrame
@@ -61,6 +61,8 @@ class ServeConfig:
     start: ``"command"`` (the clock starts at the first non-zero wheel command) or ``"now"``.
     linger_s: how long both servers stay up after the scenario ended [s].
     robot_timeout_ms: initial on-robot command timeout [ms] (clients set theirs with ``T``).
+    robot_server: ``"python"`` (``robot_server``) or ``"c"``: the robot's own C server
+      (``robot/``, host build) whose libkhepera shim drives the twin's wheels.
     """
 
     host: str = "127.0.0.1"
@@ -71,6 +73,7 @@ class ServeConfig:
     start: str = "command"
     linger_s: float = 2.0
     robot_timeout_ms: int = 1000
+    robot_server: str = "python"
 
 
 class TwinServer:
@@ -88,7 +91,8 @@ class TwinServer:
             host=self.config.host, port=self.config.qtm_port, body_names=names,
             frequency_hz=scenario.mocap.rate_hz, capture_time_s=scenario.duration_s,
         ))
-        self.robot = RobotServer(self._on_speeds, self._read_speeds, RobotServerConfig(
+        self.robot = make_robot_server(self.config.robot_server, self._on_speeds,
+                                       self._read_speeds, RobotServerConfig(
             host=self.config.host, port=self.config.robot_port,
             timeout_ms=self.config.robot_timeout_ms,
         ))
