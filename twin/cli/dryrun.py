@@ -44,7 +44,8 @@ def run(args: argparse.Namespace) -> int:
     options = DryRunOptions(
         scenario_path=str(args.scenario), overrides=tuple(args.overrides),
         tolerance_m=args.tolerance_m, record=not args.no_record, body=args.body,
-        max_wheel_units=args.max_wheel_units, schedule=args.schedule or "scenario", robot_server=args.robot_server,
+        max_wheel_units=args.max_wheel_units, schedule=args.schedule or "scenario",
+        robot_server=args.robot_server,
     )
     out_dir = prepare_run_dir(scenario, args.out)
     lab, report = run_dryrun(scenario, options, out_dir)
