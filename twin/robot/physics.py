@@ -2,18 +2,18 @@
 
 from __future__ import annotations
 
-import ctypes
 import math
-from collections.abc import Callable
-from functools import lru_cache
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any
 
 import mujoco
 import numpy as np
 
 from twin import paths
 from twin.errors import ScenarioError, SimulationDivergedError
+from twin.robot.handles import RawHandles, StepHandles, mj_step_address
+from twin.robot.hardware import WHEEL_RADIUS_M
+from twin.robot.robot_model import RobotModel, apply_robot_model
 
 ROBOT_BODY = "khepera4"
 WHEEL_JOINTS = ("left_wheel", "right_wheel")
@@ -27,6 +27,8 @@ SOLREF_TIMESTEP_RATIO = 2.0
 """Contact time constant kept at >= this many physics steps (MuJoCo's stability rule)."""
 SETTLE_S = 0.2
 """Time the robot is left to settle on its contacts at construction [s] (contact tau <= 0.02 s)."""
+
+__all__ = ["KheperaPhysics", "PhysicsInputError", "RawHandles", "StepHandles", "mj_step_address"]
 
 
 class PhysicsInputError(ScenarioError, ValueError):
@@ -58,68 +60,28 @@ def _id(model: mujoco.MjModel, kind: mujoco.mjtObj, name: str) -> int:
     return index
 
 
-class RawHandles(NamedTuple):
-    """``KheperaPhysics.raw_handles()``: what C code needs to step and read this model.
-
-    The arrays are numpy views onto mjData (valid as long as the ``KheperaPhysics`` lives):
-    ``qfree`` the free joint's qpos (x, y, z, qw, qx, qy, qz), ``warning_counts`` the int32
-    warning counters (strided), ``warnings_seen`` a copy of them when the handles were taken.
-    """
-
-    model_address: int
-    data_address: int
-    qfree: np.ndarray
-    qvel: np.ndarray
-    ctrl: np.ndarray
-    left_dof: int
-    right_dof: int
-    left_actuator: int
-    right_actuator: int
-    wheel_radius_m: float
-    warning_counts: np.ndarray
-    warnings_seen: np.ndarray
-
-
-@lru_cache(maxsize=1)
-def mj_step_address() -> int | None:
-    """Address of ``mj_step`` in the MuJoCo library the bindings already loaded, or None where
-    it cannot be found (a compiled loop then cannot run)."""
-    here = Path(mujoco.__file__).parent
-    for pattern in ("libmujoco.so*", "libmujoco*.dylib", "mujoco*.dll"):
-        for path in sorted(here.glob(pattern)):
-            try:
-                return ctypes.cast(ctypes.CDLL(str(path)).mj_step, ctypes.c_void_p).value
-            except (OSError, AttributeError):
-                continue
-    return None
-
-
-class StepHandles(NamedTuple):
-    """``KheperaPhysics.step_handles()``: the stepping function, its arguments and the warning
-    counters with their bytes at the start of the run."""
-
-    mj_step: Callable[..., None]
-    model: mujoco.MjModel
-    data: mujoco.MjData
-    warning_counts: np.ndarray
-    warning_bytes: bytes
-
-
 class KheperaPhysics:
     """The Khepera IV scene: load, place markers, reset, command wheels, step, read the pose.
 
-    Units: positions [m], angles [rad], wheel speeds are rim speeds [m/s] (joint rate x radius).
+    Units: positions [m], angles [rad]. Wheel speeds are rim speeds [m/s] as the robot's
+    encoders and speed set-points count them: joint rate x the nominal radius
+    (``hardware.WHEEL_RADIUS_M``), whatever the true radius; the ground speed is joint rate x
+    ``robot_model.wheel_radius_m``. The two agree for the default model.
     The tracked point is the origin of the free body ``khepera4``: the axle midpoint, on the floor.
 
     timestep_s: physics time step [s], > 0. Every robot contact's solref time constant is raised
         to max(model value, 2 x timestep_s) so the soft contacts stay stable at long steps.
     scene_xml: MJCF scene that includes ``khepera4.xml`` and defines the marker sites.
+    robot_model: the robot's true parameters (scenario ``[robot_model]``), written into the
+        compiled model where they differ from the MJCF (``robot_model.apply_robot_model``).
     """
 
-    def __init__(self, timestep_s: float = 0.002, scene_xml: Path = paths.SCENE_XML) -> None:
+    def __init__(self, timestep_s: float = 0.002, scene_xml: Path = paths.SCENE_XML,
+                 robot_model: RobotModel | None = None) -> None:
         timestep_s = _require_positive("physics.timestep_s", timestep_s)
         self.model = mujoco.MjModel.from_xml_path(str(scene_xml))
         self.model.opt.timestep = timestep_s
+        self.robot_model_changes = apply_robot_model(self.model, robot_model or RobotModel())
         self.data = mujoco.MjData(self.model)
         self._bind_names()
         self._stiffen_contacts(SOLREF_TIMESTEP_RATIO * timestep_s)
@@ -147,7 +109,10 @@ class KheperaPhysics:
         self._circles = [_id(m, mujoco.mjtObj.mjOBJ_SITE, name) for name in CIRCLE_SITES]
         tyre = _id(m, mujoco.mjtObj.mjOBJ_GEOM, TYRE_GEOMS[0])
         left, right = (m.jnt_bodyid[j] for j in joint)
-        self.wheel_radius_m = float(m.geom_size[tyre][0])
+        self.true_wheel_radius_m = float(m.geom_size[tyre][0])
+        self.wheel_radius_m = WHEEL_RADIUS_M
+        """Radius the set-points and the encoders convert with [m] (the robot's firmware)."""
+        self._ground_per_rim = self.true_wheel_radius_m / self.wheel_radius_m
         self.wheel_base_m = float(np.linalg.norm(m.body_pos[left] - m.body_pos[right]))
         self.body_radius_m = float(m.geom_size[_id(m, mujoco.mjtObj.mjOBJ_GEOM, SHELL_GEOM)][0])
         top_rate = float(m.actuator_ctrlrange[self._actuators[0]][1])
@@ -213,13 +178,33 @@ class KheperaPhysics:
         mujoco.mj_resetDataKeyframe(m, d, self._home)
         self._qfree[:3] = (x, y, self._rest_height_m)
         self._qfree[3:] = (math.cos(heading / 2.0), 0.0, 0.0, math.sin(heading / 2.0))
-        self._vfree[:] = (speed * math.cos(heading), speed * math.sin(heading), 0.0, 0.0, 0.0, 0.0)
+        ground = speed * self._ground_per_rim
+        self._vfree[:] = (ground * math.cos(heading), ground * math.sin(heading), 0.0, 0.0, 0.0,
+                          0.0)
         rate = speed / self.wheel_radius_m
         d.qvel[self._wheel_dofs] = rate
         d.ctrl[self._actuators] = rate
         mujoco.mj_forward(m, d)
         self._warnings_seen[:] = d.warning.number
         self._warning_bytes = self._warnings_seen.tobytes()
+
+    def reset_rolling(self, x_m: float, y_m: float, heading_rad: float, left_mps: float,
+                      right_mps: float) -> None:
+        """``reset`` at the pose, rolling without slip at the encoder rim speeds (left_mps,
+        right_mps) [m/s]: wheel rates v / R_nominal (also the set-points), body speed
+        (v_l + v_r) / 2 and yaw rate (v_r - v_l) / d_w at the true radius and axle track."""
+        left = _require_finite("reset.left_mps", left_mps)
+        right = _require_finite("reset.right_mps", right_mps)
+        self.reset(x_m, y_m, heading_rad, 0.0)
+        ground = 0.5 * (left + right) * self._ground_per_rim
+        yaw_rate = (right - left) * self._ground_per_rim / self.wheel_base_m
+        heading = float(heading_rad)
+        self._vfree[:] = (ground * math.cos(heading), ground * math.sin(heading), 0.0, 0.0, 0.0,
+                          yaw_rate)
+        rates = (left / self.wheel_radius_m, right / self.wheel_radius_m)
+        self.data.qvel[self._wheel_dofs] = rates
+        self.data.ctrl[self._actuators] = rates
+        mujoco.mj_forward(self.model, self.data)
 
     def set_wheel_speeds(self, left_mps: float, right_mps: float) -> None:
         """Velocity set-points as rim speeds [m/s]; MuJoCo clamps them to the ctrlrange."""

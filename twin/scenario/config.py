@@ -9,10 +9,11 @@ from typing import Any
 
 from twin.control.circles import Circles
 from twin.robot.mocap import MocapConfig
+from twin.robot.robot_model import RobotModel
 from twin.scenario.expectations import Expectation
 from twin.units import NS_PER_S
 
-__all__ = ["MocapConfig"]  # the sensor's own config, part of a Scenario
+__all__ = ["MocapConfig", "RobotModel"]  # the sensor's and the model's own configs
 
 
 @dataclass(frozen=True)
@@ -108,6 +109,7 @@ class Scenario:
     expect: tuple[Expectation, ...]
     resolved: Mapping[str, Any] = field(repr=False, compare=False)
     source: str = ""
+    robot_model: RobotModel = field(default_factory=RobotModel)
 
     @property
     def duration_ns(self) -> int:

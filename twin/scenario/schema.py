@@ -5,7 +5,10 @@ Every key carries its unit in its name; angles typed by a user are in degrees (`
 
 from __future__ import annotations
 
+from dataclasses import fields
 from typing import Any
+
+from twin.robot.robot_model import RobotModel
 
 # Section -> key -> (type, default). ``REQUIRED`` marks keys without a default; ``None`` marks keys
 # that are optional with no default (one of a pair of alternative forms).
@@ -55,6 +58,8 @@ SCHEMA: dict[str, dict[str, tuple[type | tuple[type, ...], Any]]] = {
     },
     "link": {"latency_s": (float, 0.010)},
     "physics": {"timestep_s": (float, 0.002)},
+    # The robot's true properties (twin.robot.robot_model); defaults are the MJCF's values.
+    "robot_model": {f.name: (float, f.default) for f in fields(RobotModel)},
     "lab": {"geofence_margin_m": (float, 0.02), "arena_radius_m": (float, 2.5)},
     "summary": {
         "final_window_s": (float, 10.0),

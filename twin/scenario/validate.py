@@ -14,6 +14,8 @@ from typing import Any
 from twin.control.circles import Circles
 from twin.errors import AssumptionError, ScenarioError
 from twin.robot.hardware import MAX_WHEEL_SPEED_MPS
+from twin.robot.robot_model import RANGES as ROBOT_MODEL_RANGES
+from twin.robot.robot_model import RobotModel
 from twin.scenario.config import (
     ControllerConfig,
     LabConfig,
@@ -210,6 +212,13 @@ def _mocap(table: dict[str, Any], duration_s: float) -> MocapConfig:
     )
 
 
+def _robot_model(table: dict[str, Any]) -> RobotModel:
+    for key, (low, high) in ROBOT_MODEL_RANGES.items():
+        if not low <= table[key] <= high:
+            raise ScenarioError(f"robot_model.{key}", table[key], f"must be in [{low:g}, {high:g}]")
+    return RobotModel(**table)
+
+
 def _divides(step_ns: int, rate_hz: float) -> bool:
     period = NS_PER_S / rate_hz
     return abs(period / step_ns - round(period / step_ns)) < 1e-9 and round(period) % step_ns == 0
@@ -271,6 +280,7 @@ def validate(raw: Mapping[str, Any], source: str = "") -> Scenario:
     if physics.timestep_s > 0.02:
         raise ScenarioError("physics.timestep_s", physics.timestep_s, "must be <= 0.02 s")
     _check_rates(controller, mocap, physics)
+    robot_model = _robot_model(sections["robot_model"])
     _check_start(robot, target, circles)
     lab = LabConfig(**sections["lab"])
     _non_negative("lab.geofence_margin_m", lab.geofence_margin_m)
@@ -305,6 +315,7 @@ def validate(raw: Mapping[str, Any], source: str = "") -> Scenario:
         expect=expect,
         resolved=resolved,
         source=source,
+        robot_model=robot_model,
     )
 
 

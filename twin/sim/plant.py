@@ -32,7 +32,8 @@ class Plant:
         physics: KheperaPhysics | None = None,
     ) -> None:
         self.scenario = scenario
-        self.physics = physics or KheperaPhysics(scenario.physics.timestep_s)
+        self.physics = physics or KheperaPhysics(
+            scenario.physics.timestep_s, robot_model=scenario.robot_model)
         self.step_ns = scenario.physics.timestep_ns
         c, r = scenario.circles, scenario.robot
         self.physics.place_markers(
