@@ -17,7 +17,9 @@ the robot's command timeout. A stop command is sent at the end, on any exception
 (through the open connection, else a fresh one). The trace has the offline columns; the pose
 columns (``x_m``, ``range_m``, ...) hold the newest valid MoCap measurement, the only pose a lab
 has; ``wheel_*_mps`` are the newest speeds the robot reported (one round trip old). The loop
-measures its own timing.
+measures its own timing. With a ``LabLog`` the run also leaves what a replay needs
+(``lab_log``: per tick the frame used and the command's send time, every ``E`` reading with
+its times, every QTM frame received).
 """
 
 from __future__ import annotations
@@ -28,20 +30,20 @@ import logging
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import qtm_rt
 
 from twin.controller.controller import CircumnavigationController, ControlStep
-from twin.errors import ScenarioError, TwinError
-from twin.lab import robot_protocol as rp
+from twin.errors import TwinError
 from twin.lab.frames import FrameReceiver, LabError, body_index
 from twin.lab.interlocks import Geofence, LoopTiming, clamp_command
+from twin.lab.lab_log import LabLog, RecordingStream
+from twin.lab.lab_summary import json_safe, lab_section
 from twin.lab.robot_client import RobotClient, RobotStream, send_stop_blocking
+from twin.lab.runner_config import RunnerConfig
 from twin.robot.drive import STOP, from_speed_units
-from twin.robot.hardware import MAX_SPEED_UNITS
 from twin.scenario import Scenario
 from twin.sim.loop import RunResult, run_info
 from twin.sim.streams import RunGenerators, tick_times_ns
@@ -52,51 +54,16 @@ from twin.units import NS_PER_S
 
 LOG = logging.getLogger("twin.lab.runner")
 
-
-@dataclass(frozen=True)
-class RunnerConfig:
-    """Where the lab runner connects and how careful it is.
-
-    qtm_host, qtm_port: QTM RT server (little-endian port, 22223 by default).
-    robot_host, robot_port: the robot's command server (docs/robot-protocol.md).
-    body: rigid-body name of the robot in QTM's 6D settings.
-    max_wheel_units: wheel clamp [speed units], at most 1200.
-    robot_timeout_s: on-robot command timeout set at connect [s]; None: max(0.25, 5 T_c).
-    preflight_timeout_s: how long to wait for the first valid frame of the body [s].
-    connect_timeout_s: per-connection timeout, and per reply while connecting [s].
-    reply_timeout_s: longest wait for the robot's reply to a wheel command in the loop [s].
-    stream: ``StreamFrames`` rate selection sent to QTM.
-    schedule: tick deadlines: ``"grid"`` (k T_c; the experiment) or ``"scenario"`` (the offline
-      run's jittered ticks, so a dry-run reproduces the modelled loop; ``twin dryrun`` uses it).
-    """
-
-    qtm_host: str = "127.0.0.1"
-    qtm_port: int = 22223
-    robot_host: str = "127.0.0.1"
-    robot_port: int = rp.DEFAULT_ROBOT_PORT
-    body: str = "khepera"
-    max_wheel_units: int = MAX_SPEED_UNITS
-    robot_timeout_s: float | None = None
-    preflight_timeout_s: float = 5.0
-    connect_timeout_s: float = 5.0
-    reply_timeout_s: float = 1.0
-    stream: str = "allframes"
-    schedule: str = "grid"
-
-    def __post_init__(self) -> None:
-        if not 0 < self.max_wheel_units <= MAX_SPEED_UNITS:
-            raise ScenarioError("lab.max_wheel_units", self.max_wheel_units,
-                                f"must be in (0, {MAX_SPEED_UNITS}] speed units")
-        if self.schedule not in ("grid", "scenario"):
-            raise ScenarioError("lab.schedule", self.schedule, "must be 'grid' or 'scenario'")
+__all__ = ["LabRunner", "RunnerConfig", "run_lab"]
 
 
 class LabRunner:
     """One lab run: ``await run()`` returns the RunResult (trace + summary)."""
 
     def __init__(self, scenario: Scenario, config: RunnerConfig,
-                 sinks: Sequence[TraceSink] = ()) -> None:
+                 sinks: Sequence[TraceSink] = (), log: LabLog | None = None) -> None:
         self.scenario = scenario
+        self.log = log
         self.config = config
         self.sinks = list(sinks)
         c = scenario.controller
@@ -136,11 +103,12 @@ class LabRunner:
         if timeout_s is None:
             timeout_s = max(0.25, 5 * self.period_ns / NS_PER_S)
         await self.robot.set_command_timeout(timeout_s)
-        self.link = RobotStream(self.robot, cfg.reply_timeout_s)
+        self.link = (RecordingStream(self.robot, cfg.reply_timeout_s, self.log) if self.log
+                     else RobotStream(self.robot, cfg.reply_timeout_s))
         self.link.start()
         self.receiver = FrameReceiver(index)
         await self.qtm.stream_frames(frames=cfg.stream, components=["6d"],
-                                     on_packet=self.receiver.on_packet)
+                                     on_packet=self._on_packet)
         try:
             await asyncio.wait_for(self.receiver.first_valid.wait(), cfg.preflight_timeout_s)
         except asyncio.TimeoutError as error:
@@ -149,6 +117,17 @@ class LabRunner:
         LOG.info("lab: QTM %s:%d body %r (index %d); robot %s v%d at %s:%d, timeout %.3f s",
                  cfg.qtm_host, cfg.qtm_port, cfg.body, index, name, version, cfg.robot_host,
                  cfg.robot_port, timeout_s)
+
+    def _on_packet(self, packet: Any) -> None:
+        """The receiver's frame, and with a log every frame of the body in ``frames.csv``."""
+        receiver = self.receiver
+        receiver.on_packet(packet)
+        newest = receiver.newest
+        if self.log is None or newest is None or newest.frame_number != packet.framenumber:
+            return
+        position, rotation = packet.get_6d()[1][receiver.body_index]
+        self.log.frame(newest.arrival_ns, packet.framenumber, packet.timestamp,
+                       tuple(position), tuple(rotation.matrix))
 
     def _on_qtm_disconnect(self, exc: object) -> None:
         self._qtm_lost = f"QTM connection lost ({exc})"
@@ -199,6 +178,8 @@ class LabRunner:
         deadlines = self.deadlines_ns().tolist()
         t0 = time.monotonic_ns()
         receiver.t0_ns = t0
+        if self.log is not None:
+            self.log.start(t0)
         k, slot, previous_s = 0, 0, math.nan
         while slot < len(deadlines):
             await self._sleep_until(t0 + deadlines[slot])
@@ -211,9 +192,14 @@ class LabRunner:
             if self._qtm_lost:
                 raise LabError(self._qtm_lost)
             link.check()
-            step = self.controller.tick(now_ns, receiver.for_controller())
+            frame = receiver.for_controller()
+            step = self.controller.tick(now_ns, frame)
             step, fence = self._interlocks(step)
+            send_ns = time.monotonic_ns() - t0
             link.send(step.command.left_units, step.command.right_units)
+            if self.log is not None:
+                self.log.tick(k, now_ns, frame, send_ns, step.command.left_units,
+                              step.command.right_units)
             wheels = (from_speed_units(link.speeds[0]), from_speed_units(link.speeds[1]))
             self._row(k, now_ns, now_ns / NS_PER_S - previous_s, wheels, step)
             previous_s = now_ns / NS_PER_S
@@ -280,6 +266,9 @@ class LabRunner:
                 wall_start: float) -> None:
         if self.summary is not None:
             return
+        if self.log is not None:
+            with contextlib.suppress(OSError):
+                self.log.close()
         self.writer.sinks = opened
         self.writer.flush()
         receiver = self.receiver
@@ -288,32 +277,12 @@ class LabRunner:
         timing = {"wall_s": time.perf_counter() - wall_start, "mode": "lab"}
         summary = summarize(self.scenario, self.trace, status=status, error=error,
                             timing=timing, mocap_lost=receiver.lost if receiver else 0)
-        summary["lab"] = {
-            **self.timing.report(),
-            "frames_received": receiver.received if receiver else 0,
-            "frames_lost": receiver.lost if receiver else 0,
-            "frame_gap_max_s": receiver.max_gap_s if receiver else None,
-            "interlock": self.interlock,
-            "stop_sent": self.stop_sent,
-            "qtm": f"{self.config.qtm_host}:{self.config.qtm_port}",
-            "robot": f"{self.config.robot_host}:{self.config.robot_port}",
-            "body": self.config.body,
-        }
-        self.summary = _json_safe(summary)
+        summary["lab"] = lab_section(self.timing.report(), receiver, self.interlock,
+                                     self.stop_sent, self.config)
+        self.summary = json_safe(summary)
         for sink in opened:
             with contextlib.suppress(Exception):
                 sink.close(self.summary)
-
-
-def _json_safe(value: Any) -> Any:
-    """Replace NaN and infinities by None, recursively (summary.json forbids NaN)."""
-    if isinstance(value, dict):
-        return {k: _json_safe(v) for k, v in value.items()}
-    if isinstance(value, list | tuple):
-        return [_json_safe(v) for v in value]
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
 
 
 async def run_lab(scenario: Scenario, config: RunnerConfig,

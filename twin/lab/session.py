@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from twin.lab.lab_log import LabLog
 from twin.lab.robot_client import send_stop_blocking
 from twin.lab.runner import LabRunner, RunnerConfig
 from twin.recording.csv_sink import CsvSink
@@ -28,7 +29,7 @@ def execute_lab(scenario: Scenario, config: RunnerConfig, out_dir: Path,
                 record: bool) -> dict[str, Any]:
     """Run the lab loop into ``out_dir`` and write summary.json; Ctrl-C still writes it."""
     logging.basicConfig(level=logging.WARNING, stream=sys.stderr, format="%(asctime)s %(message)s")
-    runner = LabRunner(scenario, config, lab_sinks(out_dir, record))
+    runner = LabRunner(scenario, config, lab_sinks(out_dir, record), LabLog(out_dir))
     try:
         asyncio.run(runner.run())
     except KeyboardInterrupt:
