@@ -247,8 +247,19 @@ class TwinServer:
                                      from_speed_units(right_units))
 
     def _read_speeds(self) -> tuple[int, int]:
+        self._catch_up()
         left, right = self.plant.physics.wheel_speeds()
         return round(left / SPEED_UNIT_MPS), round(right / SPEED_UNIT_MPS)
+
+    def _catch_up(self) -> None:
+        """Step the plant to the physics step nearest now (an ``E`` reads the wheels as they
+        are, within half a step), but never past the next MoCap capture, whose truth row
+        ``_play`` takes."""
+        if self._t0 is None or self._ended:
+            return
+        period = self.plant.mocap.period_ns
+        next_capture = (self.plant.now_ns // period + 1) * period
+        self.plant.advance_to(min(self.now_ns() + self.plant.step_ns // 2, next_capture - 1))
 
     # -- results ------------------------------------------------------------------------------
     def report(self) -> dict[str, Any]:
