@@ -19,7 +19,8 @@ EXIT_OK = 0
 EXIT_FAILED = 1
 EXIT_INVALID = 2
 
-COMMANDS = ("check", "run", "inspect", "plot", "view", "sweep", "serve", "lab", "dryrun")
+COMMANDS = ("check", "run", "inspect", "plot", "view", "sweep", "serve", "lab", "dryrun",
+            "replay", "calibrate")
 
 
 class _Parser(argparse.ArgumentParser):

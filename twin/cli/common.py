@@ -3,8 +3,14 @@
 from __future__ import annotations
 
 import argparse
+from collections.abc import Sequence
+from typing import Any
 
+import tomli_w
+
+from twin.errors import ScenarioFileError
 from twin.paths import DEFAULT_SCENARIO
+from twin.scenario.toml_io import read_toml
 
 
 def add_scenario_arguments(parser: argparse.ArgumentParser, *, optional: bool = True) -> None:
@@ -16,8 +22,47 @@ def add_scenario_arguments(parser: argparse.ArgumentParser, *, optional: bool = 
         )
     else:
         parser.add_argument("scenario", help="scenario TOML file")
+    add_override_arguments(parser)
+
+
+def add_override_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add repeatable ``--overrides FILE.toml`` and ``--set KEY=VALUE``, both into
+    ``args.overrides`` ("key=value" strings): every file's keys first, in the order given,
+    then every ``--set``, so ``--set`` wins."""
+    parser.add_argument(
+        "--overrides", action=_OverridesFile, metavar="FILE.toml", dest="overrides", default=[],
+        help="scenario keys from a TOML file in their sections (e.g. the FIT.toml of `twin "
+        "calibrate`); applied before --set",
+    )
     parser.add_argument(
         "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
         help="override a scenario key by dotted path, e.g. --set controller.kappa=0.05 "
         "(top-level keys bare: --set duration_s=40); the value is parsed as TOML",
     )
+
+
+def override_items(path: str) -> list[str]:
+    """A TOML file of scenario keys as ``--set`` items: ``[link] latency_s = 0.035`` ->
+    ``"link.latency_s=0.035"`` (top-level keys bare)."""
+    items = []
+    for name, value in read_toml(path).items():
+        pairs = value.items() if isinstance(value, dict) else [(None, value)]
+        for key, item in pairs:
+            dotted = name if key is None else f"{name}.{key}"
+            items.append(f"{dotted}={tomli_w.dumps({'v': item})[4:].strip()}")
+    return items
+
+
+class _OverridesFile(argparse.Action):
+    """``--overrides FILE``: its items go before every ``--set`` item (after earlier files)."""
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace,
+                 values: Any, option_string: str | None = None) -> None:
+        try:
+            items = override_items(str(values))
+        except ScenarioFileError as error:
+            parser.error(f"--overrides: {error}")
+        current: Sequence[str] = getattr(namespace, self.dest) or []
+        count = getattr(namespace, "_override_file_items", 0)
+        setattr(namespace, self.dest, [*current[:count], *items, *current[count:]])
+        namespace._override_file_items = count + len(items)

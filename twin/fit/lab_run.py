@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import csv
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -22,6 +23,7 @@ import numpy as np
 from twin.errors import ScenarioFileError
 from twin.lab.lab_log import FRAMES_CSV, TICKS_CSV, WHEELS_CSV
 from twin.robot.hardware import SPEED_UNIT_MPS
+from twin.scenario import Scenario, apply_overrides, parse_overrides, validate
 from twin.scenario.toml_io import read_toml
 
 SCENARIO_TOML = "scenario.toml"
@@ -117,3 +119,10 @@ def load_lab_run(path: str | Path) -> LabRun:
         frame_y_m=frames["y_m"][keep],
         frame_yaw_rad=frames["yaw_rad"][keep],
     )
+
+
+def lab_scenario(run: LabRun, overrides: Sequence[str] = ()) -> Scenario:
+    """The scenario the run was made with (its ``scenario.toml``), with ``--overrides`` /
+    ``--set`` items applied on top."""
+    return validate(apply_overrides(run.raw_scenario, parse_overrides(list(overrides))),
+                    source=str(run.path / SCENARIO_TOML))
