@@ -26,7 +26,7 @@ from scipy.optimize import least_squares
 from twin.errors import ScenarioError
 from twin.fit.lab_run import LabRun
 from twin.fit.replay_sim import Predictions, heading_error, make_plan, predict
-from twin.robot.robot_model import RANGES
+from twin.robot.robot_params import RANGES
 from twin.scenario import Scenario, apply_overrides, validate
 
 SIGMA_POSITION_M = 0.001

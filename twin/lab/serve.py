@@ -252,14 +252,11 @@ class TwinServer:
         return round(left / SPEED_UNIT_MPS), round(right / SPEED_UNIT_MPS)
 
     def _catch_up(self) -> None:
-        """Step the plant to the physics step nearest now (an ``E`` reads the wheels as they
-        are, within half a step), but never past the next MoCap capture, whose truth row
-        ``_play`` takes."""
-        if self._t0 is None or self._ended:
-            return
-        period = self.plant.mocap.period_ns
-        next_capture = (self.plant.now_ns // period + 1) * period
-        self.plant.advance_to(min(self.now_ns() + self.plant.step_ns // 2, next_capture - 1))
+        """Step to the physics step nearest now (``E`` reads the wheels as they are), never
+        past the next capture, whose truth row ``_play`` takes."""
+        if self._t0 is not None and not self._ended:
+            cap = (self.plant.now_ns // self.plant.mocap.period_ns + 1) * self.plant.mocap.period_ns
+            self.plant.advance_to(min(self.now_ns() + self.plant.step_ns // 2, cap - 1))
 
     # -- results ------------------------------------------------------------------------------
     def report(self) -> dict[str, Any]:

@@ -9,7 +9,7 @@ from typing import Any
 
 from twin.control.circles import Circles
 from twin.robot.mocap import MocapConfig
-from twin.robot.robot_model import RobotModel
+from twin.robot.robot_params import RobotModel
 from twin.scenario.expectations import Expectation
 from twin.units import NS_PER_S
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 from dataclasses import fields
 from typing import Any
 
-from twin.robot.robot_model import RobotModel
+from twin.robot.robot_params import RobotModel
 
 # Section -> key -> (type, default). ``REQUIRED`` marks keys without a default; ``None`` marks keys
 # that are optional with no default (one of a pair of alternative forms).
@@ -58,7 +58,7 @@ SCHEMA: dict[str, dict[str, tuple[type | tuple[type, ...], Any]]] = {
     },
     "link": {"latency_s": (float, 0.010)},
     "physics": {"timestep_s": (float, 0.002)},
-    # The robot's true properties (twin.robot.robot_model); defaults are the MJCF's values.
+    # The robot's true properties (twin.robot.robot_params); defaults are the MJCF's values.
     "robot_model": {f.name: (float, f.default) for f in fields(RobotModel)},
     "lab": {"geofence_margin_m": (float, 0.02), "arena_radius_m": (float, 2.5)},
     "summary": {

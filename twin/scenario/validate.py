@@ -14,8 +14,8 @@ from typing import Any
 from twin.control.circles import Circles
 from twin.errors import AssumptionError, ScenarioError
 from twin.robot.hardware import MAX_WHEEL_SPEED_MPS
-from twin.robot.robot_model import RANGES as ROBOT_MODEL_RANGES
-from twin.robot.robot_model import RobotModel
+from twin.robot.robot_params import RANGES as ROBOT_MODEL_RANGES
+from twin.robot.robot_params import RobotModel
 from twin.scenario.config import (
     ControllerConfig,
     LabConfig,
