@@ -6,11 +6,13 @@ nominal measurement scales: position (x, y) / ``SIGMA_POSITION_M``, heading /
 are solved for in units of a typical magnitude (z = x / scale) with scipy's trust-region
 reflective ``least_squares`` inside each key's range, the Jacobian by finite differences.
 
-Standard errors: cov = s^2 (J^T J)^-1 with s^2 = 2 cost / (m - p), J the Jacobian at the
-solution. The residuals are correlated in time (one segment's errors grow together), so these
-are lower bounds. A key is reported *not identifiable* when its standard error exceeds
-``IDENTIFIABLE_REL`` of its value (or of its scale, for values near zero): the data do not pin it
-down, and it is left out of FIT.toml instead of being written as noise.
+Standard errors: the residuals are correlated within a replay segment (its errors grow
+together), so the covariance is the cluster-robust sandwich over 0.5 s blocks of the segments
+(``_uncertainty``), never below the plain s^2 (J^T J)^-1; with no more blocks than keys it is
+infinite. A key
+is reported *not identifiable* when its standard error exceeds ``IDENTIFIABLE_REL`` of its
+value (or of its scale, for values near zero): the data do not pin it down, and it is left out
+of FIT.toml instead of being written as noise.
 """
 
 from __future__ import annotations
@@ -82,6 +84,26 @@ def residual_vector(pred: Predictions, pose: bool = True) -> np.ndarray:
         heading_error(pred) / SIGMA_HEADING_RAD,
         *wheel,
     ])
+
+
+CLUSTER_S = 0.5
+"""Length of the blocks of a segment whose residuals are taken as one cluster [s]."""
+
+
+def _clusters(since: np.ndarray) -> np.ndarray:
+    """Block ids: a new segment starts where the time since restart drops; each segment is
+    cut into blocks of CLUSTER_S."""
+    segment = np.cumsum(np.diff(since, prepend=np.inf) < 0) - 1
+    return segment * 1000 + np.floor(since / CLUSTER_S).astype(np.int64)
+
+
+def residual_clusters(preds: Sequence[Predictions]) -> np.ndarray:
+    """The cluster of every entry of the concatenated ``residual_vector``s."""
+    out = []
+    for run, p in enumerate(preds):
+        frames, readings = _clusters(p.frame_since_s), _clusters(p.reading_since_s)
+        out.append(np.concatenate([frames, frames, frames, readings, readings]) + run * 10**9)
+    return np.concatenate(out)
 
 
 def error_rms(preds: Sequence[Predictions]) -> dict[str, float]:
@@ -182,7 +204,8 @@ def calibrate(runs: Sequence[LabRun], raws: Sequence[Mapping[str, Any]], keys: S
     solution = least_squares(fun, start, bounds=(lower, upper), max_nfev=max_evaluations,
                              **options)
     values = solution.x * scale
-    se, corr = _uncertainty(solution.jac, solution.fun, scale)
+    se, corr = _uncertainty(solution.jac, solution.fun, scale,
+                            residual_clusters(predictions(solution.x)))
     identifiable = tuple(bool(math.isfinite(s) and s <= IDENTIFIABLE_REL * max(abs(v), sc))
                          for s, v, sc in zip(se, values, scale, strict=True))
     return FitResult(
@@ -201,15 +224,31 @@ def _value(scenario: Scenario, key: str) -> float:
     return float(getattr(getattr(scenario, section), name))
 
 
-def _uncertainty(jac: np.ndarray, residuals: np.ndarray, scale: np.ndarray
-                 ) -> tuple[np.ndarray, np.ndarray]:
-    """Standard errors [key units] and the correlation matrix, from J (z units) at the fit."""
+def _uncertainty(jac: np.ndarray, residuals: np.ndarray, scale: np.ndarray,
+                 clusters: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Standard errors [key units] and the correlation matrix, from J (z units) at the fit.
+
+    Cluster-robust (sandwich) covariance with one cluster per CLUSTER_S block of a replay
+    segment, because the errors within it are correlated: cov = A^-1 (sum_k g_k g_k^T) A^-1
+    with A = J^T J, g_k = J_k^T r_k over block k's rows, times G / (G - 1) for G blocks. It is
+    never taken below the plain s^2 A^-1 of independent residuals."""
     m, p = jac.shape
     s2 = float(residuals @ residuals) / max(1, m - p)
     try:
-        cov = s2 * np.linalg.inv(jac.T @ jac)
+        inverse = np.linalg.inv(jac.T @ jac)
     except np.linalg.LinAlgError:
         return np.full(p, math.inf), np.full((p, p), math.nan)
+    cov = s2 * inverse
+    if clusters.size == m:
+        groups = np.unique(clusters)
+        scores = np.array([jac[clusters == g].T @ residuals[clusters == g] for g in groups])
+        if groups.size > p:
+            meat = scores.T @ scores * groups.size / (groups.size - 1)
+            robust = inverse @ meat @ inverse
+            cov = np.where(np.diag(robust)[:, None] * np.diag(robust)[None, :]
+                           > np.diag(cov)[:, None] * np.diag(cov)[None, :], robust, cov)
+        else:
+            cov = np.full((p, p), math.inf)
     diag = np.diag(cov)
     if np.any(diag <= 0) or not np.all(np.isfinite(diag)):
         return np.full(p, math.inf), np.full((p, p), math.nan)

@@ -68,6 +68,7 @@ class LabRun:
     command_right_mps: np.ndarray
     reading_s: np.ndarray
     reading_rtt_s: np.ndarray
+    reading_send_s: np.ndarray
     reading_left_mps: np.ndarray
     reading_right_mps: np.ndarray
     frame_recv_s: np.ndarray
@@ -111,6 +112,7 @@ def load_lab_run(path: str | Path) -> LabRun:
         command_right_mps=ticks["right_units"] * SPEED_UNIT_MPS,
         reading_s=0.5 * (wheels["send_s"] + wheels["recv_s"]),
         reading_rtt_s=wheels["recv_s"] - wheels["send_s"],
+        reading_send_s=wheels["send_s"],
         reading_left_mps=wheels["left_units"] * SPEED_UNIT_MPS,
         reading_right_mps=wheels["right_units"] * SPEED_UNIT_MPS,
         frame_recv_s=frames["recv_s"][keep],

@@ -4,7 +4,8 @@ For horizon H, segment j starts at s_j = s_0 + j H (s_0: the first instant with 
 ``E`` reading on both sides). At s_j the MuJoCo robot is reset to the MoCap pose at s_j (a
 quadratic least-squares fit through the frames within 0.1 s, against their noise), rolling at
 the ``E`` speeds interpolated at s_j, its set-points those of the last command in effect; then
-the recorded commands take effect at send + ``link.latency_s``, exactly (a shortened physics
+the recorded commands take effect at send + ``link.latency_s`` + dt / 2 (the mean rounding of
+the twin's own command link to its physics step), exactly (a shortened physics
 step ends on each event, so every prediction is a continuous function of the latencies), and
 the model is sampled at each frame's capture instant (``LabRun.capture_s(mocap.latency_s)``)
 and each ``E`` reading's instant, up to s_j + H.
@@ -157,7 +158,9 @@ def predict(run: LabRun, scenario: Scenario, horizon_s: float,
     plan = plan or make_plan(run, scenario, horizon_s)
     physics = KheperaPhysics(scenario.physics.timestep_s, robot_model=scenario.robot_model)
     dt = scenario.physics.timestep_s
-    effect = np.maximum.accumulate(run.command_send_s + scenario.link.latency_s)
+    # The twin's command link applies a command on the first physics step at or after
+    # send + latency (drive.due_ns), dt / 2 later on average: so does the replay, smoothly.
+    effect = np.maximum.accumulate(run.command_send_s + scenario.link.latency_s + 0.5 * dt)
     capture = run.capture_s(scenario.mocap.latency_s)
     yaw_meas = np.unwrap(run.frame_yaw_rad)
     rows: dict[str, list] = {k: [] for k in Predictions._fields if k != "segments"}

@@ -1,0 +1,115 @@
+"""``twin calibrate`` / ``twin replay`` end to end: a twin with hidden parameters stands in for
+the robot, ``twin lab`` records a run against it, the fit recovers the hidden values."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from twin.lab.dryrun import DryRunOptions, ServeProcess
+from twin.paths import DEFAULT_SCENARIO
+
+TWIN = [sys.executable, "-c", "import sys; from twin.cli import main; sys.exit(main())"]
+HIDDEN = {
+    "robot_model.wheel_radius_m": 0.0206,
+    "robot_model.axle_track_m": 0.107,
+    "link.latency_s": 0.035,
+    "robot_model.motor_time_constant_s": 0.03,  # the MJCF's 2.2 ms is too fast to see at 50 Hz
+}
+FIT = ("link.latency_s,mocap.latency_s,robot_model.wheel_radius_m,robot_model.axle_track_m,"
+       "robot_model.motor_time_constant_s,robot_model.tyre_friction")
+LAB_S = 20
+
+
+def twin(*args: str, timeout_s: float = 300) -> subprocess.CompletedProcess:
+    return subprocess.run([*TWIN, *args], capture_output=True, text=True, timeout=timeout_s)
+
+
+@pytest.fixture(scope="module")
+def lab_run(tmp_path_factory):
+    """A default-scenario lab run against ``twin serve`` with the hidden values."""
+    root = tmp_path_factory.mktemp("calibrate")
+    overrides = (f"duration_s={LAB_S + 10}", *(f"{k}={v}" for k, v in HIDDEN.items()))
+    serve = ServeProcess(DryRunOptions(str(DEFAULT_SCENARIO), overrides), root / "twin",
+                         "khepera")
+    try:
+        qtm_host, qtm_port, robot_host, robot_port = serve.wait_ready()
+        done = twin("lab", "--set", f"duration_s={LAB_S}", "--qtm", f"{qtm_host}:{qtm_port}",
+                    "--robot", f"{robot_host}:{robot_port}", "--out", str(root / "lab"),
+                    "--no-record", "--no-expect", "--quiet", timeout_s=120)
+    finally:
+        serve.stop()
+    assert done.returncode == 0, done.stderr
+    return root / "lab"
+
+
+@pytest.fixture(scope="module")
+def fit(lab_run):
+    out = lab_run.parent / "FIT.toml"
+    done = twin("calibrate", str(lab_run), "--params", FIT, "--out", str(out), timeout_s=600)
+    assert done.returncode == 0, done.stderr
+    return out, json.loads(out.with_suffix(".json").read_text())
+
+
+def test_the_lab_run_leaves_a_replay_log(lab_run):
+    for name in ("ticks.csv", "wheels.csv", "frames.csv", "scenario.toml", "summary.json"):
+        assert (lab_run / name).is_file(), name
+    ticks = (lab_run / "ticks.csv").read_text().splitlines()
+    assert len(ticks) >= 50 * LAB_S * 0.9
+    assert len((lab_run / "frames.csv").read_text().splitlines()) >= 100 * LAB_S * 0.9
+
+
+def stand_in_latency_s(lab_run) -> float:
+    """The stand-in robot's true command latency: the lab's D reaches ``twin serve`` after the
+    loopback transport (half the median E round trip), then waits ``link.latency_s`` (and for
+    the next physics step, which the replay models as the offline twin has it)."""
+    rows = [line.split(",") for line in (lab_run / "wheels.csv").read_text().splitlines()[1:]]
+    rtt = sorted(float(r[1]) - float(r[0]) for r in rows)
+    return HIDDEN["link.latency_s"] + 0.5 * rtt[len(rtt) // 2]
+
+
+def test_calibrate_recovers_the_hidden_values(lab_run, fit):
+    out, report = fit
+    params = report["params"]
+    value = {k: p["value"] for k, p in params.items()}
+    truth = stand_in_latency_s(lab_run)
+    assert 0.035 < truth < 0.04
+    assert value["link.latency_s"] == pytest.approx(truth, rel=0.10)
+    assert value["robot_model.wheel_radius_m"] == pytest.approx(0.0206, rel=0.01)
+    assert value["robot_model.axle_track_m"] == pytest.approx(0.107, rel=0.01)
+    assert value["robot_model.motor_time_constant_s"] == pytest.approx(0.03, rel=0.20)
+    for key in ("link.latency_s", "robot_model.wheel_radius_m", "robot_model.axle_track_m",
+                "robot_model.motor_time_constant_s"):
+        assert params[key]["identifiable"], key
+        assert 0 < params[key]["std_error"] < 0.1 * abs(params[key]["value"]), key
+    # Sliding friction does not act on a robot that rolls without slipping: reported, not fitted.
+    assert not params["robot_model.tyre_friction"]["identifiable"]
+    text = out.read_text()
+    assert "[robot_model]" in text and "[link]" in text
+    assert "\ntyre_friction" not in text and "NOT IDENTIFIABLE" in text
+    before, after = report["residual_rms_before"], report["residual_rms_after"]
+    assert after["position_m"] < 0.2 * before["position_m"]
+
+
+def test_replay_errors_shrink_after_calibration(lab_run, fit):
+    out, _ = fit
+    reports = {}
+    for name, extra in (("before", ()), ("after", ("--overrides", str(out)))):
+        folder = lab_run.parent / f"replay-{name}"
+        done = twin("replay", str(lab_run), "--out", str(folder), *extra, timeout_s=300)
+        assert done.returncode == 0, done.stderr
+        assert "prediction errors" in done.stdout
+        assert (folder / "replay.png").stat().st_size > 10_000
+        reports[name] = json.loads((folder / "replay.json").read_text())["horizons"]
+    assert set(reports["before"]) == {"1", "2", "5"}
+    for h in ("1", "2"):
+        before, after = reports["before"][h], reports["after"][h]
+        assert before["segments"] >= 3
+        assert after["position_rms_m"] < 0.5 * before["position_rms_m"], h
+        assert after["heading_rms_rad"] < 0.5 * before["heading_rms_rad"], h
+        assert after["wheel_rms_mps"] < before["wheel_rms_mps"], h
+    again = twin("replay", str(lab_run), "--out", str(lab_run.parent / "replay-after"))
+    assert again.returncode == 2 and "--overwrite" in again.stderr  # never overwrites silently
