@@ -30,8 +30,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                         help="the keys to fit, e.g. link.latency_s,robot_model.wheel_radius_m")
     parser.add_argument("--out", type=Path, required=True, metavar="FIT.toml",
                         help="the fit file to write (its report goes beside it, .json)")
-    parser.add_argument("--horizon-s", type=float, default=2.0,
-                        help="restart interval of the replay the fit minimises [s] (default 2)")
+    parser.add_argument("--horizon-s", type=float, default=1.0,
+                        help="restart interval of the replay the fit minimises [s] (default 1: "
+                        "more segments, and a stalled link costs less of the run)")
     add_override_arguments(parser)
     parser.add_argument("--overwrite", action="store_true", help="replace an existing --out")
     parser.add_argument("--quiet", action="store_true", help="print nothing on success")

@@ -158,7 +158,7 @@ def _scenario(raw: Mapping[str, Any], keys: Sequence[str], values: Sequence[floa
 
 
 def calibrate(runs: Sequence[LabRun], raws: Sequence[Mapping[str, Any]], keys: Sequence[str],
-              horizon_s: float = 2.0, max_evaluations: int = 200) -> FitResult:
+              horizon_s: float = 1.0, max_evaluations: int = 200) -> FitResult:
     """Fit ``keys`` to ``runs`` (each replayed on its raw scenario ``raws[i]``, whose values
     of the keys are the starting point)."""
     keys = tuple(keys)

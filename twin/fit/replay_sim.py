@@ -117,9 +117,9 @@ class Plan(NamedTuple):
 
 STALL_RTT_S = 0.02
 STALL_GAP_S = 0.05
-"""A segment is left out of a plan when an ``E`` round trip in it took longer than
-STALL_RTT_S, or frames stopped arriving for STALL_GAP_S [s]: a stalled link delays the
-commands by an unknown time, which no parameter of the twin explains."""
+"""A segment is left out of a plan when an ``E`` round trip in it took STALL_RTT_S longer than
+the run's median, or frames stopped arriving for STALL_GAP_S [s]: a stalled link or robot
+delays the commands by an unknown time, which no parameter of the twin explains."""
 
 SAMPLE_MARGIN_S = 0.05
 """Samples closer than this to a restart are left out of a plan (so a latency change of up
@@ -135,7 +135,8 @@ def make_plan(run: LabRun, scenario: Scenario, horizon_s: float) -> Plan:
     capture = run.capture_s(scenario.mocap.latency_s)
     yaw = np.unwrap(run.frame_yaw_rad)
     starts, frames, readings = [], [], []
-    stalls = np.concatenate([run.reading_s[run.reading_rtt_s > STALL_RTT_S],
+    slow = run.reading_rtt_s > np.median(run.reading_rtt_s) + STALL_RTT_S
+    stalls = np.concatenate([run.reading_s[slow],
                              run.frame_recv_s[1:][np.diff(run.frame_recv_s) > STALL_GAP_S]])
     for s in segment_starts(run, capture, horizon_s):
         if np.any((stalls >= s - SMOOTH_S) & (stalls <= s + horizon_s)):
