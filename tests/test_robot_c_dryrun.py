@@ -27,3 +27,12 @@ def test_dryrun_with_the_c_robot_server(tmp_path):
     assert served["wheel_commands"] >= 150  # 4 s at 50 Hz, every D through kh4_set_speed
     lab = json.loads((out / "summary.json").read_text())
     assert lab["lab"]["stop_sent"] and lab["status"] == "ok"
+
+    # The dry-run's lab folder replays: the twin predicts its own C-driven wheels closely.
+    done = subprocess.run([*TWIN, "replay", str(out), "--horizons", "1,2"], capture_output=True,
+                          text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    horizons = json.loads((out / "replay" / "replay.json").read_text())["horizons"]
+    assert horizons["1"]["segments"] >= 2
+    assert 0 < horizons["1"]["position_rms_m"] < 0.005
+    assert 0 < horizons["1"]["wheel_rms_mps"] < 0.02

@@ -10,8 +10,9 @@ Standard errors: the residuals are correlated within a replay segment (its error
 together), so the covariance is the cluster-robust sandwich over 0.5 s blocks of the segments
 (``_uncertainty``), never below the plain s^2 (J^T J)^-1; with no more blocks than keys it is
 infinite. A key
-is reported *not identifiable* when its standard error exceeds ``IDENTIFIABLE_REL`` of its
-value (or of its scale, for values near zero): the data do not pin it down, and it is left out
+is reported *not identifiable* when its standard error (for a time, combined with the
+replay's ``timing_resolution_s``) exceeds ``IDENTIFIABLE_REL`` of its value (or of a tenth of
+its scale, for values near zero): the data do not pin it down, and it is left out
 of FIT.toml instead of being written as noise.
 """
 
@@ -133,6 +134,7 @@ class FitResult:
     evaluations: int
     samples: int
     horizon_s: float
+    timing_resolution_s: float = 0.0
 
     def fitted(self) -> dict[str, float]:
         """The identifiable keys and their values (what FIT.toml holds)."""
@@ -142,6 +144,7 @@ class FitResult:
     def report(self) -> dict[str, Any]:
         return {
             "horizon_s": self.horizon_s, "samples": self.samples,
+            "timing_resolution_s": self.timing_resolution_s,
             "evaluations": self.evaluations,
             "params": {k: {"initial": x0, "value": x, "std_error": se, "identifiable": ok}
                        for k, x0, x, se, ok in zip(self.keys, self.initial, self.values,
@@ -206,8 +209,11 @@ def calibrate(runs: Sequence[LabRun], raws: Sequence[Mapping[str, Any]], keys: S
     values = solution.x * scale
     se, corr = _uncertainty(solution.jac, solution.fun, scale,
                             residual_clusters(predictions(solution.x)))
-    identifiable = tuple(bool(math.isfinite(s) and s <= IDENTIFIABLE_REL * max(abs(v), sc))
-                         for s, v, sc in zip(se, values, scale, strict=True))
+    resolution = timing_resolution_s(runs, base)
+    floor = [resolution if k in TIME_KEYS else 0.0 for k in keys]
+    identifiable = tuple(
+        bool(math.isfinite(s) and math.hypot(s, f) <= IDENTIFIABLE_REL * max(abs(v), 0.1 * sc))
+        for s, f, v, sc in zip(se, floor, values, scale, strict=True))
     return FitResult(
         keys=keys, initial=tuple(float(v) for v in x0), values=tuple(float(v) for v in values),
         std_errors=tuple(float(s) for s in se), identifiable=identifiable,
@@ -215,8 +221,23 @@ def calibrate(runs: Sequence[LabRun], raws: Sequence[Mapping[str, Any]], keys: S
         before=error_rms(predictions(z0)), after=error_rms(predictions(solution.x)),
         cost_before=float(0.5 * first @ first), cost_after=float(solution.cost),
         evaluations=evaluations + int(solution.nfev), samples=int(first.size),
-        horizon_s=float(horizon_s),
+        horizon_s=float(horizon_s), timing_resolution_s=resolution,
     )
+
+
+TIME_KEYS = ("link.latency_s", "mocap.latency_s", "robot_model.motor_time_constant_s")
+"""Keys that are times: known at best to the replay's timing resolution."""
+
+
+def timing_resolution_s(runs: Sequence[LabRun], scenarios: Sequence[Scenario]) -> float:
+    """How well the replay knows when things happened [s]: an ``E`` reading somewhere in its
+    round trip, a command applied on some physics step: hypot(dt, median RTT) / sqrt(12), the
+    standard deviation of a uniform error over either. A time key whose statistical standard
+    error is below this is still only known to this (a 2 ms motor constant is not resolved by
+    data with a 2 ms step)."""
+    dt = max(s.physics.timestep_s for s in scenarios)
+    rtt = max(float(np.median(r.reading_rtt_s)) for r in runs)
+    return math.hypot(dt, rtt) / math.sqrt(12.0)
 
 
 def _value(scenario: Scenario, key: str) -> float:

@@ -59,6 +59,8 @@ def format_fit(result: FitResult) -> str:
                                   result.std_errors, result.identifiable, strict=True):
         note = "" if ok else "  not identifiable (left out of the fit file)"
         lines.append(f"  {key:<38} {x0:>11.6g} {x:>11.6g} {se:>10.2g}{note}")
+    lines.append(f"  (times are known to +-{1000 * result.timing_resolution_s:.2f} ms at best: "
+                 "the replay's timing resolution)")
     b, a = result.before, result.after
     lines.append(f"  residual RMS before -> after: position {1000 * b['position_m']:.2f} -> "
                  f"{1000 * a['position_m']:.2f} mm, heading "
