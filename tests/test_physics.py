@@ -43,7 +43,8 @@ def _fit_circle(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float]:
 
 
 def test_model_constants_match_hardware(physics: KheperaPhysics) -> None:
-    assert physics.wheel_radius_m == pytest.approx(hardware.WHEEL_RADIUS_M, abs=1e-12)
+    assert physics.true_wheel_radius_m == pytest.approx(hardware.WHEEL_RADIUS_M, abs=1e-12)
+    assert physics.wheel_radius_m == hardware.WHEEL_RADIUS_M  # what set-points convert with
     assert physics.wheel_base_m == pytest.approx(hardware.WHEEL_BASE_M, abs=1e-12)
     assert physics.body_radius_m == pytest.approx(hardware.BODY_RADIUS_M, abs=1e-12)
     assert physics.max_wheel_speed_mps == pytest.approx(hardware.MAX_WHEEL_SPEED_MPS, abs=1e-6)

@@ -61,8 +61,7 @@ class ServeConfig:
     start: ``"command"`` (the clock starts at the first non-zero wheel command) or ``"now"``.
     linger_s: how long both servers stay up after the scenario ended [s].
     robot_timeout_ms: initial on-robot command timeout [ms] (clients set theirs with ``T``).
-    robot_server: ``"python"`` (``robot_server``) or ``"c"``: the robot's own C server
-      (``robot/``, host build) whose libkhepera shim drives the twin's wheels.
+    robot_server: ``"python"`` or ``"c"`` (the robot's own C server, ``robot/``, on a shim).
     """
 
     host: str = "127.0.0.1"
@@ -247,16 +246,10 @@ class TwinServer:
                                      from_speed_units(right_units))
 
     def _read_speeds(self) -> tuple[int, int]:
-        self._catch_up()
+        if self._t0 is not None and not self._ended:  # E reads the wheels as they are now
+            self.plant.advance_near(self.now_ns())
         left, right = self.plant.physics.wheel_speeds()
         return round(left / SPEED_UNIT_MPS), round(right / SPEED_UNIT_MPS)
-
-    def _catch_up(self) -> None:
-        """Step to the physics step nearest now (``E`` reads the wheels as they are), never
-        past the next capture, whose truth row ``_play`` takes."""
-        if self._t0 is not None and not self._ended:
-            cap = (self.plant.now_ns // self.plant.mocap.period_ns + 1) * self.plant.mocap.period_ns
-            self.plant.advance_to(min(self.now_ns() + self.plant.step_ns // 2, cap - 1))
 
     # -- results ------------------------------------------------------------------------------
     def report(self) -> dict[str, Any]:

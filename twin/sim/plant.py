@@ -95,6 +95,12 @@ class Plant:
                 self.frames[n] = self.mocap.measure(n, *self.physics.pose())
         self._step_to(t_ns)
 
+    def advance_near(self, t_ns: int) -> None:
+        """``advance_to`` the physics step nearest ``t_ns``, but never past the next frame's
+        capture instant (``twin serve`` takes the true pose there)."""
+        next_capture = (self.now_ns // self.mocap.period_ns + 1) * self.mocap.period_ns
+        self.advance_to(min(t_ns + self.step_ns // 2, next_capture - 1))
+
     def take_frame(self, n: int) -> MocapFrame | None:
         """The captured frame n (removed from the buffer), or None for n < 0."""
         return self.frames.pop(n, None) if n >= 0 else None
