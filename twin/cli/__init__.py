@@ -26,7 +26,8 @@ EXIT_INVALID = 2
 EXIT_INTERNAL = 3
 EXIT_INTERRUPTED = 130
 
-COMMANDS = ("check", "run", "inspect", "plot", "view", "sweep", "serve", "lab", "dryrun")
+COMMANDS = ("check", "run", "inspect", "plot", "view", "sweep", "serve", "lab", "dryrun",
+            "replay", "calibrate")
 
 
 class _Parser(argparse.ArgumentParser):

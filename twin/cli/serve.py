@@ -49,6 +49,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                         "(a client sets its own with T; the commanding client's is in force)")
     parser.add_argument("--wait-for-trigger", action="store_true",
                         help="a QTM Start waits for a Trig command (QTM's external trigger)")
+    parser.add_argument("--robot-server", choices=("python", "c"), default="python",
+                        help="who serves the robot protocol: the twin's Python endpoint "
+                        "(default) or the robot's own C server (robot/, `make -C robot host`), "
+                        "its libkhepera shim driving the twin's wheels")
     parser.add_argument("--truth", type=Path, default=None,
                         help="write the ground truth CSV here (and serve.json beside it); "
                         "an existing file is refused unless --overwrite")
@@ -107,7 +111,8 @@ def run(args: argparse.Namespace) -> int:
     config = ServeConfig(host=args.host, qtm_port=args.qtm_port, robot_port=args.robot_port,
                          body=args.body, target_body=args.target_body, start=args.start,
                          linger_s=args.linger_s, robot_timeout_ms=args.robot_timeout_ms,
-                         wait_for_trigger=args.wait_for_trigger)
+                         wait_for_trigger=args.wait_for_trigger,
+                         robot_server=args.robot_server)
 
     def ready(server: TwinServer) -> None:
         print(ready_line(server), flush=True)

@@ -30,7 +30,7 @@ from twin.errors import ScenarioError, SimulationDivergedError
 from twin.lab import qtm_protocol as qp
 from twin.lab.qtm_server import DEFAULT_QTM_PORT, MarkerNoise, QtmServer, QtmServerConfig
 from twin.lab.robot_protocol import DEFAULT_ROBOT_PORT
-from twin.lab.robot_server import RobotServer, RobotServerConfig
+from twin.lab.robot_server import RobotServerConfig, make_robot_server
 from twin.robot.drive import from_speed_units
 from twin.robot.hardware import SPEED_UNIT_MPS
 from twin.robot.mocap import MocapFrame
@@ -62,6 +62,7 @@ class ServeConfig:
     linger_s: how long both servers stay up after the scenario ended [s].
     robot_timeout_ms: initial on-robot command timeout [ms] (clients set theirs with ``T``).
     wait_for_trigger: QTM ``Start`` waits for ``Trig``; save_dir: where ``Save`` writes (None: cwd).
+    robot_server: ``"python"`` or ``"c"`` (the robot's own C server, ``robot/``, on a shim).
     """
 
     host: str = "127.0.0.1"
@@ -74,6 +75,7 @@ class ServeConfig:
     robot_timeout_ms: int = 1000
     wait_for_trigger: bool = False
     save_dir: Path | None = None
+    robot_server: str = "python"
 
 
 class TwinServer:
@@ -93,7 +95,8 @@ class TwinServer:
             wait_for_trigger=self.config.wait_for_trigger, scenario_name=scenario.name,
             save_dir=self.config.save_dir or Path(), marker_noise=MarkerNoise(seed=scenario.seed),
         ), on_start=self._start_clock)  # a QTM capture or RT from file starts the clock too
-        self.robot = RobotServer(self._on_speeds, self._read_speeds, RobotServerConfig(
+        self.robot = make_robot_server(self.config.robot_server, self._on_speeds,
+                                       self._read_speeds, RobotServerConfig(
             host=self.config.host, port=self.config.robot_port,
             timeout_ms=self.config.robot_timeout_ms,
         ))
@@ -249,6 +252,8 @@ class TwinServer:
                                      from_speed_units(right_units))
 
     def _read_speeds(self) -> tuple[int, int]:
+        if self._t0 is not None and not self._ended:  # E reads the wheels as they are now
+            self.plant.advance_near(self.now_ns())
         left, right = self.plant.physics.wheel_speeds()
         return round(left / SPEED_UNIT_MPS), round(right / SPEED_UNIT_MPS)
 

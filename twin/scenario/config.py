@@ -10,10 +10,11 @@ from typing import Any
 from twin.control.circles import Circles
 from twin.robot.mocap import MocapConfig
 from twin.robot.ranging import RangingConfig
+from twin.robot.robot_params import RobotModel
 from twin.scenario.expectations import Expectation
 from twin.units import NS_PER_S
 
-__all__ = ["MocapConfig", "RangingConfig"]  # the sensors' own configs, part of a Scenario
+__all__ = ["MocapConfig", "RangingConfig", "RobotModel"]  # the sensors' and model's own configs
 
 
 @dataclass(frozen=True)
@@ -135,6 +136,7 @@ class Scenario:
     source: str = ""
     ranging: RangingConfig = field(default_factory=RangingConfig)
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
+    robot_model: RobotModel = field(default_factory=RobotModel)
 
     @property
     def duration_ns(self) -> int:

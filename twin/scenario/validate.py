@@ -14,6 +14,8 @@ from typing import Any
 
 from twin.errors import ScenarioError
 from twin.law.binding import bind_law
+from twin.robot.robot_params import RANGES as ROBOT_MODEL_RANGES
+from twin.robot.robot_params import RobotModel
 from twin.scenario.bounds import check_cost, check_limits
 from twin.scenario.config import (
     LabConfig,
@@ -68,6 +70,7 @@ def validate(raw: Mapping[str, Any], source: str = "") -> Scenario:
         raise ScenarioError("physics.timestep_s", physics.timestep_s, "must be <= 0.02 s")
     check_cost(top, sections)
     check_rates(controller, mocap, physics)
+    robot_model = _robot_model(sections["robot_model"])
     check_start(robot, target, circles)
     lab = LabConfig(**sections["lab"])
     non_negative("lab.geofence_margin_m", lab.geofence_margin_m)
@@ -104,9 +107,17 @@ def validate(raw: Mapping[str, Any], source: str = "") -> Scenario:
         source=source,
         ranging=ranging,
         estimator=estimator,
+        robot_model=robot_model,
     )
     bind_law(scenario)  # params the law rejects: exit 2 here, before any work
     return scenario
+
+
+def _robot_model(table: dict[str, Any]) -> RobotModel:
+    for key, (low, high) in ROBOT_MODEL_RANGES.items():
+        if not low <= table[key] <= high:
+            raise ScenarioError(f"robot_model.{key}", table[key], f"must be in [{low:g}, {high:g}]")
+    return RobotModel(**table)
 
 
 def _resolved(top: dict, sections: dict[str, dict], expect: Mapping[str, Any]) -> dict[str, Any]:

@@ -33,7 +33,8 @@ class Plant:
         physics: KheperaPhysics | None = None,
     ) -> None:
         self.scenario = scenario
-        self.physics = physics or KheperaPhysics(scenario.physics.timestep_s)
+        self.physics = physics or KheperaPhysics(
+            scenario.physics.timestep_s, robot_model=scenario.robot_model)
         self.step_ns = scenario.physics.timestep_ns
         c, r = scenario.circles, scenario.robot
         self.physics.place_markers(
@@ -100,6 +101,12 @@ class Plant:
                 self._next_capture += 1
                 self.frames[n] = self.mocap.measure(n, *self.physics.pose())
         self._step_to(t_ns)
+
+    def advance_near(self, t_ns: int) -> None:
+        """``advance_to`` the physics step nearest ``t_ns``, but never past the next frame's
+        capture instant (``twin serve`` takes the true pose there)."""
+        next_capture = (self.now_ns // self.mocap.period_ns + 1) * self.mocap.period_ns
+        self.advance_to(min(t_ns + self.step_ns // 2, next_capture - 1))
 
     def take_frame(self, n: int) -> MocapFrame | None:
         """The captured frame n (removed from the buffer), or None for n < 0."""

@@ -1,0 +1,38 @@
+"""``twin dryrun --robot-server c``: the robot's own C server (host build) drives the twin."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+TWIN = [sys.executable, "-c", "import sys; from twin.cli import main; sys.exit(main())"]
+
+
+@pytest.mark.usefixtures("c_robot_server")
+def test_dryrun_with_the_c_robot_server(tmp_path):
+    out = tmp_path / "dry"
+    done = subprocess.run([*TWIN, "dryrun", "--out", str(out), "--set", "duration_s=4",
+                           "--no-expect", "--no-record", "--robot-server", "c"],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    report = json.loads((out / "dryrun.json").read_text())
+    assert report["pass"]
+    serve_log = (out / "twin" / "serve.log").read_text()
+    assert "khepera-server: listening on 127.0.0.1:" in serve_log
+    assert "khepera-server: shutting down: wheels to 0" in serve_log
+    served = json.loads((out / "twin" / "serve.json").read_text())
+    assert served["wheel_commands"] >= 150  # 4 s at 50 Hz, every D through kh4_set_speed
+    lab = json.loads((out / "summary.json").read_text())
+    assert lab["lab"]["stop_sent"] and lab["status"] == "ok"
+
+    # The dry-run's lab folder replays: the twin predicts its own C-driven wheels closely.
+    done = subprocess.run([*TWIN, "replay", str(out), "--horizons", "1,2"], capture_output=True,
+                          text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    horizons = json.loads((out / "replay" / "replay.json").read_text())["horizons"]
+    assert horizons["1"]["segments"] >= 2
+    assert 0 < horizons["1"]["position_rms_m"] < 0.005
+    assert 0 < horizons["1"]["wheel_rms_mps"] < 0.02
