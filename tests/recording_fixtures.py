@@ -9,7 +9,6 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -47,19 +46,10 @@ def run_info(duration_s: float, name: str = "synthetic") -> RunInfo:
                    geometry=dict(GEOMETRY), recording_id=f"{name}-test")
 
 
-@dataclass(frozen=True)
-class LawInfo(RunInfo):
-    """A RunInfo carrying ``law_columns`` (the researcher's own diagnostic columns), whether or
-    not ``RunInfo`` has that field yet."""
-
-    law_columns: tuple[str, ...] = ()
-
-
-def law_run_info(duration_s: float, law_columns: tuple[str, ...],
+def law_run_info(duration_s: float, law_names: tuple[str, ...],
                  name: str = "synthetic") -> RunInfo:
-    base = run_info(duration_s, name)
-    fields = {f.name: getattr(base, f.name) for f in dataclasses.fields(base)}
-    return LawInfo(**dict(fields, law_columns=tuple(law_columns)))
+    """A RunInfo whose law has the diagnostics ``law_names`` (trace columns ``law_<name>``)."""
+    return dataclasses.replace(run_info(duration_s, name), law_columns=tuple(law_names))
 
 
 def _eta(r: float, theta: float, r_d: float, r_a: float, k: float) -> float:

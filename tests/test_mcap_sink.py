@@ -185,7 +185,7 @@ def test_rerun_gets_the_arena_as_points(run, tmp_path):
 
 def test_law_columns_are_fields_of_the_metrics_channel(tmp_path):
     path = tmp_path / "law.mcap"
-    info = law_run_info(2.0, ("law_sigma",))
+    info = law_run_info(2.0, ("sigma",))
     cols = synthetic_columns(2.0)
     cols["law_sigma"] = np.linspace(-1.0, 1.0, len(cols["t_ns"]))
     sink = McapSink(path, background=False)

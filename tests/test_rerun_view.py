@@ -108,7 +108,7 @@ def _blueprint_views(path):
 @pytest.fixture(scope="module")
 def law_run(tmp_path_factory):
     path = tmp_path_factory.mktemp("law") / "run.rrd"
-    info = law_run_info(6.0, ("law_sigma", "law_gain"))
+    info = law_run_info(6.0, ("sigma", "gain"))
     cols = synthetic_columns(6.0)
     cols["law_sigma"] = np.sin(cols["t_s"])
     cols["law_gain"] = np.linspace(0.0, 1.0, len(cols["t_s"]))

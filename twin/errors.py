@@ -135,3 +135,45 @@ class WorkerLostError(TwinError):
 
 class LabError(TwinError):
     """The lab link failed: QTM or the robot unreachable, the body missing, a lost connection."""
+
+
+class PhysicsInputError(ScenarioError, ValueError):
+    """A physics setting or command outside its domain (``key``, ``value``, ``rule``)."""
+
+
+class CServerError(TwinError):
+    """The C robot server is missing, or did not start."""
+
+
+class DryRunError(TwinError):
+    """The twin server could not be started or did not report its ports."""
+
+
+class RobotProtocolError(ProtocolError):
+    """A command line the robot protocol refuses; ``code`` is one of ``ERROR_CODES``."""
+
+    def __init__(self, code: str, message: str) -> None:
+        self.code = code
+        self.message = message
+        super().__init__(f"{code}: {message}")
+
+
+class RunInterrupted(KeyboardInterrupt):
+    """Ctrl-C during a run: the sinks are closed and ``result`` holds the run so far
+    (a ``twin.sim.loop.RunResult``)."""
+
+    def __init__(self, result: Any) -> None:
+        super().__init__("run interrupted")
+        self.result = result
+
+
+class SinkSpecError(RecordingError, ValueError):
+    """A ``SinkSpec`` field breaks its rule."""
+
+    def __init__(self, field: str, value: Any, rule: str) -> None:
+        self.field, self.value, self.rule = field, value, rule
+        super().__init__(f"SinkSpec.{field} = {value!r}: {rule}")
+
+
+class ParameterError(ScenarioError, ValueError):
+    """A law or certificate parameter is out of range; ``key`` names the field."""

@@ -7,13 +7,9 @@ from typing import Any
 
 import numpy as np
 
-from twin.errors import NonFiniteInputError, ScenarioError
+from twin.errors import NonFiniteInputError, ParameterError
 
 DIRECTIONS = ("cw", "ccw")
-
-
-class ParameterError(ScenarioError, ValueError):
-    """A law or certificate parameter is out of range; ``key`` names the field."""
 
 
 def _is_scalar(x: Any) -> bool:

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from twin.errors import TwinError
+from twin.errors import DryRunError
 from twin.lab.runner import RunnerConfig
 from twin.recording.csv_sink import CsvSink
 from twin.scenario import Scenario
@@ -38,10 +38,6 @@ from twin.sim.loop import run_scenario
 READY = re.compile(r"ready qtm=(?P<qh>\S+):(?P<qp>\d+) robot=(?P<rh>\S+):(?P<rp>\d+)")
 SERVE_START_TIMEOUT_S = 30.0
 SERVE_LINGER_S = 0.5
-
-
-class DryRunError(TwinError):
-    """The twin server could not be started or did not report its ports."""
 
 
 @dataclass(frozen=True)

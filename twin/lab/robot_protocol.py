@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from twin.errors import ProtocolError
+from twin.errors import RobotProtocolError
 from twin.robot.hardware import MAX_SPEED_UNITS
 
 PROTOCOL_VERSION = 1
@@ -34,15 +34,6 @@ MAX_TIMEOUT_MS = 60_000
 """Longest command timeout the ``T`` command accepts [ms]."""
 
 ERROR_CODES = ("unknown", "syntax", "range", "toolong", "busy")
-
-
-class RobotProtocolError(ProtocolError):
-    """A command line the robot protocol refuses; ``code`` is one of ``ERROR_CODES``."""
-
-    def __init__(self, code: str, message: str) -> None:
-        self.code = code
-        self.message = message
-        super().__init__(f"{code}: {message}")
 
 
 @dataclass(frozen=True)

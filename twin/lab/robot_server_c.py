@@ -28,7 +28,7 @@ import threading
 from pathlib import Path
 
 from twin import paths
-from twin.errors import TwinError
+from twin.errors import CServerError
 from twin.lab.robot_server import ReadSpeeds, RobotServerConfig, SpeedsCallback
 
 LOG = logging.getLogger("twin.lab.robot_c")
@@ -39,10 +39,6 @@ C_SERVER = paths.REPO_ROOT / "robot" / "build" / "host" / "khepera-server"
 _LISTENING = re.compile(r"listening on \S+:(\d+)")
 _TIMEOUT_SET = re.compile(r": command timeout (\d+) ms")
 _ERROR_LINES = ("non-ASCII line", "unknown command", "line over")
-
-
-class CServerError(TwinError):
-    """The C robot server is missing, or did not start."""
 
 
 def c_server_path() -> Path:

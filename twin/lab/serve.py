@@ -16,9 +16,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import csv
 import heapq
-import json
 import logging
 import math
 from collections.abc import Iterator
@@ -31,6 +29,7 @@ from twin.lab import qtm_protocol as qp
 from twin.lab.qtm_server import DEFAULT_QTM_PORT, MarkerNoise, QtmServer, QtmServerConfig
 from twin.lab.robot_protocol import DEFAULT_ROBOT_PORT
 from twin.lab.robot_server import RobotServerConfig, make_robot_server
+from twin.lab.truth import write_truth
 from twin.robot.drive import from_speed_units
 from twin.robot.hardware import SPEED_UNIT_MPS
 from twin.robot.mocap import MocapFrame
@@ -44,10 +43,6 @@ LOG = logging.getLogger("twin.lab.serve")
 BODY_HEIGHT_M = 0.058
 """z of the robot's rigid-body origin reported to QTM clients [m] (top of the 58 mm shell)."""
 
-TRUTH_COLUMNS = (
-    "t_s", "x_m", "y_m", "yaw_rad", "range_m", "wheel_left_mps", "wheel_right_mps",
-    "cmd_left_units", "cmd_right_units", "frame_lost", "publish_late_s",
-)
 
 
 @dataclass(frozen=True)
@@ -278,14 +273,7 @@ class TwinServer:
 
     def write_truth(self, path: str | Path) -> Path:
         """Write the ground truth (one row per published frame) and ``serve.json`` beside it."""
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with path.open("w", newline="\n", encoding="utf-8") as handle:
-            writer = csv.writer(handle, lineterminator="\n")
-            writer.writerow(TRUTH_COLUMNS)
-            writer.writerows([f"{v:.9g}" for v in row] for row in self.truth)
-        (path.parent / "serve.json").write_text(json.dumps(self.report(), indent=2) + "\n")
-        return path
+        return write_truth(path, self.truth, self.report())
 
 
 async def serve(scenario: Scenario, config: ServeConfig, truth_path: Path | None = None,

@@ -60,7 +60,7 @@ from twin.recording.mcap_metrics import (
     encode_metrics,
     metrics_fields,
 )
-from twin.trace.columns import RunInfo, TraceBlock
+from twin.trace.columns import RunInfo, TraceBlock, law_column
 
 TOPIC_TF = "/tf"
 TOPIC_METRICS = "/metrics"
@@ -111,7 +111,7 @@ class McapSink:
         writer.start(profile="", library="khepera_twin")
         self._writer = writer
         self._delta = float(dict(info.scenario.get("controller", {})).get("delta", math.nan))
-        self._codec = MetricsCodec(tuple(getattr(info, "law_columns", ()) or ()))
+        self._codec = MetricsCodec(tuple(law_column(name) for name in info.law_columns))
         for topic, message_class in (
             (TOPIC_TF, FrameTransforms), (TOPIC_METRICS, self._codec.message_class),
             (TOPIC_ARENA, SceneUpdate), (TOPIC_ROBOT, SceneUpdate), (TOPIC_TRAIL, SceneUpdate),

@@ -13,9 +13,9 @@ import pickle
 import struct
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
-from twin.errors import RecordingError
+from twin.errors import SinkSpecError
 
 if TYPE_CHECKING:
     from twin.trace.columns import TraceBlock, TraceSink
@@ -26,14 +26,6 @@ PIPE_BYTES = 1 << 20
 """Requested capacity of the pipe to the child [bytes] (Linux caps it at pipe-max-size)."""
 HEADER = struct.Struct("<Q")
 PROTOCOL = 5
-
-
-class SinkSpecError(RecordingError, ValueError):
-    """A ``SinkSpec`` field breaks its rule."""
-
-    def __init__(self, field: str, value: Any, rule: str) -> None:
-        self.field, self.value, self.rule = field, value, rule
-        super().__init__(f"SinkSpec.{field} = {value!r}: {rule}")
 
 
 @dataclass(frozen=True)

@@ -23,7 +23,7 @@ from twin.recording import (
     ROBOT_RGB,
     SAFETY_RGB,
 )
-from twin.trace.columns import COLUMN_NAMES, RunInfo
+from twin.trace.columns import COLUMN_NAMES, RunInfo, law_column
 
 Columns = Mapping[str, np.ndarray]
 TRUE_RANGE_RATE = "range_rate_true_mps"
@@ -166,8 +166,9 @@ PANELS: tuple[Panel, ...] = PAPER_PANELS + DIAGNOSTIC_PANELS
 
 
 def law_columns(info: RunInfo) -> tuple[str, ...]:
-    """The extra float64 trace columns of a researcher's law (``RunInfo.law_columns``), if any."""
-    return tuple(getattr(info, "law_columns", ()) or ())
+    """The trace columns (``law_<name>``) of a researcher's law's diagnostics
+    (``RunInfo.law_columns`` holds the names), if any."""
+    return tuple(law_column(name) for name in info.law_columns)
 
 
 def law_panel(names: tuple[str, ...]) -> Panel:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+import functools
 import math
 from pathlib import Path
 from typing import Any
@@ -10,7 +12,7 @@ import mujoco
 import numpy as np
 
 from twin import paths
-from twin.errors import ScenarioError, SimulationDivergedError
+from twin.errors import PhysicsInputError, SimulationDivergedError
 from twin.robot.handles import RawHandles, StepHandles, mj_step_address
 from twin.robot.hardware import WHEEL_RADIUS_M
 from twin.robot.robot_model import RobotModel, apply_robot_model
@@ -29,10 +31,6 @@ SETTLE_S = 0.2
 """Time the robot is left to settle on its contacts at construction [s] (contact tau <= 0.02 s)."""
 
 __all__ = ["KheperaPhysics", "PhysicsInputError", "RawHandles", "StepHandles", "mj_step_address"]
-
-
-class PhysicsInputError(ScenarioError, ValueError):
-    """A physics setting or command outside its domain (``key``, ``value``, ``rule``)."""
 
 
 def _require_finite(key: str, value: Any) -> float:
@@ -60,6 +58,14 @@ def _id(model: mujoco.MjModel, kind: mujoco.mjtObj, name: str) -> int:
     return index
 
 
+@functools.cache
+def _compiled_scene(scene_xml: str) -> mujoco.MjModel:
+    """The scene compiled once per process; every accessor works on its own copy
+    (``mj_copyModel``, about 3 ms against about 15 ms for parsing and compiling the XML again:
+    a sweep worker builds one accessor per run)."""
+    return mujoco.MjModel.from_xml_path(scene_xml)
+
+
 class KheperaPhysics:
     """The Khepera IV scene: load, place markers, reset, command wheels, step, read the pose.
 
@@ -79,7 +85,7 @@ class KheperaPhysics:
     def __init__(self, timestep_s: float = 0.002, scene_xml: Path = paths.SCENE_XML,
                  robot_model: RobotModel | None = None) -> None:
         timestep_s = _require_positive("physics.timestep_s", timestep_s)
-        self.model = mujoco.MjModel.from_xml_path(str(scene_xml))
+        self.model = copy.copy(_compiled_scene(str(scene_xml)))
         self.model.opt.timestep = timestep_s
         self.robot_model_changes = apply_robot_model(self.model, robot_model or RobotModel())
         self.data = mujoco.MjData(self.model)

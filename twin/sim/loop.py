@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from twin.controller.controller import CircumnavigationController
-from twin.errors import SimulationDivergedError
+from twin.errors import RunInterrupted, SimulationDivergedError
 from twin.law.binding import law_columns
 from twin.robot.hardware import BODY_RADIUS_M, MAX_WHEEL_SPEED_MPS
 from twin.scenario import Scenario, scenario_to_dict
@@ -190,14 +190,6 @@ def _close_all(sinks: Sequence[TraceSink], summary: dict[str, Any] | None) -> li
         except Exception as exc:
             errors.append(f"{type(sink).__name__}: {type(exc).__name__}: {exc}")
     return errors
-
-
-class RunInterrupted(KeyboardInterrupt):
-    """Ctrl-C during a run: the sinks are closed and ``result`` holds the run so far."""
-
-    def __init__(self, result: RunResult) -> None:
-        super().__init__("run interrupted")
-        self.result = result
 
 
 def _frames_lost(plant: Plant | None, scenario: Scenario) -> int:
