@@ -82,6 +82,22 @@ def main(argv: Sequence[str] | None = None) -> int:
             signal.signal(signal.SIGTERM, previous)
 
 
+def entry() -> None:
+    """The ``twin`` command: ``main`` and the process's exit status.
+
+    A rerun stream whose file writer stopped (a full disk) cannot be disconnected in rerun 0.41:
+    it would wait forever at interpreter exit, so then the process ends with ``os._exit``, after
+    its output is flushed and every other file is closed.
+    """
+    code = main()
+    rerun_sink = sys.modules.get("twin.recording.rerun_sink")
+    if rerun_sink is not None and rerun_sink.ABANDONED:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    sys.exit(code)
+
+
 def _release_folders() -> None:
     """Give up the output folders the command claimed (the process may go on: tests, scripts)."""
     claim = sys.modules.get("twin.recording.folder_claim")

@@ -210,4 +210,10 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    status = main()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    # The child is a process of its own: every sink is closed by now, and skipping the
+    # interpreter's teardown keeps a rerun stream whose file writer stopped (a full disk) from
+    # waiting forever to disconnect (``rerun_sink.ABANDONED``).
+    os._exit(status)

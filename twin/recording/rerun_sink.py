@@ -63,6 +63,20 @@ __all__ = [
 ]  # fmt: skip
 
 
+CLOSE_FLUSH_TIMEOUT_S = 10.0
+"""Longest wait for the file writer at close [s]; a healthy one takes milliseconds."""
+
+ABANDONED: list[rr.RecordingStream] = []
+"""Streams whose file writer stopped (a write error such as a full disk). rerun 0.41 waits
+forever to disconnect such a stream, also when it is garbage-collected or at interpreter exit,
+so they are kept here and the process ends with ``os._exit`` (``twin.cli.entry``, the recorder
+child)."""
+
+
+def _abandon(rec: rr.RecordingStream) -> None:
+    if not any(kept is rec for kept in ABANDONED):
+        ABANDONED.append(rec)
+
 class RerunSink:
     """Streams a run into ``path`` (.rrd) through an explicit ``rr.RecordingStream`` (a TraceSink).
 
@@ -100,6 +114,7 @@ class RerunSink:
         self._panels: tuple[Panel, ...] = PANELS
         self._trail_last: np.ndarray | None = None
         self._closed = False
+        self._broken = False
 
     # ------------------------------------------------------------------ TraceSink
     def open(self, info: RunInfo) -> None:
@@ -152,20 +167,42 @@ class RerunSink:
             except Exception as error:
                 failure = error
         try:
-            self._send_pending(flush=False)
-            if summary is not None:
+            if not self._broken:
+                self._send_pending(flush=False)
+            if summary is not None and not self._broken:
                 text = json.dumps(summary, indent=2, default=json_default, allow_nan=True)
                 rec.log("run/summary", rr.TextDocument(text, media_type="text/plain"), static=True)
         finally:
-            rec.flush()
-            rec.disconnect()
+            self._finish_stream(rec)
         if failure is not None:
             raise failure
+
+    def _finish_stream(self, rec: rr.RecordingStream) -> None:
+        """Flush (bounded) and disconnect; a stream whose writer stopped is abandoned instead."""
+        if self._broken:
+            return
+        try:
+            rec.flush(timeout_sec=CLOSE_FLUSH_TIMEOUT_S)
+        except RuntimeError:
+            self._broken = True
+            _abandon(rec)
+            raise
+        rec.disconnect()
 
     # ------------------------------------------------------------------ sending
     def _send_pending(self, *, flush: bool) -> None:
         """Send the buffered rows and events; ``flush`` also starts writing them to the file
-        (without waiting). Unflushed sends reach the file as the writer thread gets to them."""
+        (without waiting). Unflushed sends reach the file as the writer thread gets to them.
+        An error of rerun's (its file writer stopped) abandons the stream (``ABANDONED``)."""
+        try:
+            self._send_buffered(flush=flush)
+        except RuntimeError:
+            self._broken = True
+            if self._rec is not None:
+                _abandon(self._rec)
+            raise
+
+    def _send_buffered(self, *, flush: bool) -> None:
         blocks, self._pending = self._pending, []
         self._sent_wall_s = time.monotonic()
         rows = [b for b in blocks if b.stop > b.start]
