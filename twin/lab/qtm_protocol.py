@@ -6,7 +6,7 @@ A data packet holds a frame header ``<int64 timestamp [us], uint32 frame number,
 count>`` and components ``<uint32 size (incl. its 8-byte header), uint32 type>``; the 6D component
 (type 5) is ``<int32 body count, int16 2-D drop rate, int16 out-of-sync rate>`` and per body 3
 float32 position [mm] and 9 float32 rotation matrix entries in column-major order. An occluded
-body is all NaN. See /work/shared/facts/qtm-rt.md and the stock client ``qtm_rt/packet.py``.
+body is all NaN. See the QTM RT protocol documentation and the stock client ``qtm_rt/packet.py``.
 The other components (3D, residuals, Euler) are encoded in ``qtm_components``; ``encode_frame``
 here is the plain 6D packet.
 """
