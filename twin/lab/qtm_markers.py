@@ -13,8 +13,9 @@ seeded with (seed, k) alone, so the same seed gives the same markers whichever c
 
 The cap: the Khepera IV is 140 mm across and 58 mm high (models/khepera4/README.md); the body
 origin is the top-centre of the shell. K-Team ships no cap, so the layout is a typical one: four
-12 mm markers on posts inside the 70 mm radius, none two at the same distance from the centre, so that QTM's rigid
-body identification is unambiguous and the front marker marks the heading (+x of the body).
+12 mm markers on posts inside the 70 mm radius, none two at the same distance from the centre,
+so that QTM's rigid body identification is unambiguous and the front marker marks the heading
+(+x of the body).
 """
 
 from __future__ import annotations
