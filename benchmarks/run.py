@@ -71,7 +71,7 @@ mujoco.mj_step(m, d, int(plan["tail"]))
 
 def replay_plan(path: Path, duration_s: float) -> None:
     """The paper run's wheel commands as (steps before each, wheel rates) for ``REPLAY``."""
-    sys.path.insert(0, str(ROOT / "src"))
+    sys.path.insert(0, str(ROOT))
     from twin.robot.drive import due_ns
     from twin.robot.physics import KheperaPhysics
     from twin.scenario import load_scenario
@@ -202,7 +202,7 @@ def lines(workdir: Path, quick: bool) -> list[Line]:
 
 
 def run(repeats: int, quick: bool, only: str | None = None) -> list[Line]:
-    subprocess.run([PY, "-m", "compileall", "-q", str(ROOT / "src")], check=True)
+    subprocess.run([PY, "-m", "compileall", "-q", str(ROOT / "twin")], check=True)
     with tempfile.TemporaryDirectory(prefix="twin-bench-") as tmp:
         replay_plan(Path(tmp) / "replay.npz", 150.0 if quick else 600.0)
         table = lines(Path(tmp), quick)
