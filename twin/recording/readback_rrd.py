@@ -44,10 +44,13 @@ def _readable_rrd(path: Path) -> Iterator[tuple[Any, bool]]:
         try:
             reader = RrdReader(path)
             reader.recordings()
-            yield reader, False
-            return
         except RuntimeError as error:
             problem = str(error)
+        else:
+            # outside the try: an error in the caller's block must not be taken for a file
+            # that needs repair (that would yield a second time)
+            yield reader, False
+            return
         exe = rerun_executable()
         if exe is None:
             raise RecordingError(f"{path}: unreadable ({problem}); no rerun CLI to repair it")
