@@ -8,7 +8,7 @@ import pytest
 from twin.errors import ScenarioError
 from twin.paths import SCENARIOS_DIR
 from twin.scenario import load_scenario
-from twin.sim.engine import choose_engine
+from twin.sim.engine import engine_choice
 from twin.sim.loop import run_scenario
 
 from .conftest import PAPER_MULTI, requires_compiled_loop
@@ -74,11 +74,11 @@ def test_the_cases_exercise_what_they_claim():
 
 
 def test_auto_takes_the_compiled_loop_where_it_applies():
-    assert choose_engine(load_scenario(PAPER_MULTI), "auto") == "compiled"
+    assert engine_choice(load_scenario(PAPER_MULTI), "auto").engine == "compiled"
     cao = load_scenario(PAPER_MULTI, {"controller.law": "cao"})
-    assert choose_engine(cao, "auto") == "python"
+    assert engine_choice(cao, "auto").engine == "python"
     bearing = load_scenario(PAPER_MULTI, {"controller.bearing_source": "true"})
-    assert choose_engine(bearing, "auto") == "python"
+    assert engine_choice(bearing, "auto").engine == "python"
 
 
 def test_asking_for_the_compiled_loop_where_it_does_not_apply_names_the_rule():

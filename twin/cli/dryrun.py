@@ -12,6 +12,7 @@ from twin.cli.lab import add_lab_arguments, format_lab
 from twin.cli.run import add_overwrite_argument, format_summary, prepare_run_dir, verdict
 from twin.errors import ScenarioError
 from twin.lab.dryrun import DryRunOptions, format_report, run_dryrun
+from twin.lab.robot_server import ROBOT_SERVERS
 from twin.scenario import load_scenario
 
 
@@ -31,7 +32,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--no-record", action="store_true", help="skip run.rrd and run.mcap")
     parser.add_argument("--tolerance-m", type=float, default=0.02,
                         help="allowed closest-approach difference to offline [m] (default 0.02)")
-    parser.add_argument("--robot-server", choices=("python", "c"), default="python",
+    parser.add_argument("--robot-server", choices=ROBOT_SERVERS, default="python",
                         help="the twin's robot endpoint: Python (default) or the robot's own "
                         "C server on the libkhepera shim (robot/, `make -C robot host`)")
     parser.add_argument("--quiet", action="store_true", help="print nothing on success")

@@ -15,6 +15,7 @@ from twin.cli.common import add_scenario_arguments
 from twin.errors import ScenarioError
 from twin.lab.qtm_server import DEFAULT_QTM_PORT
 from twin.lab.robot_protocol import DEFAULT_ROBOT_PORT, MAX_TIMEOUT_MS
+from twin.lab.robot_server import ROBOT_SERVERS
 from twin.lab.serve import ServeConfig, TwinServer, serve
 from twin.scenario import load_scenario
 
@@ -49,7 +50,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                         "(a client sets its own with T; the commanding client's is in force)")
     parser.add_argument("--wait-for-trigger", action="store_true",
                         help="a QTM Start waits for a Trig command (QTM's external trigger)")
-    parser.add_argument("--robot-server", choices=("python", "c"), default="python",
+    parser.add_argument("--robot-server", choices=ROBOT_SERVERS, default="python",
                         help="who serves the robot protocol: the twin's Python endpoint "
                         "(default) or the robot's own C server (robot/, `make -C robot host`), "
                         "its libkhepera shim driving the twin's wheels")

@@ -243,7 +243,6 @@ class RobotServer:
         return f"b,{rp.PROTOCOL_VERSION},{self.config.name}\n"
 
 
-
 class _Noise:
     """Rate-limited logging of one connection's bad input: ``LOG_BURST`` lines per kind, then
     a count when the connection ends."""

@@ -8,7 +8,7 @@ Python loop when it is not, naming what changed; ``engine = "compiled"`` refuses
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 from twin.errors import ScenarioError
@@ -31,7 +31,7 @@ class EngineChoice:
     changed: tuple[str, ...] = ()
     source_fingerprint: str = ""
     built_fingerprint: str = ""
-    stale: bool = field(default=False)
+    stale: bool = False
 
     def to_timing(self) -> dict[str, Any]:
         """The fields ``summary.json["timing"]`` records about the choice."""
@@ -83,8 +83,3 @@ def _refuse_or_python(engine: str, why: str, sources: str, built: str) -> Engine
     if engine == "compiled":
         raise ScenarioError("engine", engine, why)
     return EngineChoice("python", f"auto: {why}", (), sources, built)
-
-
-def choose_engine(scenario: Scenario, engine: str) -> str:
-    """``"python"`` or ``"compiled"`` (``engine_choice(...).engine``)."""
-    return engine_choice(scenario, engine).engine
