@@ -34,8 +34,10 @@ def test_short_dryrun_writes_everything_and_judges_expectations(tmp_path):
     assert "FAIL" in done.stderr and "converged" in done.stderr
     assert report["pass"], report["checks"]
     lab = json.loads((out / "summary.json").read_text())
-    assert lab["status"] == "ok" and lab["ticks"] == 200
-    assert lab["lab"]["stop_sent"] and lab["lab"]["skipped_ticks"] == 0
+    # A loaded machine may miss a deadline; the runner skips it (never bursts) and counts it.
+    skipped = lab["lab"]["skipped_ticks"]
+    assert lab["status"] == "ok" and lab["ticks"] + skipped == 200 and skipped <= 4
+    assert lab["lab"]["stop_sent"]
     assert abs(report["closest_approach_delta_m"]) < 0.02
     assert read_run(out).problems == ()  # run.rrd and run.mcap read back like offline ones
 

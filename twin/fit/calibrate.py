@@ -8,12 +8,13 @@ reflective ``least_squares`` inside each key's range, the Jacobian by finite dif
 
 Standard errors: the residuals are correlated within a replay segment (its errors grow
 together), so the covariance is the cluster-robust sandwich over 0.5 s blocks of the segments
-(``_uncertainty``), never below the plain s^2 (J^T J)^-1; with no more blocks than keys it is
-infinite. A key
-is reported *not identifiable* when its standard error (for a time, combined with the
-replay's ``timing_resolution_s``) exceeds ``IDENTIFIABLE_REL`` of its value (or of a tenth of
-its scale, for values near zero): the data do not pin it down, and it is left out
-of FIT.toml instead of being written as noise.
+(``uncertainty.uncertainty``), never below the plain s^2 (J^T J)^-1; with no more blocks than
+keys it is infinite. J there is not the optimiser's 1 %-step Jacobian but each key moved by
+its whole tolerance, the flatter side kept (``uncertainty.judging_jacobian``: MuJoCo's
+response to a tiny step is partly noise). A key is reported *not identifiable* when its
+standard error (for a time, combined with the replay's ``timing_resolution_s``) exceeds
+``IDENTIFIABLE_REL`` of its value (or of a tenth of its scale, for values near zero): the data
+do not pin it down, and it is left out of FIT.toml instead of being written as noise.
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ from scipy.optimize import least_squares
 from twin.errors import ScenarioError
 from twin.fit.lab_run import LabRun
 from twin.fit.replay_sim import Predictions, heading_error, make_plan, predict
+from twin.fit.uncertainty import judging_jacobian, judging_step, residual_clusters, uncertainty
 from twin.robot.robot_params import RANGES
 from twin.scenario import Scenario, apply_overrides, validate
 
@@ -85,26 +87,6 @@ def residual_vector(pred: Predictions, pose: bool = True) -> np.ndarray:
         heading_error(pred) / SIGMA_HEADING_RAD,
         *wheel,
     ])
-
-
-CLUSTER_S = 0.5
-"""Length of the blocks of a segment whose residuals are taken as one cluster [s]."""
-
-
-def _clusters(since: np.ndarray) -> np.ndarray:
-    """Block ids: a new segment starts where the time since restart drops; each segment is
-    cut into blocks of CLUSTER_S."""
-    segment = np.cumsum(np.diff(since, prepend=np.inf) < 0) - 1
-    return segment * 1000 + np.floor(since / CLUSTER_S).astype(np.int64)
-
-
-def residual_clusters(preds: Sequence[Predictions]) -> np.ndarray:
-    """The cluster of every entry of the concatenated ``residual_vector``s."""
-    out = []
-    for run, p in enumerate(preds):
-        frames, readings = _clusters(p.frame_since_s), _clusters(p.reading_since_s)
-        out.append(np.concatenate([frames, frames, frames, readings, readings]) + run * 10**9)
-    return np.concatenate(out)
 
 
 def error_rms(preds: Sequence[Predictions]) -> dict[str, float]:
@@ -207,12 +189,14 @@ def calibrate(runs: Sequence[LabRun], raws: Sequence[Mapping[str, Any]], keys: S
     solution = least_squares(fun, start, bounds=(lower, upper), max_nfev=max_evaluations,
                              **options)
     values = solution.x * scale
-    se, corr = _uncertainty(solution.jac, solution.fun, scale,
-                            residual_clusters(predictions(solution.x)))
+    steps = np.array([judging_step(v, sc, IDENTIFIABLE_REL)
+                      for v, sc in zip(values, scale, strict=True)]) / scale
+    jac = judging_jacobian(fun, solution.x, solution.fun, steps, lower, upper)
+    se, corr = uncertainty(jac, solution.fun, scale, residual_clusters(predictions(solution.x)))
     resolution = timing_resolution_s(runs, base)
     floor = [resolution if k in TIME_KEYS else 0.0 for k in keys]
     identifiable = tuple(
-        bool(math.isfinite(s) and math.hypot(s, f) <= IDENTIFIABLE_REL * max(abs(v), 0.1 * sc))
+        bool(math.isfinite(s) and math.hypot(s, f) <= judging_step(v, sc, IDENTIFIABLE_REL))
         for s, f, v, sc in zip(se, floor, values, scale, strict=True))
     return FitResult(
         keys=keys, initial=tuple(float(v) for v in x0), values=tuple(float(v) for v in values),
@@ -243,35 +227,3 @@ def timing_resolution_s(runs: Sequence[LabRun], scenarios: Sequence[Scenario]) -
 def _value(scenario: Scenario, key: str) -> float:
     section, name = key.split(".")
     return float(getattr(getattr(scenario, section), name))
-
-
-def _uncertainty(jac: np.ndarray, residuals: np.ndarray, scale: np.ndarray,
-                 clusters: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Standard errors [key units] and the correlation matrix, from J (z units) at the fit.
-
-    Cluster-robust (sandwich) covariance with one cluster per CLUSTER_S block of a replay
-    segment, because the errors within it are correlated: cov = A^-1 (sum_k g_k g_k^T) A^-1
-    with A = J^T J, g_k = J_k^T r_k over block k's rows, times G / (G - 1) for G blocks. It is
-    never taken below the plain s^2 A^-1 of independent residuals."""
-    m, p = jac.shape
-    s2 = float(residuals @ residuals) / max(1, m - p)
-    try:
-        inverse = np.linalg.inv(jac.T @ jac)
-    except np.linalg.LinAlgError:
-        return np.full(p, math.inf), np.full((p, p), math.nan)
-    cov = s2 * inverse
-    if clusters.size == m:
-        groups = np.unique(clusters)
-        scores = np.array([jac[clusters == g].T @ residuals[clusters == g] for g in groups])
-        if groups.size > p:
-            meat = scores.T @ scores * groups.size / (groups.size - 1)
-            robust = inverse @ meat @ inverse
-            cov = np.where(np.diag(robust)[:, None] * np.diag(robust)[None, :]
-                           > np.diag(cov)[:, None] * np.diag(cov)[None, :], robust, cov)
-        else:
-            cov = np.full((p, p), math.inf)
-    diag = np.diag(cov)
-    if np.any(diag <= 0) or not np.all(np.isfinite(diag)):
-        return np.full(p, math.inf), np.full((p, p), math.nan)
-    sd = np.sqrt(diag)
-    return sd * scale, cov / np.outer(sd, sd)
