@@ -10,6 +10,7 @@ import tomli_w
 
 from twin.errors import ScenarioFileError
 from twin.paths import DEFAULT_SCENARIO
+from twin.scenario.overrides import unset_item
 from twin.scenario.toml_io import read_toml
 
 
@@ -39,6 +40,11 @@ def add_override_arguments(parser: argparse.ArgumentParser) -> None:
         help="override a scenario key by dotted path, e.g. --set controller.kappa=0.05 "
         "(top-level keys bare: --set duration_s=40); the value is parsed as TOML",
     )
+    parser.add_argument(
+        "--unset", dest="overrides", action=_Unset, default=[], metavar="KEY",
+        help="remove a key the file sets, in order with --set, e.g. --unset controller.delta "
+        "--unset controller.kappa to run a user law on a BLF scenario",
+    )
 
 
 def override_items(path: str) -> list[str]:
@@ -51,6 +57,15 @@ def override_items(path: str) -> list[str]:
             dotted = name if key is None else f"{name}.{key}"
             items.append(f"{dotted}={tomli_w.dumps({'v': item})[4:].strip()}")
     return items
+
+
+class _Unset(argparse.Action):
+    """``--unset KEY``: an ``unset:KEY`` item in ``args.overrides``, in order with ``--set``."""
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace,
+                 values: Any, option_string: str | None = None) -> None:
+        current: Sequence[str] = getattr(namespace, self.dest) or []
+        setattr(namespace, self.dest, [*current, unset_item(str(values))])
 
 
 class _OverridesFile(argparse.Action):

@@ -33,6 +33,7 @@ from twin.errors import DryRunError
 from twin.lab.runner import RunnerConfig
 from twin.recording.csv_sink import CsvSink
 from twin.scenario import Scenario
+from twin.scenario.overrides import UNSET_PREFIX
 from twin.sim.loop import run_scenario
 
 READY = re.compile(r"ready qtm=(?P<qh>\S+):(?P<qp>\d+) robot=(?P<rh>\S+):(?P<rp>\d+)")
@@ -74,7 +75,10 @@ class ServeProcess:
         argv = [sys.executable, "-c", "import sys; from twin.cli import main; "
                 "sys.exit(main())", "serve", options.scenario_path]
         for item in options.overrides:
-            argv += ["--set", item]
+            if item.startswith(UNSET_PREFIX):
+                argv += ["--unset", item[len(UNSET_PREFIX):]]
+            else:
+                argv += ["--set", item]
         argv += ["--host", "127.0.0.1", "--qtm-port", "0", "--robot-port", "0", "--body", body,
                  "--linger-s", str(SERVE_LINGER_S), "--truth", str(twin_dir / "truth.csv"),
                  "--robot-server", options.robot_server]

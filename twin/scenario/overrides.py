@@ -14,6 +14,23 @@ from twin.scenario.schema import POSITION_FORMS, SCHEMA, SECTIONS
 
 PARAMS_PREFIX = "controller.params."
 """``--set controller.params.<name>=value`` sets one key of a user law's params table."""
+UNSET_PREFIX = "unset:"
+"""An override item ``unset:section.key`` (``--unset section.key``) removes the key."""
+
+
+class _Unset:
+    """The value of an override that removes its key (``--unset``)."""
+
+    def __repr__(self) -> str:
+        return "<unset>"
+
+
+UNSET = _Unset()
+
+
+def unset_item(key: str) -> str:
+    """The override item of ``--unset KEY``."""
+    return UNSET_PREFIX + key
 
 
 def parse_overrides(items: Sequence[str]) -> dict[str, Any]:
@@ -23,6 +40,14 @@ def parse_overrides(items: Sequence[str]) -> dict[str, Any]:
     """
     out: dict[str, Any] = {}
     for item in items:
+        if item.startswith(UNSET_PREFIX):
+            key = item[len(UNSET_PREFIX):].strip()
+            if not key or "=" in key:
+                raise ScenarioError("--unset", key, "give the dotted key alone, e.g. "
+                                    "--unset controller.delta")
+            out.pop(key, None)  # a later --unset wins over an earlier --set, in order
+            out[key] = UNSET
+            continue
         key, sep, text = item.partition("=")
         key = key.strip()
         if not sep or not key:
@@ -31,6 +56,7 @@ def parse_overrides(items: Sequence[str]) -> dict[str, Any]:
             value = tomllib.loads(f"v = {text.strip()}")["v"]
         except tomllib.TOMLDecodeError:
             value = text.strip()
+        out.pop(key, None)
         out[key] = value
     return out
 
@@ -74,6 +100,9 @@ def apply_overrides(raw: Mapping[str, Any], overrides: Mapping[str, Any]) -> dic
     """
     merged = copy.deepcopy(dict(raw))
     for dotted, value in overrides.items():
+        if value is UNSET:
+            _remove(merged, dotted)
+            continue
         if dotted.startswith(PARAMS_PREFIX) and len(dotted) > len(PARAMS_PREFIX):
             params = merged.setdefault("controller", {}).setdefault("params", {})
             if not isinstance(params, dict):
@@ -94,3 +123,17 @@ def apply_overrides(raw: Mapping[str, Any], overrides: Mapping[str, Any]) -> dic
             raise ScenarioError(section, table, "must be a table")
         table[key] = value
     return merged
+
+
+def _remove(merged: dict[str, Any], dotted: str) -> None:
+    """``--unset``: drop a known key (absent already: nothing to do); an unknown one is an
+    error, as for ``--set``, so a typo is not silently ignored."""
+    if dotted.startswith(PARAMS_PREFIX) and len(dotted) > len(PARAMS_PREFIX):
+        params = merged.get("controller", {}).get("params", {})
+        if isinstance(params, dict):
+            params.pop(dotted[len(PARAMS_PREFIX):], None)
+        return
+    section, key = _split_key(dotted, UNSET)
+    table = merged if section == "" else merged.get(section, {})
+    if isinstance(table, dict):
+        table.pop(key, None)
