@@ -13,8 +13,9 @@ the same code. Per tick:
    BLF range-only law is called directly (``blf_range_only_scalar``, the function ``BLFLaw``
    calls), without building the record: the same floats, every tick of the paper's runs.
 2. If the frame is lost (NaN) or not new, hold the previous command.
-3. Watchdog: if no valid frame has arrived for ``stale_after_s``, command both wheels to zero;
-   resume with a fresh range-rate (rdot = 0) when frames return.
+3. Watchdog: if no valid frame has arrived for ``stale_after_s`` (or, with a ranging radio, no
+   reading for ``ranging.stale_after_s`` after its first), command both wheels to zero; resume
+   with a fresh range-rate (rdot = 0) when frames (readings) return.
 4. Wheel command V +- Omega d_w / 2 in integer Khepera speed units, clamped (``drive``).
 
 Before the first valid frame (and, with a ranging radio, its first reading) the robot is
@@ -68,6 +69,8 @@ class CircumnavigationController:
         self.stale_after_ns = round(c.stale_after_s * NS_PER_S)
         self.estimator = make_estimator(scenario)
         self._await_range = scenario.ranging.radio  # until the radio's first reading arrives
+        self.radio_stale_ns = (round(scenario.ranging.stale_after_s * NS_PER_S)
+                               if scenario.ranging.radio else None)
         self.law = bind_law(scenario)
         self.law.reset()
         self.use_bearing = c.bearing_source == "true"
@@ -90,6 +93,11 @@ class CircumnavigationController:
         """Measured bearing theta = (yaw - LoS angle) mod 2 pi [rad] of a frame."""
         los = math.atan2(self.target_xy[1] - frame.y_m, self.target_xy[0] - frame.x_m)
         return (frame.yaw_rad - los) % (2 * math.pi)
+
+    def _radio_silent(self, now_ns: int) -> bool:
+        """No radio reading for ``ranging.stale_after_s`` since its first one."""
+        return (self.radio_stale_ns is not None and not self._await_range
+                and now_ns - self.estimator.newest_arrival_ns > self.radio_stale_ns)
 
     @property
     def watchdog_active(self) -> bool:
@@ -129,7 +137,7 @@ class CircumnavigationController:
                 self._omega = omega
             else:
                 lost = True
-        if now_ns - self._last_valid_ns > self.stale_after_ns:
+        if now_ns - self._last_valid_ns > self.stale_after_ns or self._radio_silent(now_ns):
             self._watchdog = True
         r, rdot, period, eta, inside, breach = self._held
         diagnostics = self._diagnostics

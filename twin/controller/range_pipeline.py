@@ -13,7 +13,8 @@ the tick, from a ``RangeFeed`` that the offline loop or the lab runner attaches.
   newest reading arrived, r + rdot (now - arrival) (the sensor's own latency is not known to a
   controller and is not made up for).
 
-When no reading is new the previous output is held (a filter's range predicted to the tick).
+When no reading is new the previous output is held (a filter's range predicted to the tick);
+``newest_arrival_ns`` tells the controller's watchdog how long the radio has been silent.
 ``reset`` (after a watchdog stop) restarts the estimate: rdot = 0 at the next reading. With
 MoCap and an Euler kind, ``make_estimator`` returns the paper's ``RangeRateEstimator`` itself.
 """
@@ -73,6 +74,8 @@ class RangeRatePipeline:
         self.feed: RangeFeed | None = None
         self._inbox: list[RangeReading] = []
         self._heard = False
+        self.newest_arrival_ns = 0
+        """When the newest radio reading arrived [ns] (the radio-silence watchdog's clock)."""
         self.reading_m = math.nan
         self.range_m, self.range_rate_mps, self.period_s = math.nan, 0.0, math.nan
         self._arrival_ns = 0
@@ -99,8 +102,11 @@ class RangeRatePipeline:
                 "offline loop and the lab runner attach one)"
             )
         hint = self._frame_range(frame) if self.feed.emulate and frame is not None else math.nan
-        self._inbox += self.feed.take(now_ns, hint)
-        self._heard = self._heard or bool(self._inbox)
+        new = self.feed.take(now_ns, hint)
+        if new:
+            self._inbox += new
+            self._heard = True
+            self.newest_arrival_ns = new[-1].arrival_ns
 
     def has_range(self, frame: MocapFrame | None, now_ns: int) -> bool:
         """Whether any range has arrived by ``now_ns`` (always, with MoCap as the source)."""

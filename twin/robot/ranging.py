@@ -40,7 +40,8 @@ class RangingConfig:
 
     The rest describes the radio (unused with "mocap"): reading rate [Hz], latency [s], Gaussian
     noise [m], constant bias [m], range-proportional bias [-], outlier probability [-] and
-    mean outlier excess [m], probability that a reply is lost [-].
+    mean outlier excess [m], probability that a reply is lost [-], and the radio silence
+    after which the controller's watchdog stops the wheels, ``stale_after_s`` [s].
     """
 
     source: str = "mocap"
@@ -52,6 +53,7 @@ class RangingConfig:
     outlier_probability: float = 0.0
     outlier_mean_m: float = 0.3
     loss_probability: float = 0.0
+    stale_after_s: float = 0.5
 
     @property
     def radio(self) -> bool:

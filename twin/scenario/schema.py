@@ -80,6 +80,7 @@ SCHEMA: dict[str, dict[str, tuple[type | tuple[type, ...], Any]]] = {
                 "outlier_probability",
                 "outlier_mean_m",
                 "loss_probability",
+                "stale_after_s",
             ),
             (float, None),
         ),

@@ -75,6 +75,10 @@ def _ranging(table: dict[str, Any]) -> RangingConfig:
             raise ScenarioError(f"ranging.{key}", getattr(config, key), "must be in [0, 1)")
     if config.outlier_mean_m < 0:
         raise ScenarioError("ranging.outlier_mean_m", config.outlier_mean_m, "must be >= 0")
+    if not config.stale_after_s > 1.0 / config.rate_hz:
+        raise ScenarioError("ranging.stale_after_s", config.stale_after_s,
+                            f"must be > the reading period 1 / rate_hz = {1 / config.rate_hz:g} s "
+                            "(or the watchdog stops the robot between readings)")
     return config
 
 

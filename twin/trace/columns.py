@@ -44,7 +44,8 @@ COLUMNS: tuple[Column, ...] = (
     Column("inside_aux", "bool", "controller believes r < r_a (Omega = 0)"),
     Column("saturated", "bool", "a wheel command hit the +-1200 unit clamp"),
     Column("frame_lost", "bool", "the newest MoCap frame at this tick was lost (NaN body)"),
-    Column("stale", "bool", "no valid MoCap frame for stale_after_s: wheels commanded to zero"),
+    Column("stale", "bool", "the watchdog: no valid MoCap frame for stale_after_s (or radio "
+           "reading for ranging.stale_after_s): wheels commanded to zero"),
     Column("barrier_breach", "bool", "eta >= delta in the controller (bounded fallback used)"),
     Column(
         "range_rate_true_mps",
