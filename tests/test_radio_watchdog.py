@@ -85,3 +85,8 @@ def test_an_offline_run_with_a_lossy_radio_stops_in_its_silences():
     unwatched = run_scenario(validate(apply_overrides(raw, {**lossy,
                                                             "ranging.stale_after_s": 100.0})))
     assert unwatched.summary["watchdog_stops"] == 0
+
+
+def test_the_default_is_one_second_or_five_reading_periods_for_a_slow_radio():
+    assert radio_scenario().ranging.stale_after_s == 1.0
+    assert radio_scenario(rate_hz=2.0).ranging.stale_after_s == 2.5

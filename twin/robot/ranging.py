@@ -41,7 +41,8 @@ class RangingConfig:
     The rest describes the radio (unused with "mocap"): reading rate [Hz], latency [s], Gaussian
     noise [m], constant bias [m], range-proportional bias [-], outlier probability [-] and
     mean outlier excess [m], probability that a reply is lost [-], and the radio silence
-    after which the controller's watchdog stops the wheels, ``stale_after_s`` [s].
+    after which the controller's watchdog stops the wheels, ``stale_after_s`` [s] (by default
+    1 s, or 5 reading periods for a radio slower than 5 Hz).
     """
 
     source: str = "mocap"
@@ -53,7 +54,7 @@ class RangingConfig:
     outlier_probability: float = 0.0
     outlier_mean_m: float = 0.3
     loss_probability: float = 0.0
-    stale_after_s: float = 0.5
+    stale_after_s: float = 1.0
 
     @property
     def radio(self) -> bool:

@@ -59,8 +59,10 @@ def _ranging(table: dict[str, Any]) -> RangingConfig:
         return RangingConfig()
     defaults = RangingConfig()
     for key in RADIO_KEYS:
-        if table[key] is None:
+        if table[key] is None and key != "stale_after_s":
             table[key] = getattr(defaults, key)
+    if table["stale_after_s"] is None and table["rate_hz"] > 0:
+        table["stale_after_s"] = max(defaults.stale_after_s, 5.0 / table["rate_hz"])
     config = RangingConfig(**table)
     if not 0 < config.rate_hz <= 1000:
         raise ScenarioError("ranging.rate_hz", config.rate_hz, "must be in (0, 1000] Hz")
