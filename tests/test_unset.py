@@ -48,3 +48,18 @@ def test_a_user_law_runs_on_the_blf_lab_scenario_once_delta_and_kappa_are_unset(
     written = read_toml(tmp_path / "run" / "scenario.toml")["controller"]
     assert written["law"] == "range_only_washout:RangeOnlyWashout"
     assert "delta" not in written and "kappa" not in written
+
+
+def test_dryrun_hands_the_same_items_to_its_twin_serve_in_order():
+    import argparse
+
+    from twin.cli.common import add_override_arguments
+    from twin.lab.dryrun import override_argv
+
+    parser = argparse.ArgumentParser()
+    add_override_arguments(parser)
+    given = ["--set", "controller.law=m:f", "--unset", "controller.delta", "--set",
+             "controller.delta=0.3", "--unset", "controller.kappa"]
+    items = parser.parse_args(given).overrides
+    assert override_argv(items) == given
+    assert parser.parse_args(override_argv(items)).overrides == items

@@ -66,6 +66,18 @@ def offline_run(scenario: Scenario, out_dir: Path) -> dict[str, Any]:
     return summary
 
 
+def override_argv(items: Sequence[str]) -> list[str]:
+    """The command-line options that give a child ``twin`` the same override items, in order:
+    ``--set KEY=VALUE`` or ``--unset KEY`` (``--overrides`` files are already items)."""
+    argv: list[str] = []
+    for item in items:
+        if item.startswith(UNSET_PREFIX):
+            argv += ["--unset", item[len(UNSET_PREFIX):]]
+        else:
+            argv += ["--set", item]
+    return argv
+
+
 class ServeProcess:
     """``twin serve`` as a child process; its stdout is parsed for the ports, stderr goes to a
     log file."""
@@ -74,11 +86,7 @@ class ServeProcess:
         twin_dir.mkdir(parents=True, exist_ok=True)
         argv = [sys.executable, "-c", "import sys; from twin.cli import main; "
                 "sys.exit(main())", "serve", options.scenario_path]
-        for item in options.overrides:
-            if item.startswith(UNSET_PREFIX):
-                argv += ["--unset", item[len(UNSET_PREFIX):]]
-            else:
-                argv += ["--set", item]
+        argv += override_argv(options.overrides)
         argv += ["--host", "127.0.0.1", "--qtm-port", "0", "--robot-port", "0", "--body", body,
                  "--linger-s", str(SERVE_LINGER_S), "--truth", str(twin_dir / "truth.csv"),
                  "--robot-server", options.robot_server]
