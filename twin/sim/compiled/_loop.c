@@ -13,7 +13,8 @@
  *     loops and CPython's hypot are not libm's and differ in the last bit on some inputs);
  *   - math.atan2 and math.remainder are libm's atan2 and remainder (remainder is exact);
  *   - round() is CPython's float.__round__ (round half to even).
- * tests/test_compiled_loop.py compares every trace column and event of both paths.
+ * tests/test_compiled_loop.py compares every trace column and event of both paths;
+ * tests/test_compiled_parity.py each function below with its Python original (the probes).
  *
  * MuJoCo is reached without its headers: mj_step's address comes from the already loaded
  * libmujoco (ctypes), mjModel* and mjData* from the bindings' _address, and qpos, qvel, ctrl
@@ -141,6 +142,15 @@ static int get_obj(PyObject *cfg, const char *key, PyObject **out) {
 #define PTR(name) if (get_ptr(cfg, #name, (void **)&self->name) < 0) return -1
 #define OBJ(name) if (get_obj(cfg, #name, &self->name) < 0) return -1
 
+/* The controller's constants and Python callables (glue.controller_constants). */
+static int load_controller(Loop *self, PyObject *cfg) {
+    F64(V); F64(tx); F64(ty); F64(r_a); F64(k); F64(q_d); F64(k_r_a); F64(atan_beta); F64(r_d);
+    F64(delta2); F64(floor_); F64(kappa); F64(kV); F64(wheel_base); F64(unit_mps);
+    I64(max_units); I64(stale_after_ns); I64(frame_clock); I64(ccw);
+    OBJ(hypot); OBJ(arctan); OBJ(log);
+    return 0;
+}
+
 static int Loop_init(Loop *self, PyObject *args, PyObject *Py_UNUSED(kwds)) {
     PyObject *cfg;
     if (!PyArg_ParseTuple(args, "O!", &PyDict_Type, &cfg)) return -1;
@@ -150,14 +160,11 @@ static int Loop_init(Loop *self, PyObject *args, PyObject *Py_UNUSED(kwds)) {
     PTR(mj_step); PTR(model); PTR(data); PTR(qfree); PTR(qvel); PTR(ctrl);
     I64(left_dof); I64(right_dof); I64(act_left); I64(act_right); F64(wheel_radius);
     PTR(warn_base); I64(warn_stride); I64(warn_count); PTR(warn_seen);
-    F64(V); F64(tx); F64(ty); F64(r_a); F64(k); F64(q_d); F64(k_r_a); F64(atan_beta); F64(r_d);
-    F64(delta2); F64(floor_); F64(kappa); F64(kV); F64(wheel_base); F64(unit_mps);
-    I64(max_units); I64(stale_after_ns); I64(frame_clock); I64(ccw);
+    if (load_controller(self, cfg) < 0) return -1;
     PTR(t_ns); PTR(loop_period); PTR(x); PTR(y); PTR(heading); PTR(wl); PTR(wr);
     PTR(range_meas); PTR(rdot); PTR(turn); PTR(eta); PTR(cmd_l); PTR(cmd_r);
     PTR(inside); PTR(breach); PTR(frame_lost); PTR(stale); PTR(saturated);
     PTR(units_l); PTR(units_r);
-    OBJ(hypot); OBJ(arctan); OBJ(log);
     I64(done);
     self->pos = 0;
     self->last_frame = -1;
@@ -300,6 +307,17 @@ static int blf_range_only(Loop *s, double r, double rdot, double *omega, double 
     return 0;
 }
 
+/* RangeRateEstimator.update's difference (after a watchdog stop the estimate restarts). */
+static void euler(const Loop *s, double r, double now_s, double *rdot, double *period) {
+    if (!(s->have_last_range && !s->watchdog)) {
+        *rdot = 0.0;
+        *period = NAN;
+    } else {
+        *period = now_s - s->last_time_s;
+        *rdot = *period > 0 ? (r - s->last_range) / *period : s->est_rdot;
+    }
+}
+
 /* CircumnavigationController.tick; 0, LAW_INPUT (fail_* set, state untouched), -1 error. */
 static int tick(Loop *s, int64_t now_ns, int64_t f, int64_t *lost) {
     *lost = 0;
@@ -313,15 +331,7 @@ static int tick(Loop *s, int64_t now_ns, int64_t f, int64_t *lost) {
             int64_t stamp_ns = s->frame_clock ? f * s->period_ns : now_ns;
             double now_s = (double)stamp_ns / 1e9, r, rdot, period;
             if (call2(s->hypot, s->cap_x[f] - s->tx, s->cap_y[f] - s->ty, &r) < 0) return -1;
-            int wd = (int)s->watchdog;
-            int have = s->have_last_range && !wd;
-            if (!have) {
-                rdot = 0.0;
-                period = NAN;
-            } else {
-                period = now_s - s->last_time_s;
-                rdot = period > 0 ? (r - s->last_range) / period : s->est_rdot;
-            }
+            euler(s, r, now_s, &rdot, &period);
             double omega = NAN, e = NAN;
             int64_t inside = 0, breach = 0;
             int status = blf_range_only(s, r, rdot, &omega, &e, &inside, &breach);
@@ -454,9 +464,135 @@ static PyTypeObject LoopType = {
     .tp_members = Loop_members,
 };
 
+/* ------------------------------------------------------------------------- probes
+ * Each piece above called alone, for tests/test_compiled_parity.py: the function-by-function
+ * parity with the Python it mirrors (as MJX tests itself against MuJoCo). */
+
+static void probe_release(Loop *s) {
+    Py_XDECREF(s->hypot);
+    Py_XDECREF(s->arctan);
+    Py_XDECREF(s->log);
+}
+
+static PyObject *probe_round(PyObject *Py_UNUSED(m), PyObject *arg) {
+    double x = PyFloat_AsDouble(arg);
+    if (x == -1.0 && PyErr_Occurred()) return NULL;
+    return PyFloat_FromDouble(python_round(x));
+}
+
+/* probe_pose(qfree7) -> (x, y, yaw) */
+static PyObject *probe_pose(PyObject *Py_UNUSED(m), PyObject *args) {
+    double q[7];
+    if (!PyArg_ParseTuple(args, "(ddddddd)", &q[0], &q[1], &q[2], &q[3], &q[4], &q[5], &q[6]))
+        return NULL;
+    Loop s = {0};
+    double x, y, yaw;
+    s.qfree = q;
+    pose(&s, &x, &y, &yaw);
+    return Py_BuildValue("(ddd)", x, y, yaw);
+}
+
+/* probe_capture(qfree7, (dx, dy, dyaw), lost) -> (valid, x, y, yaw) */
+static PyObject *probe_capture(PyObject *Py_UNUSED(m), PyObject *args) {
+    double q[7], d[3], cx, cy, cyaw;
+    int lost_in;
+    uint8_t lost, valid, present;
+    if (!PyArg_ParseTuple(args, "(ddddddd)(ddd)p", &q[0], &q[1], &q[2], &q[3], &q[4], &q[5],
+                          &q[6], &d[0], &d[1], &d[2], &lost_in))
+        return NULL;
+    lost = (uint8_t)lost_in;
+    Loop s = {0};
+    s.qfree = q;
+    s.noise = d;
+    s.lost = &lost;
+    s.cap_x = &cx;
+    s.cap_y = &cy;
+    s.cap_yaw = &cyaw;
+    s.cap_valid = &valid;
+    s.cap_present = &present;
+    capture(&s, 0);
+    return Py_BuildValue("(Oddd)", valid ? Py_True : Py_False, cx, cy, cyaw);
+}
+
+/* probe_wheels(constants, omega) -> (left_units, right_units, left_mps, right_mps, saturated),
+ * or None where the Python conversion raises (a non-finite omega). */
+static PyObject *probe_wheels(PyObject *Py_UNUSED(m), PyObject *args) {
+    PyObject *cfg;
+    double omega;
+    if (!PyArg_ParseTuple(args, "O!d", &PyDict_Type, &cfg, &omega)) return NULL;
+    Loop s = {0};
+    Loop *self = &s;
+    if (load_controller(self, cfg) < 0) {
+        probe_release(self);
+        return NULL;
+    }
+    int status = wheels(self, omega);
+    probe_release(self);
+    if (status < 0) Py_RETURN_NONE;
+    return Py_BuildValue("(LLddO)", (long long)s.cmd_lu, (long long)s.cmd_ru, s.cmd_lm, s.cmd_rm,
+                         s.cmd_sat ? Py_True : Py_False);
+}
+
+/* probe_law(constants, r, rdot) -> (omega, eta, inside, breach), or None where the Python law
+ * raises (a non-finite input). */
+static PyObject *probe_law(PyObject *Py_UNUSED(m), PyObject *args) {
+    PyObject *cfg;
+    double r, rdot, omega = NAN, e = NAN;
+    int64_t inside = 0, breach = 0;
+    if (!PyArg_ParseTuple(args, "O!dd", &PyDict_Type, &cfg, &r, &rdot)) return NULL;
+    Loop s = {0};
+    if (load_controller(&s, cfg) < 0) {
+        probe_release(&s);
+        return NULL;
+    }
+    int status = blf_range_only(&s, r, rdot, &omega, &e, &inside, &breach);
+    probe_release(&s);
+    if (status < 0) return NULL;
+    if (status == 1) Py_RETURN_NONE;
+    return Py_BuildValue("(ddOO)", omega, e, inside ? Py_True : Py_False,
+                         breach ? Py_True : Py_False);
+}
+
+/* probe_euler([(r, now_s, restart), ...]) -> [(rdot, period), ...]: the estimate over a
+ * sequence of valid frames; restart: a watchdog stop came before this frame. */
+static PyObject *probe_euler(PyObject *Py_UNUSED(m), PyObject *arg) {
+    PyObject *seq = PySequence_Fast(arg, "probe_euler: a sequence of (r, now_s, restart)");
+    if (seq == NULL) return NULL;
+    Py_ssize_t n = PySequence_Fast_GET_SIZE(seq);
+    PyObject *out = PyList_New(n);
+    Loop s = {0};
+    for (Py_ssize_t i = 0; out != NULL && i < n; i++) {
+        double r, now_s, rdot, period;
+        int restart;
+        if (!PyArg_ParseTuple(PySequence_Fast_GET_ITEM(seq, i), "ddp", &r, &now_s, &restart)) {
+            Py_CLEAR(out);
+            break;
+        }
+        s.watchdog = restart;
+        euler(&s, r, now_s, &rdot, &period);
+        s.watchdog = 0;
+        s.have_last_range = 1;
+        s.last_range = r;
+        s.last_time_s = now_s;
+        s.est_rdot = rdot;
+        PyList_SET_ITEM(out, i, Py_BuildValue("(dd)", rdot, period));
+    }
+    Py_DECREF(seq);
+    return out;
+}
+
+static PyMethodDef module_methods[] = {
+    {"probe_round", probe_round, METH_O, "python_round(x): round half to even"},
+    {"probe_pose", probe_pose, METH_VARARGS, "pose() of a free joint's qpos"},
+    {"probe_capture", probe_capture, METH_VARARGS, "capture() of one MoCap frame"},
+    {"probe_wheels", probe_wheels, METH_VARARGS, "wheels(): the wheel command of omega"},
+    {"probe_law", probe_law, METH_VARARGS, "blf_range_only() of (r, rdot)"},
+    {"probe_euler", probe_euler, METH_O, "euler() over a sequence of frames"},
+    {NULL}};
+
 static struct PyModuleDef module = {
     PyModuleDef_HEAD_INIT, .m_name = "_loop", .m_doc = "The offline closed loop in C.",
-    .m_size = -1};
+    .m_size = -1, .m_methods = module_methods};
 
 PyMODINIT_FUNC PyInit__loop(void) {
     if (PyType_Ready(&LoopType) < 0) return NULL;

@@ -51,13 +51,20 @@ MIRRORED: tuple[tuple[str, str], ...] = (
     ("robot/hardware.py", "MAX_SPEED_UNITS"),
     ("robot/mocap.py", "MocapConfig"),
     ("robot/mocap.py", "MocapSensor"),
+    ("robot/handles.py", "mj_step_address"),
+    ("robot/physics.py", "KheperaPhysics.set_wheel_speeds"),
+    ("robot/physics.py", "KheperaPhysics.step"),
+    ("robot/physics.py", "KheperaPhysics.raw_handles"),
+    ("robot/physics.py", "KheperaPhysics.pose"),
+    ("robot/physics.py", "KheperaPhysics.wheel_speeds"),
     ("scenario/config.py", "ControllerConfig"),
     ("sim/closed_loop.py", "_closed_loop"),
     ("sim/schedule.py", "loop_schedule"),
     ("sim/compiled/glue.py", "*"),
 )
 """(file relative to the package root, name): what ``_loop.c`` mirrors. ``"*"`` is the whole
-module: the glue that hands the C code its configuration."""
+module: the glue that hands the C code its configuration; ``"Class.method"`` one method (the
+physics calls the C code makes itself, without the rest of the class)."""
 
 MISSING = "missing"
 
@@ -89,12 +96,20 @@ def _digest(text: str) -> str:
 
 
 def python_item_hash(source: str, name: str) -> str:
-    """Hash of the module-level definition ``name`` in ``source`` (``"*"``: the whole module),
-    docstrings excluded; ``MISSING`` when the name is not defined there."""
+    """Hash of the module-level definition ``name`` in ``source`` (``"*"``: the whole module;
+    ``"Class.method"``: one method of a module-level class), docstrings excluded; ``MISSING``
+    when the name is not defined there."""
     tree = _strip_docstrings(ast.parse(source))
     if name == "*":
         return _digest(ast.dump(tree, include_attributes=False))
-    nodes = [node for node in tree.body if _defined_name(node) == name]
+    body: list[ast.stmt] = tree.body
+    *owners, name = name.split(".")
+    for owner in owners:
+        classes = [n for n in body if isinstance(n, ast.ClassDef) and n.name == owner]
+        if not classes:
+            return MISSING
+        body = classes[0].body
+    nodes = [node for node in body if _defined_name(node) == name]
     if not nodes:
         return MISSING
     return _digest("\n".join(ast.dump(node, include_attributes=False) for node in nodes))

@@ -89,6 +89,25 @@ def _address(array: np.ndarray, dtype: type, writeable: bool = False) -> int:
     return array.ctypes.data
 
 
+def controller_constants(scenario: Scenario) -> dict[str, Any]:
+    """The controller's constants and Python callables as the C code takes them (also what its
+    ``probe_law`` / ``probe_wheels`` take, for the parity tests)."""
+    c = scenario.controller
+    params = blf_params_for(scenario)
+    g, V = params.geometry, params.speed_mps
+    delta2 = params.delta * params.delta
+    return {
+        "V": V, "tx": float(scenario.target.x_m), "ty": float(scenario.target.y_m),
+        "r_a": g.r_a, "k": g.k, "q_d": g.q_d, "k_r_a": g.k * g.r_a, "atan_beta": g.atan_beta,
+        "r_d": g.r_d, "delta2": delta2, "floor_": params.barrier_floor * delta2,
+        "kappa": params.kappa, "kV": g.k * V, "wheel_base": WHEEL_BASE_M,
+        "unit_mps": SPEED_UNIT_MPS, "max_units": MAX_SPEED_UNITS,
+        "stale_after_ns": round(c.stale_after_s * NS_PER_S),
+        "frame_clock": int(c.range_rate_clock == "frame"), "ccw": int(c.direction == "ccw"),
+        "hypot": math.hypot, "arctan": np.arctan, "log": np.log,
+    }  # fmt: skip
+
+
 def _config(
     plant: Plant, scenario: Scenario, schedule: tuple[np.ndarray, ...], frame_for_tick: np.ndarray,
     units: tuple[np.ndarray, np.ndarray], keep: list[np.ndarray]
@@ -103,10 +122,6 @@ def _config(
     lost = np.ascontiguousarray(mocap.lost_mask).view(np.uint8)
     seen = np.ascontiguousarray(raw.warnings_seen, dtype=np.int32)
     keep += [times, kinds, indices, nsteps, frame_for_tick, lost, seen, *capture.values(), *units]
-    c = scenario.controller
-    params = blf_params_for(scenario)
-    g, V = params.geometry, params.speed_mps
-    delta2 = params.delta * params.delta
     config: dict[str, Any] = {
         "n_events": int(times.size), "nsteps": nsteps.ctypes.data, "times": times.ctypes.data,
         "kinds": kinds.ctypes.data, "indices": indices.ctypes.data,
@@ -122,14 +137,7 @@ def _config(
         "wheel_radius": raw.wheel_radius_m,
         "warn_base": raw.warning_counts.ctypes.data, "warn_stride": raw.warning_counts.strides[0],
         "warn_count": raw.warning_counts.size, "warn_seen": seen.ctypes.data,
-        "V": V, "tx": float(scenario.target.x_m), "ty": float(scenario.target.y_m),
-        "r_a": g.r_a, "k": g.k, "q_d": g.q_d, "k_r_a": g.k * g.r_a, "atan_beta": g.atan_beta,
-        "r_d": g.r_d, "delta2": delta2, "floor_": params.barrier_floor * delta2,
-        "kappa": params.kappa, "kV": g.k * V, "wheel_base": WHEEL_BASE_M,
-        "unit_mps": SPEED_UNIT_MPS, "max_units": MAX_SPEED_UNITS,
-        "stale_after_ns": round(c.stale_after_s * NS_PER_S),
-        "frame_clock": int(c.range_rate_clock == "frame"), "ccw": int(c.direction == "ccw"),
-        "hypot": math.hypot, "arctan": np.arctan, "log": np.log, "done": 0,
+        **controller_constants(scenario), "done": 0,
     }  # fmt: skip
     if raw.warning_counts.dtype != np.int32:
         raise TypeError("compiled loop: MuJoCo's warning counters are not int32")
