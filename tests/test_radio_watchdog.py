@@ -82,6 +82,9 @@ def test_an_offline_run_with_a_lossy_radio_stops_in_its_silences():
     assert watched.summary["watchdog_stops"] >= 1
     assert np.all(cols["turn_rate_cmd_radps"][cols["stale"]] == 0.0)
     assert np.all(cols["wheel_left_cmd_mps"][cols["stale"]] == 0.0)
+    stops = [e for e in watched.trace.events if e.kind == "watchdog_stop"]
+    assert len(stops) == watched.summary["watchdog_stops"]
+    assert all("ranging.stale_after_s" in e.message for e in stops)  # names the radio's rule
     unwatched = run_scenario(validate(apply_overrides(raw, {**lossy,
                                                             "ranging.stale_after_s": 100.0})))
     assert unwatched.summary["watchdog_stops"] == 0

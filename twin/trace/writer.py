@@ -86,6 +86,16 @@ def column_step(
     return step_at
 
 
+_WATCHDOG_EVENTS = {
+    False: (("watchdog_stop", "no valid MoCap frame for stale_after_s: wheels stopped"),
+            ("watchdog_resume", "MoCap frames back: control resumed")),
+    True: (("watchdog_stop", "no valid MoCap frame for stale_after_s, or no radio reading for "
+                             "ranging.stale_after_s: wheels stopped"),
+           ("watchdog_resume", "MoCap frames and radio readings back: control resumed")),
+}
+"""(stop, resume) events of the watchdog, by whether a ranging radio is in the loop."""
+
+
 class TraceWriter:
     """Fills the trace row by row, turns flag edges into events, and feeds the sinks in blocks
     of ``block_s`` simulated seconds [s]."""
@@ -115,6 +125,7 @@ class TraceWriter:
         self._steps: list[ControlStep] = []
         self.last_t_ns = 0
         self.mirror = 1.0 if scenario.controller.direction == "cw" else -1.0
+        self._watchdog_events = _WATCHDOG_EVENTS[scenario.ranging.radio]
 
     def row(
         self,
@@ -240,13 +251,7 @@ class TraceWriter:
             ("barrier_breach", f"eta = {step.eta:.4f} reached delta (bounded fallback)"),
         )
         self._edge("lost", step.frame_lost, t_ns, ("stale_mocap", "MoCap frame lost (NaN body)"))
-        self._edge(
-            "watchdog",
-            step.watchdog,
-            t_ns,
-            ("watchdog_stop", "no valid MoCap frame for stale_after_s: wheels stopped"),
-            ("watchdog_resume", "MoCap frames back: control resumed"),
-        )
+        self._edge("watchdog", step.watchdog, t_ns, *self._watchdog_events)
 
     def flush(self, final: bool = False) -> None:
         """Send rows and events since the last flush to every sink.
