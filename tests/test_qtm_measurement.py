@@ -7,6 +7,7 @@ error packet on a connection that stays usable.
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import math
 import socket
 import struct
@@ -61,8 +62,12 @@ def test_control_is_exclusive_and_ends_with_the_connection(served):
         taken = await _refused(b.take_control("password"))
         not_master = await _refused(b.new())
         a.disconnect()
-        await asyncio.sleep(0.2)
-        second = await b.take_control("password")
+        second = None
+        for _ in range(50):  # the server frees control once it sees a's connection close
+            await asyncio.sleep(0.1)
+            with contextlib.suppress(qtm_rt.QRTCommandException):
+                second = await b.take_control("password")
+                break
         b.disconnect()
         return first, again, taken, not_master, second
 
@@ -181,7 +186,7 @@ def test_shutting_down_event_on_close():
         async def session():
             await qtm_rt.connect("127.0.0.1", server.port, on_event=events.append)
             await asyncio.to_thread(loop.run, server.close())
-            await asyncio.sleep(0.2)
+            await asyncio.sleep(1.0)
 
         asyncio.run(session())
     assert events == [Event.EventQTMShuttingDown]

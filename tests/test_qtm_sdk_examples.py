@@ -179,7 +179,7 @@ async def _everything_round(port: int, events: list) -> dict:
         await connection.stop()
         await connection.await_event(qtm_rt.QRTEvent.EventCaptureStopped, timeout=5)
         seen["saved"] = await connection.save(r"measurement.qtm")
-        await asyncio.sleep(0.2)
+        await asyncio.sleep(1.0)  # the example sleeps 3 s here: time for the Saved event
         seen["final_close"] = await connection.close()
     connection.disconnect()
     return seen
