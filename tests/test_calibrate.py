@@ -28,10 +28,8 @@ def twin(*args: str, timeout_s: float = 300) -> subprocess.CompletedProcess:
     return subprocess.run([*TWIN, *args], capture_output=True, text=True, timeout=timeout_s)
 
 
-@pytest.fixture(scope="module")
-def lab_run(tmp_path_factory):
+def record_lab_run(root):
     """A default-scenario lab run against ``twin serve`` with the hidden values."""
-    root = tmp_path_factory.mktemp("calibrate")
     overrides = (f"duration_s={LAB_S + 10}", *(f"{k}={v}" for k, v in HIDDEN.items()))
     serve = ServeProcess(DryRunOptions(str(DEFAULT_SCENARIO), overrides), root / "twin",
                          "khepera")
@@ -46,12 +44,38 @@ def lab_run(tmp_path_factory):
     return root / "lab"
 
 
-@pytest.fixture(scope="module")
-def fit(lab_run):
-    out = lab_run.parent / "FIT.toml"
-    done = twin("calibrate", str(lab_run), "--params", FIT, "--out", str(out), timeout_s=600)
+def calibrate_run(lab_run, params=FIT, name="FIT.toml"):
+    out = lab_run.parent / name
+    done = twin("calibrate", str(lab_run), "--params", params, "--out", str(out), timeout_s=600)
     assert done.returncode == 0, done.stderr
-    return out, json.loads(out.with_suffix(".json").read_text())
+    return out, json.loads(out.with_suffix(".json").read_text()), done.stderr
+
+
+ATTEMPTS = 2
+
+
+@pytest.fixture(scope="module")
+def calibrated(tmp_path_factory):
+    """A lab run and its fit. The stand-in is a real-time process: on an overloaded machine it
+    applies commands with jitter the twin does not model, and ``twin calibrate`` says so
+    (``misfit``). Such a run is taken again once; a second misfit fails the tests."""
+    for attempt in range(ATTEMPTS):
+        lab = record_lab_run(tmp_path_factory.mktemp(f"calibrate{attempt}"))
+        out, report, _ = calibrate_run(lab)
+        if report["misfit"] is None:
+            break
+        print(f"attempt {attempt + 1}: {report['misfit']}")
+    return lab, out, report
+
+
+@pytest.fixture(scope="module")
+def lab_run(calibrated):
+    return calibrated[0]
+
+
+@pytest.fixture(scope="module")
+def fit(calibrated):
+    return calibrated[1], calibrated[2]
 
 
 def test_the_lab_run_leaves_a_replay_log(lab_run):
@@ -73,6 +97,7 @@ def stand_in_latency_s(lab_run) -> float:
 
 def test_calibrate_recovers_the_hidden_values(lab_run, fit):
     out, report = fit
+    assert report["misfit"] is None, report["misfit"]
     params = report["params"]
     value = {k: p["value"] for k, p in params.items()}
     truth = stand_in_latency_s(lab_run)
@@ -113,3 +138,13 @@ def test_replay_errors_shrink_after_calibration(lab_run, fit):
         assert after["wheel_rms_mps"] < before["wheel_rms_mps"], h
     again = twin("replay", str(lab_run), "--out", str(lab_run.parent / "replay-after"))
     assert again.returncode == 2 and "--overwrite" in again.stderr  # never overwrites silently
+
+
+def test_a_fit_that_cannot_explain_the_wheels_says_so(lab_run):
+    """The MoCap latency alone cannot explain the encoder readings of a robot whose link and
+    motor are slower than the twin's defaults: the residual stays, and calibrate warns."""
+    out, report, stderr = calibrate_run(lab_run, "mocap.latency_s", "MOCAP_ONLY.toml")
+    assert report["residual_rms_after"]["wheel_mps"] > 0.001
+    assert "wheel-speed residual" in report["misfit"]
+    assert "twin: warning:" in stderr and "wheel-speed residual" in stderr
+    assert "# WARNING:" in out.read_text()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from twin.cli import EXIT_OK
@@ -54,4 +55,6 @@ def run(args: argparse.Namespace) -> int:
     if not args.quiet:
         print(format_fit(result))
         print(f"  -> {args.out} (report {report})")
+    if result.misfit:
+        print(f"twin: warning: {result.misfit}", file=sys.stderr)
     return EXIT_OK

@@ -38,6 +38,11 @@ SIGMA_POSITION_M = 0.001
 SIGMA_HEADING_RAD = 0.01
 SIGMA_WHEEL_MPS = 0.001
 IDENTIFIABLE_REL = 0.1
+WHEEL_MISFIT_MPS = SIGMA_WHEEL_MPS
+"""A wheel-speed residual RMS after the fit above the nominal measurement scale says the
+actuator model does not fit the runs. Measured against the stand-in robot: a good fit leaves
+0.20-0.24 mm/s (about the encoder's quantisation), the uncalibrated twin 2.0 mm/s, a fit to a
+run taken while the machine was overloaded 2.5 mm/s."""
 DIFF_STEP = 1e-2
 """Finite-difference step in units of each key's scale (so 0.1 ms for a 10 ms latency)."""
 
@@ -118,6 +123,23 @@ class FitResult:
     horizon_s: float
     timing_resolution_s: float = 0.0
 
+    @property
+    def misfit(self) -> str | None:
+        """Why the fitted values are not to be trusted as they stand, or None: the wheel-speed
+        residual left after the fit is above WHEEL_MISFIT_MPS, so the model does not describe
+        these runs and correlated keys may have traded one for another."""
+        wheel = self.after["wheel_mps"]
+        if not wheel > WHEEL_MISFIT_MPS:
+            return None
+        unfitted = [k for k in WHEEL_KEYS[:2] if k not in self.keys]
+        hint = (f"fit {' and '.join(unfitted)} too" if unfitted else
+                "suspect command timing that jitters (a stalled robot server, a loaded PC): "
+                "correlated keys such as the latency and the motor time constant may have "
+                "traded one for the other")
+        return (f"the wheel-speed residual after the fit is {1000 * wheel:.2f} mm/s, above "
+                f"{1000 * WHEEL_MISFIT_MPS:g} mm/s: the actuator model does not fit these "
+                f"runs; {hint}")
+
     def fitted(self) -> dict[str, float]:
         """The identifiable keys and their values (what FIT.toml holds)."""
         return {k: v for k, v, ok in zip(self.keys, self.values, self.identifiable, strict=True)
@@ -134,6 +156,7 @@ class FitResult:
                                                     strict=True)},
             "correlation": [list(row) for row in self.correlation],
             "residual_rms_before": self.before, "residual_rms_after": self.after,
+            "misfit": self.misfit,
             "cost_before": self.cost_before, "cost_after": self.cost_after,
         }
 

@@ -31,6 +31,8 @@ def write_fit(path: Path, result: FitResult, runs: list[str]) -> Path:
                                   result.identifiable, strict=True):
         state = "fitted" if ok else "NOT IDENTIFIABLE from these runs; left out"
         lines.append(f"# {key} = {value:.6g} +- {se:.2g} ({state})")
+    if result.misfit:
+        lines.append(f"# WARNING: {result.misfit}")
     body = tomli_w.dumps(fit_tables(result))
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text("\n".join(lines) + "\n\n" + body, encoding="utf-8")

@@ -123,7 +123,8 @@ delays the commands by an unknown time, which no parameter of the twin explains.
 
 SAMPLE_MARGIN_S = 0.05
 """Samples closer than this to a restart are left out of a plan (so a latency change of up
-to this much never moves a sample before its restart) [s]."""
+to this much never moves a sample before its restart; a larger one takes it at the restart,
+``_events``) [s]."""
 
 
 def _window(times: np.ndarray, start: float, horizon_s: float) -> np.ndarray:
@@ -206,13 +207,15 @@ def _events(start: float, effect: np.ndarray, capture: np.ndarray, reading_s: np
             ) -> list[tuple[float, int, int]]:
     """(time, kind, index) after ``start`` in time order: kind 0 a command taking effect (up
     to the last sample), 1 a frame, 2 a reading. At equal times a command comes first (a
-    sample sees the command that starts then)."""
+    sample sees the command that starts then). Every planned sample is kept: one that a trial
+    latency moves to or before the restart is taken at the restart instant, so a fit always
+    compares the same samples (least squares needs a fixed number of residuals)."""
     samples = [(float(capture[j]), 1, int(j)) for j in frames]
     samples += [(float(reading_s[j]), 2, int(j)) for j in readings]
     end = max((t for t, _, _ in samples), default=start)
     b = int(np.searchsorted(effect, end, side="right"))
     out = [(float(effect[j]), 0, j) for j in range(first_command, b) if effect[j] > start]
-    out.extend((t, kind, j) for t, kind, j in samples if t > start)
+    out.extend((max(t, start), kind, j) for t, kind, j in samples)
     out.sort()
     return out
 
