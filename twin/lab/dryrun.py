@@ -182,7 +182,24 @@ def compare(scenario: Scenario, lab: dict[str, Any], offline: dict[str, Any],
         "lab_timing": lab.get("lab"),
         "checks": checks,
         "pass": all(c["pass"] for c in checks),
+        "notes": [] if checks[-1]["pass"] else _timing_notes(figures["loop_period_std_s"]),
     }
+
+
+JITTER_MARGIN = 1.25
+"""A lab loop whose period std exceeds the offline model's by this factor ran on a busier
+clock than the scenario describes."""
+
+
+def _timing_notes(std: dict[str, Any]) -> list[str]:
+    """Why the closest approach may differ: the lab loop's timing was not the scenario's."""
+    lab, offline = std.get("lab"), std.get("offline")
+    if lab is None or offline is None or not lab > JITTER_MARGIN * offline:
+        return []
+    return [f"the lab loop's period std was {1000 * lab:.2f} ms against {1000 * offline:.2f} ms "
+            "in the offline model: the paper's Euler range-rate is sensitive to loop timing "
+            "(README, 'What the twin found'); a loaded PC moves the closest approach. Run on a "
+            "quieter machine, or model the jitter (controller.jitter_s)."]
 
 
 def _check(rule: str, ok: bool, value: Any) -> dict[str, Any]:
@@ -207,6 +224,7 @@ def format_report(report: dict[str, Any]) -> str:
     for check in report["checks"]:
         lines.append(f"  [{'pass' if check['pass'] else 'FAIL'}] {check['rule']}"
                      f" (value: {_cell(check['value'])})")
+    lines.extend(f"  note: {note}" for note in report.get("notes", ()))
     return "\n".join(lines)
 
 
