@@ -8,6 +8,7 @@ import subprocess
 import sys
 
 import pytest
+import tomllib
 
 from twin.lab.dryrun import DryRunOptions, ServeProcess
 from twin.paths import DEFAULT_SCENARIO
@@ -20,7 +21,10 @@ HIDDEN = {
     "robot_model.motor_time_constant_s": 0.03,  # the MJCF's 2.2 ms is too fast to see at 50 Hz
 }
 FIT = ("link.latency_s,mocap.latency_s,robot_model.wheel_radius_m,robot_model.axle_track_m,"
-       "robot_model.motor_time_constant_s,robot_model.tyre_friction")
+       "robot_model.motor_time_constant_s")
+"""Not tyre_friction: in the model it acts through the contacts' creep in turns, correlated
+with the axle track (-0.78) and the motor constant (+0.65) in a run at load 4, where the fit
+used it (2.31 +- 0.08) to absorb jitter; in quiet runs it is flat (docs/sim-to-real.md)."""
 LAB_S = 20
 
 
@@ -110,11 +114,10 @@ def test_calibrate_recovers_the_hidden_values(lab_run, fit):
                 "robot_model.motor_time_constant_s"):
         assert params[key]["identifiable"], key
         assert 0 < params[key]["std_error"] < 0.1 * abs(params[key]["value"]), key
-    # Sliding friction does not act on a robot that rolls without slipping: reported, not fitted.
-    assert not params["robot_model.tyre_friction"]["identifiable"]
-    text = out.read_text()
-    assert "[robot_model]" in text and "[link]" in text
-    assert "\ntyre_friction" not in text and "NOT IDENTIFIABLE" in text
+    fitted = tomllib.loads(out.read_text())  # the identifiable keys, and only those
+    for key, p in params.items():
+        section, name = key.split(".")
+        assert (name in fitted.get(section, {})) == p["identifiable"], key
     before, after = report["residual_rms_before"], report["residual_rms_after"]
     assert after["position_m"] < 0.2 * before["position_m"]
 

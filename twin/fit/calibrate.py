@@ -131,7 +131,8 @@ class FitResult:
         wheel = self.after["wheel_mps"]
         if not wheel > WHEEL_MISFIT_MPS:
             return None
-        unfitted = [k for k in WHEEL_KEYS[:2] if k not in self.keys]
+        unfitted = [k for k in ("link.latency_s", "robot_model.motor_time_constant_s")
+                    if k not in self.keys]
         hint = (f"fit {' and '.join(unfitted)} too" if unfitted else
                 "suspect command timing that jitters (a stalled robot server, a loaded PC): "
                 "correlated keys such as the latency and the motor time constant may have "
