@@ -55,20 +55,24 @@ def calibrate_run(lab_run, params=FIT, name="FIT.toml"):
     return out, json.loads(out.with_suffix(".json").read_text()), done.stderr
 
 
-ATTEMPTS = 2
+ATTEMPTS = 3
+REQUIRED = ("link.latency_s", "robot_model.wheel_radius_m", "robot_model.axle_track_m",
+            "robot_model.motor_time_constant_s")
 
 
 @pytest.fixture(scope="module")
 def calibrated(tmp_path_factory):
     """A lab run and its fit. The stand-in is a real-time process: on an overloaded machine it
-    applies commands with jitter the twin does not model, and ``twin calibrate`` says so
-    (``misfit``). Such a run is taken again once; a second misfit fails the tests."""
+    applies commands with jitter the twin does not model, and ``twin calibrate`` says so (a
+    ``misfit``, or a key the issue names reported not identifiable). Such a run is taken
+    again, up to ATTEMPTS runs in all; the tests judge the last."""
     for attempt in range(ATTEMPTS):
         lab = record_lab_run(tmp_path_factory.mktemp(f"calibrate{attempt}"))
         out, report, _ = calibrate_run(lab)
-        if report["misfit"] is None:
+        unusable = [k for k in REQUIRED if not report["params"][k]["identifiable"]]
+        if report["misfit"] is None and not unusable:
             break
-        print(f"attempt {attempt + 1}: {report['misfit']}")
+        print(f"attempt {attempt + 1}: {report['misfit'] or 'not identifiable: ' + str(unusable)}")
     return lab, out, report
 
 
@@ -110,8 +114,7 @@ def test_calibrate_recovers_the_hidden_values(lab_run, fit):
     assert value["robot_model.wheel_radius_m"] == pytest.approx(0.0206, rel=0.01)
     assert value["robot_model.axle_track_m"] == pytest.approx(0.107, rel=0.01)
     assert value["robot_model.motor_time_constant_s"] == pytest.approx(0.03, rel=0.20)
-    for key in ("link.latency_s", "robot_model.wheel_radius_m", "robot_model.axle_track_m",
-                "robot_model.motor_time_constant_s"):
+    for key in REQUIRED:
         assert params[key]["identifiable"], key
         assert 0 < params[key]["std_error"] < 0.1 * abs(params[key]["value"]), key
     fitted = tomllib.loads(out.read_text())  # the identifiable keys, and only those

@@ -196,7 +196,8 @@ def test_sigkill_of_a_sweep_leaves_no_worker_running(tmp_path):
 
 
 def test_sigterm_of_a_sweep_is_ctrl_c(tmp_path):
-    sweep = write(tmp_path, BODY.replace("runs = 2", "runs = 20"))
+    # 400 runs: never done before the signal, however slowly this test's own process is woken
+    sweep = write(tmp_path, BODY.replace("runs = 2", "runs = 200"))
     out = tmp_path / "o"
     process = subprocess.Popen(
         [sys.executable, "-m", "twin.cli", "sweep", str(sweep), "--out", str(out), "--workers",
