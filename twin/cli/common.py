@@ -41,7 +41,7 @@ def add_override_arguments(parser: argparse.ArgumentParser) -> None:
         "(top-level keys bare: --set duration_s=40); the value is parsed as TOML",
     )
     parser.add_argument(
-        "--unset", dest="overrides", action=_Unset, default=[], metavar="KEY",
+        "--unset", dest="overrides", action=_UnsetAction, default=[], metavar="KEY",
         help="remove a key the file sets, in order with --set, e.g. --unset controller.delta "
         "--unset controller.kappa to run a user law on a BLF scenario",
     )
@@ -59,7 +59,7 @@ def override_items(path: str) -> list[str]:
     return items
 
 
-class _Unset(argparse.Action):
+class _UnsetAction(argparse.Action):
     """``--unset KEY``: an ``unset:KEY`` item in ``args.overrides``, in order with ``--set``."""
 
     def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace,
