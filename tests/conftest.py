@@ -81,7 +81,7 @@ def c_robot_server() -> Path:
     import shutil
     import subprocess
 
-    from twin.lab.robot_server_c import C_SERVER
+    from twin.standin.robot_server_c import C_SERVER
 
     if shutil.which("make") is None or shutil.which("cc") is None:
         if not C_SERVER.is_file():

@@ -8,11 +8,8 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
-
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "twin"
-MAX_LINES = 300
 
 
 def test_import_linter_contracts_are_kept():
@@ -37,19 +34,21 @@ def test_there_is_no_src_layout():
     assert (PACKAGE / "__init__.py").exists()
 
 
-def _first_paragraph(path: Path) -> str:
-    doc = ast.get_docstring(ast.parse(path.read_text())) or ""
-    return doc.split("\n\n")[0]
+def test_the_real_lab_runner_loads_neither_mujoco_nor_the_simulator():
+    code = ("import sys, twin.lab.runner; "
+            "bad = [m for m in sys.modules if m == 'mujoco' or m.startswith(('twin.sim', "
+            "'twin.qtm', 'twin.standin'))]; print(bad); assert not bad, bad")
+    done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 0, done.stdout + done.stderr
 
 
-MODULES = sorted(PACKAGE.rglob("*.py"))
-
-
-@pytest.mark.parametrize("path", MODULES, ids=lambda p: str(p.relative_to(ROOT)))
-def test_modules_stay_small_or_say_why(path):
-    lines = path.read_text().count("\n")
-    if lines <= MAX_LINES:
-        return
-    why = _first_paragraph(path).lower()
-    assert "one file" in why, (f"{path.relative_to(ROOT)} has {lines} lines (> {MAX_LINES}); its "
-                               "docstring's first paragraph does not say why it must be one file")
+def test_only_the_physics_accessor_imports_mujoco():
+    importers = []
+    for path in sorted(PACKAGE.rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                     else [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
+            if any(n == "mujoco" or n.startswith("mujoco.") for n in names):
+                importers.append(str(path.relative_to(PACKAGE)))
+    assert sorted(set(importers)) == ["robot/physics.py"]

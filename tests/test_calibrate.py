@@ -10,8 +10,8 @@ import sys
 import pytest
 import tomllib
 
-from twin.lab.dryrun import DryRunOptions, ServeProcess
 from twin.paths import DEFAULT_SCENARIO
+from twin.standin.dryrun import DryRunOptions, ServeProcess
 
 TWIN = [sys.executable, "-c", "import sys; from twin.cli import main; sys.exit(main())"]
 HIDDEN = {

@@ -25,6 +25,7 @@ from mcap_protobuf.decoder import DecoderFactory
 
 from twin.paths import DEFAULT_SCENARIO, REPO_ROOT
 from twin.recording.csv_sink import read_trace_csv
+from twin.recording.execute import execute
 from twin.recording.readback import (
     iter_mcap_messages,
     mcap_metrics,
@@ -34,7 +35,7 @@ from twin.recording.readback import (
     rrd_series,
 )
 from twin.recording.recorder_process import ABANDONED
-from twin.recording.run_folder import execute, prepare_run_dir
+from twin.recording.run_folder import prepare_run_dir
 from twin.scenario import load_scenario
 from twin.trace.writer import BLOCK_S
 

@@ -3,9 +3,9 @@ note that points at loop timing when the closest approach disagrees."""
 
 from __future__ import annotations
 
-from twin.lab.dryrun import compare, format_report
 from twin.paths import DEFAULT_SCENARIO
 from twin.scenario import load_scenario
+from twin.standin.dryrun import compare, format_report
 
 SCENARIO = load_scenario(DEFAULT_SCENARIO)
 

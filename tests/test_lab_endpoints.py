@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
+from twin.endpoints import parse_endpoint
 from twin.errors import ScenarioError
-from twin.lab.endpoints import parse_endpoint
 
 
 @pytest.mark.parametrize(

@@ -9,8 +9,8 @@ import time
 import pytest
 from qtm_rt.packet import QRTPacket
 
-from twin.lab import qtm_protocol as qp
 from twin.lab.frames import FrameReceiver, LabError, body_index
+from twin.qtm import protocol as qp
 
 
 def packet(n: int, robot: qp.Body6D) -> QRTPacket:

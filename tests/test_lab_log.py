@@ -7,8 +7,8 @@ import math
 
 import pytest
 
-from twin.lab import qtm_protocol as qp
 from twin.lab.lab_log import LabLog, rotation_to_rpy
+from twin.qtm import protocol as qp
 from twin.robot.mocap import MocapFrame
 
 

@@ -19,14 +19,14 @@ import time
 import pytest
 
 from twin.errors import ScenarioError
-from twin.lab import qtm_protocol as qp
 from twin.lab import robot_protocol as rp
-from twin.lab.loop_thread import LoopThread
-from twin.lab.qtm_server import QtmServer, QtmServerConfig
-from twin.lab.robot_server import RobotServer, RobotServerConfig
 from twin.lab.runner import RunnerConfig, run_lab
 from twin.paths import DEFAULT_SCENARIO
+from twin.qtm import protocol as qp
+from twin.qtm.server import QtmServer, QtmServerConfig
 from twin.scenario import load_scenario
+from twin.standin.loop_thread import LoopThread
+from twin.standin.robot_server import RobotServer, RobotServerConfig
 
 RATE_HZ = 100.0
 

@@ -11,8 +11,8 @@ import pytest
 
 from twin.control.reference import simulate_reference
 from twin.scenario import load_scenario
+from twin.scenario.streams import tick_times_ns
 from twin.sim.loop import run_scenario
-from twin.sim.streams import tick_times_ns
 from twin.trace.columns import COLUMN_NAMES
 
 from .conftest import ENGINES, PAPER_MULTI, PAPER_SINGLE, nan_in_physics_after

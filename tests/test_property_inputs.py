@@ -17,13 +17,13 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from twin.errors import ScenarioError, ScenarioFileError
-from twin.lab import qtm_protocol as qp
-from twin.lab.loop_thread import LoopThread
-from twin.lab.qtm_server import QtmServer, QtmServerConfig
-from twin.lab.robot_server import RobotServer, RobotServerConfig
 from twin.paths import DEFAULT_SCENARIO
+from twin.qtm import protocol as qp
+from twin.qtm.server import QtmServer, QtmServerConfig
 from twin.scenario import load_scenario, read_toml
 from twin.scenario.schema import SCHEMA
+from twin.standin.loop_thread import LoopThread
+from twin.standin.robot_server import RobotServer, RobotServerConfig
 from twin.sweep.spec import check_runs, expand, load_sweep
 
 REFUSALS = (ScenarioError, ScenarioFileError)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from twin.errors import ProtocolError
-from twin.lab.qtm_commands import (
+from twin.qtm.commands import (
     FrameSelector,
     StreamMode,
     parse_stream_frames,

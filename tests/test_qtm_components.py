@@ -10,15 +10,15 @@ import pytest
 from qtm_rt.packet import QRTPacket
 
 from twin.errors import ProtocolError
-from twin.lab import qtm_protocol as qp
-from twin.lab.qtm_components import SUPPORTED_COMPONENTS, encode_data, euler_deg, parse_components
-from twin.lab.qtm_markers import (
+from twin.qtm import protocol as qp
+from twin.qtm.components import SUPPORTED_COMPONENTS, encode_data, euler_deg, parse_components
+from twin.qtm.markers import (
     KHEPERA_CAP_MM,
     MarkerModel,
     MarkerNoise,
     marker_sets_for,
 )
-from twin.lab.qtm_params import ParameterSource, parameters_xml, requested_sections
+from twin.qtm.params import ParameterSource, parameters_xml, requested_sections
 
 BODIES = ("khepera", "target")
 

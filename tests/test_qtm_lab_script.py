@@ -18,8 +18,8 @@ import pytest
 import qtm_rt
 
 from tests.test_qtm_sdk_examples import serve  # noqa: F401  (the fixture)
-from twin.lab.qtm_markers import KHEPERA_CAP_MM
 from twin.lab.robot_client import RobotClient
+from twin.qtm.markers import KHEPERA_CAP_MM
 
 
 def test_lab_script_capture_stream_6d_euler_3d_and_save(serve, tmp_path):  # noqa: F811

@@ -18,9 +18,9 @@ import qtm_rt
 from qtm_rt.packet import QRTComponentType, QRTPacket
 
 from tests.test_qtm_server import BODIES, RATE_HZ, Producer
-from twin.lab import qtm_protocol as qp
-from twin.lab.loop_thread import LoopThread
-from twin.lab.qtm_server import QtmServer, QtmServerConfig
+from twin.qtm import protocol as qp
+from twin.qtm.server import QtmServer, QtmServerConfig
+from twin.standin.loop_thread import LoopThread
 
 Event = qtm_rt.QRTEvent
 

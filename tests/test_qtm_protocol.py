@@ -9,7 +9,8 @@ import pytest
 from qtm_rt.packet import QRTPacket
 
 from twin.errors import ProtocolError
-from twin.lab import qtm_protocol as qp
+from twin.lab.frames import body6d_to_pose
+from twin.qtm import protocol as qp
 
 
 def _frame() -> qp.QtmFrame:
@@ -35,7 +36,7 @@ def test_pose_to_body6d_is_millimetres_and_column_major():
 @pytest.mark.parametrize("yaw", [-3.0, -1.0, 0.0, 0.7, 3.1])
 def test_body6d_to_pose_inverts_pose_to_body6d(yaw):
     body = qp.pose_to_body6d(0.123, -0.456, 0.01, yaw)
-    x, y, z, back = qp.body6d_to_pose(body.position_mm, body.rotation)
+    x, y, z, back = body6d_to_pose(body.position_mm, body.rotation)
     assert (x, y, z) == pytest.approx((0.123, -0.456, 0.01))
     assert back == pytest.approx(yaw)
 

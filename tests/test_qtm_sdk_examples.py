@@ -19,7 +19,7 @@ import xml.etree.ElementTree as ET
 import pytest
 import qtm_rt
 
-from twin.lab.qtm_markers import KHEPERA_CAP_MM
+from twin.qtm.markers import KHEPERA_CAP_MM
 
 READY = re.compile(r"ready qtm=\S+:(\d+) robot=\S+:(\d+)")
 BODY = "khepera"

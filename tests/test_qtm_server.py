@@ -18,9 +18,9 @@ import xml.etree.ElementTree as ET
 import pytest
 import qtm_rt
 
-from twin.lab import qtm_protocol as qp
-from twin.lab.loop_thread import LoopThread
-from twin.lab.qtm_server import QtmServer, QtmServerConfig
+from twin.qtm import protocol as qp
+from twin.qtm.server import QtmServer, QtmServerConfig
+from twin.standin.loop_thread import LoopThread
 
 RATE_HZ = 100.0
 BODIES = ("khepera", "target")

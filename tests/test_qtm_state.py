@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import math
 
-from twin.lab import qtm_protocol as qp
-from twin.lab.qtm_export import Capture, target_path, write_tsv
-from twin.lab.qtm_state import STATE_EVENT, Event, Measurement, Phase
+from twin.qtm import protocol as qp
+from twin.qtm.export import Capture, target_path, write_tsv
+from twin.qtm.state import STATE_EVENT, Event, Measurement, Phase
 
 
 def test_capture_round_trip():

@@ -9,7 +9,7 @@ import numpy as np
 
 from twin.lab.runner import run_lab
 from twin.robot.ranging import RadioRanging
-from twin.sim.streams import RunGenerators
+from twin.scenario.streams import RunGenerators
 
 from .test_lab_runner import Lab, scenario
 

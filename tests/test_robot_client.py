@@ -8,7 +8,7 @@ import pytest
 
 from twin.lab import robot_protocol as rp
 from twin.lab.robot_client import RobotClient, RobotStream
-from twin.lab.robot_server import RobotServerConfig, make_robot_server
+from twin.standin.robot_server import RobotServerConfig, make_robot_server
 
 
 @pytest.fixture(params=["python", "c"])

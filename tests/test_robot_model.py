@@ -10,8 +10,8 @@ import pytest
 
 from twin.errors import ScenarioError
 from twin.robot.hardware import WHEEL_RADIUS_M
-from twin.robot.physics import KheperaPhysics
-from twin.robot.robot_model import KEYS, RobotModel, read_robot_model
+from twin.robot.physics import KheperaPhysics, read_robot_model
+from twin.robot.robot_model import KEYS, RobotModel
 from twin.robot.robot_params import RANGES
 from twin.scenario import load_scenario
 from twin.sim.compiled import glue as compiled_loop

@@ -8,9 +8,9 @@ import socket
 import pytest
 
 from twin.lab import robot_protocol as rp
-from twin.lab.loop_thread import LoopThread
 from twin.lab.robot_client import RobotClient, send_stop_blocking
-from twin.lab.robot_server import RobotServer, RobotServerConfig, make_robot_server
+from twin.standin.loop_thread import LoopThread
+from twin.standin.robot_server import RobotServer, RobotServerConfig, make_robot_server
 
 
 class Wheels:

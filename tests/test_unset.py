@@ -54,7 +54,7 @@ def test_dryrun_hands_the_same_items_to_its_twin_serve_in_order():
     import argparse
 
     from twin.cli.common import add_override_arguments
-    from twin.lab.dryrun import override_argv
+    from twin.standin.dryrun import override_argv
 
     parser = argparse.ArgumentParser()
     add_override_arguments(parser)

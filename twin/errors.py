@@ -160,7 +160,7 @@ class RobotProtocolError(ProtocolError):
 
 class RunInterrupted(KeyboardInterrupt):
     """Ctrl-C during a run: the sinks are closed and ``result`` holds the run so far
-    (a ``twin.sim.loop.RunResult``)."""
+    (a ``twin.trace.run.RunResult``)."""
 
     def __init__(self, result: Any) -> None:
         super().__init__("run interrupted")

@@ -11,9 +11,9 @@ from twin.cli.common import add_scenario_arguments
 from twin.cli.lab import add_lab_arguments, format_lab
 from twin.cli.run import add_overwrite_argument, format_summary, prepare_run_dir, verdict
 from twin.errors import ScenarioError
-from twin.lab.dryrun import DryRunOptions, format_report, run_dryrun
-from twin.lab.robot_server import ROBOT_SERVERS
 from twin.scenario import load_scenario
+from twin.standin.dryrun import DryRunOptions, format_report, run_dryrun
+from twin.standin.robot_server import ROBOT_SERVERS
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:

@@ -10,11 +10,11 @@ from typing import Any
 from twin.cli import EXIT_OK
 from twin.cli.common import add_scenario_arguments
 from twin.cli.run import add_overwrite_argument, format_summary, verdict
-from twin.lab.endpoints import parse_endpoint
-from twin.lab.qtm_server import DEFAULT_QTM_PORT
+from twin.endpoints import parse_endpoint
 from twin.lab.robot_protocol import DEFAULT_ROBOT_PORT
 from twin.lab.runner import RunnerConfig
 from twin.lab.session import execute_lab
+from twin.qtm.server import DEFAULT_QTM_PORT
 from twin.recording.run_folder import prepare_run_dir
 from twin.robot.hardware import MAX_SPEED_UNITS
 from twin.scenario import load_scenario

@@ -10,7 +10,8 @@ from typing import Any
 
 from twin.cli import EXIT_FAILED, EXIT_OK
 from twin.cli.common import add_scenario_arguments
-from twin.recording.run_folder import RECORDERS, execute, prepare_run_dir
+from twin.recording.execute import execute
+from twin.recording.run_folder import RECORDERS, prepare_run_dir
 from twin.scenario import load_scenario
 from twin.sim.compiled.glue import ENGINES
 from twin.sim.engine import engine_choice

@@ -13,11 +13,11 @@ from pathlib import Path
 from twin.cli import EXIT_FAILED, EXIT_OK
 from twin.cli.common import add_scenario_arguments
 from twin.errors import ScenarioError
-from twin.lab.qtm_server import DEFAULT_QTM_PORT
 from twin.lab.robot_protocol import DEFAULT_ROBOT_PORT, MAX_TIMEOUT_MS
-from twin.lab.robot_server import ROBOT_SERVERS
-from twin.lab.serve import ServeConfig, TwinServer, serve
+from twin.qtm.server import DEFAULT_QTM_PORT
 from twin.scenario import load_scenario
+from twin.standin.robot_server import ROBOT_SERVERS
+from twin.standin.serve import ServeConfig, TwinServer, serve
 
 BIND_ERRORS = (errno.EADDRINUSE, errno.EADDRNOTAVAIL, errno.EACCES, errno.EAFNOSUPPORT)
 READY_PREFIX = "twin serve: ready"

@@ -9,11 +9,21 @@ import xml.etree.ElementTree as ET
 from typing import Any
 
 from twin.errors import LabError
-from twin.lab.qtm_protocol import body6d_to_pose
 from twin.robot.mocap import MocapFrame
-from twin.units import NS_PER_S
+from twin.units import MM_PER_M, NS_PER_S
 
 __all__ = ["FrameReceiver", "LabError", "body_index"]
+
+
+def body6d_to_pose(position_mm: tuple[float, ...], rotation: tuple[float, ...]
+                   ) -> tuple[float, float, float, float]:
+    """Inverse of :func:`pose_to_body6d`: (x_m, y_m, z_m, yaw_rad); NaN stays NaN.
+
+    position_mm: (x, y, z) [mm]; rotation: 9 column-major entries, yaw = atan2(m[1], m[0]) [rad].
+    """
+    x, y, z = (float(v) / MM_PER_M for v in position_mm)
+    return x, y, z, math.atan2(float(rotation[1]), float(rotation[0]))
+
 
 
 def body_index(xml_text: str | bytes, name: str) -> int:

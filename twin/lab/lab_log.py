@@ -23,9 +23,8 @@ import time
 from pathlib import Path
 from typing import Any, TextIO
 
-from twin.lab.qtm_protocol import MM_PER_M
 from twin.lab.robot_client import RobotClient, RobotStream
-from twin.units import NS_PER_S
+from twin.units import MM_PER_M, NS_PER_S
 
 TICKS_CSV = "ticks.csv"
 WHEELS_CSV = "wheels.csv"

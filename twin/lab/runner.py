@@ -47,9 +47,9 @@ from twin.law.binding import law_columns
 from twin.robot.drive import STOP, from_speed_units
 from twin.robot.ranging import RadioRanging, RangeFeed
 from twin.scenario import Scenario
-from twin.sim.loop import RunResult, run_info
-from twin.sim.streams import RunGenerators, tick_times_ns
+from twin.scenario.streams import RunGenerators, tick_times_ns
 from twin.trace.columns import Event, Trace, TraceSink
+from twin.trace.run import RunResult, run_info
 from twin.trace.summary import summarize
 from twin.trace.writer import LAB_BLOCK_S, TraceWriter
 from twin.units import NS_PER_S

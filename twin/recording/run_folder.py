@@ -25,7 +25,6 @@ from twin.recording.csv_sink import CsvSink
 from twin.recording.folder_claim import claim_folder, release_folder
 from twin.recording.recorder_process import RecorderProcess, SinkSpec
 from twin.scenario import Scenario, scenario_to_dict
-from twin.sim.loop import RunInterrupted, run_scenario
 from twin.trace.columns import TraceSink
 
 
@@ -176,34 +175,6 @@ def _json_default(value: Any) -> Any:
     if hasattr(value, "item"):
         return value.item()
     raise TypeError(f"not JSON serialisable: {value!r}")
-
-
-def execute(
-    scenario: Scenario,
-    out_dir: Path,
-    record: bool,
-    plot: bool = False,
-    recorder: str = "inline",
-    engine: str = "auto",
-) -> dict[str, Any]:
-    """Run a scenario into ``out_dir``: trace.csv (+ run.rrd, run.mcap), summary.json (+ PNGs).
-
-    recorder: see ``run_sinks``. ``twin run`` passes ``"process"``; the default stays
-        ``"inline"`` for callers that already keep every core busy (a sweep's workers), where
-        a recorder process per run would only add its start-up and imports (about 0.7 s of CPU).
-    engine: see ``run_scenario``.
-    """
-    try:
-        result = run_scenario(scenario, run_sinks(out_dir, record, recorder), engine)
-    except RunInterrupted as interrupted:
-        write_summary(out_dir, disk_verdict(interrupted.result.summary))
-        raise
-    write_summary(out_dir, disk_verdict(result.summary))
-    if plot:
-        from twin.recording.plots import plot_run
-
-        plot_run(out_dir)
-    return result.summary
 
 
 def release_run_dir(out_dir: Path) -> None:

@@ -3,24 +3,34 @@
 from __future__ import annotations
 
 import copy
+import ctypes
 import functools
 import math
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import mujoco
 import numpy as np
 
 from twin import paths
 from twin.errors import PhysicsInputError, SimulationDivergedError
-from twin.robot.handles import RawHandles, StepHandles, mj_step_address
+from twin.robot.handles import RawHandles
 from twin.robot.hardware import WHEEL_RADIUS_M
-from twin.robot.robot_model import RobotModel, apply_robot_model
+from twin.robot.robot_model import (
+    RobotModel,
+    changed_keys,
+    torque_limit_nm,
+    velocity_gain,
+    wheel_inertia_kgm2,
+)
 
 ROBOT_BODY = "khepera4"
 WHEEL_JOINTS = ("left_wheel", "right_wheel")
-"""Hinge joints and, by the Menagerie convention, their velocity actuators."""
+"""Hinge joints and, by the Menagerie convention, their velocity actuators and wheel bodies."""
 TYRE_GEOMS = ("left_tyre", "right_tyre")
+WHEEL_VISUAL_GEOMS = ("left_wheel_visual", "right_wheel_visual")
 SHELL_GEOM = "shell"
 HOME_KEY = "home"
 TARGET_SITE = "target"
@@ -30,7 +40,36 @@ SOLREF_TIMESTEP_RATIO = 2.0
 SETTLE_S = 0.2
 """Time the robot is left to settle on its contacts at construction [s] (contact tau <= 0.02 s)."""
 
-__all__ = ["KheperaPhysics", "PhysicsInputError", "RawHandles", "StepHandles", "mj_step_address"]
+__all__ = [
+    "KheperaPhysics", "PhysicsInputError", "RawHandles", "SceneIndex", "StepHandles",
+    "apply_robot_model", "mj_step_address", "read_robot_model",
+]
+
+
+@functools.lru_cache(maxsize=1)
+def mj_step_address() -> int | None:
+    """Address of ``mj_step`` in the MuJoCo library the bindings already loaded, or None where
+    it cannot be found (a compiled loop then cannot run)."""
+    here = Path(mujoco.__file__).parent
+    for pattern in ("libmujoco.so*", "libmujoco*.dylib", "mujoco*.dll"):
+        for path in sorted(here.glob(pattern)):
+            try:
+                return ctypes.cast(ctypes.CDLL(str(path)).mj_step, ctypes.c_void_p).value
+            except (OSError, AttributeError):
+                continue
+    return None
+
+
+
+class StepHandles(NamedTuple):
+    """``KheperaPhysics.step_handles()``: the stepping function, its arguments and the warning
+    counters with their bytes at the start of the run."""
+
+    mj_step: Callable[..., None]
+    model: mujoco.MjModel
+    data: mujoco.MjData
+    warning_counts: np.ndarray
+    warning_bytes: bytes
 
 
 def _require_finite(key: str, value: Any) -> float:
@@ -56,6 +95,122 @@ def _id(model: mujoco.MjModel, kind: mujoco.mjtObj, name: str) -> int:
     if index < 0:
         raise ValueError(f"scene has no {kind.name.removeprefix('mjOBJ_').lower()} named {name!r}")
     return index
+
+
+@dataclass(frozen=True)
+class SceneIndex:
+    """The indices of every MJCF name the twin uses, looked up once in one compiled model
+    (dm_control's ``Physics.named``): nothing else resolves a name.
+
+    Pairs are (left, right). ``wheel_dofs`` are the wheel joints' dof addresses, ``free_qpos``
+    and ``free_dof`` the robot's free joint's qpos and dof addresses.
+    """
+
+    robot_body: int
+    wheel_bodies: tuple[int, int]
+    wheel_dofs: tuple[int, int]
+    actuators: tuple[int, int]
+    tyres: tuple[int, int]
+    wheel_visuals: tuple[int, int]
+    shell: int
+    home: int
+    target: int
+    circles: tuple[int, int, int]
+    free_qpos: int
+    free_dof: int
+
+    @classmethod
+    def of(cls, m: mujoco.MjModel) -> SceneIndex:
+        obj = mujoco.mjtObj
+        pair = lambda kind, names: tuple(_id(m, kind, n) for n in names)  # noqa: E731
+        joints = pair(obj.mjOBJ_JOINT, WHEEL_JOINTS)
+        body = _id(m, obj.mjOBJ_BODY, ROBOT_BODY)
+        free = m.body_jntadr[body]
+        if free < 0 or m.jnt_type[free] != mujoco.mjtJoint.mjJNT_FREE:
+            raise ValueError(f"body {ROBOT_BODY!r} must carry a free joint")
+        return cls(
+            robot_body=body,
+            wheel_bodies=tuple(int(m.jnt_bodyid[j]) for j in joints),
+            wheel_dofs=tuple(int(m.jnt_dofadr[j]) for j in joints),
+            actuators=pair(obj.mjOBJ_ACTUATOR, WHEEL_JOINTS),
+            tyres=pair(obj.mjOBJ_GEOM, TYRE_GEOMS),
+            wheel_visuals=pair(obj.mjOBJ_GEOM, WHEEL_VISUAL_GEOMS),
+            shell=_id(m, obj.mjOBJ_GEOM, SHELL_GEOM),
+            home=_id(m, obj.mjOBJ_KEY, HOME_KEY),
+            target=_id(m, obj.mjOBJ_SITE, TARGET_SITE),
+            circles=pair(obj.mjOBJ_SITE, CIRCLE_SITES),
+            free_qpos=int(m.jnt_qposadr[free]),
+            free_dof=int(m.jnt_dofadr[free]),
+        )
+
+
+def _wheel_inertia(m: mujoco.MjModel, ix: SceneIndex, radius_m: float, mass_kg: float,
+                   armature_kgm2: float) -> float:
+    axle = float(m.body_inertia[ix.wheel_bodies[0]][1])
+    return wheel_inertia_kgm2(mass_kg, radius_m, axle, armature_kgm2)
+
+
+def read_robot_model(m: mujoco.MjModel) -> RobotModel:
+    """The ``[robot_model]`` parameters a compiled MjModel carries (inverse of
+    ``apply_robot_model``)."""
+    ix = SceneIndex.of(m)
+    left, right = ix.wheel_bodies
+    actuator, dof = ix.actuators[0], ix.wheel_dofs[0]
+    radius = float(m.geom_size[ix.tyres[0]][0])
+    mass = float(m.body_subtreemass[ix.robot_body])
+    armature = float(m.dof_armature[dof])
+    inertia = _wheel_inertia(m, ix, radius, mass, armature)
+    return RobotModel(
+        wheel_radius_m=radius,
+        axle_track_m=float(np.linalg.norm(m.body_pos[left] - m.body_pos[right])),
+        motor_time_constant_s=inertia / float(m.actuator_gainprm[actuator][0]),
+        wheel_armature_kgm2=armature,
+        wheel_accel_limit_radps2=float(m.actuator_forcerange[actuator][1]) / inertia,
+        tyre_friction=float(m.geom_friction[ix.tyres[0]][0]),
+        mass_kg=mass,
+    )
+
+
+def apply_robot_model(m: mujoco.MjModel, params: RobotModel) -> dict[str, Any]:
+    """Write every ``[robot_model]`` parameter that differs from the compiled model's into
+    ``m`` (``robot_model.py`` states the maths); returns the changed keys with their (old, new)
+    values. Recomputes MuJoCo's derived constants (``mj_setConst``) when anything changed."""
+    changed = changed_keys(read_robot_model(m), params)
+    if not changed:
+        return changed
+    ix = SceneIndex.of(m)
+    radius = params.wheel_radius_m
+    if "wheel_radius_m" in changed:
+        for tyre, visual in zip(ix.tyres, ix.wheel_visuals, strict=True):
+            m.geom_size[tyre][0] = radius
+            m.geom_rbound[tyre] = radius
+            m.geom_aabb[tyre][3:] = radius
+            m.geom_size[visual][0] = radius
+    if changed.keys() & {"wheel_radius_m", "axle_track_m"}:
+        for sign, wheel in zip((1.0, -1.0), ix.wheel_bodies, strict=True):
+            m.body_pos[wheel][1] = sign * params.axle_track_m / 2.0
+            m.body_pos[wheel][2] = radius
+    if "mass_kg" in changed:
+        wheel_mass = float(sum(m.body_mass[w] for w in ix.wheel_bodies))
+        scale = (params.mass_kg - wheel_mass) / float(m.body_mass[ix.robot_body])
+        m.body_mass[ix.robot_body] *= scale
+        m.body_inertia[ix.robot_body] *= scale
+    for dof in ix.wheel_dofs:
+        m.dof_armature[dof] = params.wheel_armature_kgm2
+    inertia = _wheel_inertia(m, ix, radius, params.mass_kg, params.wheel_armature_kgm2)
+    inertia_changed = bool(changed.keys() & {"wheel_radius_m", "mass_kg", "wheel_armature_kgm2"})
+    for actuator in ix.actuators:
+        if inertia_changed or "motor_time_constant_s" in changed:
+            kv = velocity_gain(inertia, params.motor_time_constant_s)
+            m.actuator_gainprm[actuator][0] = kv
+            m.actuator_biasprm[actuator][2] = -kv
+        if inertia_changed or "wheel_accel_limit_radps2" in changed:
+            torque = torque_limit_nm(params.wheel_accel_limit_radps2, inertia)
+            m.actuator_forcerange[actuator] = (-torque, torque)
+    for tyre in ix.tyres:
+        m.geom_friction[tyre][0] = params.tyre_friction
+    mujoco.mj_setConst(m, mujoco.MjData(m))
+    return changed
 
 
 @functools.cache
@@ -98,29 +253,25 @@ class KheperaPhysics:
 
     def _bind_names(self) -> None:
         m, d = self.model, self.data
-        joint = [_id(m, mujoco.mjtObj.mjOBJ_JOINT, name) for name in WHEEL_JOINTS]
-        self._actuators = np.array([_id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, n) for n in WHEEL_JOINTS])
-        self._wheel_dofs = np.array([m.jnt_dofadr[j] for j in joint])
-        self._left_dof, self._right_dof = (int(i) for i in self._wheel_dofs)
+        ix = self.index = SceneIndex.of(m)
+        self._actuators = np.array(ix.actuators)
+        self._wheel_dofs = np.array(ix.wheel_dofs)
+        self._left_dof, self._right_dof = ix.wheel_dofs
         self._qvel = d.qvel
         self._warning_counts = d.warning.number
-        self._body = _id(m, mujoco.mjtObj.mjOBJ_BODY, ROBOT_BODY)
-        free = m.body_jntadr[self._body]
-        if free < 0 or m.jnt_type[free] != mujoco.mjtJoint.mjJNT_FREE:
-            raise ValueError(f"body {ROBOT_BODY!r} must carry a free joint")
-        self._qfree = d.qpos[m.jnt_qposadr[free] : m.jnt_qposadr[free] + 7]
-        self._vfree = d.qvel[m.jnt_dofadr[free] : m.jnt_dofadr[free] + 6]
-        self._home = _id(m, mujoco.mjtObj.mjOBJ_KEY, HOME_KEY)
-        self._target = _id(m, mujoco.mjtObj.mjOBJ_SITE, TARGET_SITE)
-        self._circles = [_id(m, mujoco.mjtObj.mjOBJ_SITE, name) for name in CIRCLE_SITES]
-        tyre = _id(m, mujoco.mjtObj.mjOBJ_GEOM, TYRE_GEOMS[0])
-        left, right = (m.jnt_bodyid[j] for j in joint)
-        self.true_wheel_radius_m = float(m.geom_size[tyre][0])
+        self._body = ix.robot_body
+        self._qfree = d.qpos[ix.free_qpos : ix.free_qpos + 7]
+        self._vfree = d.qvel[ix.free_dof : ix.free_dof + 6]
+        self._home = ix.home
+        self._target = ix.target
+        self._circles = list(ix.circles)
+        left, right = ix.wheel_bodies
+        self.true_wheel_radius_m = float(m.geom_size[ix.tyres[0]][0])
         self.wheel_radius_m = WHEEL_RADIUS_M
         """Radius the set-points and the encoders convert with [m] (the robot's firmware)."""
         self._ground_per_rim = self.true_wheel_radius_m / self.wheel_radius_m
         self.wheel_base_m = float(np.linalg.norm(m.body_pos[left] - m.body_pos[right]))
-        self.body_radius_m = float(m.geom_size[_id(m, mujoco.mjtObj.mjOBJ_GEOM, SHELL_GEOM)][0])
+        self.body_radius_m = float(m.geom_size[ix.shell][0])
         top_rate = float(m.actuator_ctrlrange[self._actuators[0]][1])
         self.max_wheel_speed_mps = top_rate * self.wheel_radius_m
 

@@ -17,9 +17,7 @@ Every part runs at its own rate:
 from __future__ import annotations
 
 import time
-import uuid
 from collections.abc import Sequence
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -27,51 +25,19 @@ import numpy as np
 from twin.controller.controller import CircumnavigationController
 from twin.errors import RunInterrupted, SimulationDivergedError
 from twin.law.binding import law_columns
-from twin.robot.hardware import BODY_RADIUS_M, MAX_WHEEL_SPEED_MPS
-from twin.scenario import Scenario, scenario_to_dict
+from twin.scenario import Scenario
+from twin.scenario.streams import RunGenerators, tick_times_ns
 from twin.sim.closed_loop import _closed_loop
 from twin.sim.compiled import glue as compiled_loop
 from twin.sim.engine import EngineChoice, engine_choice
 from twin.sim.interrupts import DeferredInterrupt
 from twin.sim.plant import Plant
 from twin.sim.schedule import loop_schedule
-from twin.sim.streams import RunGenerators, tick_times_ns
-from twin.trace.columns import Event, RunInfo, Trace, TraceSink
+from twin.trace.columns import Event, Trace, TraceSink
+from twin.trace.run import RunResult, run_info
 from twin.trace.summary import summarize
 from twin.trace.writer import TraceWriter
 from twin.units import NS_PER_S
-
-
-@dataclass
-class RunResult:
-    """A finished (or failed) run: the trace and the summary dict (``summary.json``)."""
-
-    trace: Trace
-    summary: dict[str, Any]
-
-
-def run_geometry(scenario: Scenario) -> dict[str, Any]:
-    c = scenario.circles
-    return {
-        "target_xy": [scenario.target.x_m, scenario.target.y_m],
-        "desired_m": c.desired_m,
-        "auxiliary_m": c.auxiliary_m,
-        "safety_m": c.safety_m,
-        "body_radius_m": BODY_RADIUS_M,
-        "wheel_limit_mps": MAX_WHEEL_SPEED_MPS,
-    }
-
-
-def run_info(scenario: Scenario) -> RunInfo:
-    return RunInfo(
-        name=scenario.name,
-        seed=scenario.seed,
-        duration_s=scenario.duration_s,
-        scenario=scenario_to_dict(scenario),
-        geometry=run_geometry(scenario),
-        recording_id=f"{scenario.name}-seed{scenario.seed}-{uuid.uuid4().hex[:8]}",
-        law_columns=law_columns(scenario),
-    )
 
 
 def run_scenario(

@@ -11,7 +11,7 @@ from twin.robot.mocap import MocapFrame, MocapSensor
 from twin.robot.physics import KheperaPhysics
 from twin.robot.ranging import RadioRanging, RangeFeed
 from twin.scenario import Scenario
-from twin.sim.streams import RunGenerators
+from twin.scenario.streams import RunGenerators
 from twin.units import NS_PER_S
 
 

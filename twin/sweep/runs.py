@@ -68,7 +68,8 @@ def _simulate(scenario: Any, run: RunSpec, record_dir: str | None) -> dict[str, 
     """The run's summary dict, with or without ``twin run``'s recordings."""
     if record_dir is None:
         return run_scenario(scenario).summary
-    from twin.recording.run_folder import execute, prepare_run_dir, release_run_dir
+    from twin.recording.execute import execute
+    from twin.recording.run_folder import prepare_run_dir, release_run_dir
 
     # overwrite: a run folder left by an interrupted session (its run is not in the table)
     out_dir = prepare_run_dir(scenario, Path(record_dir) / f"run-{run.index:06d}", overwrite=True)

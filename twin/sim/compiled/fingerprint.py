@@ -51,7 +51,7 @@ MIRRORED: tuple[tuple[str, str], ...] = (
     ("robot/hardware.py", "MAX_SPEED_UNITS"),
     ("robot/mocap.py", "MocapConfig"),
     ("robot/mocap.py", "MocapSensor"),
-    ("robot/handles.py", "mj_step_address"),
+    ("robot/physics.py", "mj_step_address"),
     ("robot/physics.py", "KheperaPhysics.set_wheel_speeds"),
     ("robot/physics.py", "KheperaPhysics.step"),
     ("robot/physics.py", "KheperaPhysics.raw_handles"),

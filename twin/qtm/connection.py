@@ -13,8 +13,8 @@ import logging
 import socket
 from typing import Any
 
-from twin.lab import qtm_protocol as qp
-from twin.lab.qtm_commands import FrameSelector
+from twin.qtm import protocol as qp
+from twin.qtm.commands import FrameSelector
 
 LOG = logging.getLogger("twin.lab.qtm")
 

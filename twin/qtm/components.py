@@ -25,8 +25,8 @@ import struct
 from collections.abc import Callable
 
 from twin.errors import ProtocolError
-from twin.lab.qtm_markers import MarkerFrame
-from twin.lab.qtm_protocol import (
+from twin.qtm.markers import MarkerFrame
+from twin.qtm.protocol import (
     COMPONENT_HEADER,
     FRAME_HEADER,
     SIXD_HEADER,

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from twin.lab.qtm_protocol import Body6D
+from twin.qtm.protocol import Body6D
 
 Vec3 = tuple[float, float, float]
 

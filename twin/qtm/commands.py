@@ -12,7 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from twin.errors import ProtocolError
-from twin.lab.qtm_components import is_component_word, parse_components
+from twin.qtm.components import is_component_word, parse_components
 
 MIN_VERSION = (1, 8)
 MAX_VERSION = (1, 25)

@@ -25,9 +25,9 @@ import socket
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from twin.endpoints import close_connection
 from twin.errors import ScenarioError
 from twin.lab import robot_protocol as rp
-from twin.lab.endpoints import close_connection
 
 LOG = logging.getLogger("twin.lab.robot")
 LOG_BURST = 5
@@ -275,7 +275,7 @@ def make_robot_server(kind: str, on_speeds: SpeedsCallback, read_speeds: ReadSpe
     """``RobotServer`` (``kind="python"``) or the C server of ``robot/`` behind the same
     interface (``kind="c"``, ``robot_server_c.CRobotServer``), calling the same callbacks."""
     if kind == "c":
-        from twin.lab.robot_server_c import CRobotServer
+        from twin.standin.robot_server_c import CRobotServer
 
         return CRobotServer(on_speeds, read_speeds, config)  # type: ignore[return-value]
     if kind != "python":

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 from enum import IntEnum
 
 from twin.errors import ProtocolError
+from twin.units import MM_PER_M
 
 PROTOCOL_VERSION = "1.25"
 """Newest RT protocol version the twin speaks (the stock ``qtm-rt`` 3.x client asks for it)."""
@@ -39,7 +40,6 @@ MAX_INCOMING_PACKET_BYTES = 16 * 1024
 """Largest packet a client may send [bytes]; commands are tens of bytes, so more is an attack
 or garbage. A bigger header size is refused and the connection closed."""
 
-MM_PER_M = 1000.0
 
 
 class PacketType(IntEnum):
@@ -112,14 +112,6 @@ def occluded_body() -> Body6D:
     return Body6D((math.nan,) * 3, NAN9)
 
 
-def body6d_to_pose(position_mm: tuple[float, ...], rotation: tuple[float, ...]
-                   ) -> tuple[float, float, float, float]:
-    """Inverse of :func:`pose_to_body6d`: (x_m, y_m, z_m, yaw_rad); NaN stays NaN.
-
-    position_mm: (x, y, z) [mm]; rotation: 9 column-major entries, yaw = atan2(m[1], m[0]) [rad].
-    """
-    x, y, z = (float(v) / MM_PER_M for v in position_mm)
-    return x, y, z, math.atan2(float(rotation[1]), float(rotation[0]))
 
 
 def encode_packet(kind: PacketType, payload: bytes = b"") -> bytes:

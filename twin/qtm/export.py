@@ -23,8 +23,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path, PureWindowsPath
 
-from twin.lab.qtm_components import euler_deg
-from twin.lab.qtm_protocol import Body6D
+from twin.qtm.components import euler_deg
+from twin.qtm.protocol import Body6D
 
 
 @dataclass

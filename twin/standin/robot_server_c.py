@@ -29,7 +29,7 @@ from pathlib import Path
 
 from twin import paths
 from twin.errors import CServerError
-from twin.lab.robot_server import ReadSpeeds, RobotServerConfig, SpeedsCallback
+from twin.standin.robot_server import ReadSpeeds, RobotServerConfig, SpeedsCallback
 
 LOG = logging.getLogger("twin.lab.robot_c")
 

@@ -25,20 +25,20 @@ from pathlib import Path
 from typing import Any
 
 from twin.errors import ScenarioError, SimulationDivergedError
-from twin.lab import qtm_protocol as qp
-from twin.lab.qtm_server import DEFAULT_QTM_PORT, MarkerNoise, QtmServer, QtmServerConfig
 from twin.lab.robot_protocol import DEFAULT_ROBOT_PORT
-from twin.lab.robot_server import RobotServerConfig, make_robot_server
-from twin.lab.truth import write_truth
+from twin.qtm import protocol as qp
+from twin.qtm.server import DEFAULT_QTM_PORT, MarkerNoise, QtmServer, QtmServerConfig
 from twin.robot.drive import from_speed_units
 from twin.robot.hardware import SPEED_UNIT_MPS
 from twin.robot.mocap import MocapFrame
 from twin.scenario import Scenario
+from twin.scenario.streams import RunGenerators
 from twin.sim.plant import Plant
-from twin.sim.streams import RunGenerators
+from twin.standin.robot_server import RobotServerConfig, make_robot_server
+from twin.standin.truth import write_truth
 from twin.units import NS_PER_S
 
-LOG = logging.getLogger("twin.lab.serve")
+LOG = logging.getLogger("twin.standin.serve")
 
 BODY_HEIGHT_M = 0.058
 """z of the robot's rigid-body origin reported to QTM clients [m] (top of the 58 mm shell)."""

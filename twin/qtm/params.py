@@ -22,7 +22,7 @@ import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 
 from twin.errors import ProtocolError
-from twin.lab.qtm_markers import MarkerSet
+from twin.qtm.markers import MarkerSet
 
 AVAILABLE_SECTIONS = ("general", "3d", "6d")
 QTM_SECTIONS = ("all", "general", "3d", "6d", "analog", "force", "gazevector", "eyetracker",

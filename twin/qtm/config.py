@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from twin.lab.qtm_markers import MarkerNoise
+from twin.qtm.markers import MarkerNoise
 
 DEFAULT_QTM_PORT = 22223
 

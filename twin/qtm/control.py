@@ -1,4 +1,4 @@
-"""The QTM RT commands that control the measurement, for :class:`~twin.lab.qtm_server.QtmServer`.
+"""The QTM RT commands that control the measurement, for :class:`~twin.qtm.server.QtmServer`.
 
 ``TakeControl [password]``, ``ReleaseControl``, ``New``, ``Close``, ``Start [RTFromFile]``,
 ``Stop``, ``Load <file>``, ``Save <file> [Overwrite]``, ``Trig``, ``SetQTMEvent [label]`` (and
@@ -14,9 +14,9 @@ from __future__ import annotations
 import logging
 from typing import Any
 
-from twin.lab.qtm_client import QtmClient
-from twin.lab.qtm_export import target_path, write_tsv
-from twin.lab.qtm_state import NOT_MASTER, Outcome
+from twin.qtm.connection import QtmClient
+from twin.qtm.export import target_path, write_tsv
+from twin.qtm.state import NOT_MASTER, Outcome
 
 LOG = logging.getLogger("twin.lab.qtm")
 

@@ -31,18 +31,18 @@ import logging
 import socket
 from collections.abc import Callable
 
+from twin.endpoints import close_connection
 from twin.errors import ProtocolError
-from twin.lab import qtm_protocol as qp
-from twin.lab.endpoints import close_connection
-from twin.lab.qtm_client import QtmClient
-from twin.lab.qtm_commands import UNSUPPORTED_QTM_COMMANDS, split_command
-from twin.lab.qtm_components import encode_data
-from twin.lab.qtm_config import DEFAULT_QTM_PORT, QtmServerConfig, ServerStats
-from twin.lab.qtm_control import HANDLERS as CONTROL_HANDLERS
-from twin.lab.qtm_export import Capture
-from twin.lab.qtm_markers import MarkerFrame, MarkerModel, MarkerNoise, marker_sets_for
-from twin.lab.qtm_queries import HANDLERS as QUERY_HANDLERS
-from twin.lab.qtm_state import Event, Measurement, Outcome, Phase
+from twin.qtm import protocol as qp
+from twin.qtm.commands import UNSUPPORTED_QTM_COMMANDS, split_command
+from twin.qtm.components import encode_data
+from twin.qtm.config import DEFAULT_QTM_PORT, QtmServerConfig, ServerStats
+from twin.qtm.connection import QtmClient
+from twin.qtm.control import HANDLERS as CONTROL_HANDLERS
+from twin.qtm.export import Capture
+from twin.qtm.markers import MarkerFrame, MarkerModel, MarkerNoise, marker_sets_for
+from twin.qtm.queries import HANDLERS as QUERY_HANDLERS
+from twin.qtm.state import Event, Measurement, Outcome, Phase
 
 LOG = logging.getLogger("twin.lab.qtm")
 

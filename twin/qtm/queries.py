@@ -1,4 +1,4 @@
-"""The QTM RT data and settings commands of :class:`~twin.lab.qtm_server.QtmServer`.
+"""The QTM RT data and settings commands of :class:`~twin.qtm.server.QtmServer`.
 
 ``Version [n.n]``, ``QTMVersion``, ``ByteOrder``, ``GetState`` / ``GetLastEvent``,
 ``GetParameters``, ``GetCurrentFrame`` and ``StreamFrames``; each takes (server, client,
@@ -11,12 +11,12 @@ import logging
 from typing import Any
 
 from twin.errors import ProtocolError
-from twin.lab import qtm_protocol as qp
-from twin.lab.qtm_client import QtmClient
-from twin.lab.qtm_commands import FrameSelector, parse_stream_frames, parse_version
-from twin.lab.qtm_components import is_component_word, parse_components
-from twin.lab.qtm_params import ParameterSource, parameters_xml, requested_sections
-from twin.lab.qtm_state import STATE_EVENT
+from twin.qtm import protocol as qp
+from twin.qtm.commands import FrameSelector, parse_stream_frames, parse_version
+from twin.qtm.components import is_component_word, parse_components
+from twin.qtm.connection import QtmClient
+from twin.qtm.params import ParameterSource, parameters_xml, requested_sections
+from twin.qtm.state import STATE_EVENT
 
 LOG = logging.getLogger("twin.lab.qtm")
 
