@@ -90,12 +90,13 @@ def test_udp_targets():
     assert parse_stream_frames(("allframes", "6d")).udp is None
 
 
-@pytest.mark.parametrize("text", ["1.8", "1.19", "1.25"])
+@pytest.mark.parametrize("text", ["1.1", "1.7", "1.8", "1.19", "1.25"])
 def test_versions_accepted(text):
     assert parse_version((text,)) == tuple(int(p) for p in text.split("."))
 
 
-@pytest.mark.parametrize("text", ["1.7", "1.26", "2.0", "one"])
-def test_versions_refused(text):
-    with pytest.raises(ProtocolError, match="Version NOT supported"):
+@pytest.mark.parametrize("text", ["1.0", "1.26", "2.0", "one", "1.x"])
+def test_versions_refused_in_qtms_words(text):
+    with pytest.raises(ProtocolError) as caught:
         parse_version((text,))
+    assert str(caught.value) == "Version NOT supported"

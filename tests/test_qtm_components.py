@@ -107,7 +107,7 @@ def test_components_refused(words, message):
 SOURCE = ParameterSource(100.0, 30.0, True, marker_sets_for(BODIES))
 
 
-@pytest.mark.parametrize("minor", [8, 15, 16, 19, 20, 21, 23, 24, 25])
+@pytest.mark.parametrize("minor", [4, 7, 8, 12, 14, 15, 16, 19, 20, 21, 23, 24, 25])
 def test_parameters_in_the_layout_of_each_version(minor):
     root = ET.fromstring(parameters_xml(requested_sections(("all",)), SOURCE, (1, minor)))
     assert root.tag == f"QTM_Parameters_Ver_1.{minor}"
@@ -119,7 +119,14 @@ def test_parameters_in_the_layout_of_each_version(minor):
     assert (general.find("EulerAngles") is not None) == (minor >= 21)
     assert int(three.find("Labels").text) == len(three.findall("Label")) == 7
     assert three.find("Label/Name").text == "khepera - 1"
-    assert (three.find("CalibrationTime") is not None) == (minor >= 10)
+    assert three.find("CalibrationTime") is not None  # the C++ SDK requires it at any version
+    assert general.find("External_Time_Base/Enabled").text == "False"
+    blocks = [b.tag for b in general if b.tag.lower().endswith("processing_actions")]
+    assert len(blocks) == (3 if minor >= 14 else 1)
+    assert (general.find("Processing_Actions/PreProcessing2D") is not None) == (minor >= 14)
+    assert (general.find("Processing_Actions/ExportAviFile") is not None) == (minor >= 12)
+    assert general.find("RealTime_Processing_Actions/SplineFill") is None
+    assert len(general.findall("Camera")) == 4
     assert (six.find("Euler") is not None) == (minor >= 16)
     body = six.find("Body")
     if minor <= 20:
@@ -133,10 +140,27 @@ def test_parameters_in_the_layout_of_each_version(minor):
         assert (body.find("Enabled") is not None) == (minor >= 24)
 
 
+def test_parameters_before_6d_existed():
+    root = ET.fromstring(parameters_xml(("general", "3d", "6d"), SOURCE, (1, 3)))
+    assert root.find("The_6D") is None and root.find("The_3D/AxisUpwards").text == "+Z"
+
+
+@pytest.mark.parametrize("section", ["analog", "force", "image", "gazevector", "eyetracker"])
+def test_sections_without_data_are_valid_xml_without_it(section):
+    text = parameters_xml(requested_sections((section,)), SOURCE, (1, 19))
+    root = ET.fromstring(text)
+    assert root.tag == "QTM_Parameters_Ver_1.19"
+    assert [child.tag for child in root if isinstance(child.tag, str)] == []
+    assert "khepera-twin" in text  # the twin names itself in a comment, nowhere else
+
+
 def test_parameter_sections():
     assert requested_sections(()) == ("general", "3d", "6d")
     assert requested_sections(("6d", "6d")) == ("6d",)
-    with pytest.raises(ProtocolError, match="Parameters not available: analog"):
-        requested_sections(("6d", "analog"))
+    assert requested_sections(("6d", "analog")) == ("6d", "analog")
+    skeleton = ET.fromstring(parameters_xml(("skeleton",), SOURCE, (1, 25)))
+    assert skeleton.find("Skeletons") is not None and len(skeleton.find("Skeletons")) == 0
+    with pytest.raises(ProtocolError, match="Parameters not available: calibration"):
+        requested_sections(("calibration",))
     with pytest.raises(ProtocolError, match="unknown parameter section banana"):
         requested_sections(("banana",))

@@ -173,7 +173,7 @@ def test_unsupported_component_and_commands_get_error_packets(served):
         errors = []
         for call in (
             lambda: connection.stream_frames(components=["2d"], on_packet=print),
-            lambda: connection.get_parameters(["analog"]),
+            lambda: connection.get_parameters(["calibration"]),
             lambda: connection.new(),
         ):
             with pytest.raises(qtm_rt.QRTCommandException) as info:
@@ -186,7 +186,7 @@ def test_unsupported_component_and_commands_get_error_packets(served):
 
     errors, state, byte_order = asyncio.run(session())
     assert b"2d is not available" in errors[0] and b"6DEulerRes" in errors[0]
-    assert errors[1] == b"Parameters not available: analog (the twin has General, 3D, 6D)"
+    assert errors[1].startswith(b"Parameters not available: calibration")
     assert errors[2] == b"You must be master to issue this command"
     assert state == qtm_rt.QRTEvent.EventConnected  # RT preview
     assert byte_order == b"Byte order is little endian"

@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import math
 
+import pytest
+
+from twin.errors import ProtocolError
 from twin.qtm import protocol as qp
 from twin.qtm.export import Capture, target_path, write_tsv
 from twin.qtm.state import STATE_EVENT, Event, Measurement, Phase
@@ -38,7 +41,9 @@ def test_trigger_and_rt_from_file():
     assert m.start(True).events == (Event.RT_FROM_FILE_STARTED,)
     assert m.new().error.startswith("RT from file running")
     assert m.stop().events == (Event.RT_FROM_FILE_STOPPED,) and m.phase == Phase.FILE
-    assert m.close().reply == "Closing file" and m.close().reply == "No connection to close"
+    closed = m.close()
+    assert (closed.reply, closed.events) == ("Closing file", (Event.CONNECTION_CLOSED,))
+    assert m.close().reply == "No connection to close"
 
 
 def test_load_from_preview_closes_the_camera_connection():
@@ -58,14 +63,25 @@ def test_control():
     assert m.master is None
 
 
+@pytest.mark.parametrize(("name", "rule"), [
+    ("C:\\data\\run.qtm", "without folders or drive"), ("../run", "without folders"),
+    ("sub/run", "without folders"), (".hidden_6d", "must not start with a dot"),
+    ("bad\x07name", "control characters"), ("tab\tname", "control characters"),
+    ("x" * 300, "300 characters, at most 200"), (".qtm", "must not start with a dot")])
+def test_save_refuses_names_outside_the_folder_hidden_or_too_long(tmp_path, name, rule):
+    with pytest.raises(ProtocolError, match=rule):
+        target_path(tmp_path, name, False)
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_save_never_overwrites_unless_told(tmp_path):
     capture = Capture(100.0, ("khepera",))
     for n in range(3):
         body = qp.occluded_body() if n == 1 else qp.pose_to_body6d(0.1 * n, 0.0, 0.058, 0.5)
         capture.add(n + 40, (n + 39) * 10_000, (body,), (0.2,))
     capture.mark("hit")
-    first = write_tsv(capture, target_path(tmp_path, "C:\\data\\run.qtm", False))
-    second = write_tsv(capture, target_path(tmp_path, "../run", False))
+    first = write_tsv(capture, target_path(tmp_path, "run.qtm", False))
+    second = write_tsv(capture, target_path(tmp_path, '"run"', False))
     assert (first.name, second.name) == ("run_6d.tsv", "run_1_6d.tsv")
     assert target_path(tmp_path, "run.qtm", True) == first
     lines = first.read_text().splitlines()

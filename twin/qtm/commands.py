@@ -14,15 +14,18 @@ from dataclasses import dataclass
 from twin.errors import ProtocolError
 from twin.qtm.components import is_component_word, parse_components
 
-MIN_VERSION = (1, 8)
+MIN_VERSION = (1, 1)
 MAX_VERSION = (1, 25)
-"""Protocol versions the twin speaks (the stock ``qtm-rt`` asks for 1.25 and supports >= 1.8)."""
+"""Protocol versions the twin speaks: 1.1 (QTM's oldest on the little-endian port; 1.0 is the
+legacy base port's) to 1.25 (what the stock ``qtm-rt`` 3.x asks for)."""
+
+VERSION_REFUSED = "Version NOT supported"
+"""QTM's answer to a ``Version`` it does not speak (an error packet)."""
 
 MIN_UDP_PORT = 1023
 
 UNSUPPORTED_QTM_COMMANDS = (
-    "loadproject", "getcapturec3d", "getcaptureqtm", "getcapture", "reprocess", "led",
-    "calibrate", "quit",
+    "loadproject", "reprocess", "led", "calibrate", "quit",
 )
 """Real QTM commands the twin does not implement: answered with an error packet."""
 
@@ -119,14 +122,16 @@ def parse_stream_frames(args: tuple[str, ...]) -> StreamRequest:
 
 
 def parse_version(args: tuple[str, ...]) -> tuple[int, int]:
-    """``Version 1.19`` -> (1, 19); ProtocolError outside 1.8 ... 1.25."""
+    """``Version 1.19`` -> (1, 19); ProtocolError ``Version NOT supported`` outside 1.1 ... 1.25.
+
+    The refusal is QTM's exact text: Qualisys' C++ SDK shows it to the user as the reason.
+    """
     try:
         major, minor = (int(p) for p in args[0].split("."))
     except (ValueError, IndexError) as error:
-        raise ProtocolError("Version NOT supported") from error
+        raise ProtocolError(VERSION_REFUSED) from error
     if not MIN_VERSION <= (major, minor) <= MAX_VERSION:
-        raise ProtocolError(f"Version NOT supported (the twin speaks 1.8 ... 1.25, not "
-                            f"{major}.{minor})")
+        raise ProtocolError(VERSION_REFUSED)
     return major, minor
 
 

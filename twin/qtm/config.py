@@ -5,9 +5,13 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from twin.paths import LOGS_DIR
+from twin.qtm.identity import QTM_VERSION_REPLY
 from twin.qtm.markers import MarkerNoise
 
 DEFAULT_QTM_PORT = 22223
+DEFAULT_SAVE_DIR = LOGS_DIR / "qtm_saves"
+"""Where ``Save`` writes unless told otherwise (never the working directory)."""
 
 
 @dataclass(frozen=True)
@@ -21,10 +25,10 @@ class QtmServerConfig:
     capture_time_s: length of a capture (General/Capture_Time) [s]; 0: until Stop.
     max_clients: simultaneous connections served (QTM itself allows 10).
     max_buffered_bytes: unsent bytes per client before frames to it are dropped [bytes].
-    qtm_version: text of the ``QTMVersion`` answer.
+    qtm_version: text of the ``QTMVersion`` answer (QTM's form, ``identity``).
     wait_for_trigger: a ``Start`` waits for ``Trig`` (General/Start_On_External_Trigger).
     password: the ``TakeControl`` password; None: any (QTM's "allow all clients control").
-    save_dir: folder of the ``Save`` exports.
+    save_dir: folder of the ``Save`` exports (created on the first save).
     marker_noise: noise, occlusion and seed of the 3D markers (``qtm_markers``).
     scenario_name: what ``Load`` reports as the twin's "file".
     """
@@ -36,10 +40,10 @@ class QtmServerConfig:
     capture_time_s: float = 0.0
     max_clients: int = 10
     max_buffered_bytes: int = 64 * 1024
-    qtm_version: str = "QTM Version is 2024.2 (khepera-twin)"
+    qtm_version: str = QTM_VERSION_REPLY
     wait_for_trigger: bool = False
     password: str | None = None
-    save_dir: Path = Path(".")
+    save_dir: Path = DEFAULT_SAVE_DIR
     marker_noise: MarkerNoise = field(default_factory=MarkerNoise)
     scenario_name: str = "scenario"
 

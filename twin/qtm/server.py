@@ -42,6 +42,7 @@ from twin.qtm.control import HANDLERS as CONTROL_HANDLERS
 from twin.qtm.export import Capture
 from twin.qtm.markers import MarkerFrame, MarkerModel, MarkerNoise, marker_sets_for
 from twin.qtm.queries import HANDLERS as QUERY_HANDLERS
+from twin.qtm.settings import set_parameters
 from twin.qtm.state import Event, Measurement, Outcome, Phase
 
 LOG = logging.getLogger("twin.lab.qtm")
@@ -274,8 +275,7 @@ class QtmServer:
                 return
             self._on_command(client, text)
         elif kind == qp.PacketType.XML:
-            client.error("Setting parameters failed" if self.measurement.master is client
-                         else "You must be master to change settings")
+            set_parameters(self, client, payload)
         else:
             client.error(f"Unexpected packet type {kind} from client")
 

@@ -7,6 +7,9 @@ Phases and what the RT clients see (frames flow in PREVIEW, WAITING, CAPTURING a
     CLOSED | STOPPED | SAVED --Load--> FILE --Start RTFromFile--> PLAYING --Stop--> FILE
     PREVIEW | WAITING --Close--> CLOSED;   FILE | STOPPED | SAVED | PLAYING --Close--> CLOSED
 
+Every Close that closes something sends Connection Closed (2), as QTM does; closing RT from file
+sends RT From File Stopped (9) first.
+
 ``twin serve`` starts in PREVIEW (QTM connected to its cameras, real-time preview running), so an
 unchanged lab script that never takes control streams at once. Every command below needs control
 (``TakeControl``); the others get "You must be master to issue this command". A ``Load`` from
@@ -137,8 +140,8 @@ class Measurement:
         if phase in (Phase.PREVIEW, Phase.WAITING):
             return ok("Closing connection", Event.CONNECTION_CLOSED)
         if phase == Phase.PLAYING:
-            return ok("Closing file", Event.RT_FROM_FILE_STOPPED)
-        return ok("Closing file")
+            return ok("Closing file", Event.RT_FROM_FILE_STOPPED, Event.CONNECTION_CLOSED)
+        return ok("Closing file", Event.CONNECTION_CLOSED)
 
     def start(self, rt_from_file: bool) -> Outcome:
         phase = self.phase
