@@ -34,7 +34,7 @@ def serve(tmp_path):
     def start(*extra: str) -> tuple[int, int]:
         argv = [sys.executable, "-c", "import sys; from twin.cli import main; sys.exit(main())",
                 "serve", "--set", "duration_s=30", "--qtm-port", "0", "--robot-port", "0",
-                "--linger-s", "0.2", "--quiet", *extra]
+                "--linger-s", "0.2", "--quiet", "--save-dir", str(tmp_path), *extra]
         process = subprocess.Popen(argv, stdout=subprocess.PIPE, text=True, cwd=tmp_path)
         processes.append(process)
         match = READY.search(process.stdout.readline())

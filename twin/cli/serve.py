@@ -14,6 +14,8 @@ from twin.cli import EXIT_FAILED, EXIT_OK
 from twin.cli.common import add_scenario_arguments
 from twin.errors import ScenarioError
 from twin.lab.robot_protocol import DEFAULT_ROBOT_PORT, MAX_TIMEOUT_MS
+from twin.qtm.config import DEFAULT_SAVE_DIR
+from twin.qtm.discovery import DISCOVERY_PORT
 from twin.qtm.server import DEFAULT_QTM_PORT
 from twin.scenario import load_scenario
 from twin.standin.robot_server import ROBOT_SERVERS
@@ -54,6 +56,12 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                         help="who serves the robot protocol: the twin's Python endpoint "
                         "(default) or the robot's own C server (robot/, `make -C robot host`), "
                         "its libkhepera shim driving the twin's wheels")
+    parser.add_argument("--save-dir", type=Path, default=None,
+                        help="folder where a QTM client's Save writes its TSV export "
+                        f"(default {DEFAULT_SAVE_DIR}; never the working directory)")
+    parser.add_argument("--no-discovery", action="store_true",
+                        help=f"do not answer QTM discovery packets (UDP {DISCOVERY_PORT} on "
+                        "--host)")
     parser.add_argument("--truth", type=Path, default=None,
                         help="write the ground truth CSV here (and serve.json beside it); "
                         "an existing file is refused unless --overwrite")
@@ -81,6 +89,8 @@ def check_arguments(args: argparse.Namespace) -> None:
         raise ScenarioError("--linger-s", args.linger_s, "must be in [0, 3600] s")
     if args.truth is not None:
         check_truth_path(args.truth, args.overwrite)
+    if args.save_dir is not None and args.save_dir.exists() and not args.save_dir.is_dir():
+        raise ScenarioError("--save-dir", str(args.save_dir), "is a file; give a folder")
 
 
 def check_truth_path(path: Path, overwrite: bool) -> None:
@@ -113,7 +123,8 @@ def run(args: argparse.Namespace) -> int:
                          body=args.body, target_body=args.target_body, start=args.start,
                          linger_s=args.linger_s, robot_timeout_ms=args.robot_timeout_ms,
                          wait_for_trigger=args.wait_for_trigger,
-                         robot_server=args.robot_server)
+                         robot_server=args.robot_server, save_dir=args.save_dir,
+                         discovery_port=None if args.no_discovery else DISCOVERY_PORT)
 
     def ready(server: TwinServer) -> None:
         print(ready_line(server), flush=True)

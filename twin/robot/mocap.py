@@ -27,7 +27,11 @@ _new = tuple.__new__  # builds a named tuple in C, for the per-frame path
 
 @dataclass(frozen=True)
 class MocapConfig:
-    """Simulated QTM: frame rate [Hz], Gaussian noise [m], [rad], latency [s], occlusion."""
+    """Simulated QTM: frame rate [Hz], Gaussian noise [m], [rad], latency [s], occlusion.
+
+    z_noise_m [m], tilt_noise_rad [rad]: noise of the height and of roll/pitch, used only by the
+    6D stream of ``twin serve`` (``twin.qtm.pose_noise``); the planar frames here ignore them.
+    """
 
     rate_hz: float
     position_noise_m: float
@@ -36,6 +40,8 @@ class MocapConfig:
     dropout_rate: float
     dropout_burst_s: float
     blackouts_s: tuple[tuple[float, float], ...]
+    z_noise_m: float = 0.0
+    tilt_noise_rad: float = 0.0
 
     @property
     def period_ns(self) -> int:

@@ -52,6 +52,10 @@ SCHEMA: dict[str, dict[str, tuple[type | tuple[type, ...], Any]]] = {
         "rate_hz": (float, 100.0),
         "position_noise_m": (float, 0.0003),
         "yaw_noise_deg": (float, 0.1),
+        # The 6D stream of twin serve only (twin.qtm.pose_noise): sub-mm static noise per the
+        # facts (shared/facts/khepera4.md); tilt from the marker model over the cap's lever arms.
+        "z_noise_m": (float, 0.0003),
+        "tilt_noise_deg": (float, 0.2),
         "latency_s": (float, 0.006),
         "dropout_rate": (float, 0.0),
         "dropout_burst_s": (float, 0.05),

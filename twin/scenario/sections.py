@@ -115,7 +115,7 @@ def _blackouts(value: list[Any], duration_s: float) -> tuple[tuple[float, float]
 
 def mocap_config(table: dict[str, Any], duration_s: float) -> MocapConfig:
     positive("mocap.rate_hz", table["rate_hz"])
-    for key in ("position_noise_m", "yaw_noise_deg", "latency_s"):
+    for key in ("position_noise_m", "yaw_noise_deg", "z_noise_m", "tilt_noise_deg", "latency_s"):
         non_negative(f"mocap.{key}", table[key])
     if not 0 <= table["dropout_rate"] < 1:
         raise ScenarioError("mocap.dropout_rate", table["dropout_rate"], "must be in [0, 1)")
@@ -128,6 +128,8 @@ def mocap_config(table: dict[str, Any], duration_s: float) -> MocapConfig:
         dropout_rate=table["dropout_rate"],
         dropout_burst_s=table["dropout_burst_s"],
         blackouts_s=_blackouts(table["blackouts_s"], duration_s),
+        z_noise_m=table["z_noise_m"],
+        tilt_noise_rad=math.radians(table["tilt_noise_deg"]),
     )
 
 

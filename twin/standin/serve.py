@@ -27,6 +27,10 @@ from typing import Any
 from twin.errors import ScenarioError, SimulationDivergedError
 from twin.lab.robot_protocol import DEFAULT_ROBOT_PORT
 from twin.qtm import protocol as qp
+from twin.qtm.config import DEFAULT_SAVE_DIR
+from twin.qtm.discovery import DISCOVERY_PORT, DiscoveryResponder, default_info
+from twin.qtm.params import CAMERA_COUNT
+from twin.qtm.pose_noise import PoseNoise, noisy_body
 from twin.qtm.server import DEFAULT_QTM_PORT, MarkerNoise, QtmServer, QtmServerConfig
 from twin.robot.drive import from_speed_units
 from twin.robot.hardware import SPEED_UNIT_MPS
@@ -56,8 +60,10 @@ class ServeConfig:
     start: ``"command"`` (the clock starts at the first non-zero wheel command) or ``"now"``.
     linger_s: how long both servers stay up after the scenario ended [s].
     robot_timeout_ms: initial on-robot command timeout [ms] (clients set theirs with ``T``).
-    wait_for_trigger: QTM ``Start`` waits for ``Trig``; save_dir: where ``Save`` writes (None: cwd).
+    wait_for_trigger: QTM ``Start`` waits for ``Trig``; save_dir: where ``Save`` writes (None:
+      ``logs/qtm_saves``, never the working directory).
     robot_server: ``"python"`` or ``"c"`` (the robot's own C server, ``robot/``, on a shim).
+    discovery_port: UDP port of QTM's discovery responder on ``host`` (None: off; 0: any).
     """
 
     host: str = "127.0.0.1"
@@ -71,6 +77,7 @@ class ServeConfig:
     wait_for_trigger: bool = False
     save_dir: Path | None = None
     robot_server: str = "python"
+    discovery_port: int | None = DISCOVERY_PORT
 
 
 class TwinServer:
@@ -88,13 +95,18 @@ class TwinServer:
             host=self.config.host, port=self.config.qtm_port, body_names=names,
             frequency_hz=scenario.mocap.rate_hz, capture_time_s=scenario.duration_s,
             wait_for_trigger=self.config.wait_for_trigger, scenario_name=scenario.name,
-            save_dir=self.config.save_dir or Path(), marker_noise=MarkerNoise(seed=scenario.seed),
+            save_dir=self.config.save_dir or DEFAULT_SAVE_DIR,
+            marker_noise=MarkerNoise(seed=scenario.seed),
         ), on_start=self._start_clock)  # a QTM capture or RT from file starts the clock too
         self.robot = make_robot_server(self.config.robot_server, self._on_speeds,
                                        self._read_speeds, RobotServerConfig(
             host=self.config.host, port=self.config.robot_port,
             timeout_ms=self.config.robot_timeout_ms,
         ))
+        mocap = scenario.mocap
+        self.pose_noise = PoseNoise(mocap.position_noise_m, mocap.yaw_noise_rad, mocap.z_noise_m,
+                                    mocap.tilt_noise_rad, scenario.seed)
+        self.discovery: DiscoveryResponder | None = None
         self.truth: list[tuple[float, ...]] = []
         self.commanded_units = (0, 0)
         self.commands = 0
@@ -112,6 +124,7 @@ class TwinServer:
         self._origin = asyncio.get_running_loop().time()
         await self.qtm.start()
         await self.robot.start()
+        await self._start_discovery()
         if self.config.start == "now":
             self._start_clock()
 
@@ -139,7 +152,23 @@ class TwinServer:
                  self.wall_elapsed_s(), self.config.linger_s)
         await asyncio.sleep(self.config.linger_s)
 
+    async def _start_discovery(self) -> None:
+        """QTM's discovery responder; a port already taken (another QTM) only costs a warning."""
+        if self.config.discovery_port is None:
+            return
+        responder = DiscoveryResponder(self.config.host, default_info(self.qtm.port, CAMERA_COUNT),
+                                       self.config.discovery_port)
+        try:
+            await responder.start()
+        except OSError as error:
+            LOG.warning("serve: no QTM discovery on %s:%d: %s", self.config.host,
+                        self.config.discovery_port, error.strerror or error)
+            return
+        self.discovery = responder
+
     async def close(self) -> None:
+        if self.discovery is not None:
+            self.discovery.close()
         await self.robot.close()
         await self.qtm.close()
 
@@ -154,10 +183,11 @@ class TwinServer:
         """Until the start: the robot at rest at its initial pose, frame k at origin + k T_m."""
         loop = asyncio.get_running_loop()
         x, y, yaw = self.plant.physics.pose()
-        bodies = self._bodies(qp.pose_to_body6d(x, y, BODY_HEIGHT_M, yaw))
         period_s = self.plant.mocap.period_ns / NS_PER_S
         while not self._started.is_set():
             self._pre_frames += 1
+            bodies = self._bodies(noisy_body(x, y, BODY_HEIGHT_M, yaw, self.pose_noise,
+                                             self._pre_frames, planar=True))
             stamp_us = round((self._pre_frames - 1) * period_s * 1e6)
             self.qtm.publish(qp.QtmFrame(stamp_us, self._pre_frames, bodies))
             delay = self._origin + self._pre_frames * period_s - loop.time()
@@ -216,13 +246,14 @@ class TwinServer:
     def _qtm_frame(self, frame: MocapFrame) -> qp.QtmFrame:
         """Frame n as QTM sends it: numbers continue after the pre-start frames; timestamps
         count from the server start [us]."""
+        number = self._pre_frames + 1 + frame.frame_number
         if frame.valid:
-            robot = qp.pose_to_body6d(frame.x_m, frame.y_m, BODY_HEIGHT_M, frame.yaw_rad)
+            robot = noisy_body(frame.x_m, frame.y_m, BODY_HEIGHT_M, frame.yaw_rad,
+                               self.pose_noise, number, planar=False)
         else:
             robot = qp.occluded_body()
         stamp_us = round((self._t0 - self._origin) * 1e6) + frame.capture_ns // 1000
-        return qp.QtmFrame(stamp_us, self._pre_frames + 1 + frame.frame_number,
-                           self._bodies(robot))
+        return qp.QtmFrame(stamp_us, number, self._bodies(robot))
 
     def _truth_row(self, t_ns: int) -> tuple[float, ...]:
         """True state at a capture instant: t, pose, range, rim speeds, commanded units."""
