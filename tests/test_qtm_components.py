@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import struct
 import xml.etree.ElementTree as ET
 
 import numpy as np
@@ -11,7 +12,14 @@ from qtm_rt.packet import QRTPacket
 
 from twin.errors import ProtocolError
 from twin.qtm import protocol as qp
-from twin.qtm.components import SUPPORTED_COMPONENTS, encode_data, euler_deg, parse_components
+from twin.qtm.components import (
+    LEGACY_LAYOUT,
+    SUPPORTED_COMPONENTS,
+    encode_data,
+    euler_deg,
+    legacy_components,
+    parse_components,
+)
 from twin.qtm.markers import (
     KHEPERA_CAP_MM,
     MarkerModel,
@@ -19,6 +27,8 @@ from twin.qtm.markers import (
     marker_sets_for,
 )
 from twin.qtm.params import ParameterSource, parameters_xml, requested_sections
+from twin.qtm.pose_noise import PoseNoise, noisy_body, rotation_rpy
+from twin.robot.mocap import MocapConfig, MocapSensor
 
 BODIES = ("khepera", "target")
 
@@ -164,3 +174,69 @@ def test_parameter_sections():
         requested_sections(("calibration",))
     with pytest.raises(ProtocolError, match="unknown parameter section banana"):
         requested_sections(("banana",))
+
+
+def _pose_std(bodies) -> np.ndarray:
+    """Standard deviations of (x, y, z [m], roll, pitch, yaw [rad]) over 6D bodies."""
+    rows = [(*(v / 1000.0 for v in b.position_mm), *np.radians(euler_deg(b.rotation)))
+            for b in bodies]
+    return np.std(np.asarray(rows), axis=0, ddof=1)
+
+
+def test_static_6d_frames_have_the_configured_noise_on_every_axis_before_the_start():
+    noise = PoseNoise(position_m=0.0004, yaw_rad=0.003, z_m=0.0006, tilt_rad=0.005, seed=3)
+    bodies = [noisy_body(1.0, -0.5, 0.058, 0.7, noise, n, planar=True) for n in range(1, 4001)]
+    configured = np.array([0.0004, 0.0004, 0.0006, 0.005, 0.005, 0.003])
+    std = _pose_std(bodies)
+    assert np.all(np.abs(std / configured - 1.0) < 0.10), std / configured
+    again = noisy_body(1.0, -0.5, 0.058, 0.7, noise, 17, planar=True)
+    assert again == bodies[16]  # frame n's noise depends on (seed, n) alone
+
+
+def test_static_6d_frames_after_the_start_add_z_roll_pitch_to_the_plants_noise():
+    """After the clock starts x, y, yaw come from the scenario's MoCap model, the rest from
+    the stand-in: together the same six standard deviations."""
+    config = MocapConfig(rate_hz=100.0, position_noise_m=0.0003, yaw_noise_rad=math.radians(0.1),
+                         latency_s=0.006, dropout_rate=0.0, dropout_burst_s=0.05, blackouts_s=(),
+                         z_noise_m=0.0003, tilt_noise_rad=math.radians(0.2))
+    sensor = MocapSensor(config, 40 * 10**9, np.random.default_rng(1), np.random.default_rng(2))
+    noise = PoseNoise(config.position_noise_m, config.yaw_noise_rad, config.z_noise_m,
+                      config.tilt_noise_rad, seed=1)
+    bodies = []
+    for n in range(4000):
+        frame = sensor.measure(n, 0.5, 0.25, 1.0)
+        bodies.append(noisy_body(frame.x_m, frame.y_m, 0.058, frame.yaw_rad, noise, n + 7,
+                                 planar=False))
+    configured = np.array([0.0003, 0.0003, 0.0003, *[math.radians(0.2)] * 2, math.radians(0.1)])
+    std = _pose_std(bodies)
+    assert np.all(np.abs(std / configured - 1.0) < 0.10), std / configured
+
+
+def test_pose_rotation_is_qtms_euler_convention():
+    rotation = rotation_rpy(0.01, -0.02, 2.5)
+    roll, pitch, yaw = np.radians(euler_deg(rotation))
+    assert (roll, pitch, yaw) == pytest.approx((0.01, -0.02, 2.5), abs=1e-12)
+    m = np.asarray(rotation).reshape(3, 3).T  # column-major
+    assert m @ m.T == pytest.approx(np.eye(3), abs=1e-12)
+
+
+def test_pre_1_8_layout_is_float64_and_padded():
+    frame = qp.QtmFrame(0, 1, (qp.pose_to_body6d(1.0, 2.0, 0.058, 0.3),
+                               qp.pose_to_body6d(-1.0, 0.5, 0.0, 0.0)))
+    markers = MarkerModel(marker_sets_for(BODIES), MarkerNoise(occlusion_p=0.0)).measure(
+        1, frame.bodies)
+    old = legacy_components(("3d", "3dres", "3dnolabels", "6d", "6dres", "6deuler"), (1, 7))
+    assert old[0] == LEGACY_LAYOUT and legacy_components(old[1:], (1, 8)) == old[1:]
+    packet = encode_data(frame, old, lambda: markers)
+    sizes = []
+    offset = 8 + 16
+    for _ in range(6):
+        size, kind = struct.unpack_from("<II", packet, offset)
+        count = struct.unpack_from("<I", packet, offset + 8)[0]
+        sizes.append((kind, (size - 16) // count))
+        if kind == 5:  # the SDK's Get6DOFBody before 1.8: doubles at +16 + i * 96
+            x, y = struct.unpack_from("<2d", packet, offset + 16 + 96)
+            assert (x, y) == (-1000.0, 500.0)
+        offset += size
+    assert sizes == [(1, 24), (9, 32), (2, 32), (5, 96), (11, 104), (6, 48)]
+    assert offset == len(packet)
