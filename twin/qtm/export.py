@@ -148,7 +148,6 @@ def c3d_bytes(capture: Capture, marker_sets: tuple[MarkerSet, ...]) -> bytes:
     if not capture.frames:
         writer.add_frames([(np.full((len(labels), 5), -1.0), np.zeros((0, 0)))])
     writer.set_point_labels(labels)
-    writer.set_analog_labels(None)
     buffer = io.BytesIO()
     writer.write(buffer)
     return buffer.getvalue()
