@@ -105,7 +105,7 @@ def test_stock_client_streams_the_twin(tmp_path):
         errors.append(math.hypot(position.x / 1000 - row["x_m"], position.y / 1000 - row["y_m"]))
         yaw = math.atan2(rotation.matrix[1], rotation.matrix[0])
         assert abs(math.remainder(yaw - row["yaw_rad"], 2 * math.pi)) < math.radians(0.6)
-        assert position.z == pytest.approx(58.0, abs=0.01)
+        assert position.z == pytest.approx(58.0, abs=2.0)  # mocap.z_noise_m = 0.3 mm
     assert nan_frames == blackout_frames >= 45  # the 0.5 s blackout, every frame NaN
     rms = math.sqrt(sum(e * e for e in errors) / len(errors))
     assert 0.5 * NOISE_M < rms / math.sqrt(2) < 1.5 * NOISE_M  # the noise, and only the noise
@@ -138,7 +138,8 @@ def test_serve_waits_for_the_first_command_and_streams_the_robot_at_rest(tmp_pat
         process.send_signal(2)
         process.wait(timeout=20)
     assert len(before) >= 40
-    assert {(p.x, p.y) for p in before} == {(before[0].x, before[0].y)}  # at rest
+    spread = max(math.hypot(p.x - before[0].x, p.y - before[0].y) for p in before)
+    assert 0.0 < spread < 4.0  # at rest, with the MoCap noise (0.3 mm) from the first frame
     assert before[0].x == pytest.approx(1000.0, abs=1.0)  # the scenario's start (1.0, 0.8) m
     assert before[0].y == pytest.approx(800.0, abs=1.0)
     travelled = math.hypot(moving[-1].x - moving[0].x, moving[-1].y - moving[0].y) / 1000

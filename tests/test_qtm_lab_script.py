@@ -62,7 +62,7 @@ def test_lab_script_capture_stream_6d_euler_3d_and_save(serve, tmp_path):  # noq
         (position, rotation), = packet.get_6d()[1]
         (euler_position, angles), = packet.get_6d_euler()[1]
         yaw = math.degrees(math.atan2(rotation.matrix[1], rotation.matrix[0]))
-        assert (angles.a1, angles.a2) == (0.0, 0.0)
+        assert abs(angles.a1) < 1.5 and abs(angles.a2) < 1.5  # roll, pitch: noise of 0.2 deg
         assert abs(math.remainder(angles.a3 - yaw, 360.0)) < 1e-3
         assert euler_position == position
         for marker, offset in zip(packet.get_3d_markers()[1], KHEPERA_CAP_MM, strict=True):
@@ -133,4 +133,4 @@ def test_capture_clock_runs_through_the_start_of_the_scenario(serve):  # noqa: F
     rate = (len(got) - 1) / (got[-1][0] - got[0][0])
     assert rate == pytest.approx(100.0, rel=0.05)  # loose: the precise figure is the benchmark's
     xs = [p.get_6d()[1][0][0].x for _, p in got]
-    assert max(xs[:100]) - min(xs[:100]) < 1e-3 < max(xs) - min(xs)  # at rest, then moving
+    assert 0.0 < max(xs[:100]) - min(xs[:100]) < 3.0 < max(xs) - min(xs)  # noisy rest, moving

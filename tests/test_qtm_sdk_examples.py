@@ -96,7 +96,7 @@ def test_6dof_example_take_control_load_rtfromfile(serve):
     assert (loaded, started) == (b"Measurement loaded", b"Starting RT from file")
     assert index == {BODY: 0} and enabled == 1
     first, last = (p.get_6d()[1][index[BODY]][0] for p in (got[0], got[-1]))
-    assert first.z == last.z == pytest.approx(58.0)
+    assert first.z == pytest.approx(58.0, abs=2.0) and last.z == pytest.approx(58.0, abs=2.0)
     assert math.hypot(last.x - first.x, last.y - first.y) > 10.0  # RT from file plays the scenario
     assert got[0].framenumber <= 10  # RT from file restarts the capture clock
 
