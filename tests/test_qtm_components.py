@@ -155,7 +155,8 @@ def test_parameters_before_6d_existed():
     assert root.find("The_6D") is None and root.find("The_3D/AxisUpwards").text == "+Z"
 
 
-@pytest.mark.parametrize("section", ["analog", "force", "image", "gazevector", "eyetracker"])
+@pytest.mark.parametrize("section", ["analog", "force", "image", "gazevector", "eyetracker",
+                                     "skeleton", "skeleton:global"])
 def test_sections_without_data_are_valid_xml_without_it(section):
     text = parameters_xml(requested_sections((section,)), SOURCE, (1, 19))
     root = ET.fromstring(text)
@@ -168,8 +169,6 @@ def test_parameter_sections():
     assert requested_sections(()) == ("general", "3d", "6d")
     assert requested_sections(("6d", "6d")) == ("6d",)
     assert requested_sections(("6d", "analog")) == ("6d", "analog")
-    skeleton = ET.fromstring(parameters_xml(("skeleton",), SOURCE, (1, 25)))
-    assert skeleton.find("Skeletons") is not None and len(skeleton.find("Skeletons")) == 0
     with pytest.raises(ProtocolError, match="Parameters not available: calibration"):
         requested_sections(("calibration",))
     with pytest.raises(ProtocolError, match="unknown parameter section banana"):

@@ -461,7 +461,7 @@ def test_every_version_negotiates_and_its_settings_parse(twin, minor):
     for section in ("Analog", "Force", "Image", "GazeVector", "EyeTracker", "Skeleton"):
         root = sdk.read_settings(section)  # valid XML, and no such data
         assert root.tag == f"QTM_Parameters_Ver_1.{minor}"
-        assert [c.tag for c in root if isinstance(c.tag, str)] in ([], ["Skeletons"])
+        assert [c.tag for c in root if isinstance(c.tag, str)] == []
     sdk.close()
 
 

@@ -22,8 +22,8 @@ elements the SDK reads only from some version on, or not at all, follow QTM's ve
   ``Color R G B``, ``MaximumResidual``, ``MinimumMarkersInBody``, ``BoneLengthTolerance``,
   ``Filter Preset``, ``Points/Point X Y Z Virtual PhysicalId Name``, ``Data_origin``,
   ``Data_orientation``; ``Enabled`` from 1.24; the ``Euler`` block is kept.
-- Analog, Force, Image, GazeVector, EyeTracker: the root alone (the twin has no such devices;
-  the SDK's readers return "no data available"); Skeleton: an empty ``Skeletons``.
+- Analog, Force, Image, GazeVector, EyeTracker, Skeleton: the root alone (the twin has no such
+  devices; the SDK's readers return "no data available").
 
 Bodies are in data order in every layout, so ``findall('*/Body/Name')`` finds them all. The
 camera system is fictitious: four Miqus M3 cameras on the corners of a 6 m x 6 m room looking
@@ -100,8 +100,6 @@ def parameters_xml(sections: tuple[str, ...], source: ParameterSource,
         _three_d(ET.SubElement(root, "The_3D"), source, minor)
     if "6d" in sections and minor >= 4:
         _six_d(ET.SubElement(root, "The_6D"), source, minor)
-    if "skeleton" in sections or "skeleton:global" in sections:
-        ET.SubElement(root, "Skeletons")
     root.append(ET.Comment(TWIN_COMMENT))
     return ET.tostring(root, encoding="unicode")
 
