@@ -10,8 +10,11 @@ from __future__ import annotations
 import asyncio
 import io
 import math
+import re
 import socket
 import struct
+import subprocess
+import sys
 
 import c3d
 import numpy as np
@@ -24,6 +27,7 @@ from twin.qtm.server import QtmServer, QtmServerConfig
 from twin.standin.loop_thread import LoopThread
 
 Event = qtm_rt.QRTEvent
+JS_RT_VERSION = re.compile(r"^QTM Version is (\d+)\.(\d+)(?: (?:Beta)|(?:Alpha))? \(build (\d+)\)$")
 SETTINGS = ("<QTM_Settings><General><Capture_Time>{t}</Capture_Time>"
             "<Start_On_External_Trigger>{trigger}</Start_On_External_Trigger>"
             "<External_Time_Base><Enabled>True</Enabled></External_Time_Base>"
@@ -192,6 +196,18 @@ def test_save_refuses_bad_names_with_an_error_packet_and_keeps_the_connection(se
     refusals, saved, version = asyncio.run(session())
     assert refusals[0] == b"Invalid file name: 300 characters, at most 200"
     assert all(r.startswith(b"Invalid file name") for r in refusals)
-    assert saved == b"Measurement saved" and version.startswith(b"QTM Version is ")
+    assert saved == b"Measurement saved"
+    assert JS_RT_VERSION.search(version.decode()) and b"twin" not in version  # QTM's form
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ok_6d.tsv"]
     assert not (tmp_path.parent / "escape_6d.tsv").exists()
+
+
+def test_serve_refuses_a_save_dir_that_is_a_file_before_binding(tmp_path):
+    file = tmp_path / "notafolder"
+    file.write_text("x")
+    done = subprocess.run([sys.executable, "-c", "import sys; from twin.cli import main; "
+                           "sys.exit(main())", "serve", "--save-dir", str(file), "--qtm-port", "0",
+                           "--robot-port", "0", "--no-discovery"],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2 and "--save-dir" in done.stderr and "is a file" in done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1 and file.read_text() == "x"
