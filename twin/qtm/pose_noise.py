@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -39,6 +40,10 @@ from twin.units import MM_PER_M
 
 NOISE_STREAM = 0x6D
 """Third seed word of the 6D pose noise (the 3D markers use 0x3D)."""
+BLOCK = 1024
+"""Frames whose unit normals are drawn together: frame n's are row n % BLOCK of the block
+seeded with (seed, NOISE_STREAM, n // BLOCK), so they depend on (seed, n) alone and cost a
+generator only once per BLOCK frames (a generator per frame took 70 us on the server's loop)."""
 
 
 @dataclass(frozen=True)
@@ -74,8 +79,7 @@ def noisy_body(x_m: float, y_m: float, z_m: float, yaw_rad: float, noise: PoseNo
     planar: also add the x, y, yaw noise (True before the clock starts; after it, the scenario's
     MoCap model has already added it).
     """
-    rng = np.random.default_rng((int(noise.seed) & 0xFFFFFFFF, NOISE_STREAM, int(frame)))
-    e = rng.standard_normal(6)
+    e = _unit_normals(int(noise.seed) & 0xFFFFFFFF, int(frame) // BLOCK)[int(frame) % BLOCK]
     if planar:
         x_m += noise.position_m * e[0]
         y_m += noise.position_m * e[1]
@@ -83,3 +87,10 @@ def noisy_body(x_m: float, y_m: float, z_m: float, yaw_rad: float, noise: PoseNo
     z = z_m + noise.z_m * e[3]
     rotation = rotation_rpy(noise.tilt_rad * e[4], noise.tilt_rad * e[5], yaw_rad)
     return Body6D((x_m * MM_PER_M, y_m * MM_PER_M, z * MM_PER_M), rotation)
+
+
+@lru_cache(maxsize=4)
+def _unit_normals(seed: int, block: int) -> tuple[tuple[float, ...], ...]:
+    """BLOCK rows of 6 standard normals: frames block * BLOCK ... (block + 1) * BLOCK - 1."""
+    rng = np.random.default_rng((seed, NOISE_STREAM, block))
+    return tuple(tuple(row) for row in rng.standard_normal((BLOCK, 6)).tolist())
