@@ -11,6 +11,10 @@ TCP socket with TCP_NODELAY, ``Version 1.25``, then per request ``send(QTMVersio
 process (default scenario, 100 Hz MoCap, clock not started: the server publishes pre-start
 frames the whole time). ``--stream`` also keeps a second client streaming 6D at 100 Hz.
 
+``--baseline`` serves the same requests from a bare asyncio server (a child process that only
+answers every command with the version text, through the same StreamReader path as the twin's
+server) - the floor this machine's scheduling sets for any Python asyncio server.
+
 Printed: requests answered within 255 us (with a 95 % Wilson interval), the latency from send
 to readable [us] (min, median, 90th, 99th percentile, max; late replies are waited for and
 counted), and the 1-minute load average. A timing figure, not a test: it depends on the machine.
@@ -58,6 +62,30 @@ def _connect(port: int) -> socket.socket:
     return sock
 
 
+BASELINE = """
+import asyncio, struct, sys
+REPLY = b"QTM Version is 2024.2 (build 21400)\\0"
+async def handle(reader, writer):
+    sock = writer.get_extra_info("socket")
+    import socket; sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+    writer.write(struct.pack("<II", 35, 1) + b"QTM RT Interface connected\\0")
+    buffer = b""
+    while data := await reader.read(4096):
+        buffer += data
+        while len(buffer) >= 8 and len(buffer) >= struct.unpack_from("<I", buffer)[0]:
+            size = struct.unpack_from("<I", buffer)[0]
+            text, buffer = buffer[8:size], buffer[size:]
+            reply = b"Version set to 1.25\\0" if text.startswith(b"Version") else REPLY
+            writer.write(struct.pack("<II", 8 + len(reply), 1) + reply)
+async def main():
+    server = await asyncio.start_server(handle, "127.0.0.1", 0)
+    port = server.sockets[0].getsockname()[1]
+    print("twin serve: ready qtm=127.0.0.1:%d robot=127.0.0.1:0" % port, flush=True)
+    await server.serve_forever()
+asyncio.run(main())
+"""
+
+
 def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
     """95 % Wilson score interval of a proportion k / n."""
     p = k / n
@@ -90,10 +118,14 @@ def main() -> int:
     parser.add_argument("--count", type=int, default=200)
     parser.add_argument("--pause-s", type=float, default=0.01, help="between requests [s]")
     parser.add_argument("--stream", action="store_true", help="a second client streams 6D")
+    parser.add_argument("--baseline", action="store_true",
+                        help="a bare asyncio server instead of twin serve (the machine's floor)")
     args = parser.parse_args()
     argv = [sys.executable, "-c", "import sys; from twin.cli import main; sys.exit(main())",
             "serve", "--qtm-port", "0", "--robot-port", "0", "--no-discovery", "--quiet",
             "--set", "duration_s=600"]
+    if args.baseline:
+        argv, args.stream = [sys.executable, "-c", BASELINE], False
     server = subprocess.Popen(argv, stdout=subprocess.PIPE, text=True)
     try:
         match = READY.search(server.stdout.readline())
@@ -109,6 +141,7 @@ def main() -> int:
         server.terminate()
         server.wait(timeout=20)
     ok = sum(1 for in_time, _ in results if in_time)
+    strict = sum(1 for _, latency in results if latency <= SDK_TIMEOUT_S)
     low, high = wilson(ok, len(results))
     us = sorted(latency * 1e6 for _, latency in results)
 
@@ -117,7 +150,11 @@ def main() -> int:
 
     print(f"GetQTMVersion within 255 us: {ok} of {len(results)} "
           f"({100 * ok / len(results):.1f} %, 95 % CI {100 * low:.1f} ... {100 * high:.1f} %)"
-          f"{' with a 6D stream running' if args.stream else ''}")
+          f"{' with a 6D stream running' if args.stream else ''}"
+          f"{' (bare asyncio baseline server)' if args.baseline else ''}")
+    print(f"readable within 255 us of the send by the client's own clock: {strict} of "
+          f"{len(results)} (the SDK's select also passes a reply that arrives while the client "
+          "itself waits for the CPU)")
     print(f"latency send -> readable [us]: min {us[0]:.0f}, median {pct(0.5):.0f}, "
           f"p90 {pct(0.9):.0f}, p99 {pct(0.99):.0f}, max {us[-1]:.0f}")
     print(f"load average (1 min): {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
