@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 from qtm_rt.packet import QRTPacket
 
-from twin.errors import ProtocolError
+from twin.errors import ProtocolError, ScenarioError
+from twin.paths import DEFAULT_SCENARIO
 from twin.qtm import protocol as qp
 from twin.qtm.components import (
     LEGACY_LAYOUT,
@@ -29,6 +30,7 @@ from twin.qtm.markers import (
 from twin.qtm.params import ParameterSource, parameters_xml, requested_sections
 from twin.qtm.pose_noise import PoseNoise, noisy_body, rotation_rpy
 from twin.robot.mocap import MocapConfig, MocapSensor
+from twin.scenario import load_scenario
 
 BODIES = ("khepera", "target")
 
@@ -239,3 +241,12 @@ def test_pre_1_8_layout_is_float64_and_padded():
         offset += size
     assert sizes == [(1, 24), (9, 32), (2, 32), (5, 96), (11, 104), (6, 48)]
     assert offset == len(packet)
+
+
+def test_six_axis_noise_keys_default_and_refuse_negative_values():
+    scenario = load_scenario(DEFAULT_SCENARIO)
+    assert scenario.mocap.z_noise_m == 0.0003
+    assert scenario.mocap.tilt_noise_rad == pytest.approx(math.radians(0.2))
+    for key in ("mocap.z_noise_m", "mocap.tilt_noise_deg"):
+        with pytest.raises(ScenarioError, match=key.replace(".", r"\.")):
+            load_scenario(DEFAULT_SCENARIO, {key: -0.1})
