@@ -8,8 +8,10 @@ marker j of a body with position p [mm] and rotation R (column-major m, R[i][c] 
 with its own noise sigma (``noise_m``) and its own occlusion: a marker is lost when its body is
 occluded (the 6D frame is NaN) or, independently, with probability ``occlusion_p`` per frame. Its
 residual is |e_j| [mm]; a body's residual (6DRes, 6DEulerRes) is the RMS of the residuals of its
-visible markers (NaN when none is visible). The random numbers of frame k come from a generator
-seeded with (seed, k) alone, so the same seed gives the same markers whichever client asks.
+visible markers (NaN when none is visible). The random numbers of frame k depend on (seed, k)
+alone - they are row k % 256 of a block drawn from a generator seeded with (seed, k // 256), so
+the server's loop builds a generator once per 256 frames - and the same seed gives the same
+markers whichever client asks.
 
 The cap: the Khepera IV is 140 mm across and 58 mm high (models/khepera4/README.md); the body
 origin is the top-centre of the shell. K-Team ships no cap, so the layout is a typical one: four
@@ -22,6 +24,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -36,6 +39,9 @@ KHEPERA_CAP_MM: tuple[Vec3, ...] = (
     (5.0, 15.0, 35.0),     # high centre post
 )
 """Marker offsets of the Khepera IV tracking cap in the body frame [mm]."""
+
+BLOCK = 256
+"""Frames whose marker noise is drawn together (see the module docstring)."""
 
 TARGET_POST_MM: tuple[Vec3, ...] = ((0.0, 0.0, 300.0), (40.0, 0.0, 250.0), (0.0, 30.0, 200.0))
 """Marker offsets of the target's post in its body frame [mm] (origin on the floor)."""
@@ -98,10 +104,12 @@ class MarkerModel:
 
     def measure(self, sequence: int, bodies: tuple[Body6D, ...]) -> MarkerFrame:
         """Markers for the ``sequence``-th frame the server publishes (its seed)."""
-        rng = np.random.default_rng((int(self.noise.seed) & 0xFFFFFFFF, 0x3D, int(sequence)))
         total = len(self.labels)
-        errors = rng.standard_normal((total, 3)) * (self.noise.noise_m * 1000.0)
-        lost = rng.random(total) < self.noise.occlusion_p
+        normals, uniforms = _draws(int(self.noise.seed) & 0xFFFFFFFF, total,
+                                   int(sequence) // BLOCK)
+        scale = self.noise.noise_m * 1000.0
+        errors = [[scale * v for v in row] for row in normals[int(sequence) % BLOCK]]
+        lost = [u < self.noise.occlusion_p for u in uniforms[int(sequence) % BLOCK]]
         positions: list[Vec3] = []
         residuals: list[float] = []
         body_residuals: list[float] = []
@@ -115,7 +123,7 @@ class MarkerModel:
                 else:
                     error = errors[index]
                     positions.append(_place(body, offset, error))
-                    residuals.append(float(np.linalg.norm(error)))
+                    residuals.append(math.sqrt(error[0] ** 2 + error[1] ** 2 + error[2] ** 2))
                     seen.append(residuals[-1])
                 index += 1
             body_residuals.append(math.sqrt(sum(r * r for r in seen) / len(seen)) if seen
@@ -123,7 +131,14 @@ class MarkerModel:
         return MarkerFrame(tuple(positions), tuple(residuals), tuple(body_residuals))
 
 
-def _place(body: Body6D, offset: Vec3, error: np.ndarray) -> Vec3:
+@lru_cache(maxsize=4)
+def _draws(seed: int, total: int, block: int) -> tuple[list, list]:
+    """Standard normals (BLOCK, total, 3) and uniforms (BLOCK, total) of one block of frames."""
+    rng = np.random.default_rng((seed, 0x3D, block))
+    return rng.standard_normal((BLOCK, total, 3)).tolist(), rng.random((BLOCK, total)).tolist()
+
+
+def _place(body: Body6D, offset: Vec3, error: list[float]) -> Vec3:
     m, p = body.rotation, body.position_mm
     return tuple(float(p[i] + m[i] * offset[0] + m[3 + i] * offset[1] + m[6 + i] * offset[2]
                        + error[i]) for i in range(3))
