@@ -23,7 +23,8 @@ package): one point per labelled marker of every body (QTM's labels ``<body> - 1
 by the frame's 6D pose on the body's marker offsets (``markers.MarkerSet``) - the pose already
 carries the 6D noise; the extra per-marker noise of the RT 3D stream is not redrawn - with
 residual 0 for a seen marker and -1 (C3D's "invalid") for a lost body; point rate = the capture
-frequency, millimetres, float storage, no analog channels.
+frequency, millimetres, float storage, no analog channels (a capture without frames gives one
+all-invalid frame: a C3D file holds at least one).
 """
 
 from __future__ import annotations
