@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import errno
+import gc
 import logging
 import socket
 import sys
@@ -127,6 +128,10 @@ def run(args: argparse.Namespace) -> int:
                          discovery_port=None if args.no_discovery else DISCOVERY_PORT)
 
     def ready(server: TwinServer) -> None:
+        # What exists now (MuJoCo model, scenario, libraries) stays: out of the collector's full
+        # scans, which took 100-120 ms on the serving loop (twice in 15 s; 3 ms after freezing).
+        gc.collect()
+        gc.freeze()
         print(ready_line(server), flush=True)
         print(f"twin serve: {scenario.name}, {scenario.duration_s:g} s, MoCap "
               f"{scenario.mocap.rate_hz:g} Hz, body {args.body!r}; clock starts "
