@@ -18,7 +18,13 @@ import qtm_rt
 from qtm_rt import discovery as qtm_discovery
 
 from twin.paths import DEFAULT_SCENARIO
-from twin.qtm.discovery import DiscoveryInfo, DiscoveryResponder, encode_reply, parse_request
+from twin.qtm.discovery import (
+    DiscoveryInfo,
+    DiscoveryResponder,
+    default_info,
+    encode_reply,
+    parse_request,
+)
 from twin.qtm.identity import QTM_NAME
 from twin.scenario import load_scenario
 from twin.standin.serve import ServeConfig, TwinServer
@@ -54,6 +60,14 @@ def test_reply_is_the_documented_packet():
     assert parse_request(struct.pack("<II", 10, 7) + struct.pack(">H", 4545)) == 4545
     assert parse_request(struct.pack("<II", 10, 1) + struct.pack(">H", 4545)) is None
     assert parse_request(b"reboot") is None
+    parts = [part.strip() for part in reply[8:-2].decode().split(",")]  # qualisys-go's parse
+    assert len(parts) == 3 and parts[1] == QTM_NAME and int(parts[2].split(" ")[0]) == 4
+
+
+def test_host_names_with_commas_keep_three_parts(monkeypatch):
+    monkeypatch.setattr(socket, "gethostname", lambda: "lab,pc")
+    info = default_info(22223, 4)
+    assert info.base_port == 22222 and info.text.count(",") == 2
 
 
 def test_cpp_sdk_style_request_on_loopback_is_answered(responder):

@@ -112,5 +112,10 @@ class DiscoveryResponder:
 
 
 def default_info(qtm_port: int, cameras: int) -> DiscoveryInfo:
-    """The reply of a twin whose little-endian RT port is ``qtm_port``: base port = that - 1."""
-    return DiscoveryInfo(f"{socket.gethostname()} (khepera-twin)", max(qtm_port - 1, 0), cameras)
+    """The reply of a twin whose little-endian RT port is ``qtm_port``: base port = that - 1.
+
+    Commas in the host name are dropped: clients split the text at its commas (qualisys-go
+    requires exactly three parts).
+    """
+    host = socket.gethostname().replace(",", "")
+    return DiscoveryInfo(f"{host} (khepera-twin)", max(qtm_port - 1, 0), cameras)
