@@ -200,7 +200,8 @@ def _camera(general: ET.Element, index: int, frequency_hz: float, minor: int) ->
         _text(camera, "Video_Frequency", 25)
     _range(camera, "Video_Exposure", 4000, 5, 39000)
     _range(camera, "Video_Flash_Time", 0, 0, 2000)
-    _range(camera, "Marker_Exposure", 200, 5, min(2000, int(1e6 / frequency_hz) - 100))
+    longest_us = max(5, min(2000, int(1e6 / frequency_hz) - 100))  # shorter than a frame
+    _range(camera, "Marker_Exposure", min(200, longest_us), 5, longest_us)
     _range(camera, "Marker_Threshold", 17, 5, 900)
     position, rows = camera_pose(index)
     values: dict[str, object] = dict(zip(("X", "Y", "Z"), (f"{v:.3f}" for v in position),
