@@ -449,6 +449,31 @@ def test_libmotioncapture_1_19_udp_6deuler_and_3dnolabels(twin):
     sdk.close()
 
 
+def test_older_libmotioncapture_1_7_polls_6deuler_and_3dnolabels_in_the_old_layout(twin):
+    """The older libmotioncapture Qualisys backend (USC-ACTLab): Connect(..., 1, 7),
+    Read6DOFSettings, GetQTMVersion(buf, 255), then GetCurrentFrame polled."""
+    sdk = SdkConnection(twin.qtm_port, 1, 7)
+    assert [b["name"] for b in read_6dof_settings(sdk.read_settings("6D"), 7)] == [
+        "khepera", "target"]
+    kind, text = sdk.command("QTMVersion")
+    assert kind == 1 and text.startswith(b"QTM Version is ")
+    for _ in range(3):
+        sdk.send(1, b"GetCurrentFrame 6DEuler 3DNoLabels ")
+        packet = sdk.data_packet()
+        found = components(packet)
+        assert set(found) == {6, 2}
+        # Get6DOFEulerBody before 1.8: six doubles at +16 + 48 i
+        x, y, z, roll, pitch, yaw = struct.unpack_from("<6d", packet, found[6] + 16)
+        assert 57.0 < z < 59.0 and abs(roll) < 2.0 and abs(pitch) < 2.0 and -180 < yaw <= 180
+        count = struct.unpack_from("<I", packet, found[2] + 8)[0]
+        # Get3DNoLabelsMarker before 1.8: three doubles, then the id at +40, 32 B a marker
+        ids = [struct.unpack_from("<I", packet, found[2] + 40 + 32 * i)[0] for i in range(count)]
+        assert 0 < count <= 7 and ids == sorted(set(ids)) and ids[0] >= 1
+        marker = np.array(struct.unpack_from("<3d", packet, found[2] + 16))
+        assert np.linalg.norm(marker[:2] - np.array([x, y])) < 120.0  # on the robot's cap
+    sdk.close()
+
+
 @pytest.mark.parametrize("minor", [1, 7, 8, 10, 14, 15, 18, 19, 21, 25])
 def test_every_version_negotiates_and_its_settings_parse(twin, minor):
     sdk = SdkConnection(twin.qtm_port, 1, minor)
