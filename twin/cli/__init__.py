@@ -26,8 +26,29 @@ EXIT_INVALID = 2
 EXIT_INTERNAL = 3
 EXIT_INTERRUPTED = 130
 
-COMMANDS = ("check", "run", "inspect", "plot", "view", "sweep", "serve", "lab", "dryrun",
-            "replay", "calibrate")
+COMMAND_HELP: dict[str, str] = {
+    "check": "print the design certificate (Assumption 1, Delta, Theta, kappa, wheels)",
+    "run": "run a scenario headless and write summary.json, trace.csv, run.rrd, run.mcap",
+    "inspect": "print what a run folder recorded (summary, trace, run.rrd, run.mcap)",
+    "plot": "write PNG figures (trajectory; range, bearing, control) into a run folder",
+    "view": "open a run's run.rrd (or a run.mcap) in the rerun viewer, print how to, or "
+            "--screenshot it",
+    "sweep": "Monte Carlo / grid sweep of a scenario: results.csv, sweep.json, report.md",
+    "serve": "run the twin in real time behind a QTM RT server and a robot endpoint",
+    "lab": "run the controller on QTM frames and send wheel commands to the robot",
+    "dryrun": "run serve + lab on loopback in real time and compare with offline",
+    "replay": "replay a lab run's commands in the twin; H-second prediction errors",
+    "calibrate": "fit scenario keys (latencies, [robot_model]) to lab runs",
+}
+"""One line per sub-command for ``twin --help``, which imports no sub-command module (so it
+starts at once); each module's ``add_parser`` uses the same line (a test compares them)."""
+
+COMMANDS = tuple(COMMAND_HELP)
+
+DESCRIPTION = ("The Khepera IV digital twin: run, check, record, sweep and serve the range-based "
+               "safe\ncircumnavigation law. `twin COMMAND --help` lists a command's options.")
+EPILOG = ("exit status: 0 ok, 1 a failed verdict, 2 invalid input (one line naming key, value "
+          "and rule),\n3 an internal error (traceback in the log file it names), 130 interrupted.")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -36,12 +57,30 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_INVALID, f"twin: error: {message}\n")
 
 
-def build_parser(only: str | None = None) -> argparse.ArgumentParser:
-    """The whole parser, or with ``only`` just that sub-command's (its module alone is imported,
-    so ``twin run`` does not pay for importing the lab, sweep and recording commands)."""
-    parser = _Parser(prog="twin", description=__doc__.splitlines()[0])
+def package_version() -> str:
+    """The version of the twin package (``twin.__version__``, the one in pyproject.toml)."""
+    from twin import __version__
+
+    return __version__
+
+
+def build_parser(only: str | None = None, *, full: bool = False) -> argparse.ArgumentParser:
+    """The parser of ``twin`` and its sub-commands.
+
+    With ``only``, just that sub-command's parser is real (its module alone is imported, so
+    ``twin run`` does not pay for importing the lab, sweep and recording commands). Without it,
+    every sub-command is a stub carrying its one-line help (``twin --help``, ``twin --version``
+    and a mistyped command import nothing heavy), unless ``full`` imports them all.
+    """
+    parser = _Parser(prog="twin", description=DESCRIPTION, epilog=EPILOG,
+                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--version", action="version", version=f"twin {package_version()}")
     subparsers = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    for name in COMMANDS if only is None else (only,):
+    names = COMMANDS if only is None else (only,)
+    for name in names:
+        if only is None and not full:
+            subparsers.add_parser(name, help=COMMAND_HELP[name])
+            continue
         module = importlib.import_module(f"twin.cli.{name}")
         module.add_parser(subparsers)
     return parser

@@ -11,13 +11,11 @@ import argparse
 import sys
 from pathlib import Path
 
-from twin.cli import EXIT_INVALID, EXIT_OK
+from twin.cli import COMMAND_HELP, EXIT_INVALID, EXIT_OK
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser(
-        "plot", help="write PNG figures (trajectory; range, bearing, control) into a run folder"
-    )
+    parser = subparsers.add_parser("plot", help=COMMAND_HELP["plot"])
     parser.add_argument("run_dir", type=Path, help="run folder written by `twin run`")
     parser.set_defaults(func=run)
 

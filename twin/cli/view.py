@@ -18,8 +18,7 @@ import sys
 from collections.abc import Mapping
 from pathlib import Path
 
-from twin.cli import EXIT_FAILED, EXIT_INVALID, EXIT_OK
-from twin.recording.readback import MCAP_NAME, RRD_NAME, rerun_executable
+from twin.cli import COMMAND_HELP, EXIT_FAILED, EXIT_INVALID, EXIT_OK
 
 
 def rerun_version() -> str:
@@ -31,9 +30,7 @@ def rerun_version() -> str:
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser(
-        "view", help="open a run's run.rrd in the rerun viewer, print how to, or --screenshot it"
-    )
+    parser = subparsers.add_parser("view", help=COMMAND_HELP["view"])
     parser.add_argument("run_dir", type=Path, help="run folder (or a .rrd file)")
     parser.add_argument("--print", dest="print_only", action="store_true",
                         help="only print the commands, do not start a viewer")
@@ -56,6 +53,8 @@ def has_display(environ: Mapping[str, str] = os.environ, platform: str = sys.pla
 
 
 def recording_path(target: Path) -> Path | None:
+    from twin.recording.readback import RRD_NAME
+
     if target.is_file() and target.suffix == ".rrd":
         return target
     path = target / RRD_NAME
@@ -63,6 +62,8 @@ def recording_path(target: Path) -> Path | None:
 
 
 def instructions(rrd: Path, reason: str) -> str:
+    from twin.recording.readback import MCAP_NAME
+
     mcap = rrd.with_name(MCAP_NAME)
     lines = [
         f"{reason}. To look at this run:",
@@ -107,6 +108,8 @@ def screenshot(rrd: Path, args: argparse.Namespace) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
+    from twin.recording.readback import RRD_NAME, rerun_executable
+
     rrd = recording_path(args.run_dir)
     if rrd is None:
         print(f"twin: error: {args.run_dir}: no {RRD_NAME} here (run without --no-record?)",
