@@ -73,7 +73,9 @@ def test_metrics_columns_come_back_in_time_order(run_dir):
 
 
 def test_truncated_rrd_is_read_up_to_the_cut(run_dir, tmp_path):
-    cut(run_dir[0] / "run.rrd", tmp_path / "cut.rrd", 0.6)
+    # a 20 s file: the opening blueprint (about 180 kB, 22 %), the rows, then at close the
+    # final blueprint (another 22 %) and the summary; cut inside the rows
+    cut(run_dir[0] / "run.rrd", tmp_path / "cut.rrd", 0.5)
     report = read_rrd(tmp_path / "cut.rrd")
     rows = report.entities["/plots/range"].rows
     assert report.truncated and report.summary is None

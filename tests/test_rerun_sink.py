@@ -18,6 +18,7 @@ from twin.recording.readback import (
     rrd_columns,
     rrd_series,
 )
+from twin.recording.rerun_blueprint import view_title
 from twin.recording.rerun_sink import PANELS, RerunSink, heading_quaternions
 
 
@@ -54,8 +55,8 @@ def test_times_are_the_trace_nanoseconds(run):
 def test_scalar_values_equal_the_trace(run):
     path, cols, _, _ = run
     _, rng = rrd_series(path, "/plots/range")
-    np.testing.assert_array_equal(rng[:, 0], cols["range_m"])
-    np.testing.assert_array_equal(np.isnan(rng[:, 1]), np.isnan(cols["range_meas_m"]))
+    np.testing.assert_array_equal(rng[:, 1], cols["range_m"])  # true over measured
+    np.testing.assert_array_equal(np.isnan(rng[:, 0]), np.isnan(cols["range_meas_m"]))
     np.testing.assert_allclose(rng[:, 2:], np.tile([1.0, 0.7, 0.4], (len(rng), 1)))
     _, wheels = rrd_series(path, "/plots/wheels")
     np.testing.assert_array_equal(wheels[:, 0], cols["wheel_left_cmd_mps"])
@@ -140,8 +141,9 @@ def test_blueprint_holds_the_top_view_the_panels_and_the_log(run):
             name = batch.column("ViewBlueprint:display_name").to_pylist()[0][0]
             views.append((kind, name))
     assert ("3D", "Arena (top view)") in views
-    assert ("TextLog", "Events") in views
-    assert sorted(n for k, n in views if k == "TimeSeries") == sorted(p.view_name for p in PANELS)
+    assert ("TextLog", "All events") in views and ("TextDocument", "Events so far") in views
+    titles = sorted(view_title(p, run_info(20.0)) for p in PANELS)
+    assert sorted(n for k, n in views if k == "TimeSeries") == titles
 
 
 def test_error_close_still_writes_a_complete_file(tmp_path):

@@ -22,7 +22,7 @@ from twin.recording import (
 from twin.recording.readback import rrd_series
 from twin.recording.rerun_panels import PANELS, TRUE_RANGE_RATE, Constants, _range_rate_panel
 from twin.recording.rerun_panels import panel_values as values_of
-from twin.recording.rerun_scene import Label, circle_labels, label_box
+from twin.recording.rerun_scene import CLEARANCE_M, Label, label_box, leader_end, place_labels
 from twin.recording.rerun_sink import RerunSink
 
 DARK_BACKGROUND = (13, 13, 13)  # the 3D view's background, sampled from a screenshot
@@ -30,34 +30,44 @@ LIGHT_BACKGROUND = (255, 255, 255)  # the light theme's, at its brightest
 PX_PER_M = {"1280x720": 140.0, "1920x1080": 230.0}  # the arena's scale, from the screenshots
 
 
-def _box(label: Label, px_per_m: float) -> tuple[float, float, float, float]:
-    """The text box where rerun draws a point's label: centred below the point (its top
-    3 px under it, 20 px tall, 7 px a character), as measured on the screenshots."""
-    x0, _, x1, _ = label_box(label, px_per_m)
-    top = label.y_m - 3.0 / px_per_m
-    return x0, top - 20.0 / px_per_m, x1, top
-
-
 def _overlap(a, b) -> bool:
     return a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3]
 
 
-@pytest.mark.parametrize("screen", sorted(PX_PER_M))
-def test_circle_labels_stand_apart_and_off_the_target(screen):
+def _orbit_path(radius_m: float = 1.0, wobble_m: float = 0.5) -> np.ndarray:
+    """A path like the paper's runs: spirals round H between r_d - wobble and r_d + wobble."""
+    t = np.linspace(0.0, 40.0 * np.pi, 4000)
+    r = radius_m + wobble_m * np.exp(-t / 40.0) * np.sin(0.7 * t)
+    return np.column_stack([r * np.cos(t), r * np.sin(t)])
+
+
+@pytest.mark.parametrize("path", [None, "orbit"])
+def test_circle_labels_stand_apart_off_the_path_and_lead_to_their_rims(path):
     """At the paper's radii (1, 0.7, 0.4 m) the three labels overlap neither each other nor
-    the target's H, at the arena's scale on a 1280x720 and a 1920x1080 window."""
+    H nor any circle's rim, keep the robot's clearance from its path (the disc it starts in
+    before the run, the whole trail after), and each leader line ends on its own rim."""
     info = run_info(150.0)
-    scale = PX_PER_M[screen]
-    labels = circle_labels(info)
+    scale = PX_PER_M["1280x720"]
+    xy = None if path is None else _orbit_path()
+    labels = place_labels(info, xy, px_per_m=scale)
     assert [lb.text for lb in labels] == ["C_d  r = 1 m", "C_a  r = 0.7 m", "C_s  r = 0.4 m"]
-    for lb, radius in zip(labels, (1.0, 0.7, 0.4), strict=True):
-        assert np.hypot(lb.x_m, lb.y_m) == pytest.approx(radius)  # on its rim
-    boxes = [_box(lb, scale) for lb in labels]
-    target = _box(Label(0.0, 0.0, "H", ARENA_TARGET_RGB), scale)
+    boxes = [label_box(lb, scale) for lb in labels]
+    target = label_box(Label(0.0, 0.0, "H", ARENA_TARGET_RGB), scale)
     for a, b in itertools.combinations(boxes, 2):
         assert not _overlap(a, b), (a, b)
-    for box in boxes:
+    points = _orbit_path() if path else None
+    for box, lb, radius in zip(boxes, labels, (1.0, 0.7, 0.4), strict=True):
         assert not _overlap(box, target), box
+        near = np.hypot(np.clip(0.0, box[0], box[2]), np.clip(0.0, box[1], box[3]))
+        far = np.hypot(max(abs(box[0]), abs(box[2])), max(abs(box[1]), abs(box[3])))
+        for rim in (1.0, 0.7, 0.4):  # no rim runs through the box
+            assert not near <= rim <= far, (lb, rim)
+        if points is not None:
+            dx = np.maximum(np.maximum(box[0] - points[:, 0], 0), points[:, 0] - box[2])
+            dy = np.maximum(np.maximum(box[1] - points[:, 1], 0), points[:, 1] - box[3])
+            assert np.hypot(dx, dy).min() >= CLEARANCE_M - 1e-9, lb
+        end = leader_end(lb, (0.0, 0.0), radius)
+        assert np.hypot(*end) == pytest.approx(radius)
 
 
 def _luminance(rgb) -> float:

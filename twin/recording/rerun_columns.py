@@ -15,6 +15,9 @@ import pyarrow as pa
 import rerun as rr
 
 TIMELINE = "sim_time"
+EVENTS_SO_FAR = "events_so_far"
+"""Entity of the text document listing the events up to each event's time (the viewer shows
+the latest at the cursor, so it lists what happened up to the cursor, never after)."""
 
 _FLOAT_ITEM = pa.field("item", pa.float32(), nullable=False)
 

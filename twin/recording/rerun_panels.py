@@ -4,6 +4,11 @@ The paper's three panels (range, bearing, turn rate) come first (``PAPER_PANELS`
 diagnostics (range rate, wheels, eta, barrier margin, and the researcher's own law columns when
 the run has any) follow (``DIAGNOSTIC_PANELS``, ``run_panels``). One entity ``plots/<name>`` per
 panel, one ``Scalars`` instance per series; constant reference lines are series too.
+
+Every panel is drawn with min/max aggregation (``AGGREGATION``): where one pixel column holds
+many ticks, rerun draws the least and the greatest of them, so a one-tick breach or a watchdog
+stop shows on the whole-run view (rerun's default, the average, hides it). True quantities are
+blue, measured or estimated ones pink, in every panel.
 """
 
 from __future__ import annotations
@@ -17,7 +22,6 @@ import numpy as np
 from twin.recording import (
     AUXILIARY_RGB,
     DESIRED_RGB,
-    MEASURED_RGB,
     REFERENCE_RGB,
     RGB,
     ROBOT_RGB,
@@ -26,6 +30,10 @@ from twin.recording import (
 from twin.trace.columns import COLUMN_NAMES, RunInfo, law_column
 
 Columns = Mapping[str, np.ndarray]
+AGGREGATION = "MinMax"
+"""rerun's aggregation policy of every series: keep the extremes behind each pixel."""
+ESTIMATE_RGB: RGB = (235, 90, 190)
+"""Measured or estimated quantities (pink); the true ones are ``ROBOT_RGB`` (blue)."""
 TRUE_RANGE_RATE = "range_rate_true_mps"
 """The true range rate, shown beside the estimate when the trace has that column."""
 
@@ -66,14 +74,17 @@ class Constants:
 @dataclass(frozen=True)
 class Series:
     """One line of a panel: legend label, colour, width [ui points], its values per row, and
-    its opacity (0-255; a second estimate of the same quantity is drawn see-through over the
-    first, which stays visible)."""
+    its opacity (0-255). A measured or estimated series comes before the true one, so the
+    true line is drawn over it."""
 
     label: str
     color: RGB
     values: Callable[[Columns, Constants], np.ndarray | float]
     width: float = 1.5
     alpha: int = 255
+    scales: bool = True
+    """Whether the panel's y range is fitted to include this series (the wheel limits are not:
+    the wheel panel is scaled to what the wheels do; its title gives the limit)."""
 
 
 @dataclass(frozen=True)
@@ -109,28 +120,30 @@ def _barrier_margin(c: Columns, k: Constants) -> np.ndarray:
     return k.delta**2 - c["eta"] ** 2
 
 
-def _ref(label: str, attr: str, color: RGB = REFERENCE_RGB, sign: float = 1.0) -> Series:
-    return Series(label, color, _const(attr, sign), width=1.0)
+def _ref(label: str, attr: str, color: RGB = REFERENCE_RGB, sign: float = 1.0,
+         scales: bool = True) -> Series:
+    return Series(label, color, _const(attr, sign), width=1.0, scales=scales)
 
 
 def _range_rate_panel(true_column: bool) -> Panel:
-    estimate = Series("dr/dt (estimate)", ROBOT_RGB, _col("range_rate_est_mps"))
+    estimate = Series("dr/dt (estimate)", ESTIMATE_RGB, _col("range_rate_est_mps"), width=1.0)
     if not true_column:
-        return Panel("range_rate", "Range-rate estimate [m/s]", (estimate,))
-    return Panel("range_rate", "Range rate [m/s]", (
+        return Panel("range_rate", "ṙ estimate [m/s]", (estimate,), "pink")
+    return Panel("range_rate", "ṙ [m/s]", (
         estimate,
-        Series("dr/dt (true)", MEASURED_RGB, _col(TRUE_RANGE_RATE), width=1.0, alpha=120),
-    ), "estimate blue, true purple")
+        Series("dr/dt (true)", ROBOT_RGB, _col(TRUE_RANGE_RATE)),
+    ), "true blue, est. pink")
 
 
 PAPER_PANELS: tuple[Panel, ...] = (
     Panel("range", "Range r [m]", (
+        Series("r (measured)", ESTIMATE_RGB, _col("range_meas_m"), width=1.0),
         Series("r (true)", ROBOT_RGB, _col("range_m")),
-        Series("r (measured)", MEASURED_RGB, _col("range_meas_m"), width=1.0, alpha=120),
         _ref("r_d", "desired_m", DESIRED_RGB),
         _ref("r_a", "auxiliary_m", AUXILIARY_RGB),
         _ref("r_s", "safety_m", SAFETY_RGB),
-    ), "r blue, measured purple; r_d green, r_a orange, r_s red"),
+    ), "true blue, measured pink; r_d {desired_m:.3g} green, r_a {auxiliary_m:.3g} orange, "
+       "r_s {safety_m:.3g} red"),
     Panel("bearing", "Bearing θ [rad]", (
         Series("θ (true)", ROBOT_RGB, _col("bearing_rad")),
         _ref("goal θ", "goal_bearing_rad"),
@@ -142,23 +155,23 @@ PAPER_PANELS: tuple[Panel, ...] = (
 
 DIAGNOSTIC_PANELS: tuple[Panel, ...] = (
     _range_rate_panel(TRUE_RANGE_RATE in COLUMN_NAMES),
-    Panel("wheels", "Wheel speeds [m/s]", (
-        Series("left command", (31, 119, 180), _col("wheel_left_cmd_mps"), width=1.0),
-        Series("right command", (255, 127, 14), _col("wheel_right_cmd_mps"), width=1.0),
-        Series("left rim", (23, 190, 207), _col("wheel_left_mps")),
-        Series("right rim", (214, 39, 40), _col("wheel_right_mps")),
-        _ref("+limit", "wheel_limit_mps"),
-        _ref("-limit", "wheel_limit_mps", sign=-1.0),
-    ), "command L blue, R orange; rim L cyan, R red; ±limit grey"),
+    Panel("wheels", "Wheel [m/s]", (
+        Series("left command", (130, 180, 240), _col("wheel_left_cmd_mps"), width=1.0),
+        Series("right command", (245, 150, 140), _col("wheel_right_cmd_mps"), width=1.0),
+        Series("left rim", ROBOT_RGB, _col("wheel_left_mps")),
+        Series("right rim", SAFETY_RGB, _col("wheel_right_mps")),
+        _ref("+limit", "wheel_limit_mps", scales=False),
+        _ref("-limit", "wheel_limit_mps", sign=-1.0, scales=False),
+    ), "L blue R red, thin cmd"),
     Panel("eta", "η [-]", (
-        Series("η (controller)", ROBOT_RGB, _col("eta")),
-        Series("η (true)", MEASURED_RGB, _col("eta_true"), width=1.0, alpha=120),
+        Series("η (controller)", ESTIMATE_RGB, _col("eta"), width=1.0),
+        Series("η (true)", ROBOT_RGB, _col("eta_true")),
         _ref("δ", "delta", SAFETY_RGB),
-    ), "controller blue, true purple, δ red"),
-    Panel("barrier_margin", "Barrier margin δ² − η² [-]", (
+    ), "true blue, law's pink, δ red"),
+    Panel("barrier_margin", "δ² − η² [-]", (
         Series("δ² − η²", ROBOT_RGB, _barrier_margin),
         Series("0", SAFETY_RGB, lambda c, k: 0.0, width=1.0),
-    ), "must stay above the red 0"),
+    ), "must stay above red 0"),
 )
 
 PANELS: tuple[Panel, ...] = PAPER_PANELS + DIAGNOSTIC_PANELS
@@ -184,6 +197,17 @@ def run_panels(info: RunInfo) -> tuple[Panel, ...]:
     """Every panel of this run: ``PANELS``, plus ``law_panel`` when the law logs columns."""
     names = law_columns(info)
     return PANELS + ((law_panel(names),) if names else ())
+
+
+def panel_extent(panel: Panel, values: np.ndarray) -> tuple[float, float] | None:
+    """The least and greatest finite value of the series that scale ``panel`` in ``values``
+    (rows of ``panel_values``), or None when there is none."""
+    mask = np.array([s.scales for s in panel.series], dtype=bool)
+    chosen = values[:, mask] if values.ndim == 2 else values[mask]
+    finite = chosen[np.isfinite(chosen)]
+    if finite.size == 0:
+        return None
+    return float(finite.min()), float(finite.max())
 
 
 def panel_values(panel: Panel, columns: Columns, constants: Constants) -> np.ndarray:

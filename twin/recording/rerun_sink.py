@@ -10,12 +10,16 @@ Layout of the recording (timeline ``sim_time``, integer nanoseconds, never the w
 - ``plots/<panel>``: one multi-series Scalars entity per time-series panel (``rerun_panels``);
   one row per trace row; constant reference lines (r_d, r_a, r_s, delta, wheel limits) are
   series of the same entity; ``plots/law`` holds the law's own columns when it has any.
-- ``events``: TextLog rows at the events' times. ``run/info`` and ``run/summary``: static JSON
-  text documents (the summary is written by ``close``; its absence means the run never closed).
+- ``events``: TextLog rows at the events' times; ``events_so_far``: at each event's time a text
+  document listing the events up to then (the viewer shows the one at the cursor).
+  ``run/info`` and ``run/summary``: static JSON text documents (the summary is written by
+  ``close``; its absence means the run never closed).
 
 Everything temporal goes in as columns: one chunk per entity per send, all the chunks of a send
 handed over in one ``send_chunks`` call (a per-row ``log`` would cost about 200 times more).
-The blueprint is ``rerun_blueprint.build_blueprint``.
+The blueprint is ``rerun_blueprint.build_blueprint``: stored at open with y ranges rerun fits
+itself, and again at close with readable y ranges of the data sent (``panel_ranges``); the
+viewer uses the last one stored.
 """
 
 from __future__ import annotations
@@ -31,7 +35,7 @@ import rerun as rr
 from rerun.chunk import Chunk
 
 from twin.recording import BlockOutlet
-from twin.recording.rerun_blueprint import build_blueprint, top_view_eye
+from twin.recording.rerun_blueprint import build_blueprint, panel_ranges, top_view_eye
 from twin.recording.rerun_columns import (
     TIMELINE,
     circle_points,
@@ -48,10 +52,17 @@ from twin.recording.rerun_panels import (
     Constants,
     Panel,
     Series,
+    panel_extent,
     panel_values,
     run_panels,
 )
-from twin.recording.rerun_scene import json_default, log_static_scene, send_events
+from twin.recording.rerun_scene import (
+    EventsSoFar,
+    json_default,
+    log_static_scene,
+    send_events,
+    send_labels,
+)
 from twin.trace.columns import RunInfo, TraceBlock
 
 APPLICATION_ID = "khepera_twin"
@@ -113,6 +124,10 @@ class RerunSink:
         self._sent_wall_s = 0.0
         self._panels: tuple[Panel, ...] = PANELS
         self._trail_last: np.ndarray | None = None
+        self._info: RunInfo | None = None
+        self._extents: dict[str, tuple[float, float]] = {}
+        self._trail_points: list[np.ndarray] = []
+        self._events = EventsSoFar()
         self._closed = False
         self._broken = False
 
@@ -124,6 +139,7 @@ class RerunSink:
         rec.save(self.path, default_blueprint=build_blueprint(info, self._panels))
         rec.send_recording_name(info.name)
         self._rec = rec
+        self._info = info
         self._constants = Constants.from_info(info)
         log_static_scene(rec, info, self._panels)
         rec.flush(timeout_sec=0)
@@ -169,7 +185,9 @@ class RerunSink:
         try:
             if not self._broken:
                 self._send_pending(flush=False)
-            if summary is not None and not self._broken:
+            if not self._broken:
+                self._send_final_view(rec)
+            if summary is not None and not self._broken:  # last: its presence means closed
                 text = json.dumps(summary, indent=2, default=json_default, allow_nan=True)
                 rec.log("run/summary", rr.TextDocument(text, media_type="text/plain"), static=True)
         finally:
@@ -188,6 +206,26 @@ class RerunSink:
             _abandon(rec)
             raise
         rec.disconnect()
+
+    def _send_final_view(self, rec: rr.RecordingStream) -> None:
+        """The blueprint again, with readable y ranges of the data sent, and the circle labels
+        placed off the whole trail (the viewer takes the last blueprint and the last static
+        labels stored)."""
+        if self._info is None:
+            return
+        trail = np.concatenate(self._trail_points) if self._trail_points else None
+        send_labels(rec, self._info, trail)
+        ranges = panel_ranges(self._panels, self._extents)
+        rec.send_blueprint(build_blueprint(self._info, self._panels, y_ranges=ranges),
+                           make_active=True, make_default=True)
+
+    def _track(self, panel: Panel, values: np.ndarray) -> None:
+        """Widen the panel's running extent by these rows'."""
+        extent = panel_extent(panel, values)
+        if extent is None:
+            return
+        old = self._extents.get(panel.name, extent)
+        self._extents[panel.name] = (min(old[0], extent[0]), max(old[1], extent[1]))
 
     # ------------------------------------------------------------------ sending
     def _send_pending(self, *, flush: bool) -> None:
@@ -215,17 +253,20 @@ class RerunSink:
             self._send_rows(rec, columns, self._constants)
         if events:
             send_events(rec, events)
+            self._events.send(rec, events)
         if flush and (rows or events):
             rec.flush(timeout_sec=0)
 
     def _send_rows(self, rec: rr.RecordingStream, columns: Columns, k: Constants) -> None:
         """All entities of the buffered rows as chunks, handed over in one call."""
         times = time_column(columns["t_ns"])
-        chunks = [
-            Chunk.from_columns(p.entity, [times], [scalar_column(panel_values(p, columns, k))])
-            for p in self._panels
-        ]
+        chunks = []
+        for p in self._panels:
+            values = panel_values(p, columns, k)
+            self._track(p, values)
+            chunks.append(Chunk.from_columns(p.entity, [times], [scalar_column(values)]))
         xy = np.column_stack([columns["x_m"], columns["y_m"], np.zeros(len(columns["x_m"]))])
+        self._trail_points.append(xy[::5, :2].copy())  # every 5th tick: 0.1 s apart at 50 Hz
         chunks.append(Chunk.from_columns("world/robot", [times], [
             vector_column(rr.Transform3D.descriptor_translation(), xy),
             vector_column(rr.Transform3D.descriptor_quaternion(),

@@ -8,7 +8,11 @@ loaded, moves the time cursor through rerun's viewer-control API
 (it answers once it has painted the frame), and stops the viewer. About 7 s here, most of it
 waiting for the viewer's start-up notices to fade.
 
-The viewer draws with the blueprint stored in the file, the same a person sees on opening it.
+The viewer draws with the blueprint stored in the file, the same a person sees on opening it;
+``tab="diagnostics"`` draws the same layout opened on the diagnostics tab instead
+(``view_blueprint``: rebuilt from the file's run info and the data's extents, as the recorder
+built it at close). ``at_s`` may be the run's nominal end (150 for a 150 s run whose last tick is
+149.981 s): the cursor then sits on the last tick.
 """
 
 from __future__ import annotations
@@ -53,6 +57,52 @@ def parse_size(text: str) -> tuple[int, int]:
             raise ValueError(f"--size {text!r}: each side must be in [{MIN_SIZE_PX}, "
                              f"{MAX_SIZE_PX}] pixels, got {side}")
     return width, height
+
+
+def view_blueprint(rrd: str | Path, tab: str, out: str | Path) -> Path:
+    """Write to ``out`` (.rbl) the blueprint of run.rrd ``rrd`` opened on plot tab ``tab``
+    (one of ``rerun_blueprint.TABS``): the run's panels with the y ranges of its data."""
+    from twin.recording.readback import read_rrd, rrd_series
+    from twin.recording.rerun_blueprint import TABS, build_blueprint, panel_ranges
+    from twin.recording.rerun_panels import panel_extent, run_panels
+    from twin.recording.rerun_sink import APPLICATION_ID
+
+    if tab not in TABS:
+        raise ValueError(f"--tab {tab!r}: must be one of {', '.join(TABS)}")
+    info = recording_info(rrd, read_rrd(rrd).info)
+    panels = run_panels(info)
+    extents = {}
+    for panel in panels:
+        _, values = rrd_series(rrd, "/" + panel.entity)
+        extent = panel_extent(panel, values) if len(values) else None
+        if extent is not None:
+            extents[panel.name] = extent
+    blueprint = build_blueprint(info, panels, active_tab=TABS.index(tab),
+                                y_ranges=panel_ranges(panels, extents))
+    blueprint.save(APPLICATION_ID, str(out))
+    return Path(out)
+
+
+def recording_info(rrd: str | Path, document: dict | None):
+    """The ``RunInfo`` a recording was written with, from its ``run/info`` document."""
+    from twin.trace.columns import RunInfo
+
+    if not document:
+        raise RecordingError(f"{rrd}: no run/info document (not a run.rrd written by twin)")
+    fields = {k: document[k] for k in ("name", "seed", "duration_s", "scenario", "geometry",
+                                       "recording_id") if k in document}
+    return RunInfo(**fields, law_columns=tuple(document.get("law_columns") or ()))
+
+
+def cursor_time(at_s: float | None, end_s: float, nominal_end_s: float | None) -> float:
+    """The cursor [s] for a requested ``at_s``: the last tick ``end_s`` for None or for any time
+    up to the run's nominal end ``nominal_end_s`` past it; ``ValueError`` outside the run."""
+    if at_s is None:
+        return end_s
+    last = max(end_s, nominal_end_s or end_s)
+    if not 0.0 <= at_s <= last + 1e-9:
+        raise ValueError(f"--at {at_s:g}: outside the recording's time, [0, {last:g}] s")
+    return min(float(at_s), end_s)
 
 
 def _stop(process: subprocess.Popen) -> None:
@@ -109,15 +159,17 @@ def _wait_loaded(url: str, process: subprocess.Popen, log: Path, deadline: float
 def take_screenshot(rrd: str | Path, png: str | Path, *, at_s: float | None = None,
                     size: tuple[int, int] = (1280, 720), executable: str | None = None,
                     timeout_s: float = 60.0, settle_s: float = 1.0, notices_s: float = 6.5,
-                    blueprint: str | Path | None = None, timeline: str = TIMELINE) -> Shot:
+                    blueprint: str | Path | None = None, timeline: str = TIMELINE,
+                    nominal_end_s: float | None = None) -> Shot:
     """Save ``png``: the viewer on ``rrd`` at ``size`` pixels with the cursor at ``at_s``
     (seconds of simulation time; None: the end of the run), at least ``settle_s`` after the
     cursor moved (the plots animate to their bounds) and ``notices_s`` after the viewer started
     (its start-up notices cover the top right corner until then). ``blueprint``: an .rbl
     to show instead of the stored one. ``timeline``: the one to seek (``message_log_time``
-    for a run.mcap opened in rerun: its times are the run's nanoseconds after 1970). Raises
-    ``RecordingError`` if the viewer cannot start or render here, ``ValueError`` if ``at_s``
-    lies outside the run."""
+    for a run.mcap opened in rerun: its times are the run's nanoseconds after 1970).
+    ``nominal_end_s``: the run's duration; an ``at_s`` up to it is taken as its last tick.
+    Raises ``RecordingError`` if the viewer cannot start or render here, ``ValueError`` if
+    ``at_s`` lies outside the run."""
     from twin.recording.readback import rerun_executable
 
     rrd, png = Path(rrd).resolve(), Path(png).resolve()
@@ -140,11 +192,10 @@ def take_screenshot(rrd: str | Path, png: str | Path, *, at_s: float | None = No
             client, recording, line = _wait_loaded(
                 f"rerun+http://127.0.0.1:{port}/proxy", process, log,
                 time.monotonic() + timeout_s, timeline)
-            end_s = line.end / NS_PER_S
-            at = end_s if at_s is None else float(at_s)
-            if not 0.0 <= at <= end_s + 1e-9:
-                raise ValueError(f"--at {at:g}: outside the recording's time, [0, {end_s:g}] s")
-            cursor = round(at * NS_PER_S) / NS_PER_S
+            start_s = (line.start or 0) / NS_PER_S if timeline != TIMELINE else 0.0
+            end_s = line.end / NS_PER_S - start_s
+            at = cursor_time(at_s, end_s, nominal_end_s)
+            cursor = round((at + start_s) * NS_PER_S) / NS_PER_S
             where = {"timestamp": cursor} if line.time_type == "timestamp" else {"duration": cursor}
             client.set_time(timeline, play_state="paused", recording=recording.store_id, **where)
             # the plots animate to their bounds; the viewer's start-up notices fade after ~6 s
