@@ -29,7 +29,7 @@ MIN_MAX = 5  # rerun.components.AggregationPolicy.MinMax
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     path = tmp_path_factory.mktemp("extremes") / "run.rrd"
-    cols, events, summary = drive([RerunSink(path)], duration_s=20.0)
+    cols, events, _summary = drive([RerunSink(path)], duration_s=20.0)
     return path, cols, events
 
 

@@ -15,6 +15,7 @@ import math
 
 from twin.cli import EXIT_FAILED, EXIT_OK
 from twin.cli.common import add_scenario_arguments
+from twin.cli.run import refuse_wrong_file
 from twin.control.certificate import Certificate
 from twin.errors import ScenarioError
 from twin.law.reference import resolve_law
@@ -32,7 +33,17 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run)
 
 
+def _wheel_bound(cert: Certificate) -> str:
+    """``wheels <= 0.8 m/s``, or why there is no bound (Theorem 1(d) bounds Omega through
+    W(0), which is infinite for a start outside Theta)."""
+    bound = cert.max_wheel_speed_bound_mps
+    if math.isfinite(bound):
+        return f"wheels <= {bound:.4f} m/s"
+    return "wheels: no bound (Theorem 1(d) needs a start in Theta, eta(0) < delta)"
+
+
 def run(args: argparse.Namespace) -> int:
+    refuse_wrong_file(args.scenario, "scenario")
     scenario = load_scenario(args.scenario, args.overrides)
     if not resolve_law(scenario.controller.law).builtin:
         return _user_law(scenario, args)
@@ -117,9 +128,9 @@ def format_certificate(cert: Certificate, scenario: Scenario) -> str:
             f"proven bound k V delta^2 = {_num(cert.kappa_single_entry_proven)}",
             f"  kappa = {cert.kappa:g}: {cert.entry_regime}",
             "Turn rate and wheels (Theorem 1(d))",
-            f"  |Omega| <= {_num(cert.omega_bound_radps)} rad/s; wheels <= "
-            f"{_num(cert.max_wheel_speed_bound_mps)} m/s (limit {cert.wheel_limit_mps:.4f} m/s, "
-            f"d_w = {cert.wheel_base_m:g} m): {_yes(cert.wheel_bound_fits)}",
+            f"  |Omega| <= {_num(cert.omega_bound_radps)} rad/s; {_wheel_bound(cert)} "
+            f"(limit {cert.wheel_limit_mps:.4f} m/s, d_w = {cert.wheel_base_m:g} m): "
+            f"{_yes(cert.wheel_bound_fits)}",
             f"  guaranteed minimum range {_num(cert.guaranteed_min_range_m)} m "
             f"(r_s = {cert.safety_m:g} m)",
         ]

@@ -10,6 +10,7 @@ from typing import Any
 
 from twin.cli import EXIT_FAILED, EXIT_OK
 from twin.cli.common import add_scenario_arguments
+from twin.errors import ScenarioError
 from twin.recording.run_folder import RECORDERS, execute, prepare_run_dir
 from twin.scenario import load_scenario
 from twin.sim.compiled.glue import ENGINES
@@ -54,6 +55,31 @@ def verdict(summary: dict[str, Any], judge_expectations: bool) -> int:
     return EXIT_OK
 
 
+SWEEP_KEYS = ("base", "grid", "random", "runs")
+"""Top-level keys only a sweep file has (docs/sweeps.md); a scenario has none of them."""
+
+
+def refuse_wrong_file(path: Path, want: str) -> None:
+    """Raise ``ScenarioError`` naming the right command when ``path`` is a sweep file and a
+    scenario is wanted (``want="scenario"``), or the other way round (``want="sweep"``);
+    a file that cannot be read is left to the loader, which says why."""
+    import tomllib
+
+    try:
+        data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return
+    sweep_keys = [k for k in SWEEP_KEYS if k in data]
+    is_sweep = "base" in data and len(sweep_keys) >= 2
+    if want == "scenario" and is_sweep:
+        raise ScenarioError("file", str(path), f"is a sweep file (it has {', '.join(sweep_keys)})"
+                            f", not a scenario: run it with `twin sweep {path}`")
+    if want == "sweep" and not is_sweep and ("robot" in data or "controller" in data):
+        raise ScenarioError("file", str(path), "is a scenario, not a sweep file (it has no "
+                            f"base, grid or random): run it with `twin run {path}`, or sweep "
+                            "it from a sweep file whose base names it (docs/sweeps.md)")
+
+
 def _fmt(value: Any, unit: str = "", digits: int = 4) -> str:
     if value is None or (isinstance(value, float) and not math.isfinite(value)):
         return "n/a"
@@ -66,13 +92,13 @@ def format_summary(summary: dict[str, Any], out_dir: Path, judge_expectations: b
     """The run's figures in five lines; a field the run never reached (a lab run that failed
     before its first frame) shows as n/a."""
     g = summary.get
+    status = "ran to the end" if g("status") == "ok" else f"run status {g('status')}"
     lines = [
-        f"{g('scenario')} (seed {g('seed')}): {g('status')}"
+        f"{g('scenario')} (seed {g('seed')}): {status}"
         + (f" - {g('error')}" if g("error") else ""),
-        f"  closest approach {_fmt(g('min_range_m'), ' m')}"
-        f" (hull {_fmt(g('min_hull_range_m'), ' m')}), safe: {_fmt(g('safe'))}",
-        f"  auxiliary-circle entries {_fmt(g('aux_entries'))},"
-        f" converged at {_fmt(g('converged_at_s'), ' s', 1)}",
+        f"  closest approach {_fmt(g('min_range_m'), ' m')} of the centre to H"
+        f" ({_fmt(g('min_hull_range_m'), ' m')} of the body's rim), {_safety(g('safe'))}",
+        f"  auxiliary-circle entries {_fmt(g('aux_entries'))}, {_converged(summary)}",
         f"  final range {_fmt(g('final_range_m'), ' m')},"
         f" bearing {_fmt(g('final_bearing_deg'), ' deg', 2)},"
         f" turn rate {_fmt(g('final_turn_rate_radps'), ' rad/s')}",
@@ -89,6 +115,25 @@ def format_summary(summary: dict[str, Any], out_dir: Path, judge_expectations: b
     return "\n".join(lines)
 
 
+def _safety(safe: Any) -> str:
+    """``kept r >= r_s`` / ``BREACHED r_s`` / ``safety n/a`` (a run that never started)."""
+    if safe is True:
+        return "safe: kept r >= r_s"
+    if safe is False:
+        return "NOT SAFE: breached r_s"
+    return "safe: n/a"
+
+
+def _converged(summary: dict[str, Any]) -> str:
+    """``converged at 42.1 s`` or ``did not converge within the run``."""
+    at = summary.get("converged_at_s")
+    if isinstance(at, (int, float)) and not isinstance(at, bool) and math.isfinite(at):
+        return f"converged at {at:.1f} s"
+    if summary.get("status") == "ok":
+        return "did not converge onto C_d within the run"
+    return "convergence n/a"
+
+
 def _percent(fraction: Any) -> str:
     if isinstance(fraction, (int, float)) and not isinstance(fraction, bool):
         return _fmt(100 * float(fraction), " %", 1)
@@ -96,6 +141,7 @@ def _percent(fraction: Any) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    refuse_wrong_file(args.scenario, "scenario")
     scenario = load_scenario(args.scenario, args.overrides)
     choice = engine_choice(scenario, args.engine)  # a refusal comes before the run folder exists
     if choice.stale:

@@ -14,6 +14,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from twin.cli.run import refuse_wrong_file
 from twin.errors import SweepInterruptedError
 from twin.paths import LOGS_DIR
 from twin.recording.folder_claim import claim_folder
@@ -74,6 +75,7 @@ def run(args: argparse.Namespace) -> int:
         raise SweepError("--overwrite", True, "cannot go with --resume (it would remove the runs "
                          "to resume)")
     _refuse_retired_executor(args)
+    refuse_wrong_file(args.sweep, "sweep")
     spec = load_sweep(args.sweep)
     for note in spec.notes:
         print(f"twin sweep: note: {note}", file=sys.stderr)

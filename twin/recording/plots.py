@@ -155,11 +155,39 @@ def plot_range_bearing_control(columns: Mapping[str, np.ndarray], g: RunGeometry
 
 def plot_diagnostics(columns: Mapping[str, np.ndarray], g: RunGeometry,
                      summary: Mapping[str, Any], path: Path) -> Path:
-    """Wheels against the limit, eta against delta, the barrier margin, the range-rate."""
-    fig = Figure(figsize=(12.0, 7.0), layout="constrained")
-    (wheels, eta), (margin, rdot) = fig.subplots(2, 2, sharex=True)
+    """Wheels against the limit, eta against delta, the barrier margin, the range-rate: only the
+    panels that have data (a law without delta, such as Cao et al.'s, has no eta and no margin);
+    the title names any left out."""
     t = columns["t_s"]
     barrier_eta = np.where(columns["inside_aux"], np.nan, columns["eta"])  # defined for r >= r_a
+    margin_values = g.delta**2 - barrier_eta**2
+    drawers = [("wheels", True, _wheels_panel),
+               ("eta", bool(np.isfinite(barrier_eta).any()) and math.isfinite(g.delta),
+                _eta_panel),
+               ("barrier margin", bool(np.isfinite(margin_values).any()), _margin_panel),
+               ("range rate", True, _range_rate_panel)]
+    shown = [(name, draw) for name, has, draw in drawers if has]
+    left_out = [name for name, has, _ in drawers if not has]
+    fig = Figure(figsize=(12.0, 7.0 if len(shown) > 2 else 3.8), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(math.ceil(len(shown) / 2), 2, sharex=True)).ravel()
+    inside = columns["range_m"] < g.auxiliary_m
+    for ax, (_name, draw) in zip(axes, shown, strict=False):
+        draw(ax, columns, g, barrier_eta)
+        shade_inside(ax, t, inside)
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=8, loc="best")
+        ax.set_xlim(t[0], t[-1])
+        ax.set_xlabel("time t [s]")
+    for ax in axes[len(shown):]:
+        ax.set_visible(False)
+    note = f"   (no {' or '.join(left_out)} panel: no data, the law has no δ)" if left_out else ""
+    fig.suptitle(figure_title(g, summary) + "   (shaded: inside $C_a$)" + note, fontsize=10)
+    return save_figure(fig, path)
+
+
+def _wheels_panel(wheels: Any, columns: Mapping[str, np.ndarray], g: RunGeometry,
+                  _eta: np.ndarray) -> None:
+    t = columns["t_s"]
     wheels.plot(t, columns["wheel_left_cmd_mps"], lw=0.8, color=rgb01(ROBOT_RGB),
                 label="left command")
     wheels.plot(t, columns["wheel_right_cmd_mps"], lw=0.8, color=(1.0, 0.5, 0.05),
@@ -176,6 +204,11 @@ def plot_diagnostics(columns: Mapping[str, np.ndarray], g: RunGeometry,
     wheels.set_ylim(low - 0.05, max(g.wheel_limit_mps, float(np.nanmax(speeds))) + 0.05)
     wheels.set_ylabel("wheel speed [m/s]")
     wheels.set_title("Wheel commands and rim speeds", fontsize=10)
+
+
+def _eta_panel(eta: Any, columns: Mapping[str, np.ndarray], g: RunGeometry,
+               barrier_eta: np.ndarray) -> None:
+    t = columns["t_s"]
     eta.plot(t, barrier_eta, lw=1.0, color=rgb01(ROBOT_RGB), label="η (controller)")
     if np.isfinite(columns["eta_true"]).any() and np.any(columns["eta_true"] != 0):
         eta.plot(t, columns["eta_true"], lw=0.8, ls=":", color=rgb01(MEASURED_RGB),
@@ -183,11 +216,20 @@ def plot_diagnostics(columns: Mapping[str, np.ndarray], g: RunGeometry,
     hline(eta, g.delta, f"δ = {g.delta:g}", SAFETY_RGB)
     eta.set_ylabel("η [-]")
     eta.set_title("Equilibrium function η against the barrier δ", fontsize=10)
-    margin.plot(t, g.delta**2 - barrier_eta**2, lw=1.0, color=rgb01(ROBOT_RGB),
+
+
+def _margin_panel(margin: Any, columns: Mapping[str, np.ndarray], g: RunGeometry,
+                  barrier_eta: np.ndarray) -> None:
+    margin.plot(columns["t_s"], g.delta**2 - barrier_eta**2, lw=1.0, color=rgb01(ROBOT_RGB),
                 label="δ² − η²")
     hline(margin, 0.0, "barrier", SAFETY_RGB, "-")
     margin.set_ylabel("δ² − η² [-]")
     margin.set_title("Barrier margin (must stay > 0)", fontsize=10)
+
+
+def _range_rate_panel(rdot: Any, columns: Mapping[str, np.ndarray], g: RunGeometry,
+                      _eta: np.ndarray) -> None:
+    t = columns["t_s"]
     if "range_rate_true_mps" in columns:
         true_rate, true_label = columns["range_rate_true_mps"], "true"
     else:
@@ -196,16 +238,6 @@ def plot_diagnostics(columns: Mapping[str, np.ndarray], g: RunGeometry,
     rdot.plot(t, true_rate, lw=0.8, ls=":", color=rgb01(TARGET_RGB), label=true_label)
     rdot.set_ylabel("range rate [m/s]")
     rdot.set_title("Range-rate estimate", fontsize=10)
-    inside = columns["range_m"] < g.auxiliary_m
-    for ax in (wheels, eta, margin, rdot):
-        shade_inside(ax, t, inside)
-        ax.grid(True, alpha=0.3)
-        ax.legend(fontsize=8, loc="best")
-        ax.set_xlim(t[0], t[-1])
-    margin.set_xlabel("time t [s]")
-    rdot.set_xlabel("time t [s]")
-    fig.suptitle(figure_title(g, summary) + "   (shaded: inside $C_a$)", fontsize=10)
-    return save_figure(fig, path)
 
 
 def plot_run(run_dir: str | Path) -> list[Path]:

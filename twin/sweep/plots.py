@@ -1,16 +1,20 @@
 """The sweep report's figures (matplotlib, Agg): initial-condition plane, closest approach, entries.
 
 - ``plane.png``: initial range r0 [m] against initial bearing theta0 [deg], one panel per grid
-  point (up to 16), coloured by closest approach (red below r_s, green above), with the
+  point (every one; titles wrapped to the panel's width), coloured by closest approach (red
+  below r_s, green above, every marker outlined so it reads on the shaded Theta), with the
   boundary of Theta (eta = delta, and r = r_a) drawn; o safe, x breached, grey square failed.
 - ``closest_approach.png``: histogram of closest approach, certified and not, with r_s and r_a.
 - ``aux_entries.png``: entries into C_a against kappa / threshold, by regime (Theorem 6 / proven).
-- ``by_grid.png``: per value of each numeric grid key, the closest approach and breach count.
+- ``by_grid.png``: per value of each grid key (numeric or not, e.g. ``estimator.kind``), the
+  worst closest approach and the breach rate with its 95 % Wilson interval (error bars); the
+  legend sits below the axes.
 """
 
 from __future__ import annotations
 
 import math
+import textwrap
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,7 +26,10 @@ from twin.sweep.table import is_breach, is_failed, is_number
 from twin.sweep.theta import clockwise_bearing, theta_region
 
 Row = Mapping[str, Any]
-MAX_PANELS = 16
+MAX_PANELS = 48
+"""Most grid points drawn in plane.png; the title names any left out (none in shipped sweeps)."""
+TITLE_CHARS = 44
+"""A plane panel's title is wrapped at this many characters (a 4.6 inch panel at 9 pt)."""
 
 
 @dataclass(frozen=True)
@@ -56,7 +63,7 @@ def plot_plane(path: Path, panels: Sequence[Panel], safety_m: float) -> Path:
     from matplotlib.lines import Line2D
 
     shown = list(panels)[:MAX_PANELS]
-    cols = 4 if len(shown) > 9 else min(len(shown), 3)
+    cols = 4 if len(shown) > 9 else max(min(len(shown), 3), 1)
     nrows = math.ceil(len(shown) / cols)
     fig, axes = plt.subplots(nrows, cols, figsize=(4.6 * cols + 1.2, 3.9 * nrows + 0.8),
                              squeeze=False, layout="constrained")
@@ -79,8 +86,13 @@ def plot_plane(path: Path, panels: Sequence[Panel], safety_m: float) -> Path:
         Line2D([], [], ls="", marker="s", color="0.6", label="failed"),
     ]
     fig.legend(handles=handles, loc="outside lower center", ncols=4, fontsize=8)
-    more = f" (first {len(shown)} of {len(panels)} grid points)" if len(panels) > len(shown) else ""
-    fig.suptitle("Initial conditions coloured by closest approach; Theta shaded" + more)
+    more = ""
+    if len(panels) > len(shown):
+        left = ", ".join(p.title for p in panels[len(shown):])
+        more = (f"\n(first {len(shown)} of {len(panels)} grid points; left out: "
+                f"{textwrap.shorten(left, 120)})")
+    fig.suptitle(f"Initial conditions of {len(shown)} grid point(s), coloured by closest "
+                 "approach; Theta shaded" + more)
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return path
@@ -105,15 +117,15 @@ def _plane_panel(ax: Any, panel: Panel, norm: Any) -> Any:
                 [r["initial_range_m"] for r in pick],
                 np.degrees([r["initial_bearing_rad"] for r in pick]),
                 c=[r["min_range_m"] for r in pick], cmap="RdYlGn", norm=norm, marker=marker,
-                s=22 if kind == "safe" else 46, edgecolors="k" if kind == "breached" else "none",
-                linewidths=0.5, zorder=3,
+                s=26 if kind == "safe" else 46, edgecolors="k", linewidths=0.6, zorder=3,
             )
     failed = [r for r in rows if is_failed(r)]
     if failed:
         ax.scatter([r["initial_range_m"] for r in failed],
                    np.degrees([r["initial_bearing_rad"] for r in failed]), marker="s", s=20,
                    color="0.6", zorder=3)
-    title = f"{panel.title}\n{counts['safe']} safe, {counts['breached']} breached"
+    wrapped = "\n".join(textwrap.wrap(panel.title, TITLE_CHARS)) or panel.title
+    title = f"{wrapped}\n{counts['safe']} safe, {counts['breached']} breached"
     title += f", {len(failed)} failed" if failed else ""
     ax.set(xlim=(r_lo, r_hi), ylim=(t_lo, t_hi), xlabel="initial range r0 [m]",
            ylabel="initial bearing theta0 [deg]")
@@ -127,7 +139,7 @@ def _theta_boundary(ax: Any, panel: Panel, r_span: tuple, t_span: tuple) -> None
     theta_cw = clockwise_bearing(np.radians(theta_deg), panel.direction)
     if math.isfinite(panel.delta):
         region = theta_region(panel.circles, panel.delta, r, np.asarray(theta_cw))
-        ax.contourf(r, theta_deg, region, levels=[-np.inf, 0.0], colors=["#d8e8ff"], zorder=0)
+        ax.contourf(r, theta_deg, region, levels=[-np.inf, 0.0], colors=["#e4e4ee"], zorder=0)
         ax.contour(r, theta_deg, region, levels=[0.0], colors="navy", linewidths=1.2, zorder=1)
     ax.axvline(panel.circles.auxiliary_m, color="navy", ls="--", lw=0.8, zorder=1)
 
@@ -204,42 +216,61 @@ def plot_entries(path: Path, rows: Sequence[Row]) -> Path:
 def plot_by_grid(
     path: Path, rows: Sequence[Row], grid_keys: Sequence[str], safety_m: float
 ) -> Path:
-    """For each numeric grid key: worst closest approach (certified and not) and breached runs per
-    value, the values equally spaced and labelled."""
+    """For each grid key (numeric values in order, others by name): the worst closest approach
+    (certified and not, lines) and the breach rate of the finished runs with its 95 % Wilson
+    interval (bars with error bars, the count over each bar); the legend below the axes."""
+    from twin.sweep.intervals import wilson
+
     plt = _pyplot()
-    keys = [k for k in grid_keys if all(is_number(r.get(k)) for r in rows)]
+    keys = [k for k in grid_keys if any(r.get(k) is not None for r in rows)]
     count = max(len(keys), 1)
-    widest = max((len({r[k] for r in rows}) for k in keys), default=1)
-    width = max(6.5, 0.5 * widest + 2.5)
-    fig, axes = plt.subplots(1, count, figsize=(width * count, 4.2), squeeze=False)
-    most = 0
+    widest = max((len({str(r.get(k)) for r in rows}) for k in keys), default=1)
+    width = max(6.5, 0.6 * widest + 3.0)
+    fig, axes = plt.subplots(1, count, figsize=(width * count, 4.8), squeeze=False,
+                             layout="constrained")
     for ax, key in zip(axes.flat, keys, strict=False):
-        values = sorted({r[key] for r in rows})
+        values = _ordered({r.get(key) for r in rows})
         x = np.arange(len(values))
-        twin = ax.twinx()
+        rate_ax = ax.twinx()
         for offset, (name, certified, colour) in enumerate(
             (("certified", True, "tab:blue"), ("not certified", False, "tab:orange"))
         ):
-            worst, breached = [], []
+            worst, rate, low, high, labels = [], [], [], [], []
             for value in values:
-                group = [r for r in rows if r[key] == value and (r.get("certified") is True)
+                group = [r for r in rows if r.get(key) == value and (r.get("certified") is True)
                          == certified]
                 done = _finite([r for r in group if not is_failed(r)], "min_range_m")
                 worst.append(min((r["min_range_m"] for r in done), default=np.nan))
-                breached.append(sum(is_breach(r) for r in group))
+                interval = wilson(sum(is_breach(r) for r in done), len(done))
+                rate.append(interval.rate if interval.runs else 0.0)
+                low.append(interval.rate - interval.low if interval.runs else 0.0)
+                high.append(interval.high - interval.rate if interval.runs else 0.0)
+                labels.append(f"{interval.count}/{interval.runs}")
             ax.plot(x, worst, "o-", color=colour, label=f"worst closest approach, {name}")
-            twin.bar(x + (offset - 0.5) * 0.35, breached, width=0.35, color=colour, alpha=0.3)
-            most = max(most, *breached)
+            bars = rate_ax.bar(x + (offset - 0.5) * 0.36, rate, width=0.36, color=colour,
+                               alpha=0.35, yerr=[low, high], capsize=3, ecolor=colour,
+                               label=f"breach rate, {name} (95 % CI)")
+            rate_ax.bar_label(bars, labels=labels, fontsize=6, padding=2)
         ax.axhline(safety_m, color="red", lw=1.2, label=f"r_s = {safety_m:g} m")
-        ax.set_xticks(x, [f"{v:g}" for v in values], rotation=45 if len(values) > 6 else 0)
-        ax.set(xlabel=key, ylabel="closest approach [m]", title=f"by {key}")
-        twin.set_ylabel("breached runs (bars)")
-        twin.set_ylim(0, max(most, 1) * 1.15)
-        twin.yaxis.get_major_locator().set_params(integer=True)
-        ax.set_zorder(twin.get_zorder() + 1)
+        ax.set_xticks(x, [_tick(v) for v in values], rotation=30 if len(values) > 5 else 0)
+        ax.set(xlabel=key, ylabel="worst closest approach [m] (lines)", title=f"by {key}")
+        rate_ax.set_ylabel("breach rate of finished runs (bars)")
+        rate_ax.set_ylim(0, 1.12)
+        ax.set_zorder(rate_ax.get_zorder() + 1)
         ax.patch.set_visible(False)
-        ax.legend(fontsize=7, loc="best")
-    fig.tight_layout()
+        handles = ax.get_legend_handles_labels()[0] + rate_ax.get_legend_handles_labels()[0]
+        ax.legend(handles=handles, fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.2),
+                  ncols=2, frameon=False)
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def _ordered(values: set) -> list:
+    """Grid values in order: numbers ascending, then the others by their text."""
+    numbers = sorted(v for v in values if is_number(v))
+    return numbers + sorted((v for v in values if not is_number(v)), key=str)
+
+
+def _tick(value: Any) -> str:
+    return f"{value:g}" if is_number(value) else str(value)

@@ -1,4 +1,10 @@
-"""A sweep's report: ``sweep.json`` (``counts.summarise``) and ``report.md`` with its figures."""
+"""A sweep's report: ``sweep.json`` (``counts.summarise``) and ``report.md`` with its figures.
+
+Every rate stated (breach, entries into C_a, convergence) carries its count and a 95 % Wilson
+interval (``sweep.intervals``): in sweep.json under ``rates`` and in each group, in report.md,
+and as error bars in ``by_grid.png``. A breach rate is over finished runs (failed runs neither
+breach nor keep r_s).
+"""
 
 from __future__ import annotations
 
@@ -18,11 +24,12 @@ from twin.sweep.counts import (
     reproduce_command,
     summarise,
 )
+from twin.sweep.intervals import Rate, wilson
 from twin.sweep.model import RunSpec, SweepSpec, toml_value
-from twin.sweep.table import is_number
+from twin.sweep.table import is_breach, is_failed, is_number
 
-__all__ = ["closest", "entry_counts", "exit_status", "finding", "markdown", "reproduce_command",
-           "summarise", "write_json", "write_report"]
+__all__ = ["breach_rate", "closest", "entry_counts", "exit_status", "finding", "markdown",
+           "rates", "reproduce_command", "summarise", "write_json", "write_report"]
 
 Row = Mapping[str, Any]
 BREACH_ROWS_SHOWN = 50
@@ -37,6 +44,43 @@ def write_json(path: Path, summary: Mapping[str, Any]) -> Path:
     return path
 
 
+def breach_rate(rows: Sequence[Row]) -> Rate:
+    """Breached runs of the finished ``rows`` (status ok), with its 95 % interval."""
+    done = [r for r in rows if not is_failed(r)]
+    return wilson(sum(is_breach(r) for r in done), len(done))
+
+
+def convergence_rate(rows: Sequence[Row]) -> Rate:
+    """Finished runs that converged onto C_d (``converged`` true), with its 95 % interval."""
+    done = [r for r in rows if not is_failed(r) and r.get("converged") in (True, False)]
+    return wilson(sum(r["converged"] is True for r in done), len(done))
+
+
+def rates(rows: Sequence[Row], entries: Mapping[str, Any]) -> dict[str, Any]:
+    """Every rate the report states, each ``Rate.as_dict`` (count, runs, rate, ci95)."""
+    subsets = {
+        "all": rows,
+        "certified": [r for r in rows if r.get("certified") is True],
+        "not certified": [r for r in rows if r.get("certified") is not True],
+        "in Theta": [r for r in rows if r.get("in_theta") is True],
+        "outside Theta": [r for r in rows if r.get("in_theta") is not True],
+    }
+    out: dict[str, Any] = {
+        "breach": {name: breach_rate(group).as_dict() for name, group in subsets.items()},
+        "converged": convergence_rate(rows).as_dict(),
+        "more_than_one_entry": {},
+    }
+    for regime in ("proven", "theorem6_only", "below_threshold"):
+        side = entries[regime]
+        out["more_than_one_entry"][regime] = wilson(side["more_than_once"], side["runs"]).as_dict()
+    return out
+
+
+def _rate_text(rate: Mapping[str, Any]) -> str:
+    low, high = rate["ci95"]
+    return Rate(rate["count"], rate["runs"], low, high).text()
+
+
 def markdown(summary: Mapping[str, Any], figures: Sequence[str]) -> str:
     """report.md: the finding, a counts table, the figures, the breaches and the failures."""
     lines = [f"# Sweep `{summary['name']}`", "", f"**{summary['finding']}**", ""]
@@ -45,15 +89,23 @@ def markdown(summary: Mapping[str, Any], figures: Sequence[str]) -> str:
         f"sample(s) x {summary['grid_points']} grid point(s) = {summary['planned_runs']} runs; "
         f"{summary['runs']} in the table.",
         "",
-        "| group | runs | failed | breached r_s | closest approach |",
+        "Rates are of finished runs, with 95 % Wilson score intervals.",
+        "",
+        "| group | runs | failed | breached r_s (rate, 95 % CI) | closest approach |",
         "| --- | ---: | ---: | ---: | ---: |",
     ]
+    breach = summary.get("rates", {}).get("breach", {})
     for group in summary["groups"]:
+        rate = breach.get(group["group"])
+        shown = _rate_text(rate) if rate else str(group["breached"])
         lines.append(
-            f"| {group['group']} | {group['runs']} | {group['failed']} | {group['breached']} "
+            f"| {group['group']} | {group['runs']} | {group['failed']} | {shown} "
             f"| {format_m(group['closest_approach_m'])} |"
         )
-    lines += ["", *_entries_text(summary["aux_entries"]), ""]
+    if "rates" in summary:
+        lines += ["", f"All finished runs: breached {_rate_text(breach['all'])}; converged "
+                      f"onto C_d {_rate_text(summary['rates']['converged'])}."]
+    lines += ["", *_entries_text(summary["aux_entries"], summary.get("rates")), ""]
     lines += [f"![{Path(name).stem}]({name})" for name in figures]
     lines += ["", *_breach_section(summary), "", *_failure_section(summary), ""]
     execution = summary.get("execution") or {}
@@ -63,12 +115,15 @@ def markdown(summary: Mapping[str, Any], figures: Sequence[str]) -> str:
     return "\n".join(lines)
 
 
-def _entries_text(entries: Mapping[str, Any]) -> list[str]:
+def _entries_text(entries: Mapping[str, Any], all_rates: Mapping[str, Any] | None) -> list[str]:
     def side(name: str, label: str) -> str:
         group = entries[name]
-        most = "n/a" if group["max_entries"] is None else group["max_entries"]
+        most = "none" if group["max_entries"] is None else group["max_entries"]
+        more = group["more_than_once"]
+        if all_rates:
+            more = _rate_text(all_rates["more_than_one_entry"][name])
         return (f"| {label} | {group['runs']} | {group['at_most_once']} | "
-                f"{group['more_than_once']} | {most} |")
+                f"{more} | {most} |")
 
     return [
         "## Auxiliary-circle entries against the kappa threshold",
@@ -76,7 +131,8 @@ def _entries_text(entries: Mapping[str, Any]) -> list[str]:
         f"{entries['rule']}. Runs started in Theta, by regime "
         f"({entries['threshold_undefined']} finished runs outside Theta have no threshold):",
         "",
-        "| kappa regime | runs | at most one entry | more than one | most entries |",
+        "| kappa regime | runs | at most one entry | more than one (rate, 95 % CI) | most "
+        "entries |",
         "| --- | ---: | ---: | ---: | ---: |",
         side("proven", "kappa >= k V delta^2 (proven)"),
         side("theorem6_only", "kappa_thr <= kappa < k V delta^2 (Theorem 6 only)"),
@@ -180,7 +236,9 @@ def write_report(
     from twin.sweep import plots
 
     r_s, r_a = sweep_circles(spec, runs)
-    summary = _clean(summarise(spec, runs, rows, safety_m=r_s, execution=execution))
+    summary = dict(summarise(spec, runs, rows, safety_m=r_s, execution=execution))
+    summary["rates"] = rates(rows, summary["aux_entries"])
+    summary = _clean(summary)
     write_json(out_dir / "sweep.json", summary)
     panels = grid_panels(spec, runs, rows)
     ref_s = r_s if r_s is not None else min(p.circles.safety_m for p in panels)
