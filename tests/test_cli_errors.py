@@ -69,7 +69,8 @@ def test_summary_printer_survives_a_run_that_never_started(tmp_path):
     summary = {"scenario": "s", "seed": 1, "status": "error",
                "error": "cannot connect to QTM at 127.0.0.1:1", "expectations": []}
     text = format_summary(summary, tmp_path, True)
-    assert "cannot connect to QTM" in text and "hull n/a" in text
+    assert "cannot connect to QTM" in text and "n/a of the body's rim" in text
+    assert "safe: n/a" in text and "convergence n/a" in text
 
 
 def test_twin_lab_with_qtm_unreachable_is_a_verdict_not_a_traceback(tmp_path):

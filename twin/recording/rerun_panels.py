@@ -194,9 +194,13 @@ def law_panel(names: tuple[str, ...]) -> Panel:
 
 
 def run_panels(info: RunInfo) -> tuple[Panel, ...]:
-    """Every panel of this run: ``PANELS``, plus ``law_panel`` when the law logs columns."""
+    """Every panel of this run that can have data: ``PANELS`` (without the barrier margin for
+    a law that has no delta, such as Cao et al.'s), plus ``law_panel`` when the law logs
+    columns."""
     names = law_columns(info)
-    return PANELS + ((law_panel(names),) if names else ())
+    has_delta = math.isfinite(Constants.from_info(info).delta)
+    panels = tuple(p for p in PANELS if has_delta or p.name != "barrier_margin")
+    return panels + ((law_panel(names),) if names else ())
 
 
 def panel_extent(panel: Panel, values: np.ndarray) -> tuple[float, float] | None:

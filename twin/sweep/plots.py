@@ -232,9 +232,11 @@ def plot_by_grid(
         values = _ordered({r.get(key) for r in rows})
         x = np.arange(len(values))
         rate_ax = ax.twinx()
-        for offset, (name, certified, colour) in enumerate(
-            (("certified", True, "tab:blue"), ("not certified", False, "tab:orange"))
-        ):
+        sides = [side for side in (("certified", True, "tab:blue"),
+                                   ("not certified", False, "tab:orange"))
+                 if any((r.get("certified") is True) == side[1] for r in rows)]
+        for offset, (name, certified, colour) in enumerate(sides):
+            offset = offset if len(sides) > 1 else 0.5  # one side: its bars centred
             worst, rate, low, high, labels = [], [], [], [], []
             for value in values:
                 group = [r for r in rows if r.get(key) == value and (r.get("certified") is True)

@@ -84,6 +84,10 @@ def _rate_text(rate: Mapping[str, Any]) -> str:
 def markdown(summary: Mapping[str, Any], figures: Sequence[str]) -> str:
     """report.md: the finding, a counts table, the figures, the breaches and the failures."""
     lines = [f"# Sweep `{summary['name']}`", "", f"**{summary['finding']}**", ""]
+    breach = summary.get("rates", {}).get("breach", {})
+    if breach:
+        lines += [f"Breach rate of the finished certified runs: {_rate_text(breach['certified'])};"
+                  f" of the others: {_rate_text(breach['not certified'])}.", ""]
     lines += [
         f"Base scenario `{summary['base']}`, sweep seed {summary['seed']}: {summary['samples']} "
         f"sample(s) x {summary['grid_points']} grid point(s) = {summary['planned_runs']} runs; "
@@ -94,7 +98,6 @@ def markdown(summary: Mapping[str, Any], figures: Sequence[str]) -> str:
         "| group | runs | failed | breached r_s (rate, 95 % CI) | closest approach |",
         "| --- | ---: | ---: | ---: | ---: |",
     ]
-    breach = summary.get("rates", {}).get("breach", {})
     for group in summary["groups"]:
         rate = breach.get(group["group"])
         shown = _rate_text(rate) if rate else str(group["breached"])
