@@ -121,3 +121,18 @@ def test_the_last_blueprint_stored_holds_the_data_in_its_y_ranges(run):
     lows = sorted(r[0][0] if isinstance(r[0], list) else r[0] for r in ranges.values())
     _, margin = rrd_series(path, "/plots/barrier_margin")
     assert any(low <= np.nanmin(margin) for low in lows)
+
+
+def test_a_law_without_delta_has_no_barrier_panel():
+    """Cao et al.'s law has no delta: its run shows no empty barrier-margin panel."""
+    import dataclasses
+
+    from tests.recording_fixtures import run_info
+    from twin.recording.rerun_panels import run_panels
+
+    blf = run_info(20.0)
+    controller = {k: v for k, v in blf.scenario["controller"].items() if k != "delta"}
+    cao = dataclasses.replace(blf, scenario={**blf.scenario,
+                                             "controller": {**controller, "law": "cao"}})
+    assert "barrier_margin" in [p.name for p in run_panels(blf)]
+    assert "barrier_margin" not in [p.name for p in run_panels(cao)]

@@ -70,3 +70,56 @@ def test_help_documents_the_screenshot():
     done = twin("view", "--help")
     assert "--screenshot PNG" in done.stdout and "--at T_S" in done.stdout
     assert "--size WxH" in done.stdout
+
+
+def test_the_run_s_nominal_end_is_its_last_tick():
+    from twin.recording.screenshot import cursor_time
+
+    assert cursor_time(150.0, 149.981, 150.0) == 149.981   # --at 150 for a 150 s run
+    assert cursor_time(None, 149.981, 150.0) == 149.981
+    assert cursor_time(4.0, 149.981, 150.0) == 4.0
+    with pytest.raises(ValueError, match="--at 150.5"):
+        cursor_time(150.5, 149.981, 150.0)
+    with pytest.raises(ValueError, match="--at 150"):
+        cursor_time(150.0, 149.981, None)  # no duration known: the last tick is the end
+
+
+def test_tab_choices_are_the_blueprint_s_tabs():
+    from twin.cli.view import TAB_CHOICES
+    from twin.recording.rerun_blueprint import TABS
+
+    assert TAB_CHOICES == TABS
+
+
+def test_a_run_mcap_is_a_recording_to_open(run_dir, tmp_path):
+    from twin.cli.view import recording_path
+
+    mcap = tmp_path / "run.mcap"
+    mcap.write_bytes(b"\x89MCAP0\r\n")
+    assert recording_path(mcap) == mcap
+    assert recording_path(tmp_path) == mcap          # a folder with only a run.mcap
+    assert recording_path(run_dir) == run_dir / "run.rrd"
+    assert recording_path(tmp_path / "nothing") is None
+    done = twin("view", str(mcap), "--screenshot", str(tmp_path / "x.png"), "--tab", "paper")
+    assert done.returncode == 2 and "only a run.rrd has the plot tabs" in done.stderr
+    done = twin("view", str(run_dir), "--tab", "diagnostics")
+    assert done.returncode == 2 and "--tab needs --screenshot" in done.stderr
+
+
+def test_the_diagnostics_tab_is_pictured_at_the_run_s_nominal_end(run_dir, tmp_path):
+    """``--tab diagnostics --at 12`` on a 12 s run (last tick 11.98 s): a real picture, and a
+    different one from the paper tab's."""
+    if rerun_executable() is None:
+        pytest.skip("no rerun viewer binary")
+    shots = {}
+    for tab in ("paper", "diagnostics"):
+        png = tmp_path / f"{tab}.png"
+        done = twin("view", str(run_dir), "--screenshot", str(png), "--at", "12", "--tab", tab,
+                    "--size", "960x540")
+        if done.returncode != 0 and any(s in done.stderr for s in NO_RENDERER):
+            pytest.skip(f"the rerun viewer cannot render here: {done.stderr.strip()[-200:]}")
+        assert done.returncode == 0, done.stderr
+        assert "at t = 11.980 s of 11.980 s" in done.stdout and f"tab {tab}" in done.stdout
+        shots[tab] = imread(png)[..., :3]
+    right = slice(shots["paper"].shape[1] // 2, None)  # the plots' half differs
+    assert np.abs(shots["paper"][:, right] - shots["diagnostics"][:, right]).mean() > 0.01

@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 
+import numpy as np
 import rerun.blueprint as rrb
 
 from twin.recording.rerun_columns import EVENTS_SO_FAR, TIMELINE
@@ -151,17 +152,19 @@ def split_panels(panels: Sequence[Panel]) -> tuple[list[Panel], list[Panel]]:
 
 def build_blueprint(info: RunInfo, panels: Sequence[Panel] | None = None,
                     active_tab: int = 0,
-                    y_ranges: Mapping[str, tuple[float, float]] | None = None) -> rrb.Blueprint:
+                    y_ranges: Mapping[str, tuple[float, float]] | None = None,
+                    path_xy: np.ndarray | None = None) -> rrb.Blueprint:
     """The layout described in the module docstring, for this run's panels; ``active_tab``
     0 opens on the paper's panels, 1 on the diagnostics; ``y_ranges``: the y axis of each
-    panel by name (``panel_ranges``; a panel not named there is fitted by rerun)."""
+    panel by name (``panel_ranges``; a panel not named there is fitted by rerun); ``path_xy``:
+    the robot's path [m], which the arena then frames whole."""
     panels = run_panels(info) if panels is None else tuple(panels)
     ranges = dict(y_ranges or {})
     paper, diagnostics = split_panels(panels)
     arena = rrb.Spatial3DView(
         name="Arena (top view)",
         origin="world",
-        eye_controls=top_view_eye(info),
+        eye_controls=top_view_eye(info, path_xy),
         line_grid=rrb.LineGrid3D(visible=False),
         time_ranges=rrb.VisibleTimeRange(
             TIMELINE,
@@ -194,13 +197,14 @@ def build_blueprint(info: RunInfo, panels: Sequence[Panel] | None = None,
     )
 
 
-def top_view_eye(info: RunInfo) -> rrb.EyeControls3D:
+def top_view_eye(info: RunInfo, path_xy: np.ndarray | None = None) -> rrb.EyeControls3D:
     """A camera above the target looking straight down (+x right, +y up), framing the desired
-    circle and the start position with a margin of about 15 % (``rerun_scene.eye_height``)."""
+    circle and the start position with a margin of about 15 %, and the whole path ``path_xy``
+    when given (``rerun_scene.eye_height``)."""
     hx, hy = (float(v) for v in info.geometry["target_xy"])
     return rrb.EyeControls3D(
         kind=rrb.Eye3DKind.Orbital,
-        position=(hx, hy, eye_height(info)),
+        position=(hx, hy, eye_height(info, path_xy)),
         look_target=(hx, hy, 0.0),
         eye_up=(0.0, 1.0, 0.0),
     )

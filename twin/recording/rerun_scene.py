@@ -80,20 +80,30 @@ def label_texts(info: RunInfo) -> tuple[tuple[str, float, RGB], ...]:
                  for _name, key, symbol, color in CIRCLES)
 
 
-def arena_px_per_m(info: RunInfo) -> float:
-    """Scale of the stored top view at a 1280x720 window [px/m] (``top_view_eye``)."""
-    return ARENA_VIEW_PX[1] / (2.0 * VISIBLE_HALF_HEIGHT_PER_EYE_HEIGHT * eye_height(info))
+def arena_px_per_m(info: RunInfo, path_xy: np.ndarray | None = None) -> float:
+    """Scale of the stored top view at a 1280x720 window [px/m] (``eye_height``)."""
+    height = eye_height(info, path_xy)
+    return ARENA_VIEW_PX[1] / (2.0 * VISIBLE_HALF_HEIGHT_PER_EYE_HEIGHT * height)
 
 
-def eye_height(info: RunInfo) -> float:
-    """The top view's camera height [m]: twice the framed extent plus 0.25 m (``top_view_eye``)."""
+def eye_height(info: RunInfo, path_xy: np.ndarray | None = None) -> float:
+    """The top view's camera height [m]: twice the framed extent plus 0.25 m, the extent being
+    the larger of r_d and the start range; with the robot's path ``path_xy`` (m, 2) [m], high
+    enough that the whole path and the robot (0.12 m) fit in the 1280x720 view."""
     g = info.geometry
     hx, hy = (float(v) for v in g["target_xy"])
     extent = float(g["desired_m"])
     robot = info.scenario.get("robot", {})
     if "x_m" in robot and "y_m" in robot:
         extent = max(extent, math.hypot(float(robot["x_m"]) - hx, float(robot["y_m"]) - hy))
-    return 2.0 * extent + 0.25
+    height = 2.0 * extent + 0.25
+    if path_xy is not None and len(path_xy):
+        xy = np.asarray(path_xy, dtype=float)[:, :2]
+        aspect = ARENA_VIEW_PX[0] / ARENA_VIEW_PX[1]
+        need = max(float(np.abs(xy[:, 1] - hy).max()),
+                   float(np.abs(xy[:, 0] - hx).max()) / aspect) + 0.12
+        height = max(height, need / VISIBLE_HALF_HEIGHT_PER_EYE_HEIGHT)
+    return height
 
 
 def label_box(label: Label, px_per_m: float) -> tuple[float, float, float, float]:
@@ -147,7 +157,7 @@ def place_labels(info: RunInfo, path_xy: np.ndarray | None = None,
     own circle (the shortest leader line)."""
     g = info.geometry
     hx, hy = (float(v) for v in g["target_xy"])
-    scale = px_per_m or arena_px_per_m(info)
+    scale = px_per_m or arena_px_per_m(info, path_xy)
     half_h = 0.5 * ARENA_VIEW_PX[1] / scale
     half_w = 0.5 * ARENA_VIEW_PX[0] / scale
     path = _predicted_path(info) if path_xy is None else np.asarray(path_xy, float)[:, :2]

@@ -216,8 +216,8 @@ class RerunSink:
         trail = np.concatenate(self._trail_points) if self._trail_points else None
         send_labels(rec, self._info, trail)
         ranges = panel_ranges(self._panels, self._extents)
-        rec.send_blueprint(build_blueprint(self._info, self._panels, y_ranges=ranges),
-                           make_active=True, make_default=True)
+        blueprint = build_blueprint(self._info, self._panels, y_ranges=ranges, path_xy=trail)
+        rec.send_blueprint(blueprint, make_active=True, make_default=True)
 
     def _track(self, panel: Panel, values: np.ndarray) -> None:
         """Widen the panel's running extent by these rows'."""

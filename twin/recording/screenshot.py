@@ -62,7 +62,9 @@ def parse_size(text: str) -> tuple[int, int]:
 def view_blueprint(rrd: str | Path, tab: str, out: str | Path) -> Path:
     """Write to ``out`` (.rbl) the blueprint of run.rrd ``rrd`` opened on plot tab ``tab``
     (one of ``rerun_blueprint.TABS``): the run's panels with the y ranges of its data."""
-    from twin.recording.readback import read_rrd, rrd_series
+    import numpy as np
+
+    from twin.recording.readback import read_rrd, rrd_columns, rrd_series
     from twin.recording.rerun_blueprint import TABS, build_blueprint, panel_ranges
     from twin.recording.rerun_panels import panel_extent, run_panels
     from twin.recording.rerun_sink import APPLICATION_ID
@@ -77,8 +79,10 @@ def view_blueprint(rrd: str | Path, tab: str, out: str | Path) -> Path:
         extent = panel_extent(panel, values) if len(values) else None
         if extent is not None:
             extents[panel.name] = extent
+    _, xy = rrd_columns(rrd, "/world/robot", "Transform3D:translation")
+    path = np.array([row[0][:2] for row in xy if row], dtype=float)[::5] if xy else None
     blueprint = build_blueprint(info, panels, active_tab=TABS.index(tab),
-                                y_ranges=panel_ranges(panels, extents))
+                                y_ranges=panel_ranges(panels, extents), path_xy=path)
     blueprint.save(APPLICATION_ID, str(out))
     return Path(out)
 
