@@ -123,3 +123,25 @@ def test_the_diagnostics_tab_is_pictured_at_the_run_s_nominal_end(run_dir, tmp_p
         shots[tab] = imread(png)[..., :3]
     right = slice(shots["paper"].shape[1] // 2, None)  # the plots' half differs
     assert np.abs(shots["paper"][:, right] - shots["diagnostics"][:, right]).mean() > 0.01
+
+
+def test_the_mcap_layout_is_a_top_view_beside_the_events(tmp_path):
+    """The layout set on a run.mcap in rerun: a container holding a 3D view looking straight
+    down on H from above and a text log of /events; the side panels hidden."""
+    from tests.recording_fixtures import drive
+    from twin.recording.mcap_sink import McapSink
+    from twin.recording.screenshot import mcap_layout
+
+    drive([McapSink(tmp_path / "run.mcap")], duration_s=4.0)
+    layout = mcap_layout(tmp_path / "run.mcap")
+    root = layout["/viewport"]["ViewportBlueprint"]["root_container"]
+    container = layout[f"/container/{root}"]["ContainerBlueprint"]
+    kinds = [layout[v]["ViewBlueprint"]["class_identifier"] for v in container["contents"]]
+    assert kinds == ["3D", "TextLog"]
+    arena, events = container["contents"]
+    assert layout[events]["ViewBlueprint"]["space_origin"] == "/events"
+    eye = layout[f"{arena}/EyeControls3D"]["EyeControls3D"]
+    assert eye["look_target"] == [0.0, 0.0, 0.0] and eye["position"][2] > 2.0
+    assert eye["position"][:2] == [0.0, 0.0]
+    for panel in ("/blueprint_panel", "/selection_panel"):
+        assert layout[panel]["PanelBlueprint"]["state"] == "Hidden"

@@ -116,7 +116,12 @@ def screenshot(rrd: Path, args: argparse.Namespace) -> int:
 
     from twin.errors import RecordingError
     from twin.recording.readback import read_rrd
-    from twin.recording.screenshot import parse_size, take_screenshot, view_blueprint
+    from twin.recording.screenshot import (
+        mcap_layout,
+        parse_size,
+        take_screenshot,
+        view_blueprint,
+    )
 
     try:
         size = parse_size(args.size)
@@ -132,6 +137,7 @@ def screenshot(rrd: Path, args: argparse.Namespace) -> int:
             options: dict = {"at_s": args.at, "size": size}
             if rrd.suffix == ".mcap":
                 options["timeline"] = MCAP_TIMELINE
+                options["layout"] = mcap_layout(rrd)
             else:
                 info = read_rrd(rrd).info or {}
                 options["nominal_end_s"] = info.get("duration_s")

@@ -87,6 +87,48 @@ def view_blueprint(rrd: str | Path, tab: str, out: str | Path) -> Path:
     return Path(out)
 
 
+def mcap_layout(mcap: str | Path) -> dict:
+    """A layout for run.mcap opened in rerun, in the viewer-control form
+    (``ViewerClient.set_blueprint``): the arena seen from above (the points rerun converts from
+    the Foxglove point clouds, framed as run.rrd's arena, no grid) beside the events (the
+    converted ``foxglove.Log``), the side panels hidden, the time panel collapsed. rerun's own
+    layout for an MCAP (a perspective 3D view, a log, every side panel open) is replaced after
+    the file has loaded: a blueprint file given beside an MCAP is not applied by rerun 0.41. The
+    run's geometry comes from the MCAP's ``run_info`` metadata."""
+    import json
+    import uuid
+
+    from twin.recording.readback import read_mcap
+    from twin.recording.rerun_scene import eye_height
+
+    meta = read_mcap(mcap).metadata.get("run_info", {})
+    info = recording_info(mcap, json.loads(meta["json"]) if "json" in meta else None)
+    hx, hy = (float(v) for v in info.geometry["target_xy"])
+    root, arena, events = (str(uuid.uuid4()) for _ in range(3))
+    contents = {"ViewContents": {"query": ["+ $origin/**", "- /__properties/**"]}}
+    return {
+        "/viewport": {"ViewportBlueprint": {"root_container": root}},
+        f"/container/{root}": {"ContainerBlueprint": {
+            "container_kind": "Horizontal", "contents": [f"/view/{arena}", f"/view/{events}"],
+            "col_shares": [3.0, 2.0], "visible": True}},
+        f"/view/{arena}": {"ViewBlueprint": {
+            "class_identifier": "3D", "display_name": "Arena (top view; run.mcap)",
+            "space_origin": "/", "visible": True}},
+        f"/view/{arena}/ViewContents": contents,
+        f"/view/{arena}/EyeControls3D": {"EyeControls3D": {
+            "kind": "Orbital", "position": [hx, hy, eye_height(info)],
+            "look_target": [hx, hy, 0.0], "eye_up": [0.0, 1.0, 0.0]}},
+        f"/view/{arena}/LineGrid3D": {"LineGrid3D": {"visible": False}},
+        f"/view/{events}": {"ViewBlueprint": {
+            "class_identifier": "TextLog", "display_name": "Events (run.mcap /events)",
+            "space_origin": "/events", "visible": True}},
+        f"/view/{events}/ViewContents": contents,
+        "/blueprint_panel": {"PanelBlueprint": {"state": "Hidden"}},
+        "/selection_panel": {"PanelBlueprint": {"state": "Hidden"}},
+        "/time_panel": {"TimePanelBlueprint": {"state": "Collapsed"}},
+    }
+
+
 def recording_info(rrd: str | Path, document: dict | None):
     """The ``RunInfo`` a recording was written with, from its ``run/info`` document."""
     from twin.trace.columns import RunInfo
@@ -164,7 +206,7 @@ def take_screenshot(rrd: str | Path, png: str | Path, *, at_s: float | None = No
                     size: tuple[int, int] = (1280, 720), executable: str | None = None,
                     timeout_s: float = 60.0, settle_s: float = 1.0, notices_s: float = 6.5,
                     blueprint: str | Path | None = None, timeline: str = TIMELINE,
-                    nominal_end_s: float | None = None) -> Shot:
+                    nominal_end_s: float | None = None, layout: dict | None = None) -> Shot:
     """Save ``png``: the viewer on ``rrd`` at ``size`` pixels with the cursor at ``at_s``
     (seconds of simulation time; None: the end of the run), at least ``settle_s`` after the
     cursor moved (the plots animate to their bounds) and ``notices_s`` after the viewer started
@@ -172,6 +214,7 @@ def take_screenshot(rrd: str | Path, png: str | Path, *, at_s: float | None = No
     to show instead of the stored one. ``timeline``: the one to seek (``message_log_time``
     for a run.mcap opened in rerun: its times are the run's nanoseconds after 1970).
     ``nominal_end_s``: the run's duration; an ``at_s`` up to it is taken as its last tick.
+    ``layout``: a blueprint in the viewer-control form, set once the file has loaded.
     Raises ``RecordingError`` if the viewer cannot start or render here, ``ValueError`` if
     ``at_s`` lies outside the run."""
     from twin.recording.readback import rerun_executable
@@ -200,6 +243,8 @@ def take_screenshot(rrd: str | Path, png: str | Path, *, at_s: float | None = No
             end_s = line.end / NS_PER_S - start_s
             at = cursor_time(at_s, end_s, nominal_end_s)
             cursor = round((at + start_s) * NS_PER_S) / NS_PER_S
+            if layout is not None:
+                client.set_blueprint(layout, store_id=recording.store_id)
             where = {"timestamp": cursor} if line.time_type == "timestamp" else {"duration": cursor}
             client.set_time(timeline, play_state="paused", recording=recording.store_id, **where)
             # the plots animate to their bounds; the viewer's start-up notices fade after ~6 s
