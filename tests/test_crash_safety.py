@@ -34,11 +34,15 @@ from twin.recording.readback import (
     rrd_series,
 )
 from twin.recording.recorder_process import ABANDONED
+from twin.recording.rerun_panels import PAPER_PANELS
 from twin.recording.run_folder import execute, prepare_run_dir
 from twin.scenario import load_scenario
 from twin.trace.writer import BLOCK_S
 
 from .conftest import nan_in_physics_after
+
+TRUE_RANGE = [s.label for s in PAPER_PANELS[0].series].index("r (true)")
+"""Column of the true range in /plots/range (the measured range comes first, drawn under it)."""
 
 NS = 1_000_000_000
 BLOCK_NS = round(BLOCK_S * NS)
@@ -133,7 +137,7 @@ def test_killed_run_process_leaves_every_row_it_sent_in_every_file(orphaned_run)
     assert trace["t_ns"].size >= 3000
     t, values = rrd_series(orphaned_run / "run.rrd", "/plots/range")
     np.testing.assert_array_equal(t, trace["t_ns"])  # one child hands each sink the same blocks
-    np.testing.assert_array_equal(values[:, 0], trace["range_m"])
+    np.testing.assert_array_equal(values[:, TRUE_RANGE], trace["range_m"])
     metrics = mcap_metrics(orphaned_run / "run.mcap")
     np.testing.assert_array_equal(metrics["t_ns"], trace["t_ns"])
     np.testing.assert_array_equal(metrics["range_m"], trace["range_m"])
@@ -186,7 +190,7 @@ def test_killed_rrd_reads_up_to_its_last_flush(killed_run):
     assert len(t) >= 2500
     n = min(len(t), trace["t_ns"].size)  # the CSV, written first, may be a block ahead
     np.testing.assert_array_equal(t[:n], trace["t_ns"][:n])
-    np.testing.assert_array_equal(values[:n, 0], trace["range_m"][:n])
+    np.testing.assert_array_equal(values[:n, TRUE_RANGE], trace["range_m"][:n])
     # one send per block: the SDK's batch still in memory, the send and the block in progress
     assert abs(int(trace["t_ns"][-1]) - int(t[-1])) < 4 * BLOCK_NS
 

@@ -20,9 +20,9 @@ from twin.recording import (
     TRAIL_RGB,
 )
 from twin.recording.readback import rrd_series
+from twin.recording.rerun_labels import CLEARANCE_M, Label, label_box, leader_end, place_labels
 from twin.recording.rerun_panels import PANELS, TRUE_RANGE_RATE, Constants, _range_rate_panel
 from twin.recording.rerun_panels import panel_values as values_of
-from twin.recording.rerun_scene import CLEARANCE_M, Label, label_box, leader_end, place_labels
 from twin.recording.rerun_sink import RerunSink
 
 DARK_BACKGROUND = (13, 13, 13)  # the 3D view's background, sampled from a screenshot

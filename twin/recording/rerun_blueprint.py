@@ -28,8 +28,8 @@ import numpy as np
 import rerun.blueprint as rrb
 
 from twin.recording.rerun_columns import EVENTS_SO_FAR, TIMELINE
+from twin.recording.rerun_labels import eye_height
 from twin.recording.rerun_panels import Panel, run_panels
-from twin.recording.rerun_scene import eye_height
 from twin.trace.columns import RunInfo
 
 PAPER_TAB = "Paper: r, θ, Ω  (time: +1m = 60 s)"

@@ -99,7 +99,7 @@ def mcap_layout(mcap: str | Path) -> dict:
     import uuid
 
     from twin.recording.readback import read_mcap
-    from twin.recording.rerun_scene import eye_height
+    from twin.recording.rerun_labels import eye_height
 
     meta = read_mcap(mcap).metadata.get("run_info", {})
     info = recording_info(mcap, json.loads(meta["json"]) if "json" in meta else None)
