@@ -8,7 +8,9 @@ SSH without X forwarding), or with ``--print``, it prints the commands to run el
 viewer runs headless, the time cursor is set to ``T_S`` and the picture saved
 (``recording.screenshot``). ``RUN_DIR/run.mcap`` (or a run folder that has only a run.mcap) is
 opened the same way: rerun reads MCAP and converts its Foxglove messages (the frame tree, the
-scene, the log) into its own views.
+scene, the log) into its own views. Its picture uses the top view beside the events
+(``recording.screenshot.mcap_layout``); a viewer opened on a display shows rerun's own MCAP
+layout (a perspective 3D view and the log), which the user arranges.
 """
 
 from __future__ import annotations
