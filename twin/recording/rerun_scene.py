@@ -1,19 +1,24 @@
-"""The arena of run.rrd: static target, circles with labels on their rims, robot body, heading.
+"""The arena of run.rrd: static target, circles with labelled leader lines, robot body, heading;
+the events.
 
 Layout (``world`` is z-up, metres): ``world/target`` (H), ``world/circles/{desired,auxiliary,
-safety}`` (line loops) with ``world/circles/labels`` (one labelled point on the top of each rim,
-so the labels stand apart by the radii's differences and away from H), ``world/robot/{body,
-heading}`` in the frame ``world/robot`` (its Transform3D comes per tick), ``world/trail`` (its
-strips come per tick, see ``RerunSink``). Colours are mid-luminance so they read on the viewer's
-dark and light themes.
+safety}`` (line loops) with ``world/circles/labels`` (one labelled point per circle, placed
+where the robot does not drive, see ``rerun_labels.place_labels``) and
+``world/circles/leaders`` (a line from each label to its circle's rim, in its colour),
+``world/robot/{body, heading}`` in the frame ``world/robot`` (its Transform3D comes per
+tick), ``world/trail`` (its strips come per tick, see ``RerunSink``). Colours are
+mid-luminance so they read on the viewer's dark and light themes.
+
+The labels are stored at open, away from the disc the robot starts in (a guess), and again at
+close away from the whole trail (the viewer shows the last), so at every instant of the run no
+part of the trail, the robot or a circle runs through a label. The 3D view draws no grid
+(its lines crossed every label); the circles' labels give the scale.
 """
 
 from __future__ import annotations
 
 import json
-import math
 from collections.abc import Sequence
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -21,63 +26,19 @@ import rerun as rr
 
 from twin.recording import (
     ARENA_TARGET_RGB,
-    AUXILIARY_RGB,
-    DESIRED_RGB,
     HEADING_RGB,
     RGB,
     ROBOT_BODY_RGB,
-    SAFETY_RGB,
     TRAIL_RGB,
     event_severity,
 )
-from twin.recording.rerun_columns import circle_points, time_column
-from twin.recording.rerun_panels import Panel
+from twin.recording.rerun_columns import EVENTS_SO_FAR, circle_points, time_column
+from twin.recording.rerun_labels import CIRCLES, send_labels
+from twin.recording.rerun_panels import AGGREGATION, Panel
 from twin.trace.columns import Event, RunInfo
 
 BODY_HEIGHT_M = 0.05
 HEADING_ARROW_M = 0.15
-LABEL_ANGLE_RAD = math.pi / 2
-"""Where on its rim each circle's label sits: the top (+y from H)."""
-
-CIRCLES: tuple[tuple[str, str, str, RGB], ...] = (
-    ("desired", "desired_m", "C_d", DESIRED_RGB),
-    ("auxiliary", "auxiliary_m", "C_a", AUXILIARY_RGB),
-    ("safety", "safety_m", "C_s", SAFETY_RGB),
-)
-
-
-@dataclass(frozen=True)
-class Label:
-    """A text drawn at a point of the arena: anchor (x, y) [m], text, colour."""
-
-    x_m: float
-    y_m: float
-    text: str
-    color: RGB
-
-
-def circle_labels(info: RunInfo) -> tuple[Label, ...]:
-    """The three circle labels ``C_d  r = 1 m`` ... at the tops of their rims."""
-    g = info.geometry
-    hx, hy = (float(v) for v in g["target_xy"])
-    out = []
-    for _name, key, symbol, color in CIRCLES:
-        radius = float(g[key])
-        out.append(Label(hx + radius * math.cos(LABEL_ANGLE_RAD),
-                         hy + radius * math.sin(LABEL_ANGLE_RAD),
-                         f"{symbol}  r = {radius:.3g} m", color))
-    return tuple(out)
-
-
-def label_box(label: Label, px_per_m: float, char_px: float = 7.0,
-              height_px: float = 16.0) -> tuple[float, float, float, float]:
-    """The label's text box (x0, y0, x1, y1) [m] as the viewer draws it, centred on its anchor,
-    for a view scale ``px_per_m`` and a font ``char_px`` wide and ``height_px`` tall [px]."""
-    half_w = 0.5 * len(label.text) * char_px / px_per_m
-    half_h = 0.5 * height_px / px_per_m
-    return (label.x_m - half_w, label.y_m - half_h, label.x_m + half_w, label.y_m + half_h)
-
-
 def _rgb(color: RGB) -> list[int]:
     return list(color)
 
@@ -95,11 +56,7 @@ def log_static_scene(rec: rr.RecordingStream, info: RunInfo, panels: Sequence[Pa
         rec.log(f"world/circles/{name}", rr.LineStrips3D(
             [circle_points((hx, hy), float(g[key]))], radii=[0.004], colors=[_rgb(color)]),
             static=True)
-    labels = circle_labels(info)
-    rec.log("world/circles/labels", rr.Points3D(
-        [[lb.x_m, lb.y_m, 0.0] for lb in labels], radii=[0.012] * len(labels),
-        colors=[_rgb(lb.color) for lb in labels], labels=[lb.text for lb in labels],
-        show_labels=True), static=True)
+    send_labels(rec, info, None)
     rec.log("world/trail", rr.LineStrips3D.from_fields(
         colors=[_rgb(TRAIL_RGB)], radii=[0.004]), static=True)  # the strips come per tick
     body = float(g.get("body_radius_m", 0.07))
@@ -113,7 +70,10 @@ def log_static_scene(rec: rr.RecordingStream, info: RunInfo, panels: Sequence[Pa
         rec.log(panel.entity, rr.SeriesLines(
             names=[s.label for s in panel.series],
             colors=[[*s.color, s.alpha] for s in panel.series],
-            widths=[s.width for s in panel.series]), static=True)
+            widths=[s.width for s in panel.series],
+            aggregation_policy=AGGREGATION), static=True)
+    rec.send_columns(EVENTS_SO_FAR, indexes=[time_column(np.zeros(1, dtype=np.int64))],
+                     columns=rr.TextDocument.columns(text=[EventsSoFar.EMPTY]))
     rec.log("run/info", rr.TextDocument(
         json.dumps(info_document(info), indent=2, default=json_default), media_type="text/plain"),
         static=True)
@@ -136,6 +96,35 @@ def send_events(rec: rr.RecordingStream, events: Sequence[Event]) -> None:
             level=[event_severity(e.kind) for e in events],
         ),
     )
+
+
+class EventsSoFar:
+    """The ``events_so_far`` documents: at each event's time, the events up to then, newest
+    last, at most ``SHOWN`` of them (the panel's height) after a line counting the earlier ones.
+    Stateful: it remembers the events already sent."""
+
+    SHOWN = 9
+    EMPTY = "no event yet"
+
+    def __init__(self) -> None:
+        self._lines: list[str] = []
+
+    def document(self) -> str:
+        """The text shown after the events so far."""
+        earlier = len(self._lines) - self.SHOWN
+        head = [f"... {earlier} earlier (tab All events)"] if earlier > 0 else []
+        return "\n".join(head + self._lines[-self.SHOWN:])
+
+    def send(self, rec: rr.RecordingStream, events: Sequence[Event]) -> None:
+        """One document per event, at its time (events of one tick: one document each, the
+        last of which holds them all)."""
+        texts = []
+        for event in events:
+            self._lines.append(f"{event_severity(event.kind):5s} {event_text(event).strip()}")
+            texts.append(self.document())
+        t_ns = np.array([e.t_ns for e in events], dtype=np.int64)
+        rec.send_columns(EVENTS_SO_FAR, indexes=[time_column(t_ns)],
+                         columns=rr.TextDocument.columns(text=texts))
 
 
 def info_document(info: RunInfo) -> dict[str, Any]:
