@@ -35,7 +35,6 @@ from twin.recording.readback import (
     rrd_series,
 )
 from twin.recording.recorder_process import ABANDONED
-from twin.recording.execute import execute
 from twin.recording.rerun_panels import PAPER_PANELS
 from twin.recording.run_folder import prepare_run_dir
 from twin.scenario import load_scenario
