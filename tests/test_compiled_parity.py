@@ -24,8 +24,9 @@ from twin.robot.drive import unicycle_to_wheels
 from twin.robot.mocap import MocapConfig, MocapSensor
 from twin.robot.physics import KheperaPhysics
 from twin.scenario import apply_overrides, read_toml, validate
-from twin.scenario.design import blf_params_for
-from twin.sim.compiled.glue import controller_constants
+from twin.controller.controller import CircumnavigationController
+from twin.robot.mocap import TWO_PI
+from twin.sim.compiled.glue import drive_constants, law_constants
 
 from .conftest import requires_compiled_loop
 
@@ -87,6 +88,11 @@ def rates(scenario):
                      st.sampled_from([math.nan, -math.inf]))
 
 
+def live_params(scenario):
+    """The law's params as the controller the loops run holds them."""
+    return CircumnavigationController(scenario).law.law.params
+
+
 def python_law(r, rdot, params):
     try:
         return blf_range_only_scalar(r, rdot, params)
@@ -99,8 +105,9 @@ def python_law(r, rdot, params):
 def test_the_law_matches_blf_range_only_scalar(c_loop, data):
     scenario = data.draw(scenarios())
     r, rdot = data.draw(ranges(scenario)), data.draw(rates(scenario))
-    expected = python_law(r, rdot, blf_params_for(scenario))
-    got = c_loop.probe_law(controller_constants(scenario), r, rdot)
+    params = live_params(scenario)
+    expected = python_law(r, rdot, params)
+    got = c_loop.probe_law(law_constants(params), r, rdot)
     assert (got is None) == (expected is None), (r, rdot, got, expected)
     if got is not None:
         assert same(tuple(got), tuple(expected)), (r, rdot, got, expected)
@@ -109,7 +116,8 @@ def test_the_law_matches_blf_range_only_scalar(c_loop, data):
 def test_the_law_is_checked_at_its_barrier_floor(c_loop):
     """An input that drives eta to delta: the floored gap, the breach flag, in both."""
     scenario = validate(apply_overrides(RAW, {}))
-    params, constants = blf_params_for(scenario), controller_constants(scenario)
+    params = live_params(scenario)
+    constants = law_constants(params)
     breaches = 0
     for r in np.linspace(scenario.circles.auxiliary_m, 3.0, 400):
         for rdot in np.linspace(-scenario.robot.speed_mps, scenario.robot.speed_mps, 41):
@@ -131,8 +139,8 @@ def python_wheels(V, omega):
 @given(st.data())
 def test_the_wheel_command_matches_unicycle_to_wheels(c_loop, data):
     scenario = data.draw(scenarios())
-    constants = controller_constants(scenario)
-    unit, base, V = constants["unit_mps"], constants["wheel_base"], constants["V"]
+    constants = drive_constants(CircumnavigationController(scenario))
+    unit, base, V = constants.unit_mps, constants.wheel_base, constants.speed
     tie = data.draw(st.integers(-2000, 2000)) + 0.5  # a left command of exactly k + 1/2 units
     omega = data.draw(st.one_of(
         st.floats(-100.0, 100.0), st.floats(-1e300, 1e300),
@@ -185,7 +193,7 @@ def test_a_mocap_frame_matches_mocap_sensor_measure(c_loop, physics, sensor, dat
     physics._qfree[:] = qfree
     frame = sensor.measure(n, *physics.pose())
     valid, x, y, yaw = c_loop.probe_capture(qfree, tuple(sensor.noise_table[n]),
-                                            bool(sensor.lost_mask[n]))
+                                            bool(sensor.lost_mask[n]), TWO_PI)
     assert same((valid, x, y, yaw), (frame.valid, frame.x_m, frame.y_m, frame.yaw_rad))
 
 

@@ -45,8 +45,16 @@ def law_columns(scenario: Any) -> tuple[str, ...]:
     return resolve_law(scenario.controller.law).diagnostics
 
 
-def law_summary(scenario: Any) -> dict[str, Any]:
-    """What ``summary.json`` and the recordings say about the law."""
+def law_summary(law: BoundLaw) -> dict[str, Any]:
+    """What ``summary.json`` and the recordings say about the law that ran: its reference,
+    the params it was built with (``law.params``, the very mapping it holds), its diagnostics."""
+    return {"reference": law.reference, "builtin": law.spec.builtin, "params": dict(law.params),
+            "diagnostics": list(law.names)}
+
+
+def scenario_law_summary(scenario: Any) -> dict[str, Any]:
+    """``law_summary`` of the law a scenario asks for, without building it (a run that ended
+    before its controller was built; a caller that holds no bound law)."""
     c = scenario.controller
     spec = resolve_law(c.law)
     return {"reference": c.law, "builtin": spec.builtin, "params": dict(law_params(scenario)),

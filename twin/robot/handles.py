@@ -1,12 +1,9 @@
-"""What compiled code and hot loops need from ``KheperaPhysics``: raw addresses, views, the
-stepping function, and where MuJoCo's ``mj_step`` lives."""
+"""What compiled code and hot loops need from ``KheperaPhysics``: the stepping function, the
+bindings' objects it takes, and views onto mjData."""
 
 from __future__ import annotations
 
-import ctypes
 from collections.abc import Callable
-from functools import lru_cache
-from pathlib import Path
 from typing import NamedTuple
 
 import mujoco
@@ -14,15 +11,18 @@ import numpy as np
 
 
 class RawHandles(NamedTuple):
-    """``KheperaPhysics.raw_handles()``: what C code needs to step and read this model.
+    """``KheperaPhysics.raw_handles()``: what compiled code needs to step and read this model.
 
-    The arrays are numpy views onto mjData (valid as long as the ``KheperaPhysics`` lives):
-    ``qfree`` the free joint's qpos (x, y, z, qw, qx, qy, qz), ``warning_counts`` the int32
-    warning counters (strided), ``warnings_seen`` a copy of them when the handles were taken.
+    ``mj_step`` is MuJoCo's public ``mujoco.mj_step(model, data, nstep)``, ``model`` and ``data``
+    the bindings' objects it takes. The arrays are numpy views onto mjData (valid as long as
+    the ``KheperaPhysics`` lives; a view keeps its buffer alive): ``qfree`` the free joint's qpos
+    (x, y, z, qw, qx, qy, qz), ``warning_counts`` the int32 warning counters (strided),
+    ``warnings_seen`` a copy of them when the handles were taken.
     """
 
-    model_address: int
-    data_address: int
+    mj_step: Callable[..., None]
+    model: mujoco.MjModel
+    data: mujoco.MjData
     qfree: np.ndarray
     qvel: np.ndarray
     ctrl: np.ndarray
@@ -33,20 +33,6 @@ class RawHandles(NamedTuple):
     wheel_radius_m: float
     warning_counts: np.ndarray
     warnings_seen: np.ndarray
-
-
-@lru_cache(maxsize=1)
-def mj_step_address() -> int | None:
-    """Address of ``mj_step`` in the MuJoCo library the bindings already loaded, or None where
-    it cannot be found (a compiled loop then cannot run)."""
-    here = Path(mujoco.__file__).parent
-    for pattern in ("libmujoco.so*", "libmujoco*.dylib", "mujoco*.dll"):
-        for path in sorted(here.glob(pattern)):
-            try:
-                return ctypes.cast(ctypes.CDLL(str(path)).mj_step, ctypes.c_void_p).value
-            except (OSError, AttributeError):
-                continue
-    return None
 
 
 class StepHandles(NamedTuple):

@@ -13,7 +13,7 @@ import numpy as np
 
 from twin import paths
 from twin.errors import PhysicsInputError, SimulationDivergedError
-from twin.robot.handles import RawHandles, StepHandles, mj_step_address
+from twin.robot.handles import RawHandles, StepHandles
 from twin.robot.hardware import WHEEL_RADIUS_M
 from twin.robot.robot_model import RobotModel, apply_robot_model
 
@@ -30,7 +30,7 @@ SOLREF_TIMESTEP_RATIO = 2.0
 SETTLE_S = 0.2
 """Time the robot is left to settle on its contacts at construction [s] (contact tau <= 0.02 s)."""
 
-__all__ = ["KheperaPhysics", "PhysicsInputError", "RawHandles", "StepHandles", "mj_step_address"]
+__all__ = ["KheperaPhysics", "PhysicsInputError", "RawHandles", "StepHandles"]
 
 
 def _require_finite(key: str, value: Any) -> float:
@@ -247,11 +247,12 @@ class KheperaPhysics:
         )
 
     def raw_handles(self) -> RawHandles:
-        """Addresses and views for a compiled loop that calls ``mj_step`` itself
-        (``compiled_loop``; ``mj_step_address`` gives the function)."""
+        """What a compiled loop that steps itself takes (``sim.compiled``): MuJoCo's public
+        ``mj_step`` with this model and data, and views onto mjData (no raw addresses)."""
         return RawHandles(
-            self.model._address,
-            self.data._address,
+            mujoco.mj_step,
+            self.model,
+            self.data,
             self._qfree,
             self._qvel,
             self.data.ctrl,

@@ -9,6 +9,8 @@ from twin.control.certificate import Certificate, certify
 from twin.control.laws import BLFParams
 from twin.control.reference import ReferenceTrajectory, simulate_reference
 from twin.errors import LawError
+from twin.law.binding import bind_law
+from twin.law.builtin import BLFLaw
 from twin.law.reference import resolve_law
 from twin.robot.hardware import MAX_WHEEL_SPEED_MPS, WHEEL_BASE_M
 from twin.scenario.config import Scenario
@@ -56,9 +58,13 @@ def law_certificate(scenario: Scenario) -> dict[str, Any] | None:
 
 
 def blf_params_for(scenario: Scenario) -> BLFParams:
-    """The BLF law's parameters of a scenario (its controller must have delta and kappa)."""
-    c = scenario.controller
-    return BLFParams(scenario.circles, scenario.robot.speed_mps, c.delta, c.kappa, c.direction)
+    """The BLF law's parameters of a scenario (``controller.law = "blf"``) exactly as its
+    controller's law holds them: the law built through ``law.binding.bind_law`` (``law_params``
+    -> ``BLFLaw``), the one path both loops take; ``ValueError`` for another law."""
+    law = bind_law(scenario).law
+    if not isinstance(law, BLFLaw):
+        raise ValueError(f"blf_params_for: the scenario's law is {scenario.controller.law!r}")
+    return law.params
 
 
 def reference_for(scenario: Scenario, dt_s: float = 1e-3) -> ReferenceTrajectory:

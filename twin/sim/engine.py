@@ -16,8 +16,7 @@ from twin.scenario import Scenario
 from twin.sim.compiled import fingerprint
 from twin.sim.compiled import glue as compiled_loop
 
-NOT_BUILT = ("the extension twin.sim.compiled._loop was not built, or MuJoCo's mj_step cannot "
-             "be found for it")
+NOT_BUILT = "the extension twin.sim.compiled._loop was not built"
 NOT_COVERED = ('the compiled loop covers only controller.law = "blf" with bearing_source = '
                '"range_only", on ranging.source = "mocap" with an Euler estimator')
 
@@ -32,6 +31,19 @@ class EngineChoice:
     source_fingerprint: str = ""
     built_fingerprint: str = ""
     stale: bool = False
+
+    def confirmed(self, not_mirrored: str | None) -> EngineChoice:
+        """This choice once the controller and plant are built: ``not_mirrored`` is
+        ``glue.covered``'s answer for them (None: the C code mirrors them). The compiled loop
+        chosen for objects it does not mirror becomes the Python loop under "auto" (saying why)
+        and an error when it was requested."""
+        if self.engine != "compiled" or not_mirrored is None:
+            return self
+        why = f"the built objects are not what the compiled loop mirrors: {not_mirrored}"
+        if self.reason == "requested":
+            raise ScenarioError("engine", "compiled", why)
+        return EngineChoice("python", f"auto: {why}", self.changed, self.source_fingerprint,
+                            self.built_fingerprint, self.stale)
 
     def to_timing(self) -> dict[str, Any]:
         """The fields ``summary.json["timing"]`` records about the choice."""

@@ -27,6 +27,7 @@ import numpy as np
 from twin.controller.controller import CircumnavigationController
 from twin.errors import RunInterrupted, SimulationDivergedError
 from twin.law.binding import law_columns
+from twin.law.bound import BoundLaw
 from twin.robot.hardware import BODY_RADIUS_M, MAX_WHEEL_SPEED_MPS
 from twin.scenario import Scenario, scenario_to_dict
 from twin.sim.closed_loop import _closed_loop
@@ -106,7 +107,7 @@ def _run(
     )
     trace = Trace(len(ticks), law_columns(scenario))
     status, error, interrupted = "ok", None, False
-    plant = None
+    plant, law = None, None
     writer = TraceWriter(scenario, trace, sinks)
     opened: list[TraceSink] = []
     try:
@@ -117,11 +118,14 @@ def _run(
         lat, per = round(scenario.mocap.latency_s * NS_PER_S), scenario.mocap.period_ns
         frame_for_tick = np.where(ticks >= lat, (ticks - lat) // per, -1)
         plant = Plant(scenario, generators, capture=np.unique(frame_for_tick[frame_for_tick >= 0]))
+        controller = CircumnavigationController(scenario)  # one construction for both engines
+        law = controller.law
+        choice = choice.confirmed(compiled_loop.covered(controller, plant))
         if choice.engine == "compiled":
             schedule = loop_schedule(ticks, frame_for_tick, plant)
-            compiled_loop.run_compiled(plant, scenario, schedule, frame_for_tick, writer, interrupt)
+            compiled_loop.run_compiled(plant, controller, schedule, frame_for_tick, writer,
+                                       interrupt)
         else:
-            controller = CircumnavigationController(scenario)
             _closed_loop(plant, controller, ticks, frame_for_tick, writer, interrupt)
         interrupt.raise_if_requested()
     except SimulationDivergedError as exc:
@@ -137,7 +141,7 @@ def _run(
             t_ns = max(t_ns, writer.last_t_ns + 1)
         writer.add_event(Event(t_ns, "error", error, {}))
     writer.sinks = opened
-    result = _finish(scenario, writer, plant, status, error, wall_start, choice)
+    result = _finish(scenario, writer, plant, status, error, wall_start, choice, law)
     if interrupted or interrupt.requested:
         raise RunInterrupted(result)
     return result
@@ -151,8 +155,10 @@ def _finish(
     error: str | None,
     wall_start: float,
     choice: EngineChoice,
+    law: BoundLaw | None,
 ) -> RunResult:
-    """Last flush, summary, and every sink closed, whatever fails on the way."""
+    """Last flush, summary (the law and engine as they ran), and every sink closed, whatever
+    fails on the way."""
     summary: dict[str, Any] | None = None
     try:
         try:
@@ -173,6 +179,7 @@ def _finish(
             error=error,
             timing=timing,
             mocap_lost=_frames_lost(plant, scenario),
+            law=law,
         )
     finally:
         close_errors = _close_all(writer.sinks, summary)

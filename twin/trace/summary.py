@@ -13,7 +13,8 @@ from typing import Any
 import numpy as np
 
 from twin.errors import LawError
-from twin.law.binding import law_summary
+from twin.law.binding import law_summary, scenario_law_summary
+from twin.law.bound import BoundLaw
 from twin.robot.hardware import BODY_RADIUS_M
 from twin.scenario import Scenario
 from twin.scenario.design import law_certificate
@@ -132,9 +133,12 @@ def summarize(
     timing: dict[str, Any],
     mocap_lost: int = 0,
     certificate: dict[str, Any] | None = None,
+    law: BoundLaw | None = None,
 ) -> dict[str, Any]:
-    """The ``summary.json`` dict of a run; ``expectations`` evaluated against it. ``law`` names
-    the law and its params; ``certificate`` is the law's (None: its module offers none)."""
+    """The ``summary.json`` dict of a run; ``expectations`` evaluated against it. Its ``law``
+    names the law that ran and its params, from ``law`` itself (the controller's bound law;
+    None: the scenario's, for a run that ended before one was built); ``certificate`` is the
+    law's (None: its module offers none)."""
 
     columns = trace.view()
     metrics = trace_metrics(scenario, columns)
@@ -152,7 +156,7 @@ def summarize(
         "mocap_frames_lost": mocap_lost,
         **loop_timing(columns),
         **estimation_errors(columns),
-        "law": law_summary(scenario),
+        "law": law_summary(law) if law is not None else scenario_law_summary(scenario),
         "certificate": certificate if certificate is not None else _certificate(scenario),
         "status": status,
         "error": error,

@@ -1,10 +1,10 @@
 /*
  * The offline closed loop in C: the same schedule, physics calls, MoCap frames, estimator,
- * BLF range-only law, watchdog and wheel conversion as loop._closed_loop with
+ * BLF range-only law, watchdog and wheel conversion as closed_loop._closed_loop with
  * controller.CircumnavigationController, float for float.
  *
  * Why it exists: the Python loop costs about 20 us per 50 Hz tick on top of MuJoCo; here a
- * tick costs about 1-2 us, most of it the three Python calls below.
+ * tick costs a few us, most of it the Python calls below.
  *
  * How it stays identical to the Python path:
  *   - every expression is written in the Python code's evaluation order, and the file is
@@ -16,15 +16,22 @@
  * tests/test_compiled_loop.py compares every trace column and event of both paths;
  * tests/test_compiled_parity.py each function below with its Python original (the probes).
  *
- * MuJoCo is reached without its headers: mj_step's address comes from the already loaded
- * libmujoco (ctypes), mjModel* and mjData* from the bindings' _address, and qpos, qvel, ctrl
- * and the warning counters as addresses of the numpy views onto mjData.
+ * What it reads, it owns: Loop(schedule, mocap, physics, controller, law, drive, trace) takes
+ * seven tuples whose layout is LAYOUT (glue.py's named tuples, checked against it at import).
+ * Every array is taken through the buffer protocol (element type, length and writability
+ * checked), held by the Loop until it is freed, and every index is checked before use.
+ * Every constant comes from the live objects the Python loop runs (glue.configure).
+ *
+ * MuJoCo is reached through its public Python function mujoco.mj_step(model, data, nstep),
+ * called once per block of physics steps between two events, as the Python loop calls it:
+ * no private attribute, no library lookup, no dependence on the layout of mjData.
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 #include <structmember.h>
 #include <math.h>
 #include <stdint.h>
+#include <stddef.h>
 
 /* The drift guard (fingerprint.py): setup.py writes twin_fingerprint.h at build time with the
  * fingerprint of the Python code this file mirrors. Built any other way, the fingerprint is
@@ -38,37 +45,48 @@
 #define TWIN_FINGERPRINT ""
 #endif
 
-typedef void (*mj_step_fn)(const void *model, void *data);
-
 enum { CAPTURE = 0, COMMAND = 1, TICK = 2 };
 enum { BLOCK_DONE = 0, RUN_DONE = 1, DIVERGED = 2, LAW_INPUT = 3 };
+
+/* One array taken through the buffer protocol: the view (holding its exporter), its length in
+ * elements and its stride in bytes. */
+typedef struct {
+    Py_buffer view;
+    Py_ssize_t n, stride;
+} Buf;
+
+#define AT(b, type, i) (*(type *)((char *)(b).view.buf + (i) * (b).stride))
 
 typedef struct {
     PyObject_HEAD
     /* schedule */
-    int64_t n_events, pos;
-    const int64_t *nsteps, *times, *kinds, *indices, *frame_for_tick;
+    Buf times, kinds, indices, nsteps, frame_for_tick;
+    int64_t pos;
     /* MoCap */
-    const double *noise; /* (frame_count, 3): dx, dy, dyaw */
-    const uint8_t *lost;
-    int64_t period_ns, latency_ns, frame_count;
-    double *cap_x, *cap_y, *cap_yaw;
-    uint8_t *cap_valid, *cap_present;
+    Buf noise, lost, cap_x, cap_y, cap_yaw, cap_valid, cap_present;
+    int64_t period_ns, latency_ns;
+    double two_pi;
     /* physics */
-    mj_step_fn mj_step;
-    void *model, *data;
-    const double *qfree, *qvel;
-    double *ctrl;
+    PyObject *mj_step, *model, *data;
+    Buf qfree, qvel, ctrl, warnings, warnings_seen;
     int64_t left_dof, right_dof, act_left, act_right;
     double wheel_radius;
-    const char *warn_base;
-    int64_t warn_stride, warn_count;
-    const int32_t *warn_seen;
     int64_t done;
-    /* controller constants */
-    double V, tx, ty, r_a, k, q_d, k_r_a, atan_beta, r_d, delta2, floor_, kappa, kV;
-    double wheel_base, unit_mps;
-    int64_t max_units, stale_after_ns, frame_clock, ccw;
+    /* controller: estimator and watchdog */
+    double tx, ty, ns_per_s;
+    int64_t frame_clock, stale_after_ns;
+    PyObject *hypot;
+    /* law */
+    double V, r_a, k, q_d, k_r_a, atan_beta, r_d, delta2, floor_, kappa, kV;
+    int64_t ccw;
+    PyObject *arctan, *log;
+    /* drive */
+    double speed, wheel_base, unit_mps, stop_lm, stop_rm;
+    int64_t max_units, stop_lu, stop_ru, stop_sat;
+    /* trace columns */
+    Buf t_ns, loop_period, x, y, heading, wl, wr, range_meas, rdot, turn, eta, cmd_l, cmd_r;
+    Buf inside, breach, frame_lost, stale, saturated, units_l, units_r;
+    int64_t rows, last_t_ns;
     /* controller state */
     int64_t last_frame, last_valid_ns, watchdog, have_last_range;
     double last_range, last_time_s, est_rdot;
@@ -77,96 +95,209 @@ typedef struct {
     double omega, cmd_lm, cmd_rm;
     int64_t cmd_lu, cmd_ru, cmd_sat;
     double previous_s;
-    /* trace columns */
-    int64_t *t_ns;
-    double *loop_period, *x, *y, *heading, *wl, *wr, *range_meas, *rdot, *turn, *eta;
-    double *cmd_l, *cmd_r;
-    uint8_t *inside, *breach, *frame_lost, *stale, *saturated;
-    int32_t *units_l, *units_r;
-    int64_t rows, last_t_ns;
-    /* Python callables */
-    PyObject *hypot, *arctan, *log;
     /* what stopped the last call */
     int64_t fail_nstep;
     double fail_r, fail_rdot, fail_omega;
 } Loop;
 
+/* ------------------------------------------------------------------------- the typed config */
+
+typedef enum { F64, I64, OBJ, ARR } Kind;
+/* elem: 'd' float64, 'q' int64, 'i' int32, 'B' one byte (uint8 or bool). */
+typedef struct {
+    const char *name;
+    Kind kind;
+    char elem;
+    int writable, strided;
+    size_t offset;
+} Field;
+
+#define F(name) {#name, F64, 0, 0, 0, offsetof(Loop, name)}
+#define I(name) {#name, I64, 0, 0, 0, offsetof(Loop, name)}
+#define O(name) {#name, OBJ, 0, 0, 0, offsetof(Loop, name)}
+#define A(name, elem) {#name, ARR, elem, 0, 0, offsetof(Loop, name)}
+#define W(name, elem) {#name, ARR, elem, 1, 0, offsetof(Loop, name)}
+#define S(name, elem) {#name, ARR, elem, 0, 1, offsetof(Loop, name)}
+#define END {NULL, F64, 0, 0, 0, 0}
+
+static const Field SCHEDULE[] = {A(times, 'q'), A(kinds, 'q'), A(indices, 'q'), A(nsteps, 'q'),
+                                 A(frame_for_tick, 'q'), END};
+static const Field MOCAP[] = {A(noise, 'd'), A(lost, 'B'), I(period_ns), I(latency_ns),
+                              F(two_pi), W(cap_x, 'd'), W(cap_y, 'd'), W(cap_yaw, 'd'),
+                              W(cap_valid, 'B'), W(cap_present, 'B'), END};
+static const Field PHYSICS[] = {O(mj_step), O(model), O(data), A(qfree, 'd'), A(qvel, 'd'),
+                                W(ctrl, 'd'), S(warnings, 'i'), A(warnings_seen, 'i'),
+                                I(left_dof), I(right_dof), I(act_left), I(act_right),
+                                F(wheel_radius), END};
+static const Field CONTROLLER[] = {F(tx), F(ty), I(frame_clock), I(stale_after_ns),
+                                   F(ns_per_s), O(hypot), END};
+static const Field LAW[] = {F(V), F(r_a), F(k), F(q_d), F(k_r_a), F(atan_beta), F(r_d),
+                            F(delta2), F(floor_), F(kappa), F(kV), I(ccw), O(arctan), O(log),
+                            END};
+static const Field DRIVE[] = {F(speed), F(wheel_base), F(unit_mps), I(max_units), I(stop_lu),
+                              I(stop_ru), F(stop_lm), F(stop_rm), I(stop_sat), END};
+static const Field TRACE[] = {
+    W(t_ns, 'q'), W(loop_period, 'd'), W(x, 'd'), W(y, 'd'), W(heading, 'd'), W(wl, 'd'),
+    W(wr, 'd'), W(range_meas, 'd'), W(rdot, 'd'), W(turn, 'd'), W(eta, 'd'), W(cmd_l, 'd'),
+    W(cmd_r, 'd'), W(inside, 'B'), W(breach, 'B'), W(frame_lost, 'B'), W(stale, 'B'),
+    W(saturated, 'B'), W(units_l, 'i'), W(units_r, 'i'), END};
+
+typedef struct {
+    const char *name;
+    const Field *fields;
+} Group;
+
+static const Group GROUPS[] = {{"schedule", SCHEDULE}, {"mocap", MOCAP}, {"physics", PHYSICS},
+                               {"controller", CONTROLLER}, {"law", LAW}, {"drive", DRIVE},
+                               {"trace", TRACE}, {NULL, NULL}};
+
+/* Whether a buffer's struct format is the element kind (native byte order). */
+static int format_is(const Py_buffer *v, char elem) {
+    const char *f = v->format ? v->format : "B";
+    if (*f == '@' || *f == '=' || *f == '<') f++;
+    if (f[0] == '\0' || f[1] != '\0') return 0;
+    switch (elem) {
+    case 'd': return f[0] == 'd' && v->itemsize == 8;
+    case 'q': return (f[0] == 'q' || f[0] == 'l') && v->itemsize == 8;
+    case 'i': return (f[0] == 'i' || f[0] == 'l') && v->itemsize == 4;
+    default: return (f[0] == 'B' || f[0] == '?') && v->itemsize == 1;
+    }
+}
+
+static const char *elem_name(char elem) {
+    return elem == 'd' ? "float64" : elem == 'q' ? "int64" : elem == 'i' ? "int32" : "uint8/bool";
+}
+
+static int take_array(PyObject *obj, const Field *f, const char *group, Buf *out) {
+    int flags = PyBUF_FORMAT | (f->strided ? PyBUF_STRIDES : PyBUF_C_CONTIGUOUS) |
+                (f->writable ? PyBUF_WRITABLE : 0);
+    if (PyObject_GetBuffer(obj, &out->view, flags) < 0) {
+        PyErr_Format(PyExc_TypeError, "compiled loop: %s.%s must be a %s%s array", group,
+                     f->name, f->strided ? "one-dimensional" : "C-contiguous",
+                     f->writable ? " writeable" : "");
+        return -1;
+    }
+    Py_buffer *v = &out->view;
+    if (!format_is(v, f->elem) || v->ndim > 1 + (f->strided ? 0 : 1)) {
+        PyBuffer_Release(v);
+        PyErr_Format(PyExc_TypeError, "compiled loop: %s.%s must hold %s (format %s)", group,
+                     f->name, elem_name(f->elem), v->format ? v->format : "B");
+        return -1;
+    }
+    out->n = v->len / v->itemsize;
+    out->stride = (f->strided && v->ndim == 1) ? v->strides[0] : v->itemsize;
+    if (f->strided && v->ndim == 1) out->n = v->shape[0];
+    return 0;
+}
+
+static int take_field(Loop *s, PyObject *item, const Field *f, const char *group) {
+    char *at = (char *)s + f->offset;
+    switch (f->kind) {
+    case F64: {
+        double x = PyFloat_AsDouble(item);
+        if (x == -1.0 && PyErr_Occurred()) return -1;
+        *(double *)at = x;
+        return 0;
+    }
+    case I64: {
+        long long x = PyLong_AsLongLong(item);
+        if (x == -1 && PyErr_Occurred()) return -1;
+        *(int64_t *)at = (int64_t)x;
+        return 0;
+    }
+    case OBJ:
+        Py_INCREF(item);
+        Py_XSETREF(*(PyObject **)at, item);
+        return 0;
+    default:
+        if (((Buf *)at)->view.obj != NULL) PyBuffer_Release(&((Buf *)at)->view);
+        return take_array(item, f, group, (Buf *)at);
+    }
+}
+
+/* One group's tuple into the Loop: exactly its fields, in LAYOUT order. */
+static int load_group(Loop *s, PyObject *tuple, const Group *g) {
+    Py_ssize_t count = 0;
+    while (g->fields[count].name != NULL) count++;
+    if (!PyTuple_Check(tuple) || PyTuple_GET_SIZE(tuple) != count) {
+        PyErr_Format(PyExc_TypeError, "compiled loop: %s must be a tuple of %zd fields (LAYOUT)",
+                     g->name, count);
+        return -1;
+    }
+    for (Py_ssize_t i = 0; i < count; i++) {
+        if (take_field(s, PyTuple_GET_ITEM(tuple, i), &g->fields[i], g->name) < 0) return -1;
+    }
+    return 0;
+}
+
+static void release_group(Loop *s, const Group *g) {
+    for (const Field *f = g->fields; f->name != NULL; f++) {
+        char *at = (char *)s + f->offset;
+        if (f->kind == OBJ) Py_CLEAR(*(PyObject **)at);
+        if (f->kind == ARR && ((Buf *)at)->view.obj != NULL) {
+            PyBuffer_Release(&((Buf *)at)->view);
+            ((Buf *)at)->view.obj = NULL;
+        }
+    }
+}
+
+static const Group *group_named(const char *name) {
+    for (const Group *g = GROUPS; g->name != NULL; g++)
+        if (strcmp(g->name, name) == 0) return g;
+    return NULL;
+}
+
+static int check(int ok, const char *what) {
+    if (!ok) PyErr_Format(PyExc_ValueError, "compiled loop: %s", what);
+    return ok ? 0 : -1;
+}
+
+/* The lengths and constant indices the loop relies on (run-time indices: run_block). */
+static int check_config(const Loop *s) {
+    int64_t ticks = s->t_ns.n, frames = s->lost.n;
+    if (check(s->kinds.n == s->times.n && s->indices.n == s->times.n &&
+              s->nsteps.n == s->times.n, "schedule arrays of unequal lengths") < 0 ||
+        check(s->frame_for_tick.n == ticks, "frame_for_tick must have one entry per tick") < 0 ||
+        check(s->noise.n == 3 * frames, "noise must be (frames, 3)") < 0 ||
+        check(s->cap_x.n == frames && s->cap_y.n == frames && s->cap_yaw.n == frames &&
+              s->cap_valid.n == frames && s->cap_present.n == frames,
+              "capture buffers must have one entry per frame") < 0 ||
+        check(s->qfree.n == 7, "qfree must be the free joint's 7 qpos") < 0 ||
+        check(0 <= s->left_dof && s->left_dof < s->qvel.n && 0 <= s->right_dof &&
+              s->right_dof < s->qvel.n, "wheel dof outside qvel") < 0 ||
+        check(0 <= s->act_left && s->act_left < s->ctrl.n && 0 <= s->act_right &&
+              s->act_right < s->ctrl.n, "wheel actuator outside ctrl") < 0 ||
+        check(s->warnings_seen.n == s->warnings.n, "warnings_seen must match warnings") < 0 ||
+        check(s->period_ns > 0 && s->ns_per_s > 0, "clock units must be > 0") < 0)
+        return -1;
+    const Buf *cols[] = {&s->loop_period, &s->x, &s->y, &s->heading, &s->wl, &s->wr,
+                         &s->range_meas, &s->rdot, &s->turn, &s->eta, &s->cmd_l, &s->cmd_r,
+                         &s->inside, &s->breach, &s->frame_lost, &s->stale, &s->saturated,
+                         &s->units_l, &s->units_r};
+    for (size_t i = 0; i < sizeof cols / sizeof cols[0]; i++)
+        if (check(cols[i]->n == ticks, "trace columns of unequal lengths") < 0) return -1;
+    return 0;
+}
+
 static int wheels(Loop *s, double omega);
 
-/* ------------------------------------------------------------------------- config parsing */
-
-/* cfg[key] (borrowed), or NULL with a KeyError naming the key. */
-static PyObject *lookup(PyObject *cfg, const char *key) {
-    PyObject *v = PyDict_GetItemString(cfg, key);
-    if (v == NULL) PyErr_Format(PyExc_KeyError, "compiled loop config: missing %s", key);
-    return v;
-}
-
-static int get_i64(PyObject *cfg, const char *key, int64_t *out) {
-    PyObject *v = lookup(cfg, key);
-    if (v == NULL) return -1;
-    long long x = PyLong_AsLongLong(v);
-    if (x == -1 && PyErr_Occurred()) return -1;
-    *out = (int64_t)x;
-    return 0;
-}
-
-static int get_ptr(PyObject *cfg, const char *key, void **out) {
-    PyObject *v = lookup(cfg, key);
-    if (v == NULL) return -1;
-    unsigned long long x = PyLong_AsUnsignedLongLong(v);
-    if (PyErr_Occurred()) return -1;
-    *out = (void *)(uintptr_t)x;
-    return 0;
-}
-
-static int get_f64(PyObject *cfg, const char *key, double *out) {
-    PyObject *v = lookup(cfg, key);
-    if (v == NULL) return -1;
-    double x = PyFloat_AsDouble(v);
-    if (x == -1.0 && PyErr_Occurred()) return -1;
-    *out = x;
-    return 0;
-}
-
-static int get_obj(PyObject *cfg, const char *key, PyObject **out) {
-    PyObject *v = lookup(cfg, key);
-    if (v == NULL) return -1;
-    Py_INCREF(v);
-    Py_XSETREF(*out, v);
-    return 0;
-}
-
-#define I64(name) if (get_i64(cfg, #name, &self->name) < 0) return -1
-#define F64(name) if (get_f64(cfg, #name, &self->name) < 0) return -1
-#define PTR(name) if (get_ptr(cfg, #name, (void **)&self->name) < 0) return -1
-#define OBJ(name) if (get_obj(cfg, #name, &self->name) < 0) return -1
-
-/* The controller's constants and Python callables (glue.controller_constants). */
-static int load_controller(Loop *self, PyObject *cfg) {
-    F64(V); F64(tx); F64(ty); F64(r_a); F64(k); F64(q_d); F64(k_r_a); F64(atan_beta); F64(r_d);
-    F64(delta2); F64(floor_); F64(kappa); F64(kV); F64(wheel_base); F64(unit_mps);
-    I64(max_units); I64(stale_after_ns); I64(frame_clock); I64(ccw);
-    OBJ(hypot); OBJ(arctan); OBJ(log);
-    return 0;
+static void release_all(Loop *s) {
+    for (const Group *g = GROUPS; g->name != NULL; g++) release_group(s, g);
 }
 
 static int Loop_init(Loop *self, PyObject *args, PyObject *Py_UNUSED(kwds)) {
-    PyObject *cfg;
-    if (!PyArg_ParseTuple(args, "O!", &PyDict_Type, &cfg)) return -1;
-    I64(n_events); PTR(nsteps); PTR(times); PTR(kinds); PTR(indices); PTR(frame_for_tick);
-    PTR(noise); PTR(lost); I64(period_ns); I64(latency_ns); I64(frame_count);
-    PTR(cap_x); PTR(cap_y); PTR(cap_yaw); PTR(cap_valid); PTR(cap_present);
-    PTR(mj_step); PTR(model); PTR(data); PTR(qfree); PTR(qvel); PTR(ctrl);
-    I64(left_dof); I64(right_dof); I64(act_left); I64(act_right); F64(wheel_radius);
-    PTR(warn_base); I64(warn_stride); I64(warn_count); PTR(warn_seen);
-    if (load_controller(self, cfg) < 0) return -1;
-    PTR(t_ns); PTR(loop_period); PTR(x); PTR(y); PTR(heading); PTR(wl); PTR(wr);
-    PTR(range_meas); PTR(rdot); PTR(turn); PTR(eta); PTR(cmd_l); PTR(cmd_r);
-    PTR(inside); PTR(breach); PTR(frame_lost); PTR(stale); PTR(saturated);
-    PTR(units_l); PTR(units_r);
-    I64(done);
+    Py_ssize_t n = PyTuple_GET_SIZE(args), count = 0;
+    while (GROUPS[count].name != NULL) count++;
+    if (n != count) {
+        PyErr_Format(PyExc_TypeError, "Loop takes %zd groups (LAYOUT), got %zd", count, n);
+        return -1;
+    }
+    release_all(self);
+    for (Py_ssize_t i = 0; i < count; i++)
+        if (load_group(self, PyTuple_GET_ITEM(args, i), &GROUPS[i]) < 0) return -1;
+    if (check_config(self) < 0) return -1;
     self->pos = 0;
+    self->done = 0;
     self->last_frame = -1;
     self->last_valid_ns = 0;
     self->watchdog = 0;
@@ -180,7 +311,9 @@ static int Loop_init(Loop *self, PyObject *args, PyObject *Py_UNUSED(kwds)) {
     self->previous_s = NAN;
     self->rows = 0;
     self->last_t_ns = 0;
-    return wheels(self, 0.0);  /* before the first valid frame: straight ahead at V */
+    if (wheels(self, 0.0) < 0)  /* before the first valid frame: straight ahead at V */
+        return check(0, "the initial wheel command is not finite");
+    return 0;
 }
 
 /* ------------------------------------------------------------------------- maths as Python */
@@ -222,7 +355,7 @@ static int call2(PyObject *f, double a, double b, double *out) {
 /* ------------------------------------------------------------------------- the plant */
 
 static void pose(const Loop *s, double *x, double *y, double *yaw) {
-    const double *q = s->qfree; /* x, y, z, qw, qx, qy, qz */
+    const double *q = (const double *)s->qfree.view.buf; /* x, y, z, qw, qx, qy, qz */
     double qw = q[3], qx = q[4], qy = q[5], qz = q[6];
     *x = q[0];
     *y = q[1];
@@ -230,34 +363,47 @@ static void pose(const Loop *s, double *x, double *y, double *yaw) {
 }
 
 static int warnings_changed(const Loop *s) {
-    for (int64_t i = 0; i < s->warn_count; i++) {
-        if (*(const int32_t *)(s->warn_base + i * s->warn_stride) != s->warn_seen[i]) return 1;
+    for (Py_ssize_t i = 0; i < s->warnings.n; i++) {
+        if (AT(s->warnings, int32_t, i) != AT(s->warnings_seen, int32_t, i)) return 1;
     }
     return 0;
 }
 
+/* mujoco.mj_step(model, data, n): KheperaPhysics.step's call; -1 with an exception. */
+static int step(Loop *s, int64_t n) {
+    PyObject *count = PyLong_FromLongLong(n);
+    if (count == NULL) return -1;
+    PyObject *args[3] = {s->model, s->data, count};
+    PyObject *res = PyObject_Vectorcall(s->mj_step, args, 3, NULL);
+    Py_DECREF(count);
+    if (res == NULL) return -1;
+    Py_DECREF(res);
+    return 0;
+}
+
+/* MocapSensor.measure of frame n (0 <= n < frames, checked by the caller). */
 static void capture(Loop *s, int64_t n) {
     double x, y, yaw;
-    s->cap_present[n] = 1;
-    if (s->lost[n]) {
-        s->cap_valid[n] = 0;
-        s->cap_x[n] = s->cap_y[n] = s->cap_yaw[n] = NAN;
+    AT(s->cap_present, uint8_t, n) = 1;
+    if (AT(s->lost, uint8_t, n)) {
+        AT(s->cap_valid, uint8_t, n) = 0;
+        AT(s->cap_x, double, n) = AT(s->cap_y, double, n) = AT(s->cap_yaw, double, n) = NAN;
         return;
     }
     pose(s, &x, &y, &yaw);
-    const double *d = s->noise + 3 * n;
-    s->cap_valid[n] = 1;
-    s->cap_x[n] = x + d[0];
-    s->cap_y[n] = y + d[1];
-    s->cap_yaw[n] = remainder(yaw + d[2], 2 * M_PI);
+    const double *d = (const double *)s->noise.view.buf + 3 * n;
+    AT(s->cap_valid, uint8_t, n) = 1;
+    AT(s->cap_x, double, n) = x + d[0];
+    AT(s->cap_y, double, n) = y + d[1];
+    AT(s->cap_yaw, double, n) = remainder(yaw + d[2], s->two_pi);
 }
 
 /* ------------------------------------------------------------------------- the controller */
 
-/* unicycle_to_wheels(V, omega); -1 when omega is not finite (Python's round would raise). */
+/* unicycle_to_wheels(speed, omega); -1 when omega is not finite (Python's round would raise). */
 static int wheels(Loop *s, double omega) {
     double half = 0.5 * omega * s->wheel_base;
-    double lf = (s->V - half) / s->unit_mps, rf = (s->V + half) / s->unit_mps;
+    double lf = (s->speed - half) / s->unit_mps, rf = (s->speed + half) / s->unit_mps;
     if (!isfinite(lf) || !isfinite(rf)) return -1;
     double lr = python_round(lf), rr = python_round(rf);
     /* beyond +-1e15 units the clamp gives the same result; keeps the casts defined */
@@ -276,7 +422,7 @@ static int wheels(Loop *s, double omega) {
     return 0;
 }
 
-/* laws.blf_range_only_scalar: 0, or 1 for a non-finite input, -1 with an exception. */
+/* blf.blf_range_only_scalar: 0, or 1 for a non-finite input, -1 with an exception. */
 static int blf_range_only(Loop *s, double r, double rdot, double *omega, double *e,
                           int64_t *inside, int64_t *breach) {
     if (!(isfinite(r) && isfinite(rdot))) return 1;
@@ -318,19 +464,22 @@ static void euler(const Loop *s, double r, double now_s, double *rdot, double *p
     }
 }
 
-/* CircumnavigationController.tick; 0, LAW_INPUT (fail_* set, state untouched), -1 error. */
+/* CircumnavigationController.tick with frame f (-1: none; -1 <= f < frames, checked by the
+ * caller); 0, LAW_INPUT (fail_* set, state untouched), -1 error. */
 static int tick(Loop *s, int64_t now_ns, int64_t f, int64_t *lost) {
     *lost = 0;
-    int present = f >= 0 && s->cap_present[f];
-    if (present) s->cap_present[f] = 0; /* frames.pop(f) */
+    int present = f >= 0 && AT(s->cap_present, uint8_t, f);
+    if (present) AT(s->cap_present, uint8_t, f) = 0; /* frames.pop(f) */
     if (present && f != s->last_frame) {
-        if (!s->cap_valid[f]) {
+        if (!AT(s->cap_valid, uint8_t, f)) {
             s->last_frame = f;
             *lost = 1;
         } else {
             int64_t stamp_ns = s->frame_clock ? f * s->period_ns : now_ns;
-            double now_s = (double)stamp_ns / 1e9, r, rdot, period;
-            if (call2(s->hypot, s->cap_x[f] - s->tx, s->cap_y[f] - s->ty, &r) < 0) return -1;
+            double now_s = (double)stamp_ns / s->ns_per_s, r, rdot, period;
+            if (call2(s->hypot, AT(s->cap_x, double, f) - s->tx,
+                      AT(s->cap_y, double, f) - s->ty, &r) < 0)
+                return -1;
             euler(s, r, now_s, &rdot, &period);
             double omega = NAN, e = NAN;
             int64_t inside = 0, breach = 0;
@@ -363,52 +512,65 @@ static int tick(Loop *s, int64_t now_ns, int64_t f, int64_t *lost) {
     return 0;
 }
 
+/* TraceWriter.row k (0 <= k < ticks, checked by the caller); under the watchdog the
+ * controller's stop command (drive.STOP as the controller holds it). */
 static void row(Loop *s, int64_t k, int64_t t_ns, int64_t lost) {
-    double now_s = (double)t_ns / 1e9;
+    double now_s = (double)t_ns / s->ns_per_s;
     int wd = (int)s->watchdog;
-    s->t_ns[k] = t_ns;
-    s->loop_period[k] = now_s - s->previous_s;
+    AT(s->t_ns, int64_t, k) = t_ns;
+    AT(s->loop_period, double, k) = now_s - s->previous_s;
     s->previous_s = now_s;
-    pose(s, &s->x[k], &s->y[k], &s->heading[k]);
-    s->wl[k] = s->qvel[s->left_dof] * s->wheel_radius;
-    s->wr[k] = s->qvel[s->right_dof] * s->wheel_radius;
-    s->range_meas[k] = s->held_r;
-    s->rdot[k] = s->held_rdot;
-    s->turn[k] = wd ? 0.0 : s->omega;
-    s->eta[k] = s->held_eta;
-    s->inside[k] = (uint8_t)s->held_inside;
-    s->breach[k] = (uint8_t)s->held_breach;
-    s->frame_lost[k] = (uint8_t)lost;
-    s->stale[k] = (uint8_t)wd;
-    s->cmd_l[k] = wd ? 0.0 : s->cmd_lm;
-    s->cmd_r[k] = wd ? 0.0 : s->cmd_rm;
-    s->saturated[k] = (uint8_t)(wd ? 0 : s->cmd_sat);
-    s->units_l[k] = (int32_t)(wd ? 0 : s->cmd_lu);
-    s->units_r[k] = (int32_t)(wd ? 0 : s->cmd_ru);
+    pose(s, &AT(s->x, double, k), &AT(s->y, double, k), &AT(s->heading, double, k));
+    AT(s->wl, double, k) = AT(s->qvel, double, s->left_dof) * s->wheel_radius;
+    AT(s->wr, double, k) = AT(s->qvel, double, s->right_dof) * s->wheel_radius;
+    AT(s->range_meas, double, k) = s->held_r;
+    AT(s->rdot, double, k) = s->held_rdot;
+    AT(s->turn, double, k) = wd ? 0.0 : s->omega;
+    AT(s->eta, double, k) = s->held_eta;
+    AT(s->inside, uint8_t, k) = (uint8_t)s->held_inside;
+    AT(s->breach, uint8_t, k) = (uint8_t)s->held_breach;
+    AT(s->frame_lost, uint8_t, k) = (uint8_t)lost;
+    AT(s->stale, uint8_t, k) = (uint8_t)wd;
+    AT(s->cmd_l, double, k) = wd ? s->stop_lm : s->cmd_lm;
+    AT(s->cmd_r, double, k) = wd ? s->stop_rm : s->cmd_rm;
+    AT(s->saturated, uint8_t, k) = (uint8_t)(wd ? s->stop_sat : s->cmd_sat);
+    AT(s->units_l, int32_t, k) = (int32_t)(wd ? s->stop_lu : s->cmd_lu);
+    AT(s->units_r, int32_t, k) = (int32_t)(wd ? s->stop_ru : s->cmd_ru);
     s->rows = k + 1;
     s->last_t_ns = t_ns;
 }
 
 /* ------------------------------------------------------------------------- the loop */
 
+static PyObject *out_of_range(const char *what, int64_t p, int64_t value) {
+    PyErr_Format(PyExc_IndexError, "compiled loop: event %lld: %s %lld out of range",
+                 (long long)p, what, (long long)value);
+    return NULL;
+}
+
 static PyObject *Loop_run_block(Loop *self, PyObject *arg) {
     int64_t flush_ns = (int64_t)PyLong_AsLongLong(arg);
     if (flush_ns == -1 && PyErr_Occurred()) return NULL;
     Loop *s = self;
-    while (s->pos < s->n_events) {
-        int64_t p = s->pos, n = s->nsteps[p], t = s->times[p], i = s->indices[p];
+    if (s->times.view.obj == NULL) return check(0, "not configured"), NULL;
+    const int64_t ticks = s->t_ns.n, frames = s->lost.n;
+    while (s->pos < s->times.n) {
+        int64_t p = s->pos, n = AT(s->nsteps, int64_t, p), t = AT(s->times, int64_t, p);
+        int64_t i = AT(s->indices, int64_t, p), kind = AT(s->kinds, int64_t, p);
+        if (n < 0) return out_of_range("nsteps", p, n);
         if (n) {
-            for (int64_t j = 0; j < n; j++) s->mj_step(s->model, s->data);
+            if (step(s, n) < 0) return NULL;
             s->done += n;
             if (warnings_changed(s)) {  /* the run ends here: this call is not resumed */
                 s->fail_nstep = n;
                 return PyLong_FromLong(DIVERGED);
             }
         }
-        switch (s->kinds[p]) {
-        case TICK: {
-            int64_t lost;
-            int status = tick(s, t, s->frame_for_tick[i], &lost);
+        if (kind == TICK) {
+            if (i < 0 || i >= ticks) return out_of_range("tick", p, i);
+            int64_t f = AT(s->frame_for_tick, int64_t, i), lost;
+            if (f < -1 || f >= frames) return out_of_range("frame", p, f);
+            int status = tick(s, t, f, &lost);
             if (status < 0) return NULL;
             if (status == LAW_INPUT) return PyLong_FromLong(LAW_INPUT);
             row(s, i, t, lost);
@@ -416,12 +578,15 @@ static PyObject *Loop_run_block(Loop *self, PyObject *arg) {
             if (t >= flush_ns) return PyLong_FromLong(BLOCK_DONE);
             continue;
         }
-        case COMMAND: /* tick i's command, as its row holds it (set_wheel_speeds) */
-            s->ctrl[s->act_left] = s->cmd_l[i] / s->wheel_radius;
-            s->ctrl[s->act_right] = s->cmd_r[i] / s->wheel_radius;
-            break;
-        default:
+        if (kind == COMMAND) { /* tick i's command, as its row holds it (set_wheel_speeds) */
+            if (i < 0 || i >= s->rows) return out_of_range("command of tick", p, i);
+            AT(s->ctrl, double, s->act_left) = AT(s->cmd_l, double, i) / s->wheel_radius;
+            AT(s->ctrl, double, s->act_right) = AT(s->cmd_r, double, i) / s->wheel_radius;
+        } else if (kind == CAPTURE) {
+            if (i < 0 || i >= frames) return out_of_range("capture of frame", p, i);
             capture(s, i);
+        } else {
+            return out_of_range("event kind", p, kind);
         }
         s->pos = p + 1;
     }
@@ -429,9 +594,7 @@ static PyObject *Loop_run_block(Loop *self, PyObject *arg) {
 }
 
 static void Loop_dealloc(Loop *self) {
-    Py_XDECREF(self->hypot);
-    Py_XDECREF(self->arctan);
-    Py_XDECREF(self->log);
+    release_all(self);
     Py_TYPE(self)->tp_free((PyObject *)self);
 }
 
@@ -456,7 +619,8 @@ static PyTypeObject LoopType = {
     PyVarObject_HEAD_INIT(NULL, 0).tp_name = "twin.sim.compiled._loop.Loop",
     .tp_basicsize = sizeof(Loop),
     .tp_flags = Py_TPFLAGS_DEFAULT,
-    .tp_doc = "One run's closed loop; see compiled_loop.py for the configuration.",
+    .tp_doc = "Loop(schedule, mocap, physics, controller, law, drive, trace): one run's closed "
+              "loop; each argument a tuple laid out as LAYOUT[name] (glue.py builds them).",
     .tp_new = PyType_GenericNew,
     .tp_init = (initproc)Loop_init,
     .tp_dealloc = (destructor)Loop_dealloc,
@@ -467,12 +631,6 @@ static PyTypeObject LoopType = {
 /* ------------------------------------------------------------------------- probes
  * Each piece above called alone, for tests/test_compiled_parity.py: the function-by-function
  * parity with the Python it mirrors (as MJX tests itself against MuJoCo). */
-
-static void probe_release(Loop *s) {
-    Py_XDECREF(s->hypot);
-    Py_XDECREF(s->arctan);
-    Py_XDECREF(s->log);
-}
 
 static PyObject *probe_round(PyObject *Py_UNUSED(m), PyObject *arg) {
     double x = PyFloat_AsDouble(arg);
@@ -487,66 +645,72 @@ static PyObject *probe_pose(PyObject *Py_UNUSED(m), PyObject *args) {
         return NULL;
     Loop s = {0};
     double x, y, yaw;
-    s.qfree = q;
+    s.qfree.view.buf = q;
     pose(&s, &x, &y, &yaw);
     return Py_BuildValue("(ddd)", x, y, yaw);
 }
 
-/* probe_capture(qfree7, (dx, dy, dyaw), lost) -> (valid, x, y, yaw) */
+/* probe_capture(qfree7, (dx, dy, dyaw), lost, two_pi) -> (valid, x, y, yaw) */
 static PyObject *probe_capture(PyObject *Py_UNUSED(m), PyObject *args) {
-    double q[7], d[3], cx, cy, cyaw;
+    double q[7], d[3], cx, cy, cyaw, two_pi;
     int lost_in;
     uint8_t lost, valid, present;
-    if (!PyArg_ParseTuple(args, "(ddddddd)(ddd)p", &q[0], &q[1], &q[2], &q[3], &q[4], &q[5],
-                          &q[6], &d[0], &d[1], &d[2], &lost_in))
+    if (!PyArg_ParseTuple(args, "(ddddddd)(ddd)pd", &q[0], &q[1], &q[2], &q[3], &q[4], &q[5],
+                          &q[6], &d[0], &d[1], &d[2], &lost_in, &two_pi))
         return NULL;
     lost = (uint8_t)lost_in;
     Loop s = {0};
-    s.qfree = q;
-    s.noise = d;
-    s.lost = &lost;
-    s.cap_x = &cx;
-    s.cap_y = &cy;
-    s.cap_yaw = &cyaw;
-    s.cap_valid = &valid;
-    s.cap_present = &present;
+    s.qfree.view.buf = q;
+    s.noise.view.buf = d;
+    s.two_pi = two_pi;
+    Buf *one[] = {&s.lost, &s.cap_x, &s.cap_y, &s.cap_yaw, &s.cap_valid, &s.cap_present};
+    void *at[] = {&lost, &cx, &cy, &cyaw, &valid, &present};
+    size_t sizes[] = {1, 8, 8, 8, 1, 1};
+    for (int i = 0; i < 6; i++) {
+        one[i]->view.buf = at[i];
+        one[i]->stride = (Py_ssize_t)sizes[i];
+        one[i]->n = 1;
+    }
     capture(&s, 0);
     return Py_BuildValue("(Oddd)", valid ? Py_True : Py_False, cx, cy, cyaw);
 }
 
-/* probe_wheels(constants, omega) -> (left_units, right_units, left_mps, right_mps, saturated),
+/* A Loop on the stack holding one group (the probes'); released by release_group. */
+static int probe_load(Loop *s, const char *name, PyObject *tuple) {
+    const Group *g = group_named(name);
+    if (load_group(s, tuple, g) < 0) {
+        release_group(s, g);
+        return -1;
+    }
+    return 0;
+}
+
+/* probe_wheels(drive, omega) -> (left_units, right_units, left_mps, right_mps, saturated),
  * or None where the Python conversion raises (a non-finite omega). */
 static PyObject *probe_wheels(PyObject *Py_UNUSED(m), PyObject *args) {
-    PyObject *cfg;
+    PyObject *drive;
     double omega;
-    if (!PyArg_ParseTuple(args, "O!d", &PyDict_Type, &cfg, &omega)) return NULL;
+    if (!PyArg_ParseTuple(args, "O!d", &PyTuple_Type, &drive, &omega)) return NULL;
     Loop s = {0};
-    Loop *self = &s;
-    if (load_controller(self, cfg) < 0) {
-        probe_release(self);
-        return NULL;
-    }
-    int status = wheels(self, omega);
-    probe_release(self);
+    if (probe_load(&s, "drive", drive) < 0) return NULL;
+    int status = wheels(&s, omega);
+    release_group(&s, group_named("drive"));
     if (status < 0) Py_RETURN_NONE;
     return Py_BuildValue("(LLddO)", (long long)s.cmd_lu, (long long)s.cmd_ru, s.cmd_lm, s.cmd_rm,
                          s.cmd_sat ? Py_True : Py_False);
 }
 
-/* probe_law(constants, r, rdot) -> (omega, eta, inside, breach), or None where the Python law
+/* probe_law(law, r, rdot) -> (omega, eta, inside, breach), or None where the Python law
  * raises (a non-finite input). */
 static PyObject *probe_law(PyObject *Py_UNUSED(m), PyObject *args) {
-    PyObject *cfg;
+    PyObject *law;
     double r, rdot, omega = NAN, e = NAN;
     int64_t inside = 0, breach = 0;
-    if (!PyArg_ParseTuple(args, "O!dd", &PyDict_Type, &cfg, &r, &rdot)) return NULL;
+    if (!PyArg_ParseTuple(args, "O!dd", &PyTuple_Type, &law, &r, &rdot)) return NULL;
     Loop s = {0};
-    if (load_controller(&s, cfg) < 0) {
-        probe_release(&s);
-        return NULL;
-    }
+    if (probe_load(&s, "law", law) < 0) return NULL;
     int status = blf_range_only(&s, r, rdot, &omega, &e, &inside, &breach);
-    probe_release(&s);
+    release_group(&s, group_named("law"));
     if (status < 0) return NULL;
     if (status == 1) Py_RETURN_NONE;
     return Py_BuildValue("(ddOO)", omega, e, inside ? Py_True : Py_False,
@@ -594,10 +758,34 @@ static struct PyModuleDef module = {
     PyModuleDef_HEAD_INIT, .m_name = "_loop", .m_doc = "The offline closed loop in C.",
     .m_size = -1, .m_methods = module_methods};
 
+/* LAYOUT: {group: (field, ...)} in the order Loop takes them. */
+static PyObject *layout(void) {
+    PyObject *out = PyDict_New();
+    for (const Group *g = GROUPS; out != NULL && g->name != NULL; g++) {
+        Py_ssize_t count = 0;
+        while (g->fields[count].name != NULL) count++;
+        PyObject *names = PyTuple_New(count);
+        for (Py_ssize_t i = 0; names != NULL && i < count; i++) {
+            PyObject *name = PyUnicode_FromString(g->fields[i].name);
+            if (name == NULL) Py_CLEAR(names);
+            else PyTuple_SET_ITEM(names, i, name);
+        }
+        if (names == NULL || PyDict_SetItemString(out, g->name, names) < 0) Py_CLEAR(out);
+        Py_XDECREF(names);
+    }
+    return out;
+}
+
 PyMODINIT_FUNC PyInit__loop(void) {
     if (PyType_Ready(&LoopType) < 0) return NULL;
     PyObject *m = PyModule_Create(&module);
     if (m == NULL) return NULL;
+    PyObject *groups = layout();
+    if (groups == NULL || PyModule_AddObject(m, "LAYOUT", groups) < 0) {
+        Py_XDECREF(groups);
+        Py_DECREF(m);
+        return NULL;
+    }
     if (PyModule_AddStringConstant(m, "FINGERPRINT", TWIN_FINGERPRINT) < 0) {
         Py_DECREF(m);
         return NULL;

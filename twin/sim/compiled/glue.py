@@ -1,9 +1,22 @@
-"""The offline closed loop run by compiled code (``_compiled_loop.c``), block by block.
+"""The offline closed loop run by compiled code (``_loop.c``), configured from the live objects.
 
-The same schedule as ``loop._closed_loop`` (``loop_schedule``), the same MuJoCo calls and the
-same controller arithmetic, float for float, at about a tenth of the Python loop's cost per tick.
-It covers the paper's configuration, the BLF law in range-only form (``supports``); any other
-law, and an install without the extension (no C compiler), run the Python loop.
+The same schedule as ``closed_loop._closed_loop`` (``loop_schedule``), the same MuJoCo calls
+and the same controller arithmetic, float for float, at a fraction of the Python loop's cost per
+tick. It covers the paper's configuration, the BLF law in range-only form on range from MoCap
+with an Euler difference (``supports``); any other law, and an install without the extension
+(no C compiler), run the Python loop.
+
+Configuration, as MJX's ``put_model`` takes an ``MjModel``: ``configure`` takes the controller
+the Python loop would run (``CircumnavigationController(scenario)``: its bound law, estimator,
+watchdog and wheel conversion) and the plant (physics, MoCap), and reads every constant the C
+code needs from them: the law's ``BLFParams`` (barrier floor included) and derived constants,
+the watchdog's stop command (a copy of the controller ticked past ``stale_after_s``), the speed
+unit and clamp, 2 pi and the clock's units from the modules those objects run. There is no
+second path through the scenario. ``covered`` says whether the objects are the kinds the C code
+mirrors.
+
+The C interface: seven tuples laid out as ``_loop.LAYOUT`` (the named tuples below, checked at
+import), each array taken by the ``Loop`` through the buffer protocol with its length.
 
 Per block (``TraceWriter.block_ns`` of simulated time) the C code fills the trace columns of its
 ticks; Python then derives range, bearing, ``eta_true`` and the events (``settle_filled``),
@@ -13,19 +26,21 @@ Python code would reject ends the call; Python raises the same error the Python 
 
 from __future__ import annotations
 
+import copy
 import math
 from functools import cache
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
-from twin.control.laws import blf_range_only_scalar
-from twin.robot.drive import unicycle_to_wheels
-from twin.robot.hardware import MAX_SPEED_UNITS, SPEED_UNIT_MPS, WHEEL_BASE_M
-from twin.robot.physics import mj_step_address
+from twin.control.blf import BLFParams, blf_range_only_scalar
+from twin.controller.controller import CircumnavigationController
+from twin.controller.estimator import RangeRateEstimator
+from twin.law.builtin import BLFLaw
+from twin.robot import drive, mocap
+from twin.robot.drive import WheelCommand, unicycle_to_wheels
 from twin.scenario import Scenario
-from twin.scenario.design import blf_params_for
 from twin.sim.compiled import fingerprint
 from twin.sim.interrupts import DeferredInterrupt
 from twin.trace.writer import TraceWriter, column_step
@@ -35,9 +50,9 @@ if TYPE_CHECKING:
     from twin.sim.plant import Plant
 
 try:
-    from twin.sim.compiled._loop import FINGERPRINT, Loop
+    from twin.sim.compiled._loop import FINGERPRINT, LAYOUT, Loop
 except ImportError:  # built without a C compiler: the Python loop runs instead
-    FINGERPRINT, Loop = "", None
+    FINGERPRINT, LAYOUT, Loop = "", {}, None
 
 PACKAGE_ROOT = Path(__file__).resolve().parents[2]
 
@@ -47,9 +62,121 @@ ENGINES = ("auto", "compiled", "python")
 """``run_scenario(engine=...)``: the compiled loop where it applies, or always one of the two."""
 
 
+class Schedule(NamedTuple):
+    """Every event of the run (``loop_schedule``), int64, and each tick's frame (-1: none)."""
+
+    times: np.ndarray
+    kinds: np.ndarray
+    indices: np.ndarray
+    nsteps: np.ndarray
+    frame_for_tick: np.ndarray
+
+
+class MocapBuffers(NamedTuple):
+    """The sensor's noise table and loss mask, its timing [ns], the 2 pi its yaw wraps by, and
+    the buffers the C code captures frames into (one entry per frame)."""
+
+    noise: np.ndarray
+    lost: np.ndarray
+    period_ns: int
+    latency_ns: int
+    two_pi: float
+    cap_x: np.ndarray
+    cap_y: np.ndarray
+    cap_yaw: np.ndarray
+    cap_valid: np.ndarray
+    cap_present: np.ndarray
+
+
+class PhysicsHandles(NamedTuple):
+    """``KheperaPhysics.raw_handles()`` as the C code takes it."""
+
+    mj_step: Any
+    model: Any
+    data: Any
+    qfree: np.ndarray
+    qvel: np.ndarray
+    ctrl: np.ndarray
+    warnings: np.ndarray
+    warnings_seen: np.ndarray
+    left_dof: int
+    right_dof: int
+    act_left: int
+    act_right: int
+    wheel_radius: float
+
+
+class ControllerConstants(NamedTuple):
+    """The estimator's target [m] and clock, the watchdog's timeout [ns], ns per s, hypot."""
+
+    tx: float
+    ty: float
+    frame_clock: int
+    stale_after_ns: int
+    ns_per_s: float
+    hypot: Any
+
+
+class LawConstants(NamedTuple):
+    """The BLF law's constants (``BLFParams`` and its ``Geometry``) and numpy's arctan, log."""
+
+    V: float  # noqa: N815 (the paper's V)
+    r_a: float
+    k: float
+    q_d: float
+    k_r_a: float
+    atan_beta: float
+    r_d: float
+    delta2: float
+    floor_: float
+    kappa: float
+    kV: float  # noqa: N815
+    ccw: int
+    arctan: Any
+    log: Any
+
+
+class DriveConstants(NamedTuple):
+    """The wheel conversion's speed [m/s], axle track [m], unit [m/s] and clamp [units], and
+    the watchdog's stop command."""
+
+    speed: float
+    wheel_base: float
+    unit_mps: float
+    max_units: int
+    stop_lu: int
+    stop_ru: int
+    stop_lm: float
+    stop_rm: float
+    stop_sat: int
+
+
+TRACE_COLUMNS = {
+    "t_ns": "t_ns", "loop_period": "loop_period_s", "x": "x_m", "y": "y_m",
+    "heading": "heading_rad", "wl": "wheel_left_mps", "wr": "wheel_right_mps",
+    "range_meas": "range_meas_m", "rdot": "range_rate_est_mps",
+    "turn": "turn_rate_cmd_radps", "eta": "eta", "cmd_l": "wheel_left_cmd_mps",
+    "cmd_r": "wheel_right_cmd_mps", "inside": "inside_aux", "breach": "barrier_breach",
+    "frame_lost": "frame_lost", "stale": "stale", "saturated": "saturated",
+}  # fmt: skip
+"""The C code's name of each trace column it fills; then the two wheel-unit columns."""
+
+TraceColumns = NamedTuple("TraceColumns", [(key, np.ndarray) for key in
+                                           (*TRACE_COLUMNS, "units_l", "units_r")])
+
+GROUPS = {"schedule": Schedule, "mocap": MocapBuffers, "physics": PhysicsHandles,
+          "controller": ControllerConstants, "law": LawConstants, "drive": DriveConstants,
+          "trace": TraceColumns}
+"""The ``Loop``'s arguments in order; each named tuple's fields are ``LAYOUT[name]``."""
+
+if Loop is not None and {name: group._fields for name, group in GROUPS.items()} != LAYOUT:
+    raise ImportError(f"twin.sim.compiled._loop.LAYOUT {LAYOUT} does not match glue.GROUPS: "
+                      "rebuild the extension with `pip install -e .`")
+
+
 def available() -> bool:
-    """Whether the extension was built and MuJoCo's ``mj_step`` can be found for it."""
-    return Loop is not None and mj_step_address() is not None
+    """Whether the extension was built."""
+    return Loop is not None
 
 
 @cache
@@ -64,14 +191,15 @@ def built_fingerprint() -> dict[str, str]:
 
 
 def drift() -> list[str]:
-    """What changed since the extension was built: ``file:name`` of every mirrored Python
-    definition and ``_loop.c`` whose hash differs (empty when the build is current)."""
+    """What changed since the extension was built: ``file:name`` of every Python definition in
+    the mirrored closure and ``_loop.c`` whose hash differs (empty when the build is current)."""
     return fingerprint.changed(built_fingerprint(), source_fingerprint())
 
 
 def supports(scenario: Scenario) -> bool:
     """Whether the compiled loop covers this scenario's controller: the BLF range-only law on
-    range from MoCap, with the Euler difference over loop time or frame stamps."""
+    range from MoCap, with the Euler difference over loop time or frame stamps (checked before
+    the run; ``covered`` checks the objects built for it)."""
     c = scenario.controller
     return (
         c.law == "blf"
@@ -81,103 +209,122 @@ def supports(scenario: Scenario) -> bool:
     )
 
 
-def _address(array: np.ndarray, dtype: type, writeable: bool = False) -> int:
-    if array.dtype != dtype or not array.flags.c_contiguous:
-        raise TypeError(f"compiled loop: need a C-contiguous {np.dtype(dtype)} array")
-    if writeable and not array.flags.writeable:
-        raise TypeError("compiled loop: need a writeable array")
-    return array.ctypes.data
+def covered(controller: CircumnavigationController, plant: Plant) -> str | None:
+    """Why the C code does not mirror these objects, or None when it does: the built-in BLF law
+    in range-only form, the Euler ``RangeRateEstimator``, no ranging radio."""
+    law = controller.law.law
+    if type(law) is not BLFLaw or law.use_bearing or type(law.params) is not BLFParams:
+        return f"the controller's law is {type(law).__name__}, not BLFLaw in range-only form"
+    if type(controller.estimator) is not RangeRateEstimator:
+        return f"the estimator is {type(controller.estimator).__name__}, not RangeRateEstimator"
+    if controller.radio_stale_ns is not None or plant.ranging is not None:
+        return "range comes from a ranging radio"
+    return None
 
 
-def controller_constants(scenario: Scenario) -> dict[str, Any]:
-    """The controller's constants and Python callables as the C code takes them (also what its
-    ``probe_law`` / ``probe_wheels`` take, for the parity tests)."""
-    c = scenario.controller
-    params = blf_params_for(scenario)
+def law_constants(params: BLFParams) -> LawConstants:
+    """The law's constants as ``_blf_core_scalar`` evaluates them (its products precomputed in
+    its own order: ``g.k * V * q`` is ``(g.k * V) * q``)."""
     g, V = params.geometry, params.speed_mps
     delta2 = params.delta * params.delta
-    return {
-        "V": V, "tx": float(scenario.target.x_m), "ty": float(scenario.target.y_m),
-        "r_a": g.r_a, "k": g.k, "q_d": g.q_d, "k_r_a": g.k * g.r_a, "atan_beta": g.atan_beta,
-        "r_d": g.r_d, "delta2": delta2, "floor_": params.barrier_floor * delta2,
-        "kappa": params.kappa, "kV": g.k * V, "wheel_base": WHEEL_BASE_M,
-        "unit_mps": SPEED_UNIT_MPS, "max_units": MAX_SPEED_UNITS,
-        "stale_after_ns": round(c.stale_after_s * NS_PER_S),
-        "frame_clock": int(c.range_rate_clock == "frame"), "ccw": int(c.direction == "ccw"),
-        "hypot": math.hypot, "arctan": np.arctan, "log": np.log,
-    }  # fmt: skip
+    return LawConstants(
+        V, g.r_a, g.k, g.q_d, g.k * g.r_a, g.atan_beta, g.r_d, delta2,
+        params.barrier_floor * delta2, params.kappa, g.k * V, int(params.direction != "cw"),
+        np.arctan, np.log,
+    )  # fmt: skip
 
 
-def _config(
-    plant: Plant, scenario: Scenario, schedule: tuple[np.ndarray, ...], frame_for_tick: np.ndarray,
-    units: tuple[np.ndarray, np.ndarray], keep: list[np.ndarray]
-) -> dict[str, Any]:
-    """The C loop's configuration: constants, and the addresses of arrays kept alive in ``keep``."""
-    times, kinds, indices, nsteps = (np.ascontiguousarray(a, dtype=np.int64) for a in schedule)
-    frame_for_tick = np.ascontiguousarray(frame_for_tick, dtype=np.int64)
-    mocap, raw = plant.mocap, plant.physics.raw_handles()
-    n = mocap.frame_count
-    capture = {name: np.zeros(n, dtype=np.float64) for name in ("cap_x", "cap_y", "cap_yaw")}
-    capture |= {name: np.zeros(n, dtype=np.uint8) for name in ("cap_valid", "cap_present")}
-    lost = np.ascontiguousarray(mocap.lost_mask).view(np.uint8)
-    seen = np.ascontiguousarray(raw.warnings_seen, dtype=np.int32)
-    keep += [times, kinds, indices, nsteps, frame_for_tick, lost, seen, *capture.values(), *units]
-    config: dict[str, Any] = {
-        "n_events": int(times.size), "nsteps": nsteps.ctypes.data, "times": times.ctypes.data,
-        "kinds": kinds.ctypes.data, "indices": indices.ctypes.data,
-        "frame_for_tick": frame_for_tick.ctypes.data,
-        "noise": _address(mocap.noise_table, np.float64), "lost": lost.ctypes.data,
-        "period_ns": mocap.period_ns, "latency_ns": mocap.latency_ns, "frame_count": n,
-        **{name: array.ctypes.data for name, array in capture.items()},
-        "mj_step": mj_step_address(), "model": raw.model_address, "data": raw.data_address,
-        "qfree": _address(raw.qfree, np.float64), "qvel": _address(raw.qvel, np.float64),
-        "ctrl": _address(raw.ctrl, np.float64, writeable=True),
-        "left_dof": raw.left_dof, "right_dof": raw.right_dof,
-        "act_left": raw.left_actuator, "act_right": raw.right_actuator,
-        "wheel_radius": raw.wheel_radius_m,
-        "warn_base": raw.warning_counts.ctypes.data, "warn_stride": raw.warning_counts.strides[0],
-        "warn_count": raw.warning_counts.size, "warn_seen": seen.ctypes.data,
-        **controller_constants(scenario), "done": 0,
-    }  # fmt: skip
-    if raw.warning_counts.dtype != np.int32:
-        raise TypeError("compiled loop: MuJoCo's warning counters are not int32")
-    return config
+def stop_command(controller: CircumnavigationController) -> WheelCommand:
+    """The command the controller sends under its watchdog: a copy of it ticked, without a
+    frame, just after ``stale_after_s`` (``drive.STOP`` as the controller holds it). A tick
+    without a frame only rebinds the copy's own attributes, so a shallow copy leaves the
+    controller as it was."""
+    probe = copy.copy(controller)
+    step = probe.tick(probe.stale_after_ns + 1, None)
+    if not step.watchdog or step.turn_rate_radps != 0.0:
+        raise RuntimeError("compiled loop: the controller's watchdog did not act as mirrored")
+    return step.command
 
 
-def _trace_addresses(writer: TraceWriter, units: tuple[np.ndarray, np.ndarray]) -> dict[str, int]:
+def drive_constants(controller: CircumnavigationController) -> DriveConstants:
+    """The wheel conversion of ``unicycle_to_wheels`` (its module's unit and clamp) at the
+    controller's speed, and its stop command."""
+    stop = stop_command(controller)
+    return DriveConstants(
+        float(controller.speed_mps), drive.WHEEL_BASE_M, drive.SPEED_UNIT_MPS,
+        drive.MAX_SPEED_UNITS, stop.left_units, stop.right_units, stop.left_mps, stop.right_mps,
+        int(stop.saturated),
+    )  # fmt: skip
+
+
+def controller_constants(controller: CircumnavigationController) -> ControllerConstants:
+    """The estimator's target and clock and the watchdog's timeout of a live controller."""
+    estimator = controller.estimator
+    return ControllerConstants(
+        estimator.target_x, estimator.target_y, int(estimator.frame_clock),
+        int(controller.stale_after_ns), float(NS_PER_S), math.hypot,
+    )  # fmt: skip
+
+
+def _contiguous(array: np.ndarray, dtype: type) -> np.ndarray:
+    return np.ascontiguousarray(array, dtype=dtype)
+
+
+def _mocap_buffers(plant: Plant) -> MocapBuffers:
+    sensor, n = plant.mocap, plant.mocap.frame_count
+    floats = [np.zeros(n, dtype=np.float64) for _ in range(3)]
+    return MocapBuffers(
+        _contiguous(sensor.noise_table, np.float64), _contiguous(sensor.lost_mask, np.uint8),
+        sensor.period_ns, sensor.latency_ns, mocap.TWO_PI, *floats,
+        np.zeros(n, dtype=np.uint8), np.zeros(n, dtype=np.uint8),
+    )  # fmt: skip
+
+
+def _physics_handles(plant: Plant) -> PhysicsHandles:
+    raw = plant.physics.raw_handles()
+    return PhysicsHandles(
+        raw.mj_step, raw.model, raw.data, raw.qfree, raw.qvel, raw.ctrl, raw.warning_counts,
+        _contiguous(raw.warnings_seen, np.int32), raw.left_dof, raw.right_dof,
+        raw.left_actuator, raw.right_actuator, raw.wheel_radius_m,
+    )  # fmt: skip
+
+
+def _trace_columns(writer: TraceWriter, units: tuple[np.ndarray, np.ndarray]) -> TraceColumns:
     cols = writer.trace.columns
-    names = {
-        "t_ns": "t_ns", "loop_period": "loop_period_s", "x": "x_m", "y": "y_m",
-        "heading": "heading_rad", "wl": "wheel_left_mps", "wr": "wheel_right_mps",
-        "range_meas": "range_meas_m", "rdot": "range_rate_est_mps",
-        "turn": "turn_rate_cmd_radps", "eta": "eta", "cmd_l": "wheel_left_cmd_mps",
-        "cmd_r": "wheel_right_cmd_mps", "inside": "inside_aux", "breach": "barrier_breach",
-        "frame_lost": "frame_lost", "stale": "stale", "saturated": "saturated",
-    }  # fmt: skip
-    out = {key: _address(cols[name], cols[name].dtype.type, writeable=True)
-           for key, name in names.items()}
-    out["units_l"], out["units_r"] = (u.ctypes.data for u in units)
-    return out
+    return TraceColumns(*(cols[name] for name in TRACE_COLUMNS.values()), *units)
+
+
+def configure(
+    controller: CircumnavigationController, plant: Plant, schedule: tuple[np.ndarray, ...],
+    frame_for_tick: np.ndarray, writer: TraceWriter, units: tuple[np.ndarray, np.ndarray],
+) -> tuple[NamedTuple, ...]:
+    """The ``Loop``'s seven arguments, every constant read from the live objects."""
+    why = covered(controller, plant)
+    if why is not None:
+        raise RuntimeError(f"the compiled loop does not mirror this controller: {why}")
+    events = Schedule(*(_contiguous(a, np.int64) for a in schedule),
+                      _contiguous(frame_for_tick, np.int64))
+    return (events, _mocap_buffers(plant), _physics_handles(plant),
+            controller_constants(controller), law_constants(controller.law.law.params),
+            drive_constants(controller), _trace_columns(writer, units))
 
 
 def run_compiled(
     plant: Plant,
-    scenario: Scenario,
+    controller: CircumnavigationController,
     schedule: tuple[np.ndarray, ...],
     frame_for_tick: np.ndarray,
     writer: TraceWriter,
     interrupt: DeferredInterrupt,
 ) -> None:
-    """``loop._closed_loop`` in compiled code (see the module docstring); ``plant.now_ns`` and
-    ``plant.steps`` are brought up to date when it ends, also when it raises."""
+    """``closed_loop._closed_loop`` in compiled code (see the module docstring), configured from
+    ``controller`` and ``plant``; ``plant.now_ns`` and ``plant.steps`` are brought up to date
+    when it ends, also when it raises."""
     if not available():
         raise RuntimeError("the compiled loop is not available (see compiled_loop.available)")
     ticks = writer.trace.capacity
     units = (np.zeros(ticks, dtype=np.int32), np.zeros(ticks, dtype=np.int32))
-    keep: list[np.ndarray] = []
-    config = _config(plant, scenario, schedule, frame_for_tick, units, keep)
-    config |= _trace_addresses(writer, units)
-    loop = Loop(config)
+    loop = Loop(*configure(controller, plant, schedule, frame_for_tick, writer, units))
     step_at = column_step(writer.trace.columns, *units)
     start_steps, dt = plant.steps, plant.physics.model.opt.timestep
     try:
@@ -194,15 +341,14 @@ def run_compiled(
                 n = loop.fail_nstep
                 plant.physics.diverged((start_steps + loop.done - n) * dt, n)
             else:
-                _raise_law_input(scenario, loop)
+                _raise_law_input(controller, loop)
     finally:
         plant.steps = start_steps + loop.done
         plant.now_ns += loop.done * plant.step_ns
 
 
-def _raise_law_input(scenario: Scenario, loop: Any) -> None:
+def _raise_law_input(controller: CircumnavigationController, loop: Any) -> None:
     """The error the Python controller raises for the tick the C code refused."""
-    params = blf_params_for(scenario)
-    blf_range_only_scalar(loop.fail_r, loop.fail_rdot, params)
-    unicycle_to_wheels(scenario.robot.speed_mps, loop.fail_omega)
+    blf_range_only_scalar(loop.fail_r, loop.fail_rdot, controller.law.law.params)
+    unicycle_to_wheels(controller.speed_mps, loop.fail_omega)
     raise RuntimeError(f"compiled loop refused r = {loop.fail_r}, rdot = {loop.fail_rdot}")
