@@ -13,6 +13,7 @@ it was built from (``twin._loop.FINGERPRINT``).
 from __future__ import annotations
 
 import importlib.util
+import sys
 from pathlib import Path
 
 from setuptools import Extension, setup
@@ -26,6 +27,7 @@ def _fingerprint_module():
     spec = importlib.util.spec_from_file_location(
         "_twin_fingerprint", PACKAGE / "sim" / "compiled" / "fingerprint.py")
     module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up there
     spec.loader.exec_module(module)
     return module
 
