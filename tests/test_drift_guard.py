@@ -1,8 +1,11 @@
 """The drift guard: a compiled loop built from other sources than those on disk never runs.
 
-The fingerprint ignores docstrings, comments and layout and catches any change of code; a
-checkout whose BLF law (or ``_loop.c``) was edited after the build runs the Python loop under
-``engine = "auto"``, says why, and refuses ``--engine compiled``.
+The fingerprint is the closure of what the C code mirrors (every name it uses, transitively,
+inside ``twin``); it ignores docstrings, comments and layout and catches any change of code; a
+checkout whose mirrored code (or ``_loop.c``) was edited after the build runs the Python loop
+under ``engine = "auto"``, says why, and refuses ``--engine compiled``. What the C code reads
+from the live objects (the law's params, the stop command, the clock's units) needs no rebuild:
+edited in-process, both loops compute the edited answer.
 """
 
 from __future__ import annotations
@@ -17,7 +20,9 @@ from pathlib import Path
 
 import pytest
 
-from twin.paths import REPO_ROOT
+from twin.paths import REPO_ROOT, SCENARIOS_DIR
+from twin.robot.drive import WheelCommand
+from twin.robot.hardware import SPEED_UNIT_MPS
 from twin.scenario import load_scenario
 from twin.sim.compiled import fingerprint
 from twin.sim.compiled import glue as compiled_loop
@@ -28,6 +33,8 @@ from .conftest import PAPER_MULTI, UNDER_CI, requires_compiled_loop
 LAW_FILE, LAW_FUNCTION = "control/blf.py", "_blf_core_scalar"
 KAPPA_TERM = "p.kappa * c / gap"
 SHORT = "duration_s=10"
+PACKAGE = REPO_ROOT / "twin"
+LAB_NOISY = SCENARIOS_DIR / "lab_noisy.toml"
 
 FUNCTION = '''
 def f(x):
@@ -153,3 +160,176 @@ def test_a_docstring_edit_of_the_law_keeps_the_build_current(tmp_path):
     _edit_function(law, LAW_FUNCTION, KAPPA_TERM, "2.0 * " + KAPPA_TERM)
     assert fingerprint.changed(built, fingerprint.compute(root / "twin", built)) == [
         f"{LAW_FILE}:{LAW_FUNCTION}"]
+
+
+def test_the_closure_resolves_every_name_its_items_use():
+    """Every name a mirrored item uses, transitively, is hashed or on SHARED with a reason;
+    every attribute on an object the closure cannot name is a member of one of its classes or
+    listed (``EXTERNAL_ATTRIBUTES``)."""
+    found = fingerprint.closure(PACKAGE)
+    assert found.unresolved == {}
+    assert [key for key, value in found.items.items() if value == fingerprint.MISSING] == []
+    assert set(fingerprint.ROOTS) <= set(found.items)
+
+
+def test_the_closure_reaches_what_the_list_missed():
+    """The three names of issue 20 that the hand-kept list did not hash, and the constants the
+    C code takes from the objects, are in the closure; ``blf_params_for`` (no loop's path) is
+    not."""
+    items = fingerprint.closure(PACKAGE).items
+    for key in ("robot/drive.py:STOP", "law/binding.py:law_params", "units.py:NS_PER_S",
+                "robot/mocap.py:TWO_PI", "control/blf.py:DEFAULT_BARRIER_FLOOR",
+                "law/builtin.py:BLFLaw", "robot/hardware.py:SPEED_UNIT_MPS"):
+        assert key in items, key
+    assert not any(key.startswith("scenario/design.py:") for key in items)
+
+
+def test_every_shared_name_exists_and_gives_its_reason():
+    for key, reason in fingerprint.SHARED.items():
+        relative, _, name = key.partition(":")
+        source = (PACKAGE / relative).read_text()
+        assert fingerprint.python_item_hash(source, name) != fingerprint.MISSING, key
+        assert len(reason.split()) >= 5, key
+
+
+def _package_copy(tmp_path: Path) -> Path:
+    root = tmp_path / "twin"
+    shutil.copytree(PACKAGE, root, ignore=shutil.ignore_patterns("__pycache__", "*.so"))
+    return root
+
+
+def test_a_mirrored_item_that_starts_using_an_unknown_name_is_caught(tmp_path):
+    """A new attribute on an object the closure cannot name is unresolved (the test above
+    would fail); a new module constant is followed and hashed."""
+    root = _package_copy(tmp_path)
+    drive = root / "robot" / "drive.py"
+    _edit_function(drive, "unicycle_to_wheels", "half = 0.5 * turn_rate_radps * WHEEL_BASE_M",
+                   "half = 0.5 * turn_rate_radps.twin_gain * WHEEL_BASE_M * TRIM")
+    drive.write_text(drive.read_text() + "\nTRIM = 1.0\n")
+    found = fingerprint.closure(root)
+    assert found.unresolved == {"twin_gain": {"robot/drive.py:unicycle_to_wheels"}}
+    assert "robot/drive.py:TRIM" in found.items
+    built = compiled_loop.source_fingerprint()
+    assert fingerprint.changed(built, fingerprint.compute(root, built)) == [
+        "robot/drive.py:TRIM", "robot/drive.py:unicycle_to_wheels"]
+
+
+EDITS = {
+    "STOP": ("robot/drive.py", None, "STOP = WheelCommand(0, 0, 0.0, 0.0, False)",
+             "STOP = WheelCommand(40, 40, 40 * SPEED_UNIT_MPS, 40 * SPEED_UNIT_MPS, False)"),
+    "barrier floor": ("scenario/design.py", "blf_params_for", "return law.params",
+                      "return type(law.params)(law.params.circles, law.params.speed_mps, "
+                      "law.params.delta, law.params.kappa, law.params.direction, 0.5)"),
+    "kappa": ("law/binding.py", "law_params", '"kappa": c.kappa', '"kappa": 2.0 * c.kappa'),
+}
+"""Issue 20's three edits that the default run used to ignore: (file, function or None for
+the module, old, new)."""
+
+
+def test_the_issues_edits_change_the_fingerprint_exactly_where_a_loop_uses_them(tmp_path):
+    built = compiled_loop.source_fingerprint()
+    expected = {"STOP": ["robot/drive.py:STOP"], "barrier floor": [],
+                "kappa": ["law/binding.py:law_params"]}
+    for name, (relative, function, old, new) in EDITS.items():
+        root = _package_copy(tmp_path / name.replace(" ", "_"))
+        _apply(root / relative, function, old, new)
+        assert fingerprint.changed(built, fingerprint.compute(root, built)) == expected[name]
+
+
+def _apply(path: Path, function: str | None, old: str, new: str) -> None:
+    if function is not None:
+        _edit_function(path, function, old, new)
+    else:
+        text = path.read_text()
+        assert text.count(old) == 1, old
+        path.write_text(text.replace(old, new))
+
+
+def _summary(root: Path, out: Path, scenario: Path, *args: str) -> dict:
+    done = _twin(root, "run", str(scenario), "--no-record", "--no-expect", "--quiet", "--set",
+                 "duration_s=30", *args, "--out", str(out))
+    assert done.returncode == 0, done.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    summary["stderr"] = done.stderr
+    return summary
+
+
+def _numbers(summary: dict) -> dict:
+    return {k: v for k, v in summary.items() if k not in ("timing", "stderr")}
+
+
+@requires_compiled_loop
+@pytest.mark.parametrize("edit", EDITS)
+def test_an_edit_of_the_issue_runs_as_python_runs_it(tmp_path, edit):
+    """On a copy: the default run computes what ``--engine python`` computes with the edit
+    (the compiled loop where the edit is in no loop's path, else the Python loop saying why),
+    ``--engine compiled`` refuses a stale build before any folder, and the summary's law params
+    are the params that ran."""
+    relative, function, old, new = EDITS[edit]
+    scenario = LAB_NOISY if edit == "STOP" else PAPER_MULTI
+    root = _copy_checkout(tmp_path)
+    original = _summary(root, tmp_path / "original", scenario)
+    _apply(root / "twin" / relative, function, old, new)
+    default = _summary(root, tmp_path / "default", scenario)
+    python = _summary(root, tmp_path / "python", scenario, "--engine", "python")
+    assert _numbers(default) == _numbers(python)
+    kappa = load_scenario(scenario).controller.kappa
+    assert default["law"]["params"]["kappa"] == (2.0 * kappa if edit == "kappa" else kappa)
+    if edit == "barrier floor":  # no loop takes blf_params_for: nothing changes, nothing stale
+        assert default["timing"]["engine"] == "compiled"
+        assert _numbers(default) == _numbers(original)
+        return
+    assert default["timing"]["engine"] == "python"
+    assert f"{relative}:" in default["stderr"] and "stale" in default["timing"]["engine_reason"]
+    assert _numbers(default) != _numbers(original)  # the edit matters to the run
+    refused = _twin(root, "run", str(scenario), "--no-record", "--engine", "compiled",
+                    "--out", str(tmp_path / "refused"))
+    assert refused.returncode == 2 and f"{relative}:" in refused.stderr, refused.stderr
+    assert not (tmp_path / "refused").exists()
+
+
+def _both(scenario):
+    python = run_scenario(scenario, engine="python").summary
+    compiled = run_scenario(scenario, engine="compiled").summary
+    assert compiled["timing"]["engine"] == "compiled"
+    return python, compiled
+
+
+@requires_compiled_loop
+def test_the_compiled_loop_takes_the_law_params_from_the_controller(monkeypatch):
+    """kappa doubled where the controller's law gets its params (in-process: no source
+    changed, the build is current): the compiled loop runs the doubled kappa, as the Python
+    loop does, and the summary says so."""
+    from twin.law import binding
+
+    scenario = load_scenario(PAPER_MULTI, {"duration_s": 30.0})
+    before = run_scenario(scenario, engine="compiled").summary
+    real = binding.law_params
+    monkeypatch.setattr(binding, "law_params",
+                        lambda s: {**real(s), "kappa": 2.0 * real(s)["kappa"]})
+    python, compiled = _both(scenario)
+    assert _numbers(python) == _numbers(compiled)
+    assert compiled["law"]["params"]["kappa"] == 2.0 * scenario.controller.kappa
+    assert compiled["min_range_m"] != before["min_range_m"]
+
+
+@requires_compiled_loop
+def test_the_compiled_loop_takes_the_stop_command_and_barrier_floor_from_the_objects(
+        monkeypatch):
+    """The watchdog's stop command and the law's barrier floor, changed on the objects the
+    Python loop runs: the compiled loop computes the same edited run."""
+    import functools
+
+    from twin.controller import controller as controller_module
+    from twin.law import builtin
+
+    scenario = load_scenario(LAB_NOISY, {"duration_s": 30.0})
+    before = run_scenario(scenario, engine="compiled").summary
+    assert before["events"]["watchdog_stop"] > 0
+    stop = WheelCommand(40, -40, 40 * SPEED_UNIT_MPS, -40 * SPEED_UNIT_MPS, False)
+    monkeypatch.setattr(controller_module, "STOP", stop)
+    monkeypatch.setattr(builtin, "BLFParams",
+                        functools.partial(builtin.BLFParams, barrier_floor=0.5))
+    python, compiled = _both(scenario)
+    assert _numbers(python) == _numbers(compiled)
+    assert compiled["min_range_m"] != before["min_range_m"]
