@@ -17,15 +17,14 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from twin.control.blf import blf_range_only_scalar
+from twin.controller.controller import CircumnavigationController
 from twin.controller.estimator import RangeRateEstimator
 from twin.errors import ScenarioError
 from twin.paths import DEFAULT_SCENARIO
 from twin.robot.drive import unicycle_to_wheels
-from twin.robot.mocap import MocapConfig, MocapSensor
+from twin.robot.mocap import TWO_PI, MocapConfig, MocapSensor
 from twin.robot.physics import KheperaPhysics
 from twin.scenario import apply_overrides, read_toml, validate
-from twin.controller.controller import CircumnavigationController
-from twin.robot.mocap import TWO_PI
 from twin.sim.compiled.glue import drive_constants, law_constants
 
 from .conftest import requires_compiled_loop
@@ -216,3 +215,88 @@ def test_the_range_rate_matches_range_rate_estimator(c_loop, steps):
         expected.append((rdot, period))
     got = c_loop.probe_euler(frames)
     assert same(tuple(got), tuple(expected))
+
+
+# ---------------------------------------------------------------- the C interface owns what it reads
+
+
+@pytest.fixture(scope="module")
+def loop_arguments():
+    """The seven groups a real run hands the C ``Loop`` (paper scenario, 2 s)."""
+    from twin.scenario import load_scenario
+    from twin.sim.compiled import glue
+    from twin.sim.loop import run_scenario
+
+    from .conftest import PAPER_MULTI
+
+    captured, real = [], glue.Loop
+    patch = pytest.MonkeyPatch()
+    patch.setattr(glue, "Loop", lambda *groups: captured.append(groups) or real(*groups))
+    try:
+        run_scenario(load_scenario(PAPER_MULTI, {"duration_s": 2.0}), engine="compiled")
+    finally:
+        patch.undo()
+    return captured[0]
+
+
+def test_the_layout_is_the_glue_named_tuples(c_loop):
+    from twin.sim.compiled.glue import GROUPS
+
+    assert {name: group._fields for name, group in GROUPS.items()} == c_loop.LAYOUT
+    assert list(GROUPS) == ["schedule", "mocap", "physics", "controller", "law", "drive", "trace"]
+
+
+def _with(groups, group: str, **fields):
+    index = ["schedule", "mocap", "physics", "controller", "law", "drive", "trace"].index(group)
+    out = list(groups)
+    out[index] = out[index]._replace(**fields)
+    return out
+
+
+def test_the_loop_checks_element_types_lengths_and_writability(c_loop, loop_arguments):
+    groups = loop_arguments
+    times = groups[0].times
+    with pytest.raises(TypeError, match="schedule.times must hold int64"):
+        c_loop.Loop(*_with(groups, "schedule", times=times.astype(np.float64)))
+    with pytest.raises(ValueError, match="trace columns of unequal lengths"):
+        c_loop.Loop(*_with(groups, "trace", x=groups[6].x[:-1]))
+    read_only = groups[6].t_ns.view()
+    read_only.flags.writeable = False
+    with pytest.raises(TypeError, match="trace.t_ns must be a C-contiguous writeable array"):
+        c_loop.Loop(*_with(groups, "trace", t_ns=read_only))
+    with pytest.raises(ValueError, match="qfree must be the free joint's 7 qpos"):
+        c_loop.Loop(*_with(groups, "physics", qfree=groups[2].qfree[:6]))
+    with pytest.raises(ValueError, match="wheel actuator outside ctrl"):
+        c_loop.Loop(*_with(groups, "physics", act_left=len(groups[2].ctrl)))
+    with pytest.raises(TypeError, match="Loop takes 7 groups"):
+        c_loop.Loop(*groups[:6])
+    with pytest.raises(TypeError, match="law must be a tuple of 14 fields"):
+        c_loop.Loop(*_with(groups, "law")[:4], tuple(groups[4])[:-1], *groups[5:])
+
+
+def test_the_loop_checks_every_index_it_reads(c_loop, loop_arguments):
+    groups = loop_arguments
+    schedule = groups[0]
+    for kind, what in ((2, "tick"), (0, "capture of frame"), (1, "command of tick")):
+        indices, kinds = schedule.indices.copy(), schedule.kinds.copy()
+        indices[0], kinds[0] = 10**9, kind
+        loop = c_loop.Loop(*_with(groups, "schedule", indices=indices, kinds=kinds))
+        with pytest.raises(IndexError, match=f"event 0: {what} 1000000000 out of range"):
+            loop.run_block(0)
+    frames = schedule.frame_for_tick.copy()
+    frames[:] = groups[1].lost.size
+    loop = c_loop.Loop(*_with(groups, "schedule", frame_for_tick=frames))
+    with pytest.raises(IndexError, match="frame .* out of range"):
+        loop.run_block(10**18)
+
+
+def test_the_loop_holds_its_buffers_until_it_is_freed(c_loop, loop_arguments):
+    import sys
+
+    groups = loop_arguments
+    column = groups[6].x
+    before = sys.getrefcount(column)
+    loop = c_loop.Loop(*groups)
+    assert sys.getrefcount(column) == before + 1  # the Loop's Py_buffer holds the array
+    del loop
+    assert sys.getrefcount(column) == before

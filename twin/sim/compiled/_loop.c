@@ -77,7 +77,7 @@ typedef struct {
     int64_t frame_clock, stale_after_ns;
     PyObject *hypot;
     /* law */
-    double V, r_a, k, q_d, k_r_a, atan_beta, r_d, delta2, floor_, kappa, kV;
+    double V, r_a, k, q_d, k_r_a, atan_beta, r_d, delta2, floor_, kappa, k_v;
     int64_t ccw;
     PyObject *arctan, *log;
     /* drive */
@@ -132,7 +132,7 @@ static const Field PHYSICS[] = {O(mj_step), O(model), O(data), A(qfree, 'd'), A(
 static const Field CONTROLLER[] = {F(tx), F(ty), I(frame_clock), I(stale_after_ns),
                                    F(ns_per_s), O(hypot), END};
 static const Field LAW[] = {F(V), F(r_a), F(k), F(q_d), F(k_r_a), F(atan_beta), F(r_d),
-                            F(delta2), F(floor_), F(kappa), F(kV), I(ccw), O(arctan), O(log),
+                            F(delta2), F(floor_), F(kappa), F(k_v), I(ccw), O(arctan), O(log),
                             END};
 static const Field DRIVE[] = {F(speed), F(wheel_base), F(unit_mps), I(max_units), I(stop_lu),
                               I(stop_ru), F(stop_lm), F(stop_rm), I(stop_sat), END};
@@ -445,7 +445,7 @@ static int blf_range_only(Loop *s, double r, double rdot, double *omega, double 
     double gap = s->delta2 - ev * ev;
     int64_t b = gap < s->floor_;
     if (b) gap = s->floor_;
-    double w = V / r * (1.0 - sn) - s->kV * q / r + s->kappa * c / gap;
+    double w = V / r * (1.0 - sn) - s->k_v * q / r + s->kappa * c / gap;
     *omega = s->ccw ? -w : w;
     *e = ev;
     *inside = 0;

@@ -120,7 +120,7 @@ class ControllerConstants(NamedTuple):
 class LawConstants(NamedTuple):
     """The BLF law's constants (``BLFParams`` and its ``Geometry``) and numpy's arctan, log."""
 
-    V: float  # noqa: N815 (the paper's V)
+    V: float
     r_a: float
     k: float
     q_d: float
@@ -130,7 +130,7 @@ class LawConstants(NamedTuple):
     delta2: float
     floor_: float
     kappa: float
-    kV: float  # noqa: N815
+    k_v: float
     ccw: int
     arctan: Any
     log: Any
