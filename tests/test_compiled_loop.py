@@ -124,3 +124,36 @@ def test_random_scenarios_give_the_same_run_on_both_loops(draw):
     assert _columns_differ(python, compiled) == []
     assert compiled.trace.events == python.trace.events
     assert _without_timing(compiled.summary) == _without_timing(python.summary)
+
+
+def test_objects_the_c_code_does_not_mirror_run_the_python_loop_and_say_why(monkeypatch):
+    """``glue.covered`` checks the built controller and plant; where it finds them unlike
+    what the C code mirrors, "auto" runs the Python loop (the summary says why) and
+    "compiled" ends the run as an error naming the rule."""
+    from twin.sim.compiled import glue
+
+    scenario = load_scenario(PAPER_MULTI, {"duration_s": 2.0})
+    monkeypatch.setattr(glue, "covered", lambda controller, plant: "a test's estimator")
+    auto = run_scenario(scenario).summary
+    assert auto["timing"]["engine"] == "python" and auto["status"] == "ok"
+    assert "not what the compiled loop mirrors: a test's estimator" in auto["timing"][
+        "engine_reason"]
+    refused = run_scenario(scenario, engine="compiled").summary
+    assert refused["status"] == "error" and "a test's estimator" in refused["error"]
+
+
+def test_covered_checks_the_live_objects():
+    from twin.controller.controller import CircumnavigationController
+    from twin.sim.compiled.glue import covered
+    from twin.sim.plant import Plant
+    from twin.sim.streams import RunGenerators
+
+    def check(overrides):
+        scenario = load_scenario(PAPER_MULTI, {"duration_s": 1.0, **overrides})
+        plant = Plant(scenario, RunGenerators.from_seed(scenario.seed))
+        return covered(CircumnavigationController(scenario), plant)
+
+    assert check({}) is None
+    assert "CaoLaw" in check({"controller.law": "cao"})
+    assert "BLFLaw" in check({"controller.bearing_source": "true"})
+    assert "RangeRatePipeline" in check({"estimator.kind": "kalman"})

@@ -2,8 +2,10 @@
 the Python one, and why (``summary.json``'s ``timing`` records the choice).
 
 The compiled loop is *current* when the fingerprint it was built with equals the fingerprint of
-the Python sources it mirrors (``compiled.fingerprint``). ``engine = "auto"`` falls back to the
-Python loop when it is not, naming what changed; ``engine = "compiled"`` refuses.
+the Python sources it mirrors, the closure of every name they use (``compiled.fingerprint``).
+``engine = "auto"`` falls back to the Python loop when it is not, naming what changed;
+``engine = "compiled"`` refuses. Once the controller and plant are built, ``confirmed`` checks
+them (``glue.covered``): the C code is configured from those very objects.
 """
 
 from __future__ import annotations
