@@ -217,7 +217,7 @@ def test_the_range_rate_matches_range_rate_estimator(c_loop, steps):
     assert same(tuple(got), tuple(expected))
 
 
-# ---------------------------------------------------------------- the C interface owns what it reads
+# ------------------------------------------------------- the C interface owns what it reads
 
 
 @pytest.fixture(scope="module")
