@@ -5,9 +5,11 @@ compiler the install still succeeds and runs take the Python loop. It is built w
 multiply-add or fast-math, so its floats are the Python loop's floats.
 
 At build time ``twin/sim/compiled/fingerprint.py`` (standard library only, loaded by path: the
-build environment has no numpy) hashes every Python definition the C code mirrors and the C
-source itself; the result goes into a generated header, so the extension knows which sources
-it was built from (``twin._loop.FINGERPRINT``).
+build environment has no numpy) hashes the closure of the Python code the C code mirrors (every
+name it uses inside ``twin``, transitively) and the C source itself; the result goes into a
+generated header, so the extension knows which sources it was built from
+(``twin.sim.compiled._loop.FINGERPRINT``). The extension does not link MuJoCo: it calls the
+bindings' public ``mujoco.mj_step`` (docs/architecture.md, "One fast loop").
 """
 
 from __future__ import annotations

@@ -87,6 +87,8 @@ SHARED: dict[str, str] = {
     "trace/writer.py:TraceWriter._edge": "run in Python by both engines",
     "trace/writer.py:column_step": "run in Python by the compiled engine only to rebuild a "
     "row's ControlStep for the events, from the columns the C code filled",
+    "sim/schedule.py:loop_schedule": "computed in Python by both engines: the C loop takes "
+    "the arrays it returns",
     "sim/plant.py:Plant": "built in Python by both engines; the C code reads its physics and "
     "MoCap through raw_handles and the sensor's tables, live",
     "sim/range_events.py:with_range_captures": "radio ranging: covered() refuses the compiled "
