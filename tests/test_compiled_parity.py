@@ -240,7 +240,7 @@ def loop_arguments():
 
 
 def test_the_layout_is_the_glue_named_tuples(c_loop):
-    from twin.sim.compiled.glue import GROUPS
+    from twin.sim.compiled.layout import GROUPS
 
     assert {name: group._fields for name, group in GROUPS.items()} == c_loop.LAYOUT
     assert list(GROUPS) == ["schedule", "mocap", "physics", "controller", "law", "drive", "trace"]

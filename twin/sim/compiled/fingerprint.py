@@ -1,4 +1,6 @@
-"""The drift guard's fingerprint: the closure of what the compiled loop mirrors, hashed.
+"""The drift guard's fingerprint: the closure of what the compiled loop mirrors, hashed. It is
+one file because ``setup.py`` loads it by path at build time, in an isolated build environment
+where the package itself cannot be imported (standard library only).
 
 The C loop (``_loop.c``) re-implements Python code float for float. If that Python code, or
 anything it uses, changes and the extension is not rebuilt (or ``_loop.c`` is edited and not
@@ -296,6 +298,7 @@ class Closure:
 
     items: dict[str, str] = field(default_factory=dict)
     files: set[str] = field(default_factory=set)
+    """Every file read: the items' and those read to resolve a name (re-exports)."""
     shared: set[str] = field(default_factory=set)
     unresolved: dict[str, set[str]] = field(default_factory=dict)
     """``attribute name -> {items using it}``: on no class of the closure, nor listed."""
@@ -313,6 +316,7 @@ class _Walker:
 
     def module(self, relative: str) -> _Module | None:
         if relative not in self.modules:
+            self.out.files.add(relative)  # read to resolve a name: its bytes count too
             path = self.root / relative
             self.modules[relative] = (_Module.parse(relative, path.read_text(encoding="utf-8"))
                                       if path.is_file() else None)
