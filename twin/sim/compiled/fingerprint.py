@@ -24,6 +24,10 @@ and the glue that configures it), every name an item uses is followed, transitiv
   of a class in the closure, or on ``EXTERNAL_ATTRIBUTES`` (methods of numpy, MuJoCo and Python
   objects); otherwise it is *unresolved*, and ``tests/test_drift_guard.py`` fails.
 
+Not seen: an attribute is matched by name against the closure's classes, not by the object's
+type; ``getattr`` by a string is not followed. ``glue.covered`` checks the live objects' types
+and the whole-run parity tests stand behind both.
+
 Names outside ``twin`` (numpy, math, MuJoCo, builtins) are not followed: they are the same for
 both loops. ``SHARED`` lists the names inside ``twin`` the closure stops at, each with the
 reason it cannot change what the C loop computes differently from the Python loop.
