@@ -214,6 +214,18 @@ def test_a_mirrored_item_that_starts_using_an_unknown_name_is_caught(tmp_path):
         "robot/drive.py:TRIM", "robot/drive.py:unicycle_to_wheels"]
 
 
+def test_a_name_reached_through_a_dotted_module_path_is_followed(tmp_path):
+    """``import twin.robot.hardware`` inside a mirrored function, then
+    ``twin.robot.hardware.NAME``: the constant is in the closure."""
+    root = _package_copy(tmp_path)
+    drive = root / "robot" / "drive.py"
+    _edit_function(drive, "unicycle_to_wheels", "    half = 0.5 * turn_rate_radps * WHEEL_BASE_M",
+                   "    import twin.robot.hardware\n\n"
+                   "    half = 0.5 * turn_rate_radps * twin.robot.hardware.WHEEL_RADIUS_M")
+    found = fingerprint.closure(root)
+    assert "robot/hardware.py:WHEEL_RADIUS_M" in found.items and found.unresolved == {}
+
+
 EDITS = {
     "STOP": ("robot/drive.py", None, "STOP = WheelCommand(0, 0, 0.0, 0.0, False)",
              "STOP = WheelCommand(40, 40, 40 * SPEED_UNIT_MPS, 40 * SPEED_UNIT_MPS, False)"),

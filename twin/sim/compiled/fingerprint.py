@@ -189,6 +189,23 @@ def _defined_names(node: ast.stmt) -> list[str]:
     return names
 
 
+def _dotted(node: ast.expr) -> list[str] | None:
+    """``["a", "b", "c"]`` for the expression ``a.b.c``; None unless it is names and dots."""
+    parts: list[str] = []
+    while isinstance(node, ast.Attribute):
+        parts.append(node.attr)
+        node = node.value
+    if not isinstance(node, ast.Name):
+        return None
+    return [node.id, *reversed(parts)]
+
+
+def _dotted_module(relative: str) -> str:
+    """``twin.robot.drive`` of ``robot/drive.py`` (``twin.robot`` of ``robot/__init__.py``)."""
+    dotted = f"{PACKAGE}.{relative.removesuffix('.py').replace('/', '.')}"
+    return dotted.removesuffix(".__init__")
+
+
 def _digest(text: str) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
@@ -406,23 +423,36 @@ class _Walker:
     def attribute(self, module: _Module, relative: str, node: ast.Attribute, owner: str | None,
                   key: str) -> list[str]:
         value = node.value
-        if isinstance(value, ast.Name):
-            if value.id in ("self", "cls") and owner is not None:
-                if (relative, owner) in self.classes:
-                    return []  # the class is followed whole
-                if node.attr in module.members(owner) and not self.is_instance_data(
-                        module, owner, node.attr):
-                    return [f"{relative}:{owner}.{node.attr}"]
-                return []
-            file, definition = self.resolve(relative, value.id)
-            if file and definition is None:  # a twin module
-                target, name = self.resolve(file, node.attr)
-                return [f"{target}:{name}"] if target and name else []
-            if file or value.id in module.imports or value.id in _BUILTINS:
-                return []  # a twin class's member (the class is followed whole) or external
-        if isinstance(value, ast.Attribute) and self.is_module_chain(module, value):
+        if isinstance(value, ast.Name) and value.id in ("self", "cls") and owner is not None:
+            if (relative, owner) in self.classes:
+                return []  # the class is followed whole
+            if node.attr in module.members(owner) and not self.is_instance_data(
+                    module, owner, node.attr):
+                return [f"{relative}:{owner}.{node.attr}"]
             return []
+        parts = _dotted(node)
+        if parts is not None and parts[0] not in ("self", "cls"):
+            file, definition = self.resolve(relative, parts[0])
+            if file and definition is None:  # rooted at a twin module: twin.x.y.NAME
+                return self.module_path(file, parts[1:])
+            if file or parts[0] in module.imports or parts[0] in _BUILTINS:
+                return []  # a twin class's member (the class is followed whole) or external
         self.loose.setdefault(node.attr, set()).add(key)
+        return []
+
+    def module_path(self, file: str, names: list[str]) -> list[str]:
+        """The item ``names`` reach from the twin module ``file`` (submodules on the way);
+        nothing when they name a module."""
+        for name in names:
+            submodule = self.file_of(f"{_dotted_module(file)}.{name}")
+            if submodule:
+                file = submodule
+                continue
+            target, definition = self.resolve(file, name)
+            if target and definition is None:
+                file = target
+                continue
+            return [f"{target}:{definition}"] if target and definition else []
         return []
 
     def is_instance_data(self, module: _Module, owner: str, attr: str) -> bool:
@@ -432,12 +462,6 @@ class _Walker:
                     attr in _defined_names(child) for child in node.body):
                 return False
         return True
-
-    def is_module_chain(self, module: _Module, node: ast.expr) -> bool:
-        """``a.b.c`` rooted at an imported module (``np.random``, ``mujoco.mjtObj``)."""
-        while isinstance(node, ast.Attribute):
-            node = node.value
-        return isinstance(node, ast.Name) and node.id in module.imports
 
     def check_loose(self) -> None:
         members: set[str] = set()
