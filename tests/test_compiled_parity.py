@@ -17,15 +17,15 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from twin.control.blf import blf_range_only_scalar
+from twin.controller.controller import CircumnavigationController
 from twin.controller.estimator import RangeRateEstimator
 from twin.errors import ScenarioError
 from twin.paths import DEFAULT_SCENARIO
 from twin.robot.drive import unicycle_to_wheels
-from twin.robot.mocap import MocapConfig, MocapSensor
+from twin.robot.mocap import TWO_PI, MocapConfig, MocapSensor
 from twin.robot.physics import KheperaPhysics
 from twin.scenario import apply_overrides, read_toml, validate
-from twin.scenario.design import blf_params_for
-from twin.sim.compiled.glue import controller_constants
+from twin.sim.compiled.glue import drive_constants, law_constants
 
 from .conftest import requires_compiled_loop
 
@@ -87,6 +87,11 @@ def rates(scenario):
                      st.sampled_from([math.nan, -math.inf]))
 
 
+def live_params(scenario):
+    """The law's params as the controller the loops run holds them."""
+    return CircumnavigationController(scenario).law.law.params
+
+
 def python_law(r, rdot, params):
     try:
         return blf_range_only_scalar(r, rdot, params)
@@ -99,8 +104,9 @@ def python_law(r, rdot, params):
 def test_the_law_matches_blf_range_only_scalar(c_loop, data):
     scenario = data.draw(scenarios())
     r, rdot = data.draw(ranges(scenario)), data.draw(rates(scenario))
-    expected = python_law(r, rdot, blf_params_for(scenario))
-    got = c_loop.probe_law(controller_constants(scenario), r, rdot)
+    params = live_params(scenario)
+    expected = python_law(r, rdot, params)
+    got = c_loop.probe_law(law_constants(params), r, rdot)
     assert (got is None) == (expected is None), (r, rdot, got, expected)
     if got is not None:
         assert same(tuple(got), tuple(expected)), (r, rdot, got, expected)
@@ -109,7 +115,8 @@ def test_the_law_matches_blf_range_only_scalar(c_loop, data):
 def test_the_law_is_checked_at_its_barrier_floor(c_loop):
     """An input that drives eta to delta: the floored gap, the breach flag, in both."""
     scenario = validate(apply_overrides(RAW, {}))
-    params, constants = blf_params_for(scenario), controller_constants(scenario)
+    params = live_params(scenario)
+    constants = law_constants(params)
     breaches = 0
     for r in np.linspace(scenario.circles.auxiliary_m, 3.0, 400):
         for rdot in np.linspace(-scenario.robot.speed_mps, scenario.robot.speed_mps, 41):
@@ -131,8 +138,8 @@ def python_wheels(V, omega):
 @given(st.data())
 def test_the_wheel_command_matches_unicycle_to_wheels(c_loop, data):
     scenario = data.draw(scenarios())
-    constants = controller_constants(scenario)
-    unit, base, V = constants["unit_mps"], constants["wheel_base"], constants["V"]
+    constants = drive_constants(CircumnavigationController(scenario))
+    unit, base, V = constants.unit_mps, constants.wheel_base, constants.speed
     tie = data.draw(st.integers(-2000, 2000)) + 0.5  # a left command of exactly k + 1/2 units
     omega = data.draw(st.one_of(
         st.floats(-100.0, 100.0), st.floats(-1e300, 1e300),
@@ -185,7 +192,7 @@ def test_a_mocap_frame_matches_mocap_sensor_measure(c_loop, physics, sensor, dat
     physics._qfree[:] = qfree
     frame = sensor.measure(n, *physics.pose())
     valid, x, y, yaw = c_loop.probe_capture(qfree, tuple(sensor.noise_table[n]),
-                                            bool(sensor.lost_mask[n]))
+                                            bool(sensor.lost_mask[n]), TWO_PI)
     assert same((valid, x, y, yaw), (frame.valid, frame.x_m, frame.y_m, frame.yaw_rad))
 
 
@@ -208,3 +215,88 @@ def test_the_range_rate_matches_range_rate_estimator(c_loop, steps):
         expected.append((rdot, period))
     got = c_loop.probe_euler(frames)
     assert same(tuple(got), tuple(expected))
+
+
+# ------------------------------------------------------- the C interface owns what it reads
+
+
+@pytest.fixture(scope="module")
+def loop_arguments():
+    """The seven groups a real run hands the C ``Loop`` (paper scenario, 2 s)."""
+    from twin.scenario import load_scenario
+    from twin.sim.compiled import glue
+    from twin.sim.loop import run_scenario
+
+    from .conftest import PAPER_MULTI
+
+    captured, real = [], glue.Loop
+    patch = pytest.MonkeyPatch()
+    patch.setattr(glue, "Loop", lambda *groups: captured.append(groups) or real(*groups))
+    try:
+        run_scenario(load_scenario(PAPER_MULTI, {"duration_s": 2.0}), engine="compiled")
+    finally:
+        patch.undo()
+    return captured[0]
+
+
+def test_the_layout_is_the_glue_named_tuples(c_loop):
+    from twin.sim.compiled.layout import GROUPS
+
+    assert {name: group._fields for name, group in GROUPS.items()} == c_loop.LAYOUT
+    assert list(GROUPS) == ["schedule", "mocap", "physics", "controller", "law", "drive", "trace"]
+
+
+def _with(groups, group: str, **fields):
+    index = ["schedule", "mocap", "physics", "controller", "law", "drive", "trace"].index(group)
+    out = list(groups)
+    out[index] = out[index]._replace(**fields)
+    return out
+
+
+def test_the_loop_checks_element_types_lengths_and_writability(c_loop, loop_arguments):
+    groups = loop_arguments
+    times = groups[0].times
+    with pytest.raises(TypeError, match="schedule.times must hold int64"):
+        c_loop.Loop(*_with(groups, "schedule", times=times.astype(np.float64)))
+    with pytest.raises(ValueError, match="trace columns of unequal lengths"):
+        c_loop.Loop(*_with(groups, "trace", x=groups[6].x[:-1]))
+    read_only = groups[6].t_ns.view()
+    read_only.flags.writeable = False
+    with pytest.raises(TypeError, match="trace.t_ns must be a C-contiguous writeable array"):
+        c_loop.Loop(*_with(groups, "trace", t_ns=read_only))
+    with pytest.raises(ValueError, match="qfree must be the free joint's 7 qpos"):
+        c_loop.Loop(*_with(groups, "physics", qfree=groups[2].qfree[:6]))
+    with pytest.raises(ValueError, match="wheel actuator outside ctrl"):
+        c_loop.Loop(*_with(groups, "physics", act_left=len(groups[2].ctrl)))
+    with pytest.raises(TypeError, match="Loop takes 7 groups"):
+        c_loop.Loop(*groups[:6])
+    with pytest.raises(TypeError, match="law must be a tuple of 14 fields"):
+        c_loop.Loop(*_with(groups, "law")[:4], tuple(groups[4])[:-1], *groups[5:])
+
+
+def test_the_loop_checks_every_index_it_reads(c_loop, loop_arguments):
+    groups = loop_arguments
+    schedule = groups[0]
+    for kind, what in ((2, "tick"), (0, "capture of frame"), (1, "command of tick")):
+        indices, kinds = schedule.indices.copy(), schedule.kinds.copy()
+        indices[0], kinds[0] = 10**9, kind
+        loop = c_loop.Loop(*_with(groups, "schedule", indices=indices, kinds=kinds))
+        with pytest.raises(IndexError, match=f"event 0: {what} 1000000000 out of range"):
+            loop.run_block(0)
+    frames = schedule.frame_for_tick.copy()
+    frames[:] = groups[1].lost.size
+    loop = c_loop.Loop(*_with(groups, "schedule", frame_for_tick=frames))
+    with pytest.raises(IndexError, match="frame .* out of range"):
+        loop.run_block(10**18)
+
+
+def test_the_loop_holds_its_buffers_until_it_is_freed(c_loop, loop_arguments):
+    import sys
+
+    groups = loop_arguments
+    column = groups[6].x
+    before = sys.getrefcount(column)
+    loop = c_loop.Loop(*groups)
+    assert sys.getrefcount(column) == before + 1  # the Loop's Py_buffer holds the array
+    del loop
+    assert sys.getrefcount(column) == before

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import copy
-import ctypes
 import functools
 import math
 from collections.abc import Callable
@@ -16,7 +15,6 @@ import numpy as np
 
 from twin import paths
 from twin.errors import PhysicsInputError, SimulationDivergedError
-from twin.robot.handles import RawHandles
 from twin.robot.hardware import WHEEL_RADIUS_M
 from twin.robot.robot_model import (
     RobotModel,
@@ -42,23 +40,33 @@ SETTLE_S = 0.2
 
 __all__ = [
     "KheperaPhysics", "PhysicsInputError", "RawHandles", "SceneIndex", "StepHandles",
-    "apply_robot_model", "mj_step_address", "read_robot_model",
+    "apply_robot_model", "read_robot_model",
 ]
 
 
-@functools.lru_cache(maxsize=1)
-def mj_step_address() -> int | None:
-    """Address of ``mj_step`` in the MuJoCo library the bindings already loaded, or None where
-    it cannot be found (a compiled loop then cannot run)."""
-    here = Path(mujoco.__file__).parent
-    for pattern in ("libmujoco.so*", "libmujoco*.dylib", "mujoco*.dll"):
-        for path in sorted(here.glob(pattern)):
-            try:
-                return ctypes.cast(ctypes.CDLL(str(path)).mj_step, ctypes.c_void_p).value
-            except (OSError, AttributeError):
-                continue
-    return None
+class RawHandles(NamedTuple):
+    """``KheperaPhysics.raw_handles()``: what compiled code needs to step and read this model.
 
+    ``mj_step`` is MuJoCo's public ``mujoco.mj_step(model, data, nstep)``, ``model`` and ``data``
+    the bindings' objects it takes. The arrays are numpy views onto mjData (valid as long as
+    the ``KheperaPhysics`` lives; a view keeps its buffer alive): ``qfree`` the free joint's qpos
+    (x, y, z, qw, qx, qy, qz), ``warning_counts`` the int32 warning counters (strided),
+    ``warnings_seen`` a copy of them when the handles were taken.
+    """
+
+    mj_step: Callable[..., None]
+    model: mujoco.MjModel
+    data: mujoco.MjData
+    qfree: np.ndarray
+    qvel: np.ndarray
+    ctrl: np.ndarray
+    left_dof: int
+    right_dof: int
+    left_actuator: int
+    right_actuator: int
+    wheel_radius_m: float
+    warning_counts: np.ndarray
+    warnings_seen: np.ndarray
 
 
 class StepHandles(NamedTuple):
@@ -398,11 +406,12 @@ class KheperaPhysics:
         )
 
     def raw_handles(self) -> RawHandles:
-        """Addresses and views for a compiled loop that calls ``mj_step`` itself
-        (``compiled_loop``; ``mj_step_address`` gives the function)."""
+        """What a compiled loop that steps itself takes (``sim.compiled``): MuJoCo's public
+        ``mj_step`` with this model and data, and views onto mjData (no raw addresses)."""
         return RawHandles(
-            self.model._address,
-            self.data._address,
+            mujoco.mj_step,
+            self.model,
+            self.data,
             self._qfree,
             self._qvel,
             self.data.ctrl,
