@@ -30,7 +30,16 @@ from scipy.optimize import least_squares
 from twin.errors import ScenarioError
 from twin.fit.lab_run import LabRun
 from twin.fit.replay_sim import Predictions, heading_error, make_plan, predict
-from twin.fit.uncertainty import judging_jacobian, judging_step, residual_clusters, uncertainty
+from twin.fit.search import SEPARATION_S, Profile, mocap_profile, tau_for, wheel_profile
+from twin.fit.timing import Timing, measure_timing
+from twin.fit.uncertainty import (
+    judging_jacobian,
+    judging_step,
+    residual_clusters,
+    residual_segments,
+    segment_bootstrap,
+    uncertainty,
+)
 from twin.robot.robot_params import RANGES
 from twin.scenario import Scenario, apply_overrides, validate
 
@@ -105,8 +114,19 @@ def error_rms(preds: Sequence[Predictions]) -> dict[str, float]:
 
 
 @dataclass(frozen=True)
+class Rival:
+    """A local fit started from a second minimum of a latency's profile: where it started,
+    where it ended [key units] and its cost."""
+
+    start: tuple[float, ...]
+    values: tuple[float, ...]
+    cost: float
+
+
+@dataclass(frozen=True)
 class FitResult:
-    """Fitted keys: value, standard error, identifiable; residuals before and after."""
+    """Fitted keys: value, standard error, identifiable; residuals before and after; the
+    global search's profiles and the fits from their second minima."""
 
     keys: tuple[str, ...]
     initial: tuple[float, ...]
@@ -122,24 +142,60 @@ class FitResult:
     samples: int
     horizon_s: float
     timing_resolution_s: float = 0.0
+    search_start: tuple[float, ...] = ()
+    profiles: tuple[Profile, ...] = ()
+    rivals: tuple[Rival, ...] = ()
+    sandwich_errors: tuple[float, ...] = ()
+    bootstrap_errors: tuple[float, ...] = ()
+    timing: Timing | None = None
+    cost_noise: float = math.inf
+    """A cost change the data cannot tell from noise: 9 cost_after / G (G blocks)."""
+
+    @property
+    def ambiguous(self) -> list[str]:
+        """Second minima the data cannot tell from the fit: a fit from a second minimum of a
+        latency profile that ended elsewhere (a latency more than ``SEPARATION_S`` away) at
+        a cost within ``cost_noise`` of the best."""
+        out = []
+        for rival in self.rivals:
+            apart = any(abs(v - x) > SEPARATION_S for k, v, x in
+                        zip(self.keys, rival.values, self.values, strict=True)
+                        if k in TIME_KEYS)
+            if apart and rival.cost - self.cost_after < self.cost_noise:
+                out.append(", ".join(f"{k} = {v:.4g}" for k, v in
+                                     zip(self.keys, rival.values, strict=True)
+                                     if k in TIME_KEYS))
+        return out
 
     @property
     def misfit(self) -> str | None:
-        """Why the fitted values are not to be trusted as they stand, or None: the wheel-speed
-        residual left after the fit is above WHEEL_MISFIT_MPS, so the model does not describe
-        these runs and correlated keys may have traded one for another."""
+        """Why the fitted values are not to be trusted as they stand, or None, naming the
+        likely cause from what was measured: a second minimum within the noise, the
+        actuator keys left out, a key the data do not pin down, the commands' timing jitter
+        (the run's own send intervals and round trips)."""
+        causes = []
+        if self.ambiguous:
+            causes.append("the cost has a second minimum within the noise at "
+                          + "; ".join(self.ambiguous) + ": the runs do not tell the two apart")
         wheel = self.after["wheel_mps"]
         if not wheel > WHEEL_MISFIT_MPS:
-            return None
+            return "; ".join(causes) or None
         unfitted = [k for k in ("link.latency_s", "robot_model.motor_time_constant_s")
                     if k not in self.keys]
-        hint = (f"fit {' and '.join(unfitted)} too" if unfitted else
-                "suspect command timing that jitters (a stalled robot server, a loaded PC): "
-                "correlated keys such as the latency and the motor time constant may have "
-                "traded one for the other")
+        if unfitted:
+            causes.append(f"fit {' and '.join(unfitted)} too")
+        loose = [k for k, ok in zip(self.keys, self.identifiable, strict=True) if not ok]
+        if loose:
+            causes.append(f"not identifiable: {', '.join(loose)}")
+        if self.timing is not None and self.timing.jittery:
+            causes.append(self.timing.describe())
+        if not causes:
+            causes.append("neither a second minimum, nor a key left out, nor timing jitter "
+                          "was measured: the twin's actuator model does not describe this "
+                          "robot" + (f" ({self.timing.describe()})" if self.timing else ""))
         return (f"the wheel-speed residual after the fit is {1000 * wheel:.2f} mm/s, above "
                 f"{1000 * WHEEL_MISFIT_MPS:g} mm/s: the actuator model does not fit these "
-                f"runs; {hint}")
+                f"runs; " + "; ".join(causes))
 
     def fitted(self) -> dict[str, float]:
         """The identifiable keys and their values (what FIT.toml holds)."""
@@ -147,17 +203,28 @@ class FitResult:
                 if ok}
 
     def report(self) -> dict[str, Any]:
+        extra = {"sandwich": self.sandwich_errors or (None,) * len(self.keys),
+                 "bootstrap": self.bootstrap_errors or (None,) * len(self.keys),
+                 "search_start": self.search_start or (None,) * len(self.keys)}
         return {
             "horizon_s": self.horizon_s, "samples": self.samples,
             "timing_resolution_s": self.timing_resolution_s,
             "evaluations": self.evaluations,
-            "params": {k: {"initial": x0, "value": x, "std_error": se, "identifiable": ok}
-                       for k, x0, x, se, ok in zip(self.keys, self.initial, self.values,
-                                                    self.std_errors, self.identifiable,
-                                                    strict=True)},
+            "params": {k: {"initial": x0, "search_start": st, "value": x, "std_error": se,
+                           "std_error_sandwich": sw, "std_error_bootstrap": bs,
+                           "identifiable": ok}
+                       for k, x0, st, x, se, sw, bs, ok in zip(
+                           self.keys, self.initial, extra["search_start"], self.values,
+                           self.std_errors, extra["sandwich"], extra["bootstrap"],
+                           self.identifiable, strict=True)},
             "correlation": [list(row) for row in self.correlation],
             "residual_rms_before": self.before, "residual_rms_after": self.after,
             "misfit": self.misfit,
+            "second_minima": self.ambiguous,
+            "profiles": {p.key: p.report() for p in self.profiles},
+            "rival_fits": [{"start": list(r.start), "values": list(r.values), "cost": r.cost}
+                           for r in self.rivals],
+            "timing": None if self.timing is None else self.timing.report(),
             "cost_before": self.cost_before, "cost_after": self.cost_after,
         }
 
@@ -166,16 +233,57 @@ def _scenario(raw: Mapping[str, Any], keys: Sequence[str], values: Sequence[floa
     return validate(apply_overrides(raw, dict(zip(keys, values, strict=True))))
 
 
+LINK, MOCAP, MOTOR = "link.latency_s", "mocap.latency_s", "robot_model.motor_time_constant_s"
+
+
+def search_starts(runs: Sequence[LabRun], keys: Sequence[str], x0: np.ndarray, dt: float
+                  ) -> tuple[np.ndarray, list[np.ndarray], tuple[Profile, ...]]:
+    """The global search (``twin.fit.search``): the start of the local fit (the best cell of
+    each latency's profile, and the screening's motor time constant there), the starts from
+    the profiles' second minima within the noise, and the profiles [key units]."""
+    start, alternatives, profiles = x0.copy(), [], []
+    index = {k: i for i, k in enumerate(keys)}
+    if LINK in index:
+        profile, tau = wheel_profile(runs, dt)
+        profiles.append(profile)
+        start[index[LINK]] = profile.best_s
+        if MOTOR in index:
+            start[index[MOTOR]] = tau
+        for value, _ in profile.rivals:
+            other = start.copy()
+            other[index[LINK]] = value
+            if MOTOR in index:
+                other[index[MOTOR]] = tau_for(runs, dt, value)
+            alternatives.append(other)
+    if MOCAP in index:
+        profile = mocap_profile(runs)
+        profiles.append(profile)
+        if math.isfinite(profile.best_s):
+            start[index[MOCAP]] = profile.best_s
+            for value, _ in profile.rivals:
+                other = start.copy()
+                other[index[MOCAP]] = value
+                alternatives.append(other)
+    return start, alternatives, tuple(profiles)
+
+
+MAX_RIVALS = 3
+"""At most this many second minima are fitted from (the nearest in cost first)."""
+
+
 def calibrate(runs: Sequence[LabRun], raws: Sequence[Mapping[str, Any]], keys: Sequence[str],
               horizon_s: float = 1.0, max_evaluations: int = 200) -> FitResult:
     """Fit ``keys`` to ``runs`` (each replayed on its raw scenario ``raws[i]``, whose values
-    of the keys are the starting point)."""
+    of the keys are the ``initial`` point): the global search over the latencies, then the
+    local fit from its best cell and from each second minimum, the best kept."""
     keys = tuple(keys)
     base = [validate(raw) for raw in raws]
     x0 = np.array([_value(base[0], key) for key in keys])
     scale = np.array([max(abs(v), FITTABLE[k][2]) for k, v in zip(keys, x0, strict=True)])
     lower = np.array([FITTABLE[k][0] for k in keys]) / scale
     upper = np.array([FITTABLE[k][1] for k in keys]) / scale
+    dt = max(s.physics.timestep_s for s in base)
+    searched, alternatives, profiles = search_starts(runs, keys, x0, dt)
     z0 = np.clip(x0 / scale, lower, upper)
     plans = [make_plan(run, scenario, horizon_s) for run, scenario in zip(runs, base,
                                                                              strict=True)]
@@ -193,13 +301,54 @@ def calibrate(runs: Sequence[LabRun], raws: Sequence[Mapping[str, Any]], keys: S
         raise ScenarioError("LAB_RUN", [str(r.path) for r in runs],
                             f"{first.size} residuals for {len(keys)} keys: runs too short for "
                             f"H = {horizon_s:g} s")
+    fits = [_local_fit(fun, np.clip(x / scale, lower, upper), keys, lower, upper,
+                       max_evaluations) for x in [searched, *alternatives[:MAX_RIVALS]]]
+    best = min(range(len(fits)), key=lambda i: fits[i][0].cost)
+    solution, evaluations = fits[best]
+    evaluations = sum(e for _, e in fits)
+    starts = [searched, *alternatives[:MAX_RIVALS]]
+    rivals = tuple(Rival(tuple(float(v) for v in starts[i]),
+                         tuple(float(v) for v in fits[i][0].x * scale), float(fits[i][0].cost))
+                   for i in range(len(fits)) if i != best)
+    values = solution.x * scale
+    steps = np.array([judging_step(v, sc, IDENTIFIABLE_REL)
+                      for v, sc in zip(values, scale, strict=True)]) / scale
+    jac = judging_jacobian(fun, solution.x, solution.fun, steps, lower, upper)
+    after_preds = predictions(solution.x)
+    clusters = residual_clusters(after_preds)
+    sandwich, corr = uncertainty(jac, solution.fun, scale, clusters)
+    bootstrap = segment_bootstrap(jac, solution.fun, scale, residual_segments(after_preds))
+    resolution = timing_resolution_s(runs, base)
+    floor = np.array([resolution if k in TIME_KEYS else 0.0 for k in keys])
+    se = np.hypot(np.maximum(sandwich, bootstrap), floor)
+    identifiable = tuple(
+        bool(math.isfinite(e) and e <= judging_step(v, sc, IDENTIFIABLE_REL))
+        for e, v, sc in zip(se, values, scale, strict=True))
+    return FitResult(
+        keys=keys, initial=tuple(float(v) for v in x0), values=tuple(float(v) for v in values),
+        std_errors=tuple(float(e) for e in se), identifiable=identifiable,
+        correlation=tuple(tuple(float(c) for c in row) for row in corr),
+        before=error_rms(predictions(z0)), after=error_rms(after_preds),
+        cost_before=float(0.5 * first @ first), cost_after=float(solution.cost),
+        evaluations=evaluations, samples=int(first.size),
+        horizon_s=float(horizon_s), timing_resolution_s=resolution,
+        search_start=tuple(float(v) for v in searched), profiles=profiles, rivals=rivals,
+        sandwich_errors=tuple(float(v) for v in sandwich),
+        bootstrap_errors=tuple(float(v) for v in bootstrap), timing=measure_timing(runs),
+        cost_noise=9.0 * float(solution.cost) / max(1, np.unique(clusters).size),
+    )
+
+
+def _local_fit(fun: Any, start: np.ndarray, keys: tuple[str, ...], lower: np.ndarray,
+               upper: np.ndarray, max_evaluations: int) -> tuple[Any, int]:
+    """Trust-region least squares from ``start`` (z units): the wheel keys first on the
+    encoder readings alone (the pose data see only the sum of the delays and could trade one
+    for another), then every key on every residual. Returns the solution and the replays."""
     options = {"method": "trf", "x_scale": 1.0, "diff_step": DIFF_STEP, "xtol": 1e-6,
                "ftol": 1e-8}
-    start, evaluations = z0, 0
+    evaluations = 0
     wheel = [i for i, k in enumerate(keys) if k in WHEEL_KEYS]
     if wheel and len(wheel) < len(keys):
-        # Stage 1: the wheel keys on the encoder readings alone, so the pose data (which see
-        # only the sum of the delays) cannot trade one delay for another.
         def wheel_fun(zw: np.ndarray) -> np.ndarray:
             z = start.copy()
             z[wheel] = zw
@@ -212,25 +361,26 @@ def calibrate(runs: Sequence[LabRun], raws: Sequence[Mapping[str, Any]], keys: S
         evaluations += int(stage.nfev)
     solution = least_squares(fun, start, bounds=(lower, upper), max_nfev=max_evaluations,
                              **options)
-    values = solution.x * scale
-    steps = np.array([judging_step(v, sc, IDENTIFIABLE_REL)
-                      for v, sc in zip(values, scale, strict=True)]) / scale
-    jac = judging_jacobian(fun, solution.x, solution.fun, steps, lower, upper)
-    se, corr = uncertainty(jac, solution.fun, scale, residual_clusters(predictions(solution.x)))
-    resolution = timing_resolution_s(runs, base)
-    floor = [resolution if k in TIME_KEYS else 0.0 for k in keys]
-    identifiable = tuple(
-        bool(math.isfinite(s) and math.hypot(s, f) <= judging_step(v, sc, IDENTIFIABLE_REL))
-        for s, f, v, sc in zip(se, floor, values, scale, strict=True))
-    return FitResult(
-        keys=keys, initial=tuple(float(v) for v in x0), values=tuple(float(v) for v in values),
-        std_errors=tuple(float(s) for s in se), identifiable=identifiable,
-        correlation=tuple(tuple(float(c) for c in row) for row in corr),
-        before=error_rms(predictions(z0)), after=error_rms(predictions(solution.x)),
-        cost_before=float(0.5 * first @ first), cost_after=float(solution.cost),
-        evaluations=evaluations + int(solution.nfev), samples=int(first.size),
-        horizon_s=float(horizon_s), timing_resolution_s=resolution,
-    )
+    return solution, evaluations + int(solution.nfev)
+
+
+def held_out_errors(runs: Sequence[LabRun], raws: Sequence[Mapping[str, Any]],
+                    result: FitResult) -> dict[str, Any]:
+    """Replay errors (``error_rms`` at the fit's horizon) of runs the fit did not see, with
+    the starting values of the keys and with the fitted ones (only the identifiable keys, as
+    FIT.toml holds them), and their ratio before / after."""
+    fitted = result.fitted()
+    out = []
+    for run, raw in zip(runs, raws, strict=True):
+        before = validate(raw)
+        after = validate(apply_overrides(raw, fitted)) if fitted else before
+        plan = make_plan(run, before, result.horizon_s)
+        b = error_rms([predict(run, before, result.horizon_s, plan)])
+        a = error_rms([predict(run, after, result.horizon_s, plan)])
+        out.append({"run": str(run.path), "segments": len(plan.starts), "before": b,
+                    "after": a, "fall": {k: (b[k] / a[k] if a[k] > 0 else math.inf)
+                                         for k in b}})
+    return {"horizon_s": result.horizon_s, "runs": out}
 
 
 TIME_KEYS = ("link.latency_s", "mocap.latency_s", "robot_model.motor_time_constant_s")

@@ -8,8 +8,10 @@ the recorded commands take effect at send + ``link.latency_s`` + dt / 2 (the mea
 the twin's own command link to its physics step), exactly (a shortened physics
 step ends on each event, so every prediction is a continuous function of the latencies), and
 the model is sampled at each frame's capture instant (``LabRun.capture_s(mocap.latency_s)``)
-and each ``E`` reading's instant, up to s_j + H.
-Predicted wheel speeds are encoder rim speeds (joint rate x nominal radius), as ``E`` reports.
+and ``dspic.MEAN_AGE_S`` (10 ms) before each ``E`` reading's instant, up to s_j + H.
+Predicted wheel speeds are encoder rim speeds (joint rate x nominal radius), as ``E`` reports:
+the dsPic's ``E`` is the mean speed over a 10 ms window whose centre is on average 10 ms old
+(``twin.robot.dspic``), which the rim speed at that age matches to second order.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from typing import NamedTuple
 import numpy as np
 
 from twin.fit.lab_run import LabRun
+from twin.robot.dspic import MEAN_AGE_S
 from twin.robot.physics import KheperaPhysics
 from twin.scenario import Scenario
 
@@ -143,8 +146,8 @@ def make_plan(run: LabRun, scenario: Scenario, horizon_s: float) -> Plan:
         if np.any((stalls >= s - SMOOTH_S) & (stalls <= s + horizon_s)):
             continue
         state = [_interp(s, capture, v) for v in (run.frame_x_m, run.frame_y_m, yaw)]
-        speeds = [_interp(s, run.reading_s, v) for v in (run.reading_left_mps,
-                                                          run.reading_right_mps)]
+        speeds = [_interp(s, run.reading_s - MEAN_AGE_S, v) for v in (run.reading_left_mps,
+                                                                       run.reading_right_mps)]
         if None in state or None in speeds:
             continue
         starts.append(float(s))
@@ -168,13 +171,14 @@ def predict(run: LabRun, scenario: Scenario, horizon_s: float,
     rows: dict[str, list] = {k: [] for k in Predictions._fields if k != "segments"}
     for s, frames, readings in zip(*plan, strict=True):
         state = [_smoothed(s, capture, v) for v in (run.frame_x_m, run.frame_y_m, yaw_meas)]
-        speeds = [float(np.interp(s, run.reading_s, v)) for v in (run.reading_left_mps,
-                                                                   run.reading_right_mps)]
+        speeds = [float(np.interp(s, run.reading_s - MEAN_AGE_S, v))  # E is 10 ms old
+                  for v in (run.reading_left_mps, run.reading_right_mps)]
         physics.reset_rolling(*state, *speeds)
         i = int(np.searchsorted(effect, s, side="right")) - 1
         if i >= 0:
             physics.set_wheel_speeds(run.command_left_mps[i], run.command_right_mps[i])
-        events = _events(s, effect, capture, run.reading_s, i + 1, frames, readings)
+        events = _events(s, effect, capture, run.reading_s - MEAN_AGE_S, i + 1, frames,
+                         readings)
         t = s
         for when, kind, index in events:
             _advance(physics, when - t, dt)

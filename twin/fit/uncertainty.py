@@ -103,3 +103,40 @@ def uncertainty(jac: np.ndarray, residuals: np.ndarray, scale: np.ndarray,
         return np.full(p, math.inf), np.full((p, p), math.nan)
     sd = np.sqrt(diag)
     return sd * scale, cov / np.outer(sd, sd)
+
+
+BOOTSTRAP_RESAMPLES = 400
+
+
+def residual_segments(preds: Sequence[Predictions]) -> np.ndarray:
+    """The replay segment (run, restart) of every entry of the concatenated
+    ``residual_vector``s: the units a block bootstrap resamples."""
+    return residual_clusters(preds) // 1000
+
+
+def segment_bootstrap(jac: np.ndarray, residuals: np.ndarray, scale: np.ndarray,
+                      segments: np.ndarray, resamples: int = BOOTSTRAP_RESAMPLES,
+                      seed: int = 0) -> np.ndarray:
+    """Standard errors [key units] from a block bootstrap over replay segments, linearised at
+    the fit: each resample draws the segments with replacement (G of G), and the estimate
+    moves by the Gauss-Newton step dz = (sum_s w_s J_s^T J_s)^-1 sum_s w_s J_s^T r_s of the
+    resampled data (w_s: how often segment s was drawn); the standard error is the spread
+    (sd) of those steps. The residuals' own spread between segments sets it, whatever their
+    correlation within one. Infinite with fewer than 2 segments more than keys, or a
+    singular resample."""
+    groups = np.unique(segments)
+    p = jac.shape[1]
+    if groups.size < p + 2:
+        return np.full(p, math.inf)
+    hessians = np.array([jac[segments == g].T @ jac[segments == g] for g in groups])
+    scores = np.array([jac[segments == g].T @ residuals[segments == g] for g in groups])
+    rng = np.random.default_rng(seed)
+    steps = []
+    for _ in range(resamples):
+        weight = np.bincount(rng.integers(0, groups.size, groups.size), minlength=groups.size)
+        try:
+            steps.append(np.linalg.solve(np.tensordot(weight, hessians, 1),
+                                         weight @ scores))
+        except np.linalg.LinAlgError:
+            return np.full(p, math.inf)
+    return np.std(np.asarray(steps), axis=0, ddof=1) * scale

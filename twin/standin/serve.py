@@ -29,7 +29,7 @@ from twin.lab.robot_protocol import DEFAULT_ROBOT_PORT
 from twin.qtm import protocol as qp
 from twin.qtm.server import DEFAULT_QTM_PORT, MarkerNoise, QtmServer, QtmServerConfig
 from twin.robot.drive import from_speed_units
-from twin.robot.hardware import SPEED_UNIT_MPS
+from twin.robot.dspic import DsPicSpeedCounter
 from twin.robot.mocap import MocapFrame
 from twin.scenario import Scenario
 from twin.scenario.streams import RunGenerators
@@ -97,6 +97,8 @@ class TwinServer:
         ))
         self.truth: list[tuple[float, ...]] = []
         self.commanded_units = (0, 0)
+        self.dspic = DsPicSpeedCounter()
+        """The robot's E register (pulses per 10 ms), fed the rim speeds as the plant advances."""
         self.commands = 0
         self.error: str | None = None
         self.finished = asyncio.Event()
@@ -228,6 +230,7 @@ class TwinServer:
         """True state at a capture instant: t, pose, range, rim speeds, commanded units."""
         x, y, yaw = self.plant.physics.pose()
         left, right = self.plant.physics.wheel_speeds()
+        self.dspic.observe(t_ns / NS_PER_S, left, right)
         target = self.scenario.target
         return (t_ns / NS_PER_S, x, y, yaw, math.hypot(x - target.x_m, y - target.y_m), left,
                 right, *self.commanded_units)
@@ -249,8 +252,9 @@ class TwinServer:
     def _read_speeds(self) -> tuple[int, int]:
         if self._t0 is not None and not self._ended:  # E reads the wheels as they are now
             self.plant.advance_near(self.now_ns())
-        left, right = self.plant.physics.wheel_speeds()
-        return round(left / SPEED_UNIT_MPS), round(right / SPEED_UNIT_MPS)
+        now_s = self.plant.now_ns / NS_PER_S
+        self.dspic.observe(now_s, *self.plant.physics.wheel_speeds())
+        return self.dspic.read(now_s)  # the dsPic's pulse count over its last 10 ms
 
     # -- results ------------------------------------------------------------------------------
     def report(self) -> dict[str, Any]:
