@@ -2,6 +2,9 @@
 #
 #   make               cross-compile for the Khepera IV with K-Team's toolchain and libkhepera
 #   make host          build for this PC against the libkhepera shim (shim/), for the twin
+#   make cross         compile for the robot's ARM (Cortex-A8, ARMv7-A, soft-float ABI as K-Team's
+#                      arm-angstrom-linux-gnueabi) with Debian's cross compiler
+#                      (apt-get install gcc-arm-linux-gnueabi), against the shim's prototypes
 #   make clean
 #
 # Cross-compiling needs K-Team's light toolchain and libkhepera (see README.md). Override the
@@ -15,13 +18,16 @@ LIBKHEPERA_BUILD ?= $(LIBKHEPERA)/build-khepera-3.5.7-custom
 CROSS_CC ?= $(if $(wildcard $(TOOLCHAIN_BIN)),$(TOOLCHAIN_BIN)/,)$(CROSS_COMPILE)gcc
 
 HOST_CC ?= cc
+DEBIAN_CROSS_CC ?= arm-linux-gnueabi-gcc
+ARM_FLAGS ?= -march=armv7-a -mtune=cortex-a8 -mfpu=neon -mfloat-abi=softfp
 WARNINGS = -Wall -Wextra -Wshadow -Wformat=2
 CFLAGS ?= -O2
 BUILD = build
 
-.PHONY: robot host clean
+.PHONY: robot host cross clean
 robot: $(BUILD)/robot/khepera-server
 host: $(BUILD)/host/khepera-server
+cross: $(BUILD)/cross/khepera_server.o $(BUILD)/cross/khepera-server
 
 $(BUILD)/robot/khepera-server: khepera_server.c
 	@mkdir -p $(dir $@)
@@ -32,6 +38,18 @@ $(BUILD)/host/khepera-server: khepera_server.c shim/kh4_shim.c shim/khepera/khep
 	@mkdir -p $(dir $@)
 	$(HOST_CC) $(CFLAGS) $(WARNINGS) -Werror -std=c99 -D_DEFAULT_SOURCE -Ishim -o $@ \
 		khepera_server.c shim/kh4_shim.c
+
+# The server alone (what links against K-Team's libkhepera on the robot), then linked with the
+# shim: an ARM executable of the same code (the wheels through KH4_SHIM, or ideal).
+$(BUILD)/cross/khepera_server.o: khepera_server.c shim/khepera/khepera.h
+	@mkdir -p $(dir $@)
+	$(DEBIAN_CROSS_CC) $(CFLAGS) $(ARM_FLAGS) $(WARNINGS) -Werror -std=c99 -D_DEFAULT_SOURCE -Ishim \
+		-c -o $@ khepera_server.c
+
+$(BUILD)/cross/khepera-server: khepera_server.c shim/kh4_shim.c shim/khepera/khepera.h
+	@mkdir -p $(dir $@)
+	$(DEBIAN_CROSS_CC) $(CFLAGS) $(ARM_FLAGS) $(WARNINGS) -Werror -std=c99 -D_DEFAULT_SOURCE -Ishim \
+		-o $@ khepera_server.c shim/kh4_shim.c
 
 clean:
 	rm -rf $(BUILD)

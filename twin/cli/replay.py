@@ -8,8 +8,16 @@ from pathlib import Path
 from twin.cli import EXIT_OK
 from twin.cli.common import add_override_arguments
 from twin.errors import ScenarioError
-from twin.fit.lab_run import lab_scenario, load_lab_run
-from twin.fit.replay import REPLAY_JSON, format_replay, replay, write_replay
+from twin.fit.lab_run import (
+    FRAMES_CSV,
+    SCENARIO_TOML,
+    TICKS_CSV,
+    WHEELS_CSV,
+    lab_scenario,
+    load_lab_run,
+)
+from twin.fit.replay import REPLAY_JSON, REPLAY_PNG, format_replay, replay, write_replay
+from twin.fit.replay_sim import SAMPLE_MARGIN_S
 
 MAX_HORIZON_S = 60.0
 
@@ -25,7 +33,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("lab_run", type=Path, metavar="LAB_RUN", help="a twin lab run folder")
     add_override_arguments(parser)
     parser.add_argument("--horizons", default="1,2,5", metavar="H,H,...",
-                        help="restart intervals [s] (default 1,2,5)")
+                        help="restart intervals [s] (default 1,2,5; a horizon the run holds "
+                        "no segment for is skipped and the report says so)")
     parser.add_argument("--out", type=Path, help="output folder (default: LAB_RUN/replay)")
     parser.add_argument("--overwrite", action="store_true",
                         help="replace the replay.json and replay.png of an earlier replay")
@@ -33,15 +42,42 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run)
 
 
+MIN_HORIZON_S = 0.2
+"""Shortest restart interval [s]: a segment compares samples from ``SAMPLE_MARGIN_S`` (0.05 s)
+after its restart on, so a shorter one holds almost nothing (0.05 s holds nothing at all)."""
+
+
 def parse_horizons(text: str) -> tuple[float, ...]:
-    """``"1,2,5"`` -> (1.0, 2.0, 5.0); each in (0, 60] s."""
+    """``"1,2,5"`` -> (1.0, 2.0, 5.0); each in [MIN_HORIZON_S, 60] s, none twice."""
     try:
         values = tuple(float(v) for v in text.split(",") if v.strip())
     except ValueError:
         raise ScenarioError("--horizons", text, "must be numbers separated by commas") from None
-    if not values or any(not 0 < v <= MAX_HORIZON_S for v in values):
-        raise ScenarioError("--horizons", text, f"each must be in (0, {MAX_HORIZON_S:g}] s")
+    if not values or any(not MIN_HORIZON_S <= v <= MAX_HORIZON_S for v in values):
+        raise ScenarioError("--horizons", text, f"each must be in [{MIN_HORIZON_S:g}, "
+                            f"{MAX_HORIZON_S:g}] s (a segment compares samples from "
+                            f"{SAMPLE_MARGIN_S:g} s after its restart on)")
+    if len(set(values)) != len(values):
+        raise ScenarioError("--horizons", text, "lists a horizon twice")
     return values
+
+
+LAB_FILES = (SCENARIO_TOML, TICKS_CSV, WHEELS_CSV, FRAMES_CSV)
+
+
+def check_outputs(out: Path, overwrite: bool, inputs: list[Path]) -> None:
+    """replay.json and replay.png in ``out``, checked before any work: never an input (even
+    with --overwrite), never an earlier replay unless --overwrite."""
+    if out.exists() and not out.is_dir():
+        raise ScenarioError("--out", str(out), "is a file: give a folder")
+    for name in (REPLAY_JSON, REPLAY_PNG):
+        path = out / name
+        if any(path.resolve() == p.resolve() for p in inputs):
+            raise ScenarioError("--out", str(out), f"would write {path}, an input of this "
+                                "command: choose another --out")
+        if path.exists() and not overwrite:
+            raise ScenarioError("--out", str(out), f"holds an earlier replay ({name}); give "
+                                "--overwrite or another --out")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -49,9 +85,7 @@ def run(args: argparse.Namespace) -> int:
     lab_run = load_lab_run(args.lab_run)
     scenario = lab_scenario(lab_run, args.overrides)
     out = args.out or args.lab_run / "replay"
-    if (out / REPLAY_JSON).exists() and not args.overwrite:
-        raise ScenarioError("--out", str(out), "holds an earlier replay; give --overwrite or "
-                            "another --out")
+    check_outputs(out, args.overwrite, [args.lab_run / name for name in LAB_FILES])
     report, preds = replay(lab_run, scenario, horizons)
     write_replay(out, report, preds)
     if not args.quiet:

@@ -18,8 +18,16 @@ from typing import Any
 
 import numpy as np
 
+from twin.errors import ScenarioError
 from twin.fit.lab_run import LabRun
-from twin.fit.replay_sim import Predictions, heading_error, position_error, predict
+from twin.fit.replay_sim import (
+    Plan,
+    Predictions,
+    heading_error,
+    make_plan,
+    position_error,
+    predict,
+)
 from twin.scenario import Scenario
 
 DEFAULT_HORIZONS_S = (1.0, 2.0, 5.0)
@@ -57,10 +65,33 @@ def horizon_errors(pred: Predictions) -> dict[str, Any]:
     }
 
 
+def supported(run: LabRun, scenario: Scenario, horizons_s: Sequence[float]
+              ) -> tuple[dict[float, Plan], dict[str, str]]:
+    """The horizons this run supports (at least one segment with a measured restart state and
+    no stall) with their plans, and the skipped ones with the reason."""
+    plans, skipped = {}, {}
+    length = min(run.end_s, float(run.reading_s[-1])) - float(run.command_send_s[0])
+    for h in horizons_s:
+        plan = make_plan(run, scenario, float(h))
+        if plan.starts:
+            plans[float(h)] = plan
+            continue
+        skipped[f"{h:g}"] = (f"no {h:g} s segment: the run's {length:.1f} s hold none without a "
+                             "stall, a frame gap or a missing restart state "
+                             "(docs/sim-to-real.md, section 3)")
+    return plans, skipped
+
+
 def replay(run: LabRun, scenario: Scenario, horizons_s: Sequence[float] = DEFAULT_HORIZONS_S
            ) -> tuple[dict[str, Any], dict[float, Predictions]]:
-    """The report (``replay.json``'s content) and each horizon's predictions."""
-    preds = {float(h): predict(run, scenario, float(h)) for h in horizons_s}
+    """The report (``replay.json``'s content) and each supported horizon's predictions;
+    ``ScenarioError`` when the run supports none of them."""
+    plans, skipped = supported(run, scenario, horizons_s)
+    if not plans:
+        raise ScenarioError("--horizons", ",".join(f"{h:g}" for h in horizons_s),
+                            f"{run.path} holds no replay segment for any of them: "
+                            + "; ".join(skipped.values()))
+    preds = {h: predict(run, scenario, h, plan) for h, plan in plans.items()}
     report = {
         "lab_run": str(run.path),
         "scenario": scenario.name,
@@ -69,6 +100,7 @@ def replay(run: LabRun, scenario: Scenario, horizons_s: Sequence[float] = DEFAUL
         "link_latency_s": scenario.link.latency_s,
         "mocap_latency_s": scenario.mocap.latency_s,
         "horizons": {f"{h:g}": horizon_errors(p) for h, p in preds.items()},
+        "skipped_horizons": skipped,
     }
     return report, preds
 
@@ -119,4 +151,6 @@ def format_replay(report: dict[str, Any]) -> str:
             f"{mm(e['position_max_m']):<7}    {mm(e['position_end_rms_m']):>9}      "
             f"{deg(e['heading_rms_rad']):>7} / {deg(e['heading_max_rad']):<7}"
             f"          {mm(e['wheel_rms_mps']):>6} / {mm(e['wheel_max_mps'])}")
+    for h, why in report.get("skipped_horizons", {}).items():
+        lines.append(f"  {h:>6}  skipped: {why}")
     return "\n".join(lines)

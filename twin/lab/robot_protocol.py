@@ -33,7 +33,36 @@ MAX_LINE_BYTES = 64
 MAX_TIMEOUT_MS = 60_000
 """Longest command timeout the ``T`` command accepts [ms]."""
 
-ERROR_CODES = ("unknown", "syntax", "range", "toolong", "busy")
+ERROR_CODES = ("unknown", "syntax", "range", "toolong", "busy", "denied", "robot")
+"""``denied``: the client's address is not in the server's ``--allow`` list; ``robot``: a
+libkhepera call failed (the texts below)."""
+
+SET_FAILED_STOPPED = "kh4_set_speed failed: the wheels were stopped"
+SET_FAILED_RETRYING = "kh4_set_speed failed and so did the stop: the server retries it"
+GET_FAILED = "kh4_get_speed failed: no reading"
+DENIED = "this address may not command the robot (--allow)"
+"""Reply texts both servers send, byte for byte (``robot/khepera_server.c`` holds the same)."""
+
+BLANKS = " \t"
+"""What is stripped around a line and its fields (a trailing CR is removed before)."""
+
+
+def quote(text: str) -> str:
+    """A field echoed in an error text: ``'text'``, any byte outside printable ASCII as
+    ``\\xHH`` (the servers refuse such lines before parsing, so they echo printable text)."""
+    return "'" + "".join(c if " " <= c <= "~" else f"\\x{ord(c):02x}" for c in text) + "'"
+
+
+def line_fault(raw: bytes) -> str | None:
+    """Why the servers refuse a raw line (one trailing CR removed) before parsing it, or None:
+    a byte >= 0x80 (``commands are ASCII``), else the first control byte (below 0x20 but
+    tab, or 0x7f): a NUL would otherwise cut the line short in C."""
+    if any(b >= 0x80 for b in raw):
+        return "commands are ASCII"
+    bad = next((b for b in raw if (b < 0x20 and b != 9) or b == 0x7F), None)
+    if bad is not None:
+        return f"control byte 0x{bad:02x}: commands are printable ASCII"
+    return None
 
 
 @dataclass(frozen=True)
@@ -72,7 +101,7 @@ Command = SetSpeeds | ReadSpeeds | Stop | Version | SetTimeout
 def _integer(text: str, name: str) -> int:
     body = text[1:] if text[:1] in "+-" else text
     if not body.isdigit() or not body.isascii() or len(body) > 6:
-        raise RobotProtocolError("syntax", f"{name} = {text!r}: must be an integer")
+        raise RobotProtocolError("syntax", f"{name} = {quote(text)}: must be an integer")
     return int(text)
 
 
@@ -91,8 +120,9 @@ def _arity(fields: list[str], n: int, usage: str) -> None:
 
 
 def parse_command(line: str) -> Command:
-    """Parse one command line (without its newline; spaces around fields are allowed)."""
-    fields = [f.strip() for f in line.strip().split(",")]
+    """Parse one command line (without its newline; spaces and tabs around fields are
+    allowed, and a CR or LF at the ends)."""
+    fields = [f.strip(BLANKS) for f in line.strip(BLANKS + "\r\n").strip(BLANKS).split(",")]
     letter = fields[0]
     if letter == "D":
         _arity(fields, 2, "D,<left>,<right>")
@@ -107,7 +137,7 @@ def parse_command(line: str) -> Command:
     if letter in simple:
         _arity(fields, 0, letter)
         return simple[letter]()
-    raise RobotProtocolError("unknown", f"unknown command {letter[:12]!r}")
+    raise RobotProtocolError("unknown", f"unknown command {quote(letter[:12])}")
 
 
 def format_command(command: Command) -> str:

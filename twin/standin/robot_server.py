@@ -11,6 +11,13 @@ positive), ``T,<ms>`` changes the sender's own, and the one in force is that of 
 that commands the wheels (sent the last non-zero ``D``). So a client that does not command the
 wheels cannot loosen (or switch off) the timeout of the one that does.
 
+Who may connect: the addresses of ``RobotServerConfig.allow`` (``--allow``), loopback only when
+none is given; any other gets one ``!,denied,...`` reply, a log line, and is closed. A line
+with a byte outside printable ASCII (tab and one trailing CR excepted) is refused whole
+(``robot_protocol.line_fault``), and every reply is byte for byte the C server's
+(``robot/khepera_server.c``; tests/test_robot_parity.py). A callback that raises is a failed
+libkhepera call: ``!,robot,...``, and a failed set is followed by a stop (tried 3 times).
+
 Log lines about one client's bad input are rate-limited: the first ``LOG_BURST`` of each kind,
 then one summary when it disconnects (a client that pipelines 200 000 bad lines costs a few
 lines of log, not thousands).
@@ -20,6 +27,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import ipaddress
 import logging
 import socket
 from collections.abc import Callable
@@ -43,6 +51,7 @@ class RobotServerConfig:
         changes its own with ``T``.
     max_clients: simultaneous connections; one more gets ``!,busy,...`` and is closed.
     name: server name in the ``B`` reply (no commas).
+    allow: the client addresses that may connect (numeric IPv4 / IPv6); empty: loopback only.
     """
 
     host: str = "127.0.0.1"
@@ -50,6 +59,7 @@ class RobotServerConfig:
     timeout_ms: int = 1000
     max_clients: int = 10
     name: str = "khepera-twin"
+    allow: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         timeout = self.timeout_ms
@@ -60,6 +70,32 @@ class RobotServerConfig:
                                 "own safety timeout cannot be switched off")
         if not 0 <= self.port <= 65535:
             raise ScenarioError("--robot-port", self.port, "must be in 0..65535")
+        for address in self.allow:
+            try:
+                ipaddress.ip_address(address)
+            except ValueError:
+                raise ScenarioError("--allow", address, "must be a numeric IPv4 or IPv6 "
+                                    "address") from None
+
+    def allows(self, host: str) -> bool:
+        """Whether a client at ``host`` (numeric) may connect: one of ``allow``, or loopback
+        when ``allow`` is empty. IPv4-mapped IPv6 addresses count as their IPv4 address."""
+        try:
+            address = ipaddress.ip_address(host.split("%")[0])
+        except ValueError:
+            return False
+        if isinstance(address, ipaddress.IPv6Address) and address.ipv4_mapped is not None:
+            address = address.ipv4_mapped
+        if not self.allow:
+            return address.is_loopback
+        return any(address == _unmapped(a) for a in self.allow)
+
+
+def _unmapped(text: str) -> ipaddress.IPv4Address | ipaddress.IPv6Address:
+    address = ipaddress.ip_address(text)
+    if isinstance(address, ipaddress.IPv6Address) and address.ipv4_mapped is not None:
+        return address.ipv4_mapped
+    return address
 
 
 SpeedsCallback = Callable[[int, int], None]
@@ -152,6 +188,12 @@ class RobotServer:
         if sock is not None:
             with contextlib.suppress(OSError):
                 sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        if not self.config.allows(peer[0] if isinstance(peer, tuple) else ""):
+            LOG.warning("robot: refusing %s: not in --allow%s", name,
+                        "" if self.config.allow else " (loopback only)")
+            writer.write(rp.format_error("denied", rp.DENIED).encode())
+            await close_connection(writer)
+            return
         if len(self._clients) >= self.config.max_clients:
             LOG.warning("robot: refusing %s: %d clients already", name, len(self._clients))
             writer.write(rp.format_error("busy", "too many clients").encode())
@@ -187,52 +229,93 @@ class RobotServer:
             buffer += data
             *lines, buffer = buffer.split(b"\n")
             for raw in lines:
-                if len(raw.rstrip(b"\r")) > rp.MAX_LINE_BYTES:
-                    self._too_long(writer, name)
+                raw = raw[:-1] if raw.endswith(b"\r") else raw  # one CR, as the C server
+                if len(raw) > rp.MAX_LINE_BYTES:
+                    await self._too_long(reader, writer, name)
                     return
-                reply = self._on_line(raw.rstrip(b"\r"), writer, noise)
+                reply = self._on_line(raw, writer, noise)
                 if writer.is_closing():  # the peer left: writing on would log once per reply
                     return
                 if reply:
                     writer.write(reply.encode("ascii"))
-            if len(buffer) > rp.MAX_LINE_BYTES:
-                self._too_long(writer, name)
+            if len(buffer) - buffer.endswith(b"\r") > rp.MAX_LINE_BYTES:
+                await self._too_long(reader, writer, name)
                 return
             with contextlib.suppress(asyncio.TimeoutError):
                 await asyncio.wait_for(writer.drain(), 1.0)
 
-    def _too_long(self, writer: asyncio.StreamWriter, name: str) -> None:
+    LINGER_S = 1.0
+    """After ``toolong`` the connection is shut down for writing and drained this long for
+    the peer's close, so it ends with a FIN (the C server does the same), not an RST."""
+
+    async def _too_long(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter,
+                        name: str) -> None:
         self.errors += 1
         LOG.warning("robot: %s: line over %d bytes; closing", name, rp.MAX_LINE_BYTES)
         writer.write(rp.format_error("toolong", f"lines are at most {rp.MAX_LINE_BYTES} bytes")
                      .encode("ascii"))
+        with contextlib.suppress(Exception):
+            await asyncio.wait_for(writer.drain(), self.LINGER_S)
+            if writer.can_write_eof():
+                writer.write_eof()
+            loop = asyncio.get_running_loop()
+            end = loop.time() + self.LINGER_S
+            while await asyncio.wait_for(reader.read(4096), max(0.0, end - loop.time())):
+                pass
 
     def _on_line(self, raw: bytes, writer: object, noise: _Noise) -> str:
-        if not raw.strip():
+        fault = rp.line_fault(raw)
+        if fault is not None:
+            self.errors += 1
+            noise.log("syntax" if raw.isascii() else "non-ASCII",
+                      f"{fault}: {raw[:20]!r}")
+            return rp.format_error("syntax", fault)
+        if not raw.strip(rp.BLANKS.encode()):
             return ""
         try:
             command = rp.parse_command(raw.decode("ascii"))
-        except UnicodeDecodeError:
-            self.errors += 1
-            noise.log("non-ASCII", f"non-ASCII line {raw[:20]!r}")
-            return rp.format_error("syntax", "commands are ASCII")
         except rp.RobotProtocolError as error:
             self.errors += 1
             noise.log(error.code, str(error))
             return rp.format_error(error.code, error.message)
         return self._execute(command, writer)
 
+    STOP_TRIES = 3
+    """A failed stop is tried this often (the C server's STOP_TRIES)."""
+
+    def _set(self, left: int, right: int, owner: object | None) -> str | None:
+        """The set-points through ``on_speeds``; None, or the failure's reply text (a failed
+        set is followed by a stop, tried ``STOP_TRIES`` times)."""
+        try:
+            if left or right:
+                self._apply(left, right, owner)
+                return None
+        except Exception as error:  # a failed libkhepera call on a robot
+            LOG.error("robot: kh4_set_speed(%d, %d) failed (%s); stopping the wheels", left,
+                      right, error)
+        for _ in range(self.STOP_TRIES):
+            try:
+                self._apply(0, 0, None)
+                return None if not (left or right) else rp.SET_FAILED_STOPPED
+            except Exception as error:
+                LOG.error("robot: kh4_set_speed(0, 0) failed: %s", error)
+        return rp.SET_FAILED_RETRYING
+
     def _execute(self, command: rp.Command, writer: object) -> str:
-        if isinstance(command, rp.SetSpeeds):
-            self._apply(command.left, command.right, writer)
+        if isinstance(command, rp.SetSpeeds | rp.Stop):
+            left, right = ((command.left, command.right) if isinstance(command, rp.SetSpeeds)
+                           else (0, 0))
+            failure = self._set(left, right, writer)
             self._arm_timer()
-            return "d\n"
-        if isinstance(command, rp.Stop):
-            self._apply(0, 0, None)
-            self._arm_timer()
-            return "s\n"
+            if failure is not None:
+                return rp.format_error("robot", failure)
+            return "d\n" if isinstance(command, rp.SetSpeeds) else "s\n"
         if isinstance(command, rp.ReadSpeeds):
-            left, right = self._read_speeds()
+            try:
+                left, right = self._read_speeds()
+            except Exception as error:
+                LOG.error("robot: kh4_get_speed failed: %s", error)
+                return rp.format_error("robot", rp.GET_FAILED)
             return f"e,{int(left)},{int(right)}\n"
         if isinstance(command, rp.SetTimeout):
             self._timeouts_ms[writer] = command.ms  # the sender's own; in force while it commands

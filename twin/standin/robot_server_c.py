@@ -8,6 +8,8 @@ loopback socket, the *wheel bus*, which this module serves on the asyncio loop:
 
     C server --kh4_set_speed(l, r)--> "W,l,r" --> on_speeds(l, r) --> "w"
     C server --kh4_get_speed(&l, &r)--> "R"   --> read_speeds()   --> "r,l,r"
+    C server --kh4_SetMode(m), kh4_SetPositionMargin, kh4_ConfigurePID, kh4_SetSpeedProfile
+             --> "M,m" / "C,..." / "P,..." / "F,..." --> recorded in ``motor_calls``
 
 so the twin's wheels do exactly what the C code commands, when it commands it. The counters
 (``timeouts``, ``errors``, ``timeout_ms``) are read from the C server's own log lines on
@@ -38,7 +40,7 @@ C_SERVER = paths.REPO_ROOT / "robot" / "build" / "host" / "khepera-server"
 
 _LISTENING = re.compile(r"listening on \S+:(\d+)")
 _TIMEOUT_SET = re.compile(r": command timeout (\d+) ms")
-_ERROR_LINES = ("non-ASCII line", "unknown command", "line over")
+_ERROR_LINES = ("non-ASCII line", "unknown command", "line over", "control byte")
 
 
 def c_server_path() -> Path:
@@ -111,6 +113,11 @@ class CRobotServer:
         self._read_speeds = read_speeds
         self.port = self.config.port
         self.commanded: tuple[int, int] = (0, 0)
+        self.motor_calls: list[str] = []
+        """Every configuration request of the wheel bus in order (``"M,1"``, ``"P,10,5,1"``,
+        ...): what the C server told the motor controller."""
+        self.env: dict[str, str] = {}
+        """Extra environment of the C server (tests: ``KH4_SHIM_FAIL``)."""
         self._bus: asyncio.base_events.Server | None = None
         self._process: subprocess.Popen | None = None
         self._log: _Log | None = None
@@ -123,7 +130,9 @@ class CRobotServer:
         command = [str(binary), "--host", self.config.host, "--port", str(self.config.port),
                    "--timeout-ms", str(self.config.timeout_ms),
                    "--max-clients", str(self.config.max_clients), "--name", self.config.name]
-        env = {**os.environ, "KH4_SHIM": f"127.0.0.1:{bus_port}"}
+        if self.config.allow:
+            command += ["--allow", ",".join(self.config.allow)]
+        env = {**os.environ, **self.env, "KH4_SHIM": f"127.0.0.1:{bus_port}"}
         self._process = subprocess.Popen(command, env=env, stdin=subprocess.DEVNULL,
                                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
         self._log = _Log(self._process.stderr.fileno())
@@ -206,7 +215,8 @@ class CRobotServer:
         if fields[0] == "R":
             left, right = self._read_speeds()
             return f"r,{int(left)},{int(right)}\n".encode("ascii")
-        if fields[0] == "M":
-            return b"m\n"
+        if fields[0] in ("M", "C", "P", "F"):
+            self.motor_calls.append(line)
+            return fields[0].lower().encode("ascii") + b"\n"
         LOG.error("robot: wheel bus: unexpected line %r", line)
         return b"!\n"
