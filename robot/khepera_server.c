@@ -234,7 +234,7 @@ static void arm_timer(void) {
 /* ---- replies ----------------------------------------------------------------------------- */
 
 static void reply(struct client *c, const char *format, ...) {
-  char text[200];
+  char text[512];
   va_list args;
   va_start(args, format);
   int n = vsnprintf(text, sizeof text, format, args);
@@ -251,7 +251,7 @@ static void reply(struct client *c, const char *format, ...) {
 
 /* "!,<code>,<text>": commas and line breaks in the text become ';' and ' ' (one field). */
 static void reply_error(struct client *c, const char *code, const char *format, ...) {
-  char text[160];
+  char text[400];
   va_list args;
   va_start(args, format);
   vsnprintf(text, sizeof text, format, args);
@@ -268,6 +268,23 @@ static void reply_set_failure(struct client *c, int status) {
 }
 
 /* ---- parsing ----------------------------------------------------------------------------- */
+
+/* A field echoed in an error text: 'text', a byte outside printable ASCII (a tab) as \xHH, at
+ * most `limit` bytes of the field (robot_protocol.quote does the same). */
+static const char *quoted(const char *text, size_t limit, char *out, size_t size) {
+  size_t n = 0;
+  out[n++] = '\'';
+  for (size_t i = 0; text[i] && i < limit && n + 6 < size; ++i) {
+    unsigned char ch = (unsigned char)text[i];
+    if (ch >= 0x20 && ch <= 0x7e)
+      out[n++] = (char)ch;
+    else
+      n += (size_t)snprintf(out + n, size - n, "\\x%02x", ch);
+  }
+  out[n++] = '\'';
+  out[n] = '\0';
+  return out;
+}
 
 static int is_blank(char ch) { return ch == ' ' || ch == '\t'; }
 
@@ -293,7 +310,9 @@ static int parse_integer(const char *text, long *value) {
 
 static int speed_field(struct client *c, const char *text, const char *name, long *value) {
   if (parse_integer(text, value) != 0) {
-    reply_error(c, "syntax", "%s = '%s': must be an integer", name, text);
+    char echo[4 * MAX_LINE_BYTES + 4];
+    reply_error(c, "syntax", "%s = %s: must be an integer", name,
+                quoted(text, MAX_LINE_BYTES, echo, sizeof echo));
     return -1;
   }
   if (*value > MAX_SPEED_UNITS || *value < -MAX_SPEED_UNITS) {
@@ -340,7 +359,9 @@ static void on_timeout_command(int index, const char *field) {
   struct client *c = &clients[index];
   long ms;
   if (parse_integer(field, &ms) != 0) {
-    reply_error(c, "syntax", "ms = '%s': must be an integer", field);
+    char echo[4 * MAX_LINE_BYTES + 4];
+    reply_error(c, "syntax", "ms = %s: must be an integer",
+                quoted(field, MAX_LINE_BYTES, echo, sizeof echo));
     return;
   }
   if (ms < 0 || ms > MAX_TIMEOUT_MS) {
@@ -421,8 +442,10 @@ static void on_line(int index, char *line, size_t len) {
     }
     on_simple_command(index, *letter);
   } else {
-    logline("%s: unknown command '%.12s'", c->name, letter);
-    reply_error(c, "unknown", "unknown command '%.12s'", letter);
+    char echo[4 * 12 + 4];
+    quoted(letter, 12, echo, sizeof echo);
+    logline("%s: unknown command %s", c->name, echo);
+    reply_error(c, "unknown", "unknown command %s", echo);
   }
 }
 
