@@ -40,6 +40,7 @@ from twin.fit.uncertainty import (
     segment_bootstrap,
     uncertainty,
 )
+from twin.robot.dspic import AGE_SD_S, MEAN_AGE_S
 from twin.robot.robot_params import RANGES
 from twin.scenario import Scenario, apply_overrides, validate
 
@@ -288,13 +289,13 @@ def calibrate(runs: Sequence[LabRun], raws: Sequence[Mapping[str, Any]], keys: S
     plans = [make_plan(run, scenario, horizon_s) for run, scenario in zip(runs, base,
                                                                              strict=True)]
 
-    def predictions(z: np.ndarray) -> list[Predictions]:
+    def predictions(z: np.ndarray, age: float = MEAN_AGE_S) -> list[Predictions]:
         values = [float(v) for v in z * scale]
-        return [predict(run, _scenario(raw, keys, values), horizon_s, plan)
+        return [predict(run, _scenario(raw, keys, values), horizon_s, plan, age)
                 for run, raw, plan in zip(runs, raws, plans, strict=True)]
 
-    def fun(z: np.ndarray, pose: bool = True) -> np.ndarray:
-        return np.concatenate([residual_vector(p, pose) for p in predictions(z)])
+    def fun(z: np.ndarray, pose: bool = True, age: float = MEAN_AGE_S) -> np.ndarray:
+        return np.concatenate([residual_vector(p, pose) for p in predictions(z, age)])
 
     first = fun(z0)
     if first.size <= len(keys):
@@ -320,7 +321,8 @@ def calibrate(runs: Sequence[LabRun], raws: Sequence[Mapping[str, Any]], keys: S
     bootstrap = segment_bootstrap(jac, solution.fun, scale, residual_segments(after_preds))
     resolution = timing_resolution_s(runs, base)
     floor = np.array([resolution if k in TIME_KEYS else 0.0 for k in keys])
-    se = np.hypot(np.maximum(sandwich, bootstrap), floor)
+    age = age_sensitivity(jac, fun(solution.x, age=MEAN_AGE_S + AGE_SD_S) - solution.fun)
+    se = np.sqrt(np.maximum(sandwich, bootstrap) ** 2 + floor ** 2 + (age * scale) ** 2)
     identifiable = tuple(
         bool(math.isfinite(e) and e <= judging_step(v, sc, IDENTIFIABLE_REL))
         for e, v, sc in zip(se, values, scale, strict=True))
@@ -337,6 +339,18 @@ def calibrate(runs: Sequence[LabRun], raws: Sequence[Mapping[str, Any]], keys: S
         bootstrap_errors=tuple(float(v) for v in bootstrap), timing=measure_timing(runs),
         cost_noise=9.0 * float(solution.cost) / max(1, np.unique(clusters).size),
     )
+
+
+def age_sensitivity(jac: np.ndarray, moved: np.ndarray) -> np.ndarray:
+    """How far the fit moves [z units] when the ``E`` readings are AGE_SD_S older than
+    assumed: the Gauss-Newton step -(J^T J)^-1 J^T dr of the residual change dr. The age of
+    phase-locked readings is unknown by that much (``dspic.AGE_SD_S``), so this is a
+    systematic standard error of every key (mostly the latencies, and what they pull with
+    them), added in quadrature."""
+    if not np.all(np.isfinite(jac)) or not np.any(jac):
+        return np.zeros(jac.shape[1])
+    step, *_ = np.linalg.lstsq(jac, -moved, rcond=None)
+    return np.abs(step)
 
 
 def _local_fit(fun: Any, start: np.ndarray, keys: tuple[str, ...], lower: np.ndarray,

@@ -157,9 +157,11 @@ def make_plan(run: LabRun, scenario: Scenario, horizon_s: float) -> Plan:
 
 
 def predict(run: LabRun, scenario: Scenario, horizon_s: float,
-            plan: Plan | None = None) -> Predictions:
+            plan: Plan | None = None, e_age_s: float = MEAN_AGE_S) -> Predictions:
     """Replay ``run`` in the twin of ``scenario`` with restarts every ``horizon_s`` [s], on the
-    samples of ``plan`` (default: ``make_plan`` for this scenario)."""
+    samples of ``plan`` (default: ``make_plan`` for this scenario); the ``E`` readings taken
+    to be ``e_age_s`` old (``dspic.MEAN_AGE_S``; a fit moves it to see what its unknown
+    phase costs)."""
     plan = plan or make_plan(run, scenario, horizon_s)
     physics = KheperaPhysics(scenario.physics.timestep_s, robot_model=scenario.robot_model)
     dt = scenario.physics.timestep_s
@@ -171,13 +173,13 @@ def predict(run: LabRun, scenario: Scenario, horizon_s: float,
     rows: dict[str, list] = {k: [] for k in Predictions._fields if k != "segments"}
     for s, frames, readings in zip(*plan, strict=True):
         state = [_smoothed(s, capture, v) for v in (run.frame_x_m, run.frame_y_m, yaw_meas)]
-        speeds = [float(np.interp(s, run.reading_s - MEAN_AGE_S, v))  # E is 10 ms old
+        speeds = [float(np.interp(s, run.reading_s - e_age_s, v))  # E is 10 ms old
                   for v in (run.reading_left_mps, run.reading_right_mps)]
         physics.reset_rolling(*state, *speeds)
         i = int(np.searchsorted(effect, s, side="right")) - 1
         if i >= 0:
             physics.set_wheel_speeds(run.command_left_mps[i], run.command_right_mps[i])
-        events = _events(s, effect, capture, run.reading_s - MEAN_AGE_S, i + 1, frames,
+        events = _events(s, effect, capture, run.reading_s - e_age_s, i + 1, frames,
                          readings)
         t = s
         for when, kind, index in events:

@@ -13,8 +13,16 @@ window that ended up to 10 ms before the request. Over a uniform latch phase the
 is on average ``MEAN_AGE_S`` = 10 ms old: the replay's model of ``E`` is the rim speed at
 t - MEAN_AGE_S (``twin.fit.replay_sim``).
 
+The latch phase is the dsPic's own clock, unknown to the PC. A lab loop that asks for ``E`` on a
+fixed grid (every tick) meets the latches at a nearly fixed phase, so the age of its readings is
+one unknown constant in [5, 15] ms, not 10 ms: the wheel readings then fix the command latency
+plus that age, the MoCap the command latency plus the MoCap latency, and no lab data split the
+three. A fit therefore knows the latencies at best to ``AGE_SD_S`` = 10 ms / sqrt(12) = 2.9 ms
+(the sd of a uniform age), whatever its statistics say (``twin.fit.calibrate``).
+
 ``DsPicSpeedCounter`` is that register for the stand-in robot: fed the rim speeds as the physics
-advances (``observe``), it integrates s(t) by the trapezoid rule and answers ``read(t)``.
+advances (``observe``), it integrates s(t) by the trapezoid rule and answers ``read(t)``; its
+latch phase [s] is given (``twin serve`` draws it from the scenario's seed).
 """
 
 from __future__ import annotations
@@ -31,6 +39,9 @@ PULSE_M = 6.781e-6
 MEAN_AGE_S = PERIOD_S
 """Mean age of the centre of the window a reading averages over [s]: half a period (the
 window's own half-width) plus half a period (the mean time since the last latch)."""
+
+AGE_SD_S = PERIOD_S / math.sqrt(12.0)
+"""Standard deviation of the unknown age of phase-locked readings around MEAN_AGE_S [s]."""
 
 HISTORY_S = 0.1
 """How much rim-distance history the counter keeps [s] (a latch needs the last two periods)."""
@@ -79,9 +90,12 @@ class _Wheel:
 
 class DsPicSpeedCounter:
     """The dsPic's speed register for a simulated robot. Times on the simulation's clock [s];
-    latches at whole multiples of ``PERIOD_S``."""
+    latches at ``phase_s`` + whole multiples of ``PERIOD_S`` (0 <= phase_s < PERIOD_S)."""
 
-    def __init__(self) -> None:
+    def __init__(self, phase_s: float = 0.0) -> None:
+        if not 0.0 <= phase_s < PERIOD_S:
+            raise ValueError(f"phase_s = {phase_s!r}: must be in [0, {PERIOD_S}) s")
+        self.phase_s = float(phase_s)
         self._wheels = (_Wheel(), _Wheel())
 
     def observe(self, t_s: float, left_mps: float, right_mps: float) -> None:
@@ -93,6 +107,6 @@ class DsPicSpeedCounter:
         """The register at t [s]: the pulse counts of the last complete period [units]."""
         if not self._wheels[0].samples:
             return 0, 0
-        latch = math.floor(t_s / PERIOD_S + 1e-9) * PERIOD_S
+        latch = self.phase_s + math.floor((t_s - self.phase_s) / PERIOD_S + 1e-9) * PERIOD_S
         return tuple(reading(w.distance(latch), w.distance(latch - PERIOD_S))
                      for w in self._wheels)  # type: ignore[return-value]

@@ -19,6 +19,7 @@ import contextlib
 import heapq
 import logging
 import math
+import random
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -29,7 +30,7 @@ from twin.lab.robot_protocol import DEFAULT_ROBOT_PORT
 from twin.qtm import protocol as qp
 from twin.qtm.server import DEFAULT_QTM_PORT, MarkerNoise, QtmServer, QtmServerConfig
 from twin.robot.drive import from_speed_units
-from twin.robot.dspic import DsPicSpeedCounter
+from twin.robot.dspic import PERIOD_S, DsPicSpeedCounter
 from twin.robot.mocap import MocapFrame
 from twin.scenario import Scenario
 from twin.scenario.streams import RunGenerators
@@ -73,6 +74,12 @@ class ServeConfig:
     robot_server: str = "python"
 
 
+def dspic_phase_s(seed: int) -> float:
+    """The stand-in dsPic's latch phase [s]: uniform in [0, 10 ms), from the scenario's seed
+    (the real one's is its own clock's, unknown to the PC)."""
+    return random.Random(f"dspic-{seed}").uniform(0.0, 0.999 * PERIOD_S)
+
+
 class TwinServer:
     """The twin behind real sockets; ``await start()``, ``await run()``, ``await close()``."""
 
@@ -97,8 +104,9 @@ class TwinServer:
         ))
         self.truth: list[tuple[float, ...]] = []
         self.commanded_units = (0, 0)
-        self.dspic = DsPicSpeedCounter()
-        """The robot's E register (pulses per 10 ms), fed the rim speeds as the plant advances."""
+        self.dspic = DsPicSpeedCounter(dspic_phase_s(scenario.seed))
+        """The robot's E register (pulses per 10 ms), fed the rim speeds as the plant advances;
+        its latch phase, the dsPic's own clock, drawn from the seed."""
         self.commands = 0
         self.error: str | None = None
         self.finished = asyncio.Event()
