@@ -111,3 +111,42 @@ if __name__ == "__main__":  # pragma: no cover - a quick look
     run = simulated_run(1)
     print(time.time() - t0, len(run.command_send_s), len(run.reading_s), len(run.frame_x_m),
           math.degrees(run.frame_yaw_rad[-1]))
+
+
+def write_lab_folder(run: LabRun, folder: Path) -> Path:
+    """``run`` as the folder ``twin lab`` writes: scenario.toml, ticks.csv, wheels.csv,
+    frames.csv (the columns of ``twin.lab.lab_log``)."""
+    import tomli_w
+
+    from twin.lab.lab_log import FRAME_COLUMNS, TICK_COLUMNS, WHEEL_COLUMNS
+
+    folder.mkdir(parents=True, exist_ok=True)
+    raw = {k: v for k, v in run.raw_scenario.items() if v is not None}
+    (folder / "scenario.toml").write_text(tomli_w.dumps(_no_none(raw)), encoding="utf-8")
+    unit = SPEED_UNIT_MPS
+    ticks = [(k, s, -1, "", "", f"{s:.9g}", round(left / unit), round(right / unit))
+             for k, (s, left, right) in enumerate(zip(run.command_send_s, run.command_left_mps,
+                                                      run.command_right_mps, strict=True))]
+    wheels = [(f"{s:.9g}", f"{s + r:.9g}", round(left / unit), round(right / unit))
+              for s, r, left, right in zip(run.reading_send_s, run.reading_rtt_s,
+                                           run.reading_left_mps, run.reading_right_mps,
+                                           strict=True)]
+    frames = [(f"{recv:.9g}", n, f"{stamp:.9g}", f"{x:.9g}", f"{y:.9g}", "0.058", "0", "0",
+               f"{yaw:.9g}", 1)
+              for n, (recv, stamp, x, y, yaw) in enumerate(zip(
+                  run.frame_recv_s, run.frame_stamp_s, run.frame_x_m, run.frame_y_m,
+                  run.frame_yaw_rad, strict=True))]
+    for name, columns, rows in (("ticks.csv", TICK_COLUMNS, ticks),
+                                ("wheels.csv", WHEEL_COLUMNS, wheels),
+                                ("frames.csv", FRAME_COLUMNS, frames)):
+        lines = [",".join(columns), *(",".join(str(v) for v in row) for row in rows)]
+        (folder / name).write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return folder
+
+
+def _no_none(value):
+    if isinstance(value, dict):
+        return {k: _no_none(v) for k, v in value.items() if v is not None}
+    if isinstance(value, list | tuple):
+        return [_no_none(v) for v in value]
+    return value
