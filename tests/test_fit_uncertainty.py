@@ -57,3 +57,36 @@ def test_a_flat_key_is_unknown_and_the_others_are_still_judged():
     se, corr = uncertainty(jac, r, np.ones(2), np.arange(X.size) // 10)
     assert math.isinf(se[1]) and math.isnan(corr[1, 1])
     assert 0 < se[0] < 0.01 and corr[0, 0] == 1.0
+
+
+def test_the_segment_bootstrap_matches_the_spread_of_correlated_data():
+    """y = 2 x + noise, where the noise of each of 40 segments shares a common part (errors
+    within a replay segment grow together). Over 200 data sets, the mean bootstrap standard
+    error is within 25 % of the estimate's actual spread, while the iid s^2 (X^T X)^-1 is
+    several times too small."""
+    from twin.fit.uncertainty import segment_bootstrap
+
+    rng = np.random.default_rng(3)
+    segments = np.repeat(np.arange(40), 25)
+    x = rng.uniform(-1, 1, segments.size) + 0.5 * np.repeat(rng.normal(size=40), 25)
+    estimates, boot, iid = [], [], []
+    for _ in range(200):
+        noise = (np.repeat(rng.normal(0, 0.3, 40), 25) * (1 + x)
+                 + rng.normal(0, 0.05, segments.size))
+        y = 2.0 * x + noise
+        a = float(x @ y / (x @ x))
+        r = a * x - y
+        estimates.append(a)
+        jac = x[:, None]
+        boot.append(segment_bootstrap(jac, r, np.ones(1), segments, resamples=200, seed=1)[0])
+        iid.append(math.sqrt(float(r @ r) / (x.size - 1) / float(x @ x)))
+    spread = float(np.std(estimates))
+    assert abs(np.mean(boot) / spread - 1.0) < 0.25, (np.mean(boot), spread)
+    assert np.mean(iid) < 0.5 * spread
+
+
+def test_the_bootstrap_needs_more_segments_than_keys():
+    from twin.fit.uncertainty import segment_bootstrap
+
+    se = segment_bootstrap(np.ones((6, 2)), np.ones(6), np.ones(2), np.array([0, 0, 1, 1, 2, 2]))
+    assert np.all(np.isinf(se))
