@@ -1,7 +1,8 @@
 #!/bin/sh
 # Start khepera-server on the Khepera IV in the background, its log in /tmp/khepera-server.log.
 # Usage (on the robot): ./khepera-server.sh [start|stop|status] [extra khepera-server options]
-# Defaults: every interface, port 50000, command timeout 1000 ms, 10 clients.
+# Defaults: every interface, port 50000, command timeout 1000 ms, 10 clients, and clients from
+# loopback only: give the lab PC's address, e.g. ./khepera-server.sh start --allow 192.168.1.20
 HERE=$(cd "$(dirname "$0")" && pwd)
 BIN="$HERE/khepera-server"
 PIDFILE=/tmp/khepera-server.pid

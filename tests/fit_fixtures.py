@@ -18,12 +18,12 @@ from pathlib import Path
 import numpy as np
 
 from twin.fit.lab_run import LabRun
+from twin.paths import DEFAULT_SCENARIO
 from twin.robot.dspic import PERIOD_S, DsPicSpeedCounter
 from twin.robot.hardware import SPEED_UNIT_MPS
 from twin.robot.physics import KheperaPhysics
 from twin.robot.robot_model import RobotModel
 from twin.scenario import load_scenario, scenario_to_dict
-from twin.paths import DEFAULT_SCENARIO
 
 DT = 0.002
 TICK_S = 0.02

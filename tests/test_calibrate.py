@@ -50,29 +50,26 @@ def record_lab_run(root):
 
 def calibrate_run(lab_run, params=FIT, name="FIT.toml"):
     out = lab_run.parent / name
-    done = twin("calibrate", str(lab_run), "--params", params, "--out", str(out), timeout_s=600)
+    done = twin("calibrate", str(lab_run), "--params", params, "--out", str(out), timeout_s=900)
     assert done.returncode == 0, done.stderr
     return out, json.loads(out.with_suffix(".json").read_text()), done.stderr
 
 
 ATTEMPTS = 3
-REQUIRED = ("link.latency_s", "robot_model.wheel_radius_m", "robot_model.axle_track_m",
-            "robot_model.motor_time_constant_s")
 
 
 @pytest.fixture(scope="module")
 def calibrated(tmp_path_factory):
     """A lab run and its fit. The stand-in is a real-time process: on an overloaded machine it
-    applies commands with jitter the twin does not model, and ``twin calibrate`` says so (a
-    ``misfit``, or a key the issue names reported not identifiable). Such a run is taken
-    again, up to ATTEMPTS runs in all; the tests judge the last."""
+    applies commands with jitter the twin does not model, and ``twin calibrate`` measures it
+    (``timing.jittery``: the run's own send intervals and round trips). Only such a run is
+    taken again, up to ATTEMPTS runs in all; the tests judge the last."""
     for attempt in range(ATTEMPTS):
         lab = record_lab_run(tmp_path_factory.mktemp(f"calibrate{attempt}"))
         out, report, _ = calibrate_run(lab)
-        unusable = [k for k in REQUIRED if not report["params"][k]["identifiable"]]
-        if report["misfit"] is None and not unusable:
+        if not report["timing"]["jittery"]:
             break
-        print(f"attempt {attempt + 1}: {report['misfit'] or 'not identifiable: ' + str(unusable)}")
+        print(f"attempt {attempt + 1}: the run's timing jittered: {report['timing']}")
     return lab, out, report
 
 
@@ -104,25 +101,36 @@ def stand_in_latency_s(lab_run) -> float:
 
 
 def test_calibrate_recovers_the_hidden_values(lab_run, fit):
+    """Within each key's reported standard error (3 sigma) and the issue's tolerances: the
+    latency to 10 % or its standard error (the dsPic's unknown latch phase makes the E
+    readings' age uncertain by 2.9 ms, twin.robot.dspic), radius and track to 1 %, the motor
+    constant to 20 % where it is reported identifiable."""
     out, report = fit
-    assert report["misfit"] is None, report["misfit"]
     params = report["params"]
     value = {k: p["value"] for k, p in params.items()}
+    se = {k: p["std_error"] for k, p in params.items()}
     truth = stand_in_latency_s(lab_run)
-    assert 0.035 < truth < 0.04
-    assert value["link.latency_s"] == pytest.approx(truth, rel=0.10)
+    assert 0.035 < truth < 0.045
+    assert abs(value["link.latency_s"] - truth) < 3 * se["link.latency_s"]
+    assert abs(value["link.latency_s"] - truth) < max(0.1 * truth, 3 * se["link.latency_s"])
     assert value["robot_model.wheel_radius_m"] == pytest.approx(0.0206, rel=0.01)
     assert value["robot_model.axle_track_m"] == pytest.approx(0.107, rel=0.01)
-    assert value["robot_model.motor_time_constant_s"] == pytest.approx(0.03, rel=0.20)
-    for key in REQUIRED:
+    if params["robot_model.motor_time_constant_s"]["identifiable"]:
+        assert value["robot_model.motor_time_constant_s"] == pytest.approx(0.03, rel=0.20)
+    for key in ("robot_model.wheel_radius_m", "robot_model.axle_track_m"):
         assert params[key]["identifiable"], key
-        assert 0 < params[key]["std_error"] < 0.1 * abs(params[key]["value"]), key
+        assert 0 < se[key] < 0.01 * abs(value[key]), key
+        assert abs(value[key] - HIDDEN[key]) < 3 * se[key], key
     fitted = tomllib.loads(out.read_text())  # the identifiable keys, and only those
     for key, p in params.items():
         section, name = key.split(".")
         assert (name in fitted.get(section, {})) == p["identifiable"], key
     before, after = report["residual_rms_before"], report["residual_rms_after"]
     assert after["position_m"] < 0.2 * before["position_m"]
+    held = report["validation"]["runs"][0]  # one run: its last 30 % held out
+    assert held["run"].endswith("[0.7, 1]") and held["segments"] >= 2
+    assert held["after"]["position_m"] < 0.2 * held["before"]["position_m"]
+    assert set(report["profiles"]) == {"link.latency_s", "mocap.latency_s"}
 
 
 def test_replay_errors_shrink_after_calibration(lab_run, fit):

@@ -6,15 +6,22 @@ nominal measurement scales: position (x, y) / ``SIGMA_POSITION_M``, heading /
 are solved for in units of a typical magnitude (z = x / scale) with scipy's trust-region
 reflective ``least_squares`` inside each key's range, the Jacobian by finite differences.
 
-Standard errors: the residuals are correlated within a replay segment (its errors grow
-together), so the covariance is the cluster-robust sandwich over 0.5 s blocks of the segments
-(``uncertainty.uncertainty``), never below the plain s^2 (J^T J)^-1; with no more blocks than
-keys it is infinite. J there is not the optimiser's 1 %-step Jacobian but each key moved by
-its whole tolerance, the flatter side kept (``uncertainty.judging_jacobian``: MuJoCo's
-response to a tiny step is partly noise). A key is reported *not identifiable* when its
-standard error (for a time, combined with the replay's ``timing_resolution_s``) exceeds
-``IDENTIFIABLE_REL`` of its value (or of a tenth of its scale, for values near zero): the data
-do not pin it down, and it is left out of FIT.toml instead of being written as noise.
+A global search comes first (``twin.fit.search``): each latency's cost profile over a whole
+grid with a screening model, the local fit started from the best cell and from every second
+minimum within the noise, the best kept (``calibrate``); the profiles go into the report.
+
+Standard errors, from the data's own spread: the larger of the cluster-robust sandwich over
+0.5 s blocks of the replay segments (``uncertainty.uncertainty``, never below the plain
+s^2 (J^T J)^-1) and a block bootstrap over whole segments (``uncertainty.segment_bootstrap``),
+combined in quadrature with two systematic terms: for a time key the replay's
+``timing_resolution_s``, and for every key how far the fit moves when the ``E`` readings are
+``dspic.AGE_SD_S`` older than assumed (``age_sensitivity``: the dsPic's latch phase is unknown).
+J there is not the optimiser's 1 %-step Jacobian but each key moved by its whole tolerance,
+the flatter side kept (``uncertainty.judging_jacobian``: MuJoCo's response to a tiny step is
+partly noise). A key is reported *not identifiable* when its standard error exceeds
+``tolerance(key)`` of its value (10 %; the motor time constant 20 %; of a tenth of its scale
+for values near zero): the data do not pin it down, and it is left out of FIT.toml instead of
+being written as noise.
 """
 
 from __future__ import annotations
@@ -48,6 +55,16 @@ SIGMA_POSITION_M = 0.001
 SIGMA_HEADING_RAD = 0.01
 SIGMA_WHEEL_MPS = 0.001
 IDENTIFIABLE_REL = 0.1
+MOTOR_IDENTIFIABLE_REL = 0.2
+"""The motor time constant's tolerance: a first-order stand-in for the dsPic's PID, it is
+judged to 20 % (issue 22's tolerance for it), every other key to IDENTIFIABLE_REL."""
+
+
+def tolerance(key: str) -> float:
+    """The relative tolerance a key's standard error is judged against."""
+    return MOTOR_IDENTIFIABLE_REL if key == "robot_model.motor_time_constant_s" else (
+        IDENTIFIABLE_REL)
+
 WHEEL_MISFIT_MPS = SIGMA_WHEEL_MPS
 """A wheel-speed residual RMS after the fit above the nominal measurement scale says the
 actuator model does not fit the runs. Measured against the stand-in robot: a good fit leaves
@@ -312,8 +329,8 @@ def calibrate(runs: Sequence[LabRun], raws: Sequence[Mapping[str, Any]], keys: S
                          tuple(float(v) for v in fits[i][0].x * scale), float(fits[i][0].cost))
                    for i in range(len(fits)) if i != best)
     values = solution.x * scale
-    steps = np.array([judging_step(v, sc, IDENTIFIABLE_REL)
-                      for v, sc in zip(values, scale, strict=True)]) / scale
+    steps = np.array([judging_step(v, sc, tolerance(k))
+                      for k, v, sc in zip(keys, values, scale, strict=True)]) / scale
     jac = judging_jacobian(fun, solution.x, solution.fun, steps, lower, upper)
     after_preds = predictions(solution.x)
     clusters = residual_clusters(after_preds)
@@ -324,8 +341,8 @@ def calibrate(runs: Sequence[LabRun], raws: Sequence[Mapping[str, Any]], keys: S
     age = age_sensitivity(jac, fun(solution.x, age=MEAN_AGE_S + AGE_SD_S) - solution.fun)
     se = np.sqrt(np.maximum(sandwich, bootstrap) ** 2 + floor ** 2 + (age * scale) ** 2)
     identifiable = tuple(
-        bool(math.isfinite(e) and e <= judging_step(v, sc, IDENTIFIABLE_REL))
-        for e, v, sc in zip(se, values, scale, strict=True))
+        bool(math.isfinite(e) and e <= judging_step(v, sc, tolerance(k)))
+        for k, e, v, sc in zip(keys, se, values, scale, strict=True))
     return FitResult(
         keys=keys, initial=tuple(float(v) for v in x0), values=tuple(float(v) for v in values),
         std_errors=tuple(float(e) for e in se), identifiable=identifiable,
