@@ -4,7 +4,8 @@ latch phase, MoCap noise, round-trip jitter), each against its hidden values.
 
 What is checked: every recovered key within 3 standard errors of the truth, and the mean of the
 squared z-scores within [0.1, 3] (standard errors neither too small, which would be the failure
-the issue found, nor so large that they say nothing). 10 recordings of 4 s, two keys."""
+the issue found, nor so large that they say nothing). 10 recordings of 4 s, two keys, H = 0.5 s
+(7 segments each: the bootstrap needs more segments than keys)."""
 
 from __future__ import annotations
 
@@ -26,7 +27,7 @@ def z_scores():
     for seed in range(RECORDINGS):
         run = simulated_run(seed, duration_s=4.0, link_s=HIDDEN["link.latency_s"],
                             radius_m=HIDDEN["robot_model.wheel_radius_m"])
-        result = calibrate([run], [run.raw_scenario], keys)
+        result = calibrate([run], [run.raw_scenario], keys, horizon_s=0.5)
         out.append([(v - HIDDEN[k]) / se for k, v, se in
                     zip(keys, result.values, result.std_errors, strict=True)])
     return np.array(out)

@@ -86,3 +86,40 @@ def test_generated_lines_get_the_same_bytes_from_both_servers(servers, lines):
     payload = b"".join(line + b"\n" for line in lines)
     python, c = both(servers, payload)
     assert c == python
+
+
+class FailingWheels(Wheels):
+    """Wheels whose first set fails (a libkhepera call returning < 0)."""
+
+    def __init__(self, failures: int) -> None:
+        super().__init__()
+        self.failures = failures
+
+    def set(self, left: int, right: int) -> None:
+        if self.failures > 0:
+            self.failures -= 1
+            raise OSError("kh4_set_speed returned -1")
+        super().set(left, right)
+
+
+@pytest.mark.parametrize(("python_failures", "c_failures"), [(1, "set@2"), (4, "set@2-5")])
+def test_a_failing_set_gets_the_same_reply_from_both_servers(c_robot_server, python_failures,
+                                                            c_failures):
+    """The C server on the shim with KH4_SHIM_FAIL, the Python endpoint with a callback that
+    raises: the same ``!,robot,...`` bytes (set #1 of the C server is its stop at start)."""
+    payload = b"D,300,300\nE\n"
+    with LoopThread() as loop:
+        python = make_robot_server("python", FailingWheels(python_failures).set, lambda: (0, 0),
+                                   RobotServerConfig(port=0, timeout_ms=60_000))
+        c = make_robot_server("c", Wheels().set, lambda: (0, 0),
+                              RobotServerConfig(port=0, timeout_ms=60_000))
+        c.env = {"KH4_SHIM_FAIL": c_failures}
+        for server in (python, c):
+            loop.run(server.start())
+        try:
+            replies = [exchange(server.port, payload) for server in (python, c)]
+        finally:
+            for server in (python, c):
+                loop.run(server.close())
+    assert replies[0] == replies[1]
+    assert replies[0].startswith(b"!,robot,kh4_set_speed failed")
