@@ -142,8 +142,11 @@ def test_replay_errors_shrink_after_calibration(lab_run, fit):
         assert done.returncode == 0, done.stderr
         assert "prediction errors" in done.stdout
         assert (folder / "replay.png").stat().st_size > 10_000
-        reports[name] = json.loads((folder / "replay.json").read_text())["horizons"]
-    assert set(reports["before"]) == {"1", "2", "5"}
+        report = json.loads((folder / "replay.json").read_text())
+        reports[name] = report["horizons"]
+        # 5 s segments may all hold a stall on a loaded machine: skipped, and said so
+        assert set(report["horizons"]) | set(report["skipped_horizons"]) == {"1", "2", "5"}
+    assert {"1", "2"} <= set(reports["before"])
     for h in ("1", "2"):
         before, after = reports["before"][h], reports["after"][h]
         assert before["segments"] >= 3

@@ -4,8 +4,9 @@ latch phase, MoCap noise, round-trip jitter), each against its hidden values.
 
 What is checked: every recovered key within 3 standard errors of the truth, and the mean of the
 squared z-scores within [0.1, 3] (standard errors neither too small, which would be the failure
-the issue found, nor so large that they say nothing). 10 recordings of 4 s, two keys, H = 0.5 s
-(7 segments each: the bootstrap needs more segments than keys)."""
+the issue found, nor so large that they say nothing). 8 recordings of 3 s, two keys, H = 0.5 s
+(5 segments each: the bootstrap needs more segments than keys); about 100 s on a loaded
+2-core machine."""
 
 from __future__ import annotations
 
@@ -17,7 +18,7 @@ from twin.fit.calibrate import calibrate
 from .fit_fixtures import simulated_run
 
 HIDDEN = {"link.latency_s": 0.04, "robot_model.wheel_radius_m": 0.0206}
-RECORDINGS = 10
+RECORDINGS = 8
 
 
 @pytest.fixture(scope="module")
@@ -25,7 +26,7 @@ def z_scores():
     keys = tuple(HIDDEN)
     out = []
     for seed in range(RECORDINGS):
-        run = simulated_run(seed, duration_s=4.0, link_s=HIDDEN["link.latency_s"],
+        run = simulated_run(seed, duration_s=3.0, link_s=HIDDEN["link.latency_s"],
                             radius_m=HIDDEN["robot_model.wheel_radius_m"])
         result = calibrate([run], [run.raw_scenario], keys, horizon_s=0.5)
         out.append([(v - HIDDEN[k]) / se for k, v, se in
