@@ -337,9 +337,12 @@ def calibrate(runs: Sequence[LabRun], raws: Sequence[Mapping[str, Any]], keys: S
     sandwich, corr = uncertainty(jac, solution.fun, scale, clusters)
     bootstrap = segment_bootstrap(jac, solution.fun, scale, residual_segments(after_preds))
     resolution = timing_resolution_s(runs, base)
-    floor = np.array([resolution if k in TIME_KEYS else 0.0 for k in keys])
+    jitter = command_jitter_s(runs)
+    floor = np.array([math.hypot(resolution, jitter) if k == MOTOR else
+                      resolution if k in TIME_KEYS else 0.0 for k in keys])
     age = age_sensitivity(jac, fun(solution.x, age=MEAN_AGE_S + AGE_SD_S) - solution.fun)
-    se = np.sqrt(np.maximum(sandwich, bootstrap) ** 2 + floor ** 2 + (age * scale) ** 2)
+    statistical = np.where(np.isfinite(bootstrap), np.maximum(sandwich, bootstrap), sandwich)
+    se = np.sqrt(statistical ** 2 + floor ** 2 + (age * scale) ** 2)
     identifiable = tuple(
         bool(math.isfinite(e) and e <= judging_step(v, sc, tolerance(k)))
         for k, e, v, sc in zip(keys, se, values, scale, strict=True))
@@ -427,6 +430,19 @@ def timing_resolution_s(runs: Sequence[LabRun], scenarios: Sequence[Scenario]) -
     dt = max(s.physics.timestep_s for s in scenarios)
     rtt = max(float(np.median(r.reading_rtt_s)) for r in runs)
     return math.hypot(dt, rtt) / math.sqrt(12.0)
+
+
+def command_jitter_s(runs: Sequence[LabRun]) -> float:
+    """How much the robot's own handling of a command jittered [s]: the robust sd of the ``E``
+    round trips (0.7413 x their interquartile range), the worst run's. The replay knows each
+    command's send time, not when a busy robot server applied it; a jitter of sd sigma
+    blurs every step response by about sigma, which a fit reads as a slower motor, so the
+    motor time constant is known at best to hypot(resolution, sigma)."""
+    out = 0.0
+    for run in runs:
+        q1, q3 = np.percentile(run.reading_rtt_s, [25, 75])
+        out = max(out, 0.7413 * float(q3 - q1))
+    return out
 
 
 def _value(scenario: Scenario, key: str) -> float:

@@ -32,6 +32,9 @@ class Timing:
     send_jitter_s: float
     rtt_median_s: float
     rtt_p95_s: float
+    rtt_jitter_s: float = 0.0
+    """Robust sd of the round trips (0.7413 x IQR) [s]: how much the robot's handling of a
+    command jittered (``calibrate.command_jitter_s``)."""
 
     @property
     def jittery(self) -> bool:
@@ -49,7 +52,7 @@ class Timing:
     def report(self) -> dict[str, float | bool]:
         return {"send_interval_s": self.send_interval_s, "send_jitter_s": self.send_jitter_s,
                 "rtt_median_s": self.rtt_median_s, "rtt_p95_s": self.rtt_p95_s,
-                "jittery": self.jittery}
+                "rtt_jitter_s": self.rtt_jitter_s, "jittery": self.jittery}
 
 
 def measure_timing(runs: Sequence[LabRun]) -> Timing:
@@ -60,5 +63,7 @@ def measure_timing(runs: Sequence[LabRun]) -> Timing:
         median = float(np.median(intervals)) if intervals.size else 0.0
         jitter = float(np.sqrt(np.mean((intervals - median) ** 2))) if intervals.size else 0.0
         rtt = run.reading_rtt_s
-        figures.append((median, jitter, float(np.median(rtt)), float(np.percentile(rtt, 95))))
-    return Timing(*(max(f[i] for f in figures) for i in range(4)))
+        q1, q3 = np.percentile(rtt, [25, 75])
+        figures.append((median, jitter, float(np.median(rtt)), float(np.percentile(rtt, 95)),
+                        0.7413 * float(q3 - q1)))
+    return Timing(*(max(f[i] for f in figures) for i in range(5)))
