@@ -283,7 +283,7 @@ class RobotServer:
     STOP_TRIES = 3
     """A failed stop is tried this often (the C server's STOP_TRIES)."""
 
-    def _set(self, left: int, right: int, owner: object | None) -> str | None:
+    def _set_or_stop(self, left: int, right: int, owner: object | None) -> str | None:
         """The set-points through ``on_speeds``; None, or the failure's reply text (a failed
         set is followed by a stop, tried ``STOP_TRIES`` times)."""
         try:
@@ -305,7 +305,7 @@ class RobotServer:
         if isinstance(command, rp.SetSpeeds | rp.Stop):
             left, right = ((command.left, command.right) if isinstance(command, rp.SetSpeeds)
                            else (0, 0))
-            failure = self._set(left, right, writer)
+            failure = self._set_or_stop(left, right, writer)
             self._arm_timer()
             if failure is not None:
                 return rp.format_error("robot", failure)
