@@ -19,6 +19,7 @@ import contextlib
 import heapq
 import logging
 import math
+import random
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,7 +34,7 @@ from twin.qtm.params import CAMERA_COUNT
 from twin.qtm.pose_noise import PoseNoise, noisy_body
 from twin.qtm.server import DEFAULT_QTM_PORT, MarkerNoise, QtmServer, QtmServerConfig
 from twin.robot.drive import from_speed_units
-from twin.robot.hardware import SPEED_UNIT_MPS
+from twin.robot.dspic import PERIOD_S, DsPicSpeedCounter
 from twin.robot.mocap import MocapFrame
 from twin.scenario import Scenario
 from twin.scenario.streams import RunGenerators
@@ -80,6 +81,12 @@ class ServeConfig:
     discovery_port: int | None = DISCOVERY_PORT
 
 
+def dspic_phase_s(seed: int) -> float:
+    """The stand-in dsPic's latch phase [s]: uniform in [0, 10 ms), from the scenario's seed
+    (the real one's is its own clock's, unknown to the PC)."""
+    return random.Random(f"dspic-{seed}").uniform(0.0, 0.999 * PERIOD_S)
+
+
 class TwinServer:
     """The twin behind real sockets; ``await start()``, ``await run()``, ``await close()``."""
 
@@ -109,6 +116,9 @@ class TwinServer:
         self.discovery: DiscoveryResponder | None = None
         self.truth: list[tuple[float, ...]] = []
         self.commanded_units = (0, 0)
+        self.dspic = DsPicSpeedCounter(dspic_phase_s(scenario.seed))
+        """The robot's E register (pulses per 10 ms), fed the rim speeds as the plant advances;
+        its latch phase, the dsPic's own clock, drawn from the seed."""
         self.commands = 0
         self.error: str | None = None
         self.finished = asyncio.Event()
@@ -259,6 +269,7 @@ class TwinServer:
         """True state at a capture instant: t, pose, range, rim speeds, commanded units."""
         x, y, yaw = self.plant.physics.pose()
         left, right = self.plant.physics.wheel_speeds()
+        self.dspic.observe(t_ns / NS_PER_S, left, right)
         target = self.scenario.target
         return (t_ns / NS_PER_S, x, y, yaw, math.hypot(x - target.x_m, y - target.y_m), left,
                 right, *self.commanded_units)
@@ -280,8 +291,9 @@ class TwinServer:
     def _read_speeds(self) -> tuple[int, int]:
         if self._t0 is not None and not self._ended:  # E reads the wheels as they are now
             self.plant.advance_near(self.now_ns())
-        left, right = self.plant.physics.wheel_speeds()
-        return round(left / SPEED_UNIT_MPS), round(right / SPEED_UNIT_MPS)
+        now_s = self.plant.now_ns / NS_PER_S
+        self.dspic.observe(now_s, *self.plant.physics.wheel_speeds())
+        return self.dspic.read(now_s)  # the dsPic's pulse count over its last 10 ms
 
     # -- results ------------------------------------------------------------------------------
     def report(self) -> dict[str, Any]:
