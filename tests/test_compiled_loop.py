@@ -143,9 +143,8 @@ def test_objects_the_c_code_does_not_mirror_run_the_python_loop_and_say_why(monk
 
 
 def test_covered_checks_the_live_objects():
-    from twin.scenario.streams import RunGenerators
-
     from twin.controller.controller import CircumnavigationController
+    from twin.scenario.streams import RunGenerators
     from twin.sim.compiled.glue import covered
     from twin.sim.plant import Plant
 
