@@ -16,6 +16,7 @@ from typing import Any
 
 from twin.errors import ScenarioError
 from twin.law.builtin import BUILTIN_LAWS
+from twin.law.session import registered_law
 
 KEY = "controller.law"
 _NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
@@ -45,6 +46,9 @@ def resolve_law(reference: Any) -> LawSpec:
         raise ScenarioError(KEY, reference, "must be a string")
     if reference in BUILTIN_LAWS:
         return LawSpec(reference, BUILTIN_LAWS[reference], True, (), None, True)
+    session_law = registered_law(reference)
+    if session_law is not None:
+        return _spec(reference, session_law, None)
     module_name, sep, attribute = reference.partition(":")
     if not sep or not _MODULE.match(module_name) or not attribute:
         raise ScenarioError(KEY, reference,
@@ -65,8 +69,12 @@ def resolve_law(reference: Any) -> LawSpec:
         raise ScenarioError(KEY, reference, f"{attribute!r} is a {type(target).__name__}, not a "
                             "law: give a function law(m) or a class Law(params, context)")
     certify = getattr(module, "certify", None)
-    return LawSpec(reference, target, inspect.isclass(target),
-                   _diagnostics(reference, target), certify if callable(certify) else None, False)
+    return _spec(reference, target, certify if callable(certify) else None)
+
+
+def _spec(reference: str, target: Any, certify: Callable[[Any], dict] | None) -> LawSpec:
+    return LawSpec(reference, target, inspect.isclass(target), _diagnostics(reference, target),
+                   certify, False)
 
 
 def _diagnostics(reference: str, target: Any) -> tuple[str, ...]:

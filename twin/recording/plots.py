@@ -50,12 +50,13 @@ FIGURE_NAMES = ("trajectory.png", "range_bearing_control.png", "diagnostics.png"
 
 _pi_formatter = pi_formatter  # the name tests/test_plots.py knows
 
-__all__ = ["DPI", "FIGURE_NAMES", "RunGeometry", "_pi_formatter", "load_run", "plot_run"]
+__all__ = ["DPI", "FIGURE_NAMES", "RunGeometry", "_pi_formatter", "load_run", "plot_run",
+           "run_figures"]
 
 
 # ----------------------------------------------------------------------------- figures
 def plot_trajectory(columns: Mapping[str, np.ndarray], g: RunGeometry,
-                    summary: Mapping[str, Any], path: Path) -> Path:
+                    summary: Mapping[str, Any], path: Path | None = None) -> Any:
     """The path in the plane with the three circles, labelled, on equal axes."""
     fig = Figure(figsize=(8.6, 5.6), layout="constrained")
     ax = fig.add_subplot()
@@ -102,7 +103,7 @@ def plot_trajectory(columns: Mapping[str, np.ndarray], g: RunGeometry,
     ax.grid(True, alpha=0.3)
     ax.set_title(figure_title(g, summary), fontsize=10)
     ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=8, frameon=False)
-    return save_figure(fig, path)
+    return fig if path is None else save_figure(fig, path)
 
 
 def _heading_arrow(ax: Axes, x: float, y: float, heading: float, scale: float) -> None:
@@ -113,7 +114,7 @@ def _heading_arrow(ax: Axes, x: float, y: float, heading: float, scale: float) -
 
 
 def plot_range_bearing_control(columns: Mapping[str, np.ndarray], g: RunGeometry,
-                               summary: Mapping[str, Any], path: Path) -> Path:
+                               summary: Mapping[str, Any], path: Path | None = None) -> Any:
     """The paper's three panels against time: (a) range, (b) bearing, (c) control."""
     fig = Figure(figsize=(13.0, 4.0), layout="constrained")
     axes = fig.subplots(1, 3, sharex=True)
@@ -150,11 +151,11 @@ def plot_range_bearing_control(columns: Mapping[str, np.ndarray], g: RunGeometry
         ax.legend(fontsize=8, loc="best")
         ax.set_xlim(t[0], t[-1])
     fig.suptitle(figure_title(g, summary) + "   (shaded: inside $C_a$)", fontsize=10)
-    return save_figure(fig, path)
+    return fig if path is None else save_figure(fig, path)
 
 
 def plot_diagnostics(columns: Mapping[str, np.ndarray], g: RunGeometry,
-                     summary: Mapping[str, Any], path: Path) -> Path:
+                     summary: Mapping[str, Any], path: Path | None = None) -> Any:
     """Wheels against the limit, eta against delta, the barrier margin, the range-rate."""
     fig = Figure(figsize=(12.0, 7.0), layout="constrained")
     (wheels, eta), (margin, rdot) = fig.subplots(2, 2, sharex=True)
@@ -205,7 +206,14 @@ def plot_diagnostics(columns: Mapping[str, np.ndarray], g: RunGeometry,
     margin.set_xlabel("time t [s]")
     rdot.set_xlabel("time t [s]")
     fig.suptitle(figure_title(g, summary) + "   (shaded: inside $C_a$)", fontsize=10)
-    return save_figure(fig, path)
+    return fig if path is None else save_figure(fig, path)
+
+
+def run_figures(columns: Mapping[str, np.ndarray], g: RunGeometry,
+                summary: Mapping[str, Any]) -> list[Figure]:
+    """The three figures of ``plot_run`` as matplotlib ``Figure`` objects, not written."""
+    return [plot(columns, g, summary) for plot in
+            (plot_trajectory, plot_range_bearing_control, plot_diagnostics)]
 
 
 def plot_run(run_dir: str | Path) -> list[Path]:

@@ -155,3 +155,14 @@ class Scenario:
     def initial_bearing_rad(self) -> float:
         """True bearing theta0 = psi - gamma, wrapped to [0, 2 pi) [rad]."""
         return (self.robot.heading_rad - self.initial_los_rad) % (2 * math.pi)
+
+    def replace(self, changes: Mapping[str, Any] | None = None, /, **dotted: Any) -> Scenario:
+        """A new scenario with dotted keys changed, validated as ``--set`` is.
+
+        ``s.replace({"controller.kappa": 0.05})`` or ``s.replace(duration_s=40)``; a value of
+        None removes the key (as ``--unset``); ``controller.law`` may be a function or class.
+        Raises ``ScenarioError(key, value, rule)`` exactly as the command line does.
+        """
+        from twin.scenario.validate import replace_scenario
+
+        return replace_scenario(self, {**(changes or {}), **dotted})

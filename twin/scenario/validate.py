@@ -14,6 +14,7 @@ from typing import Any
 
 from twin.errors import ScenarioError
 from twin.law.binding import bind_law
+from twin.law.session import law_reference
 from twin.robot.robot_params import RANGES as ROBOT_MODEL_RANGES
 from twin.robot.robot_params import RobotModel
 from twin.scenario.bounds import check_cost, check_limits
@@ -27,7 +28,7 @@ from twin.scenario.config import (
 )
 from twin.scenario.expectations import parse_expectations
 from twin.scenario.fields import folder_name, non_negative, positive, section
-from twin.scenario.overrides import apply_overrides, parse_overrides
+from twin.scenario.overrides import UNSET, apply_overrides, parse_overrides
 from twin.scenario.schema import SCHEMA, SECTIONS
 from twin.scenario.sections import (
     check_rates,
@@ -142,3 +143,26 @@ def load_scenario(path: str | Path, overrides: Mapping[str, Any] | Sequence[str]
         overrides = parse_overrides(list(overrides))
     raw = apply_overrides(read_toml(path), overrides)
     return validate(raw, source=str(path))
+
+
+def scenario_overrides(changes: Mapping[str, Any]) -> dict[str, Any]:
+    """Dotted-key changes from Python: None removes the key (``--unset``); a law object in
+    ``controller.law`` becomes its reference (``twin.law.session``)."""
+    out: dict[str, Any] = {}
+    for key, value in changes.items():
+        if not isinstance(key, str):
+            raise ScenarioError(str(key), value, "a key must be a dotted string such as "
+                                "'controller.kappa'")
+        if value is None:
+            out[key] = UNSET
+        elif key == "controller.law":
+            out[key] = law_reference(value)
+        else:
+            out[key] = value
+    return out
+
+
+def replace_scenario(scenario: Scenario, changes: Mapping[str, Any]) -> Scenario:
+    """``Scenario.replace``: the resolved scenario with ``changes`` applied, validated again."""
+    raw = apply_overrides(copy.deepcopy(dict(scenario.resolved)), scenario_overrides(changes))
+    return validate(raw, source=scenario.source)
