@@ -22,6 +22,7 @@ if TYPE_CHECKING:
     import pandas as pd
 
     from twin.api.run import Run
+    from twin.sweep.intervals import Rate
     from twin.sweep.spec import RunSpec, SweepSpec
 
 
@@ -35,6 +36,19 @@ class SweepResult:
     out: Path
     spec: SweepSpec = field(repr=False)
     runs: tuple[RunSpec, ...] = field(repr=False)
+    rows: tuple[Mapping[str, Any], ...] = field(repr=False, default=())
+
+    def rate(self, what: str = "breach") -> Rate:
+        """A rate over the sweep's finished runs with its count and 95 % Wilson interval:
+        "breach" (entered the safety circle r_s) or "converged" (settled onto C_d).
+        ``rate.text()`` reads "3/12 = 25 % (95 % CI 9-53 %)"."""
+        from twin.errors import ScenarioError
+        from twin.sweep.report import breach_rate, convergence_rate
+
+        rates = {"breach": breach_rate, "converged": convergence_rate}
+        if what not in rates:
+            raise ScenarioError("what", what, f"must be one of {', '.join(rates)}")
+        return rates[what](self.rows)
 
     def __repr__(self) -> str:
         return f"SweepResult({self.spec.name!r}, runs={len(self.table)}, out={str(self.out)!r})"
@@ -195,4 +209,4 @@ def _finish(spec: SweepSpec, runs: tuple[RunSpec, ...], folder: Path, table: Any
     }
     summary = write_report(folder, spec, runs, rows, execution)
     frame = pd.read_csv(folder / "results.csv", float_precision="round_trip")
-    return SweepResult(frame, summary, folder, spec, tuple(runs))
+    return SweepResult(frame, summary, folder, spec, tuple(runs), tuple(rows))
