@@ -19,7 +19,7 @@ from twin.paths import REPO_ROOT
 from twin.recording import run_folder
 from twin.recording.csv_sink import CsvSink
 from twin.recording.damage import find_damage
-from twin.recording.folder_claim import LOCK_NAME, claim_folder, release_folder
+from twin.recording.folder_claim import LOCK_NAME, MARKER_NAME, claim_folder, release_folder
 from twin.scenario import load_scenario
 
 from .conftest import PAPER_MULTI
@@ -58,9 +58,12 @@ def test_overwrite_clears_what_a_run_writes_and_only_that(tmp_path):
     assert main(["run", str(PAPER_MULTI), "--out", str(out), "--overwrite", "--no-record",
                  "--set", "duration_s=1", "--no-expect", "--quiet"]) == 0
     names = {p.name for p in out.iterdir()}
-    assert names == {"scenario.toml", "summary.json", "trace.csv", "notes.txt", LOCK_NAME}
+    assert names == {"scenario.toml", "summary.json", "trace.csv", "notes.txt", MARKER_NAME}
     assert (out / "notes.txt").read_text() == "mine"
     assert json.loads((out / "summary.json").read_text())["ticks"] == 50  # the new run alone
+    marker = json.loads((out / MARKER_NAME).read_text())
+    assert marker["command"] == "twin run" and marker["state"] == "done"
+    assert marker["files"] == ["scenario.toml", "summary.json", "trace.csv"]
 
 
 def test_two_runs_cannot_hold_one_folder(tmp_path):

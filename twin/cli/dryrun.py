@@ -49,7 +49,8 @@ def run(args: argparse.Namespace) -> int:
         max_wheel_units=args.max_wheel_units, schedule=args.schedule or "scenario",
         robot_server=args.robot_server,
     )
-    out_dir = prepare_run_dir(scenario, args.out, overwrite=args.overwrite)
+    out_dir = prepare_run_dir(scenario, args.out, overwrite=args.overwrite,
+                              command="twin dryrun")
     lab, report = run_dryrun(scenario, options, out_dir)
     code = verdict(lab, not args.no_expect)
     if not report["pass"]:

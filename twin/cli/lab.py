@@ -75,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
                           robot_port=robot_port, body=args.body,
                           max_wheel_units=args.max_wheel_units,
                           schedule=args.schedule or "grid")
-    out_dir = prepare_run_dir(scenario, args.out, overwrite=args.overwrite)
+    out_dir = prepare_run_dir(scenario, args.out, overwrite=args.overwrite, command="twin lab")
     summary = execute_lab(scenario, config, out_dir, record=not args.no_record)
     code = verdict(summary, not args.no_expect)
     if not args.quiet or code != EXIT_OK:

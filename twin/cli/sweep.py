@@ -81,7 +81,8 @@ def run(args: argparse.Namespace) -> int:
     scenarios = check_runs(spec, runs)
     _note_a_stale_compiled_loop(scenarios)
     out_dir = args.out if args.out is not None else LOGS_DIR / "sweeps" / spec.name
-    claim_folder(out_dir, SWEEP_OUTPUTS, overwrite=args.overwrite, resume=args.resume,
+    claim_folder(out_dir, sweep_outputs(spec, out_dir), overwrite=args.overwrite,
+                 resume=args.resume, command="twin sweep", inputs=(spec.path, spec.base),
                  hint="pass --resume to continue the sweep in it, --overwrite to replace it, "
                  "or choose another folder")
     if args.resume:
@@ -124,6 +125,15 @@ def run(args: argparse.Namespace) -> int:
         stream = sys.stdout if code == 0 else sys.stderr
         print(f"{summary['finding']}\n  -> {out_dir / 'report.md'}", file=stream)
     return code
+
+
+def sweep_outputs(spec: SweepSpec, out_dir: Path) -> tuple[str, ...]:
+    """What this sweep writes into ``out_dir``: ``SWEEP_OUTPUTS``, less the copy of the sweep
+    file when the sweep file is that copy (``twin sweep d/sweep.toml --out d``)."""
+    target = out_dir / "sweep.toml"
+    if target.exists() and target.samefile(spec.path):
+        return tuple(name for name in SWEEP_OUTPUTS if name != "sweep.toml")
+    return SWEEP_OUTPUTS
 
 
 def _keep_sweep_file(spec: SweepSpec, out_dir: Path) -> None:

@@ -10,7 +10,8 @@ from pathlib import Path
 from typing import Any
 
 from twin.errors import RunInterrupted
-from twin.recording.run_folder import disk_verdict, run_sinks, write_summary
+from twin.recording import run_folder
+from twin.recording.run_folder import disk_verdict, write_summary
 from twin.scenario import Scenario
 from twin.sim.loop import run_scenario
 
@@ -31,7 +32,8 @@ def execute(
     engine: see ``run_scenario``.
     """
     try:
-        result = run_scenario(scenario, run_sinks(out_dir, record, recorder), engine)
+        sinks = run_folder.run_sinks(out_dir, record, recorder)  # by attribute: tests replace it
+        result = run_scenario(scenario, sinks, engine)
     except RunInterrupted as interrupted:
         write_summary(out_dir, disk_verdict(interrupted.result.summary))
         raise

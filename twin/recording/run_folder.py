@@ -2,7 +2,8 @@
 run into a folder (``execute``), for the CLI, sweeps that record their runs, and the dry-run.
 
 A run folder is claimed before anything is written (``folder_claim``): a non-empty folder is
-refused unless ``overwrite`` (which removes ``RUN_OUTPUTS`` and nothing else), and a lock file
+refused unless ``overwrite``, which replaces only a folder the same command wrote (its marker,
+``.twin-outputs.json``, lists the files it wrote: those go, nothing else), and a lock file
 keeps two runs out of one folder. Files are written whole: scenario.toml and summary.json go to
 a temporary file first, then ``os.replace``; a disk error ends the run with ``status: "error"``
 and a message naming the file.
@@ -13,6 +14,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+from collections.abc import Sequence
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
@@ -44,8 +46,8 @@ RUN_OUTPUTS = (
     "scenario.toml", "summary.json", "trace.csv", "run.rrd", "run.mcap", *FIGURES,
     "dryrun.json", "offline", "twin", "error.log", "scenario.toml.tmp", "summary.json.tmp",
 )
-"""Every entry a run (``twin run``, ``twin lab``, ``twin dryrun``) writes into its folder: what
-``--overwrite`` removes."""
+"""Every entry a run (``twin run``, ``twin lab``, ``twin dryrun``) may write into its folder; what
+``--overwrite`` removes is the part of it the folder's marker says the command wrote."""
 
 
 def recording_sinks(out_dir: Path, *, background: bool = False) -> list[TraceSink]:
@@ -110,14 +112,23 @@ class NamedSink:
         self._call("close", summary)
 
 
-def prepare_run_dir(scenario: Scenario, out: Path | None, *, overwrite: bool = False) -> Path:
+def prepare_run_dir(scenario: Scenario, out: Path | None, *, overwrite: bool = False,
+                    command: str = "twin run", inputs: Sequence[Path | str] = ()) -> Path:
     """Claim the run folder and write the resolved scenario into it before anything runs.
 
-    ``RunFolderError`` (exit 2) when the folder is not empty (without ``overwrite``), is being
-    written by another run, or cannot be created or written.
+    command: the command the folder's marker names (``--overwrite`` replaces only a folder the
+        same command wrote).
+    inputs: files the command reads besides the scenario file (which is always one): never
+        removed; one where the run writes (``--out d`` for ``d/scenario.toml``) is refused.
+
+    ``RunFolderError`` (exit 2) when the folder is not empty (without ``overwrite``), was not
+    written by ``command`` (with it), is being written by another run, or cannot be created or
+    written.
     """
     out_dir = out if out is not None else default_run_dir(scenario.name)
-    claim_folder(out_dir, RUN_OUTPUTS, overwrite=overwrite)
+    sources = [scenario.source] if scenario.source else []
+    claim_folder(out_dir, RUN_OUTPUTS, overwrite=overwrite, command=command,
+                 inputs=[*sources, *inputs])
     try:
         write_whole(out_dir / "scenario.toml", tomli_w.dumps(scenario_to_dict(scenario)))
     except OSError as error:

@@ -72,7 +72,8 @@ def _simulate(scenario: Any, run: RunSpec, record_dir: str | None) -> dict[str, 
     from twin.recording.run_folder import prepare_run_dir, release_run_dir
 
     # overwrite: a run folder left by an interrupted session (its run is not in the table)
-    out_dir = prepare_run_dir(scenario, Path(record_dir) / f"run-{run.index:06d}", overwrite=True)
+    out_dir = prepare_run_dir(scenario, Path(record_dir) / f"run-{run.index:06d}", overwrite=True,
+                              command="twin sweep")
     try:
         return execute(scenario, out_dir, record=True)
     finally:
