@@ -94,6 +94,21 @@ class LawError(TwinError):
         super().__init__(f"law {reference!r} returned {value!r}: {rule}")
 
 
+class LawFailedError(LawError):
+    """A law's own code failed while running: it raised, called ``sys.exit``, or forked.
+
+    ``value`` is the exception; the message says what the law did and when:
+    ``law 'mylaw:law': at t = 0.010000 s it called sys.exit(7)``.
+    """
+
+    def __init__(self, reference: str, value: Any, rule: str) -> None:
+        super().__init__(reference, value, rule)
+        self.args = (f"law {reference!r}: {rule}",)
+
+    def __str__(self) -> str:
+        return str(self.args[0])
+
+
 class SweepError(ScenarioError):
     """A sweep file, or the folder a sweep writes to, is invalid (exit status 2).
 

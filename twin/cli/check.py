@@ -16,7 +16,7 @@ import math
 from twin.cli import EXIT_FAILED, EXIT_OK
 from twin.cli.common import add_scenario_arguments
 from twin.control.certificate import Certificate
-from twin.errors import ScenarioError
+from twin.errors import LawError, ScenarioError
 from twin.law.reference import resolve_law
 from twin.scenario import Scenario, load_scenario
 from twin.scenario.design import certificate_for, law_certificate
@@ -53,7 +53,10 @@ def run(args: argparse.Namespace) -> int:
 def _user_law(scenario: Scenario, args: argparse.Namespace) -> int:
     """The certificate of a user's law: its module's ``certify(scenario)``, or none."""
     law = scenario.controller.law
-    cert = law_certificate(scenario)
+    try:
+        cert = law_certificate(scenario)
+    except LawError as error:  # certify raised, exited or returned a non-dict: not certified
+        cert = {"certified": False, "reasons": [str(error)]}
     certified = bool(cert and cert.get("certified") is True)
     if args.json:
         out = {"scenario": scenario.name, "source": str(args.scenario), "law": law,

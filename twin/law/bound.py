@@ -11,7 +11,12 @@ raised by the law, is a ``LawError`` naming the law and the tick time: the run e
 
 Params the law rejects - its class constructor, or a function law's optional
 ``check_params(params)`` attribute, raising ``ValueError``, ``TypeError``, ``KeyError`` or
-``ScenarioError`` - are ``ScenarioError("controller.params", params, rule)`` when it is built.
+``ScenarioError`` - are ``ScenarioError("controller.params", params, rule)`` when it is built;
+anything else its constructor raises (``SystemExit`` too) is ``ScenarioError("controller.law",
+reference, ...)``: the law's fault, before any work. Every call into the user's code goes through
+``guard.call_user`` (``SystemExit``, ``GeneratorExit`` and a fork are the law's errors, not the
+process's end), and a user's reference must name a Python function or class
+(``guard.check_law_target``: ``builtins:id`` is refused).
 """
 
 from __future__ import annotations
@@ -23,11 +28,13 @@ from numbers import Real
 from types import MappingProxyType
 from typing import Any
 
-from twin.errors import LawError, ScenarioError
+from twin.errors import LawError, LawFailedError, ScenarioError
+from twin.law.guard import UserCodeExit, call_user, check_law_target
 from twin.law.record import LawContext, LawResult, Measurement
 from twin.law.reference import LawSpec
 
 PARAMS_KEY = "controller.params"
+LAW_KEY = "controller.law"
 _REJECTIONS = (ValueError, TypeError, KeyError, ScenarioError)
 
 
@@ -44,36 +51,49 @@ class BoundLaw:
         self.reference, self.names = spec.reference, spec.diagnostics
         self.params = frozen_params(params)
         self.r_a = context.circles.auxiliary_m
-        try:
-            if spec.is_class:
-                self.law = spec.target(self.params, context)
-            else:
-                self.law = spec.target
-                check = getattr(spec.target, "check_params", None)
-                if callable(check):
-                    check(self.params)
-        except _REJECTIONS as error:
-            rule = error.rule if isinstance(error, ScenarioError) else str(error)
-            raise ScenarioError(PARAMS_KEY, dict(self.params),
-                                f"rejected by law {spec.reference!r}: {rule}") from None
+        if not spec.builtin:
+            check_law_target(LAW_KEY, spec.reference, spec.target)
+        self.law = self._build(spec, context)
         self._reset = getattr(self.law, "reset", None) if spec.is_class else None
         if spec.is_class and not callable(self._reset):
             raise ScenarioError("controller.law", spec.reference,
                                 "a class law needs a reset() method (it is called once per run)")
         self.nan_diagnostics = (math.nan,) * len(self.names)
 
+    def _build(self, spec: LawSpec, context: LawContext) -> Any:
+        """The class law built with the params (a function law: itself, its params checked)."""
+        try:
+            if spec.is_class:
+                return call_user(spec.target, self.params, context)
+            check = getattr(spec.target, "check_params", None)
+            if callable(check):
+                call_user(check, self.params)
+            return spec.target
+        except _REJECTIONS as error:
+            rule = error.rule if isinstance(error, ScenarioError) else str(error)
+            raise ScenarioError(PARAMS_KEY, dict(self.params),
+                                f"rejected by law {spec.reference!r}: {rule}") from None
+        except Exception as error:  # the law's own code: its fault, not the twin's
+            raise ScenarioError(LAW_KEY, spec.reference, "the law failed while being built: "
+                                f"{_what(error)}") from None
+
     def reset(self) -> None:
-        """Start of a run: the class law's ``reset()`` (a function law has no state)."""
+        """Start of a run: the class law's ``reset()`` (a function law has no state);
+        ``LawError`` when it raises (or exits)."""
         if self._reset is not None:
-            self._reset()
+            try:
+                call_user(self._reset)
+            except Exception as error:
+                raise LawFailedError(self.reference, error, f"its reset() {_what(error)}"
+                                     ) from None
 
     def evaluate(self, m: Measurement) -> tuple[float, float, bool, bool, tuple[float, ...]]:
         """(Omega [rad/s], eta, inside_aux, barrier_breach, diagnostics in declared order)."""
         try:
-            out = self.law(m)
+            out = call_user(self.law, m)
         except Exception as error:
-            raise LawError(self.reference, error, f"raised at t = {m.t_s:.6f} s: "
-                           f"{type(error).__name__}: {error}") from error
+            raise LawFailedError(self.reference, error,
+                                 f"at t = {m.t_s:.6f} s it {_what(error)}") from None
         eta, inside, breach, diagnostics = math.nan, None, False, None
         if isinstance(out, LawResult):
             omega, diagnostics, eta, inside, breach = out
@@ -100,6 +120,14 @@ class BoundLaw:
         except (TypeError, ValueError):
             raise LawError(self.reference, dict(diagnostics), f"at t = {m.t_s:.6f} s: "
                            "diagnostic values must be real numbers") from None
+
+
+def _what(error: Exception) -> str:
+    """What the user's code did, in words: "called sys.exit(7)", "raised ValueError: boom"."""
+    if isinstance(error, UserCodeExit):
+        return error.what
+    text = " ".join(str(error).split())
+    return f"raised {type(error).__name__}" + (f": {text}" if text else "")
 
 
 def build_law(spec: LawSpec, params: Mapping[str, Any], context: LawContext) -> BoundLaw:

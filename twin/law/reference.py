@@ -16,6 +16,7 @@ from typing import Any
 
 from twin.errors import ScenarioError
 from twin.law.builtin import BUILTIN_LAWS
+from twin.law.guard import guard_certify
 
 KEY = "controller.law"
 _NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
@@ -65,8 +66,8 @@ def resolve_law(reference: Any) -> LawSpec:
         raise ScenarioError(KEY, reference, f"{attribute!r} is a {type(target).__name__}, not a "
                             "law: give a function law(m) or a class Law(params, context)")
     certify = getattr(module, "certify", None)
-    return LawSpec(reference, target, inspect.isclass(target),
-                   _diagnostics(reference, target), certify if callable(certify) else None, False)
+    return LawSpec(reference, target, inspect.isclass(target), _diagnostics(reference, target),
+                   guard_certify(certify) if callable(certify) else None, False)
 
 
 def _diagnostics(reference: str, target: Any) -> tuple[str, ...]:

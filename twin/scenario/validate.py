@@ -12,7 +12,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from twin.errors import ScenarioError
+from twin.errors import LawError, ScenarioError
 from twin.law.binding import bind_law
 from twin.robot.robot_params import RANGES as ROBOT_MODEL_RANGES
 from twin.robot.robot_params import RobotModel
@@ -109,8 +109,18 @@ def validate(raw: Mapping[str, Any], source: str = "") -> Scenario:
         estimator=estimator,
         robot_model=robot_model,
     )
-    bind_law(scenario)  # params the law rejects: exit 2 here, before any work
+    _try_law(scenario)
     return scenario
+
+
+def _try_law(scenario: Scenario) -> None:
+    """Build the law and ``reset()`` it once, so that params it rejects, or a constructor or
+    ``reset()`` that raises (or exits), are exit 2 here, before any work."""
+    law = bind_law(scenario)
+    try:
+        law.reset()
+    except LawError as error:
+        raise ScenarioError("controller.law", scenario.controller.law, error.rule) from None
 
 
 def _robot_model(table: dict[str, Any]) -> RobotModel:
