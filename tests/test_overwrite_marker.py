@@ -138,17 +138,14 @@ def test_a_released_lock_cannot_be_held_twice(tmp_path):
 
 def test_a_killed_command_s_marker_removes_only_its_planned_top_level_files(tmp_path):
     out = tmp_path / "f"
-    claim_folder(out, ["a.txt", "sub"], command="twin test")
-    (out / "a.txt").write_text("ours")
-    (out / "sub").mkdir()
-    (out / "sub" / "b.txt").write_text("unknown")
-    # killed: the marker still says "writing"; the lock goes with the process
-    from twin.recording import folder_claim
-
-    claim = folder_claim._HELD.pop(out.resolve())  # noqa: SLF001 (simulate the kill)
-    import os
-
-    os.close(claim.fd)
+    killed = subprocess.run(
+        [sys.executable, "-c", "import os; from pathlib import Path; "
+         "from twin.recording.folder_claim import claim_folder; "
+         f"out = Path({str(out)!r}); claim_folder(out, ['a.txt', 'sub'], command='twin test'); "
+         "(out / 'a.txt').write_text('ours'); (out / 'sub').mkdir(); "
+         "(out / 'sub' / 'b.txt').write_text('unknown'); os._exit(9)"],
+        cwd=REPO_ROOT, check=False)
+    assert killed.returncode == 9
     assert json.loads((out / MARKER_NAME).read_text())["state"] == "writing"
     claim_folder(out, ["a.txt", "sub"], command="twin test", overwrite=True)
     release_folder(out)

@@ -49,14 +49,37 @@ def add_override_arguments(parser: argparse.ArgumentParser) -> None:
 
 def override_items(path: str) -> list[str]:
     """A TOML file of scenario keys as ``--set`` items: ``[link] latency_s = 0.035`` ->
-    ``"link.latency_s=0.035"`` (top-level keys bare)."""
+    ``"link.latency_s=0.035"`` (top-level keys bare). A table value stays a table
+    (``[expect] min_range_m = { min = 0.45 }`` -> ``"expect.min_range_m={min = 0.45}"``), and
+    ``[controller.params]`` gives one ``controller.params.<name>`` item per key."""
     items = []
     for name, value in read_toml(path).items():
         pairs = value.items() if isinstance(value, dict) else [(None, value)]
         for key, item in pairs:
             dotted = name if key is None else f"{name}.{key}"
-            items.append(f"{dotted}={tomli_w.dumps({'v': item})[4:].strip()}")
+            if dotted == PARAMS_TABLE and isinstance(item, dict):
+                items += [f"{dotted}.{param}={inline_toml(v)}" for param, v in item.items()]
+            else:
+                items.append(f"{dotted}={inline_toml(item)}")
     return items
+
+
+PARAMS_TABLE = "controller.params"
+
+
+def inline_toml(value: Any) -> str:
+    """A value as one line of TOML that ``--set`` parses back: tables inline
+    (``{min = 0.45}``), arrays bracketed, scalars as tomli_w writes them."""
+    if isinstance(value, dict):
+        return "{" + ", ".join(f"{_toml_key(k)} = {inline_toml(v)}"
+                               for k, v in value.items()) + "}"
+    if isinstance(value, list):
+        return "[" + ", ".join(inline_toml(v) for v in value) + "]"
+    return tomli_w.dumps({"v": value}).partition("=")[2].strip()
+
+
+def _toml_key(key: str) -> str:
+    return tomli_w.dumps({key: 0}).partition("=")[0].strip()
 
 
 class _UnsetAction(argparse.Action):
