@@ -10,10 +10,16 @@ The cost of a run is estimated by arithmetic, never by allocating:
   arrays: noise, dropouts, capture and arrival times, jittered deadlines).
 
 A value over its limit is ``BudgetError(key, value, rule)`` (a ``ScenarioError``: exit 2).
+
+Every other number that reaches arithmetic has a range too (``MAGNITUDES``, ``check_magnitudes``):
+finite is not enough, since 1e300 squared is infinity and a rate of 1e-10 Hz is a period of
+1e19 ns, beyond the int64 nanosecond clock. The ranges are wide (metres to kilometres, a rate
+down to one reading per 100 s) so that no meaningful scenario is refused.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from typing import Any
 
@@ -41,6 +47,53 @@ BYTES_PER_SAMPLE = 96
 """Memory per MoCap frame or control tick held in the precomputed arrays [bytes] (12 float64)."""
 MAX_MEMORY_BYTES = 2_000_000_000
 """Most memory the precomputed arrays of one run may take [bytes]."""
+MIN_RATE_HZ = 0.01
+"""Slowest MoCap, controller or radio rate [Hz]: a period of 100 s (a slower one leaves the run's
+nanosecond clock, int64, at 1e-10 Hz)."""
+MAX_POSITION_M = 1000.0
+"""Largest coordinate, range or radius [m] (the lab's arena is 2.5 m; squares stay finite)."""
+MAX_NOISE_M = 100.0
+"""Largest noise, bias or outlier size of a position or range [m]."""
+MAX_ANGLE_DEG = 3600.0
+"""Largest angle a user types [deg] (ten turns)."""
+MIN_SPEED_MPS = 1e-3
+"""Slowest forward speed [m/s]: the tuning rules divide by V^2 / r_d."""
+MAGNITUDES: dict[str, tuple[float, float, str]] = {
+    "target.x_m": (-MAX_POSITION_M, MAX_POSITION_M, "m"),
+    "target.y_m": (-MAX_POSITION_M, MAX_POSITION_M, "m"),
+    "robot.x_m": (-MAX_POSITION_M, MAX_POSITION_M, "m"),
+    "robot.y_m": (-MAX_POSITION_M, MAX_POSITION_M, "m"),
+    "robot.range_m": (0.0, MAX_POSITION_M, "m"),
+    "robot.angle_deg": (-MAX_ANGLE_DEG, MAX_ANGLE_DEG, "deg"),
+    "robot.bearing_deg": (-MAX_ANGLE_DEG, MAX_ANGLE_DEG, "deg"),
+    "robot.heading_deg": (-MAX_ANGLE_DEG, MAX_ANGLE_DEG, "deg"),
+    "robot.speed_mps": (MIN_SPEED_MPS, math.inf, "m/s"),
+    "circles.desired_m": (0.0, MAX_POSITION_M, "m"),
+    "circles.auxiliary_m": (0.0, MAX_POSITION_M, "m"),
+    "circles.safety_m": (0.0, MAX_POSITION_M, "m"),
+    "controller.rate_hz": (MIN_RATE_HZ, math.inf, "Hz"),
+    "controller.delta": (1e-6, 100.0, ""),
+    "controller.kappa": (1e-9, 1e3, ""),
+    "mocap.rate_hz": (MIN_RATE_HZ, math.inf, "Hz"),
+    "mocap.position_noise_m": (0.0, MAX_NOISE_M, "m"),
+    "mocap.yaw_noise_deg": (0.0, 360.0, "deg"),
+    "ranging.rate_hz": (MIN_RATE_HZ, math.inf, "Hz"),
+    "ranging.noise_std_m": (0.0, MAX_NOISE_M, "m"),
+    "ranging.bias_m": (-MAX_NOISE_M, MAX_NOISE_M, "m"),
+    "ranging.outlier_mean_m": (0.0, MAX_NOISE_M, "m"),
+    "ranging.stale_after_s": (0.0, MAX_DURATION_S, "s"),  # 100 s: "never" in the sweeps
+    "estimator.noise_std_m": (1e-6, MAX_NOISE_M, "m"),
+    "estimator.accel_std_mps2": (1e-6, 1e3, "m/s^2"),
+    "estimator.window_s": (0.0, MAX_HOLD_S, "s"),
+    "estimator.gate_sigma": (0.0, 1e3, ""),
+    "lab.arena_radius_m": (0.0, MAX_POSITION_M, "m"),
+    "lab.geofence_margin_m": (0.0, MAX_POSITION_M, "m"),
+    "summary.final_window_s": (0.0, MAX_DURATION_S, "s"),
+    "summary.converged_range_tol_m": (0.0, MAX_POSITION_M, "m"),
+    "summary.converged_bearing_tol_deg": (0.0, 360.0, "deg"),
+}
+"""Inclusive [low, high] of each number that reaches arithmetic and has no tighter rule of its
+own (the sign rules, e.g. > 0, stay where the section is checked)."""
 MAX_NAME_CHARS = 120
 """Longest scenario or sweep name [characters] (it becomes a folder name with a time stamp)."""
 
@@ -68,6 +121,25 @@ def check_cost(top: Mapping[str, Any], sections: Mapping[str, Mapping[str, Any]]
                 f"and ticks, about {memory / 1e9:.3g} GB; the limit is "
                 f"{MAX_MEMORY_BYTES / 1e9:g} GB per run")
         raise BudgetError("duration_s", duration, rule)
+
+
+def check_magnitudes(sections: Mapping[str, Mapping[str, Any]]) -> None:
+    """Every number of ``MAGNITUDES`` within its range (a key not given, None, is not checked;
+    zero or a negative value where the range starts at or above 0 is left to the section's sign
+    rule). ``BudgetError(key, value, "must be in [low, high] unit")``."""
+    for dotted, (low, high, unit) in MAGNITUDES.items():
+        name, _, key = dotted.partition(".")
+        value = sections.get(name, {}).get(key)
+        if value is None or isinstance(value, bool) or not isinstance(value, (int, float)):
+            continue
+        if value <= 0 <= low:
+            continue  # the section's own sign rule (> 0, >= 0) says it more plainly
+        if not low <= value <= high:
+            shown = f"{low:g}, {high:g}] {unit}".rstrip() if math.isfinite(high) else None
+            rule = f"must be in [{shown}" if shown else f"must be >= {low:g} {unit}".rstrip()
+            if dotted.endswith("rate_hz"):
+                rule += f" (a period of at most {1 / low:g} s)"
+            raise BudgetError(dotted, value, rule)
 
 
 def check_limits(top: Mapping[str, Any], sections: Mapping[str, Mapping[str, Any]]) -> None:

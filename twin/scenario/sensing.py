@@ -33,6 +33,8 @@ NOISE_FLOOR_M = 1e-4
 """Smallest range noise a filter assumes [m]: a range is never exact, and sigma = 0 would make
 the constant-velocity model's gains degenerate."""
 DEFAULT_GATE_SIGMA = 4.0
+MIN_WINDOW_READINGS = 3
+"""Fewest readings a line-fit window must hold (the tuning rule's floor, 3 / f)."""
 USES = {
     "kalman": ("noise_std_m", "accel_std_mps2", "gate_sigma"),
     "alpha_beta": ("noise_std_m", "accel_std_mps2", "gate_sigma"),
@@ -135,6 +137,10 @@ def _estimator(
     window = math.nan
     if "window_s" in uses:
         window = table["window_s"] or max((72 * noise**2 / (rate * accel**2)) ** 0.2, 3 / rate)
+        if window < MIN_WINDOW_READINGS / rate:
+            raise ScenarioError("estimator.window_s", window, f"must be >= {MIN_WINDOW_READINGS}"
+                                f" / f = {MIN_WINDOW_READINGS / rate:g} s (a line fit needs at "
+                                f"least {MIN_WINDOW_READINGS} readings; f = {rate:g} Hz)")
     gate = DEFAULT_GATE_SIGMA if table["gate_sigma"] is None else table["gate_sigma"]
     filled = {"noise_std_m": noise, "accel_std_mps2": accel, "window_s": window, "gate_sigma": gate}
     for key in uses:

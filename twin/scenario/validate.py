@@ -16,7 +16,7 @@ from twin.errors import LawError, ScenarioError
 from twin.law.binding import bind_law
 from twin.robot.robot_params import RANGES as ROBOT_MODEL_RANGES
 from twin.robot.robot_params import RobotModel
-from twin.scenario.bounds import check_cost, check_limits
+from twin.scenario.bounds import check_cost, check_limits, check_magnitudes
 from twin.scenario.config import (
     LabConfig,
     LinkConfig,
@@ -54,6 +54,7 @@ def validate(raw: Mapping[str, Any], source: str = "") -> Scenario:
         raise ScenarioError("seed", top["seed"], "must be in [0, 2^63)")
     sections = {s: section(raw, s) for s in SECTIONS}
     check_limits(top, sections)
+    check_magnitudes(sections)
     target = TargetConfig(**sections["target"])
     robot = robot_config(sections["robot"], target)
     circles = circles_config(sections["circles"])
