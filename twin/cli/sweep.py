@@ -11,7 +11,6 @@ from __future__ import annotations
 import argparse
 import shutil
 import sys
-from collections.abc import Sequence
 from pathlib import Path
 
 from twin.errors import SweepInterruptedError
@@ -20,6 +19,7 @@ from twin.recording.folder_claim import claim_folder
 from twin.scenario import Scenario
 from twin.sim.engine import engine_choice
 from twin.sweep.execute import make_executor, run_sweep
+from twin.sweep.expand import check_note
 from twin.sweep.identity import IDENTITY_NAME, SWEEP_OUTPUTS, check_identity, write_identity
 from twin.sweep.progress import ProgressBar
 from twin.sweep.report import exit_status, write_report
@@ -59,10 +59,10 @@ def _refuse_retired_executor(args: argparse.Namespace) -> None:
                          "loop are as fast (docs/sweeps.md); use auto or process")
 
 
-def _note_a_stale_compiled_loop(scenarios: Sequence[Scenario]) -> None:
+def _note_a_stale_compiled_loop(first: Scenario | None) -> None:
     """One line when the runs will take the Python loop because the compiled one is stale."""
-    if scenarios:
-        choice = engine_choice(scenarios[0], "auto")
+    if first is not None:
+        choice = engine_choice(first, "auto")
         if choice.stale:
             print(f"twin sweep: note: running the Python loop: {choice.reason}", file=sys.stderr)
 
@@ -78,8 +78,10 @@ def run(args: argparse.Namespace) -> int:
     for note in spec.notes:
         print(f"twin sweep: note: {note}", file=sys.stderr)
     runs = expand(spec)
-    scenarios = check_runs(spec, runs)
-    _note_a_stale_compiled_loop(scenarios)
+    _note_a_stale_compiled_loop(check_runs(spec, runs))
+    note = check_note(spec, runs)
+    if note:
+        print(f"twin sweep: note: {note}", file=sys.stderr)
     out_dir = args.out if args.out is not None else LOGS_DIR / "sweeps" / spec.name
     claim_folder(out_dir, sweep_outputs(spec, out_dir), overwrite=args.overwrite,
                  resume=args.resume, command="twin sweep", inputs=(spec.path, spec.base),

@@ -368,10 +368,10 @@ def release_folder(out_dir: Path) -> None:
 
 def _finish_marker(claim: _Claim) -> None:
     now = inventory(claim.folder, claim.outputs)
-    wrote = Inventory(
-        (now.files - claim.before.files) | (claim.previous.files & now.files),
-        (now.folders - claim.before.folders) | (claim.previous.folders & now.folders),
-        (now.nested - claim.before.nested) | (claim.previous.nested & now.nested),
+    wrote = Inventory(  # an earlier session's entries stay listed (clearing skips a missing one)
+        (now.files - claim.before.files) | claim.previous.files,
+        (now.folders - claim.before.folders) | claim.previous.folders,
+        (now.nested - claim.before.nested) | claim.previous.nested,
     )
     text = _marker_text(claim.command, "done", claim.outputs, wrote)
     path = claim.folder / MARKER_NAME

@@ -68,8 +68,11 @@ def section(raw: Mapping[str, Any], name: str) -> dict[str, Any]:
         elif default is REQUIRED:
             raise ScenarioError(dotted, None, "is required")
         else:
-            out[key] = copy.deepcopy(default)
+            out[key] = default if isinstance(default, _IMMUTABLE) else copy.deepcopy(default)
     return out
+
+
+_IMMUTABLE = (int, float, str, bool, type(None), tuple)
 
 
 def positive(dotted: str, value: float) -> None:

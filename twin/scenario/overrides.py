@@ -98,7 +98,12 @@ def apply_overrides(raw: Mapping[str, Any], overrides: Mapping[str, Any]) -> dic
     (x_m, y_m) is first converted to (range_m, angle_deg) around the target, or the reverse, so a
     single polar key can be overridden on a file that gives Cartesian coordinates.
     """
-    merged = copy.deepcopy(dict(raw))
+    return apply_in_place(copy.deepcopy(dict(raw)), overrides)
+
+
+def apply_in_place(merged: dict[str, Any], overrides: Mapping[str, Any]) -> dict[str, Any]:
+    """``apply_overrides`` without the copy: ``merged`` (and the sections the overrides touch)
+    are changed in place and returned. A sweep's check copies only those sections per run."""
     for dotted, value in overrides.items():
         if value is UNSET:
             _remove(merged, dotted)
@@ -123,6 +128,21 @@ def apply_overrides(raw: Mapping[str, Any], overrides: Mapping[str, Any]) -> dic
             raise ScenarioError(section, table, "must be a table")
         table[key] = value
     return merged
+
+
+def touched_sections(keys: Sequence[str]) -> frozenset[str]:
+    """The sections (``""``: the top level) that overrides of ``keys`` change, ``robot`` and
+    ``target`` together (a position override converts the robot's other form)."""
+    out: set[str] = set()
+    for dotted in keys:
+        if dotted.startswith(PARAMS_PREFIX):
+            out.add("controller")
+            continue
+        section = "expect" if dotted.startswith("expect.") else dotted.rpartition(".")[0]
+        out.add(section)
+        if section in ("robot", "target"):
+            out.update(("robot", "target"))
+    return frozenset(out)
 
 
 def _remove(merged: dict[str, Any], dotted: str) -> None:
