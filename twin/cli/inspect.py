@@ -15,6 +15,7 @@ import argparse
 import dataclasses
 import json
 import sys
+import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -129,7 +130,11 @@ def format_report(report: RunReport, event_limit: int = 20) -> str:
         lines.append(f"trace.csv: {t.rows} rows{extent}")
     else:
         lines.append("trace.csv: missing")
-    lines += format_rrd(report.rrd) if report.rrd else ["run.rrd: missing"]
+    if report.rrd:
+        lines += format_rrd(report.rrd)
+    else:
+        exists = (report.run_dir / "run.rrd").exists()
+        lines.append("run.rrd: not read (corrupt: see damage)" if exists else "run.rrd: missing")
     lines += format_mcap(report.mcap) if report.mcap else ["run.mcap: missing"]
     source = report.mcap or report.rrd
     if source is not None:
@@ -173,6 +178,22 @@ def verdict(report: RunReport, damage: Sequence[str] = ()) -> int:
     return EXIT_FAILED if incomplete or failed or report.problems or damage else EXIT_OK
 
 
+def _read_undamaged(run_dir: Path, damage: Sequence[str]) -> RunReport:
+    """``read_run``, but a run.rrd that ``damage`` calls corrupt is not read in this process
+    (rerun's reader can abort the process on a damaged payload): the report then has no rrd."""
+    rrd = run_dir / "run.rrd"
+    if not any(d.startswith(f"{rrd}: corrupt") for d in damage):
+        return read_run(run_dir)
+    with tempfile.TemporaryDirectory() as tmp:
+        view = Path(tmp)
+        for entry in run_dir.iterdir():
+            if entry.name != "run.rrd":
+                (view / entry.name).symlink_to(entry.resolve())
+        report = read_run(view)
+    problems = tuple(p.replace(str(view), str(run_dir)) for p in report.problems)
+    return dataclasses.replace(report, run_dir=run_dir, problems=problems)
+
+
 def run(args: argparse.Namespace) -> int:
     if not args.run_dir.is_dir():
         print(f"twin: error: {args.run_dir}: not a run folder (no such directory)",
@@ -185,7 +206,7 @@ def run(args: argparse.Namespace) -> int:
         else:
             print("\n".join(f"damage: {d}" for d in damage))
         return EXIT_FAILED
-    report = _usable(read_run(args.run_dir))
+    report = _usable(_read_undamaged(args.run_dir, damage))
     if args.json:
         print(json.dumps({**report_dict(report), "damage": damage}, indent=2, default=str))
     else:

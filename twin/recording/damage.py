@@ -5,14 +5,25 @@
 - missing: scenario.toml, summary.json or trace.csv, or one recording without the other;
 - summary.json: not JSON, not a JSON object, or without ``status``;
 - trace.csv: header other than ``trace.COLUMN_NAMES``, a row with the wrong number of fields or
-  a field that is not a number, a last row cut off (no newline), or fewer rows than the
-  summary's ``ticks`` (the file was cut);
+  a field that is not a number, a last row cut off (no newline), a time ``t_ns`` that does not
+  strictly increase (rows shuffled or duplicated), or fewer rows than the summary's ``ticks``
+  (the file was cut);
+- summary.json against trace.csv: the tick count equal to the rows, and the closest approach
+  ``min_range_m`` not above the smallest ``range_m`` of the trace (it is the minimum over the
+  rows and the segments between them);
 - run.rrd: the message framing (``RRF2`` header, then messages of a 16-byte header ``kind``,
   ``length`` and a payload, ending with an end-of-stream message and a footer) is walked: where
-  it breaks with bytes left the file is *corrupt*; where the file ends inside it, *truncated*;
+  it breaks with bytes left the file is *corrupt*; where the file ends inside it, *truncated*,
+  unless the message's length is beyond any message the twin writes (``RRD_MAX_MESSAGE``): that
+  is a damaged header, *corrupt*;
   A whole framing that rerun cannot decode (a damaged payload) is corrupt too;
 - run.mcap: read with every chunk CRC checked: the data ending (``EndOfFile``) or no footer is
-  *truncated*, any other error (CRC, zstd, a bad record) *corrupt*.
+  *truncated*, any other error (CRC, zstd, a bad record) *corrupt*; then every message is
+  decoded through its channel's schema (``mcap_protobuf``): a schema or a message that does not
+  decode is *corrupt*.
+
+- checksums: a recording whose size or sha256 differs from the one the folder's marker
+  (``.twin-outputs.json``) recorded when its command ended is *corrupt*.
 
 Each problem is one line naming the file and what is wrong.
 """
@@ -23,6 +34,7 @@ import json
 import math
 import struct
 from pathlib import Path
+from typing import Any
 
 from twin.trace.columns import COLUMN_NAMES
 
@@ -32,6 +44,8 @@ RRD_STREAM_HEADER_BYTES = 12
 """FourCC ``RRF2``, the 4-byte encoder version and 4 bytes of options."""
 RRD_MAX_KIND = 16
 """Message kinds are small integers (0 = end of stream); a larger one is a broken header."""
+RRD_MAX_MESSAGE = 1 << 32
+"""Longest .rrd message [bytes]: 4 GiB; a longer length field is a damaged header."""
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 
@@ -48,7 +62,8 @@ def find_damage(run_dir: Path) -> list[str]:
     ticks, problem = summary_ticks(run_dir / "summary.json")
     problems += [problem] if problem else []
     if (run_dir / "trace.csv").exists():
-        problems += trace_damage(run_dir / "trace.csv", ticks)
+        problems += trace_damage(run_dir / "trace.csv", ticks,
+                                 summary_min_range(run_dir / "summary.json"))
     rrd, mcap = run_dir / "run.rrd", run_dir / "run.mcap"
     if rrd.exists() != mcap.exists():
         problems.append(f"{mcap if rrd.exists() else rrd}: missing (its twin recording exists)")
@@ -56,6 +71,27 @@ def find_damage(run_dir: Path) -> list[str]:
         problems += rrd_damage(rrd) or rrd_payload_damage(rrd)
     if mcap.exists():
         problems += mcap_damage(mcap)
+    return problems + checksum_damage(run_dir, problems)
+
+
+def checksum_damage(run_dir: Path, found: list[str]) -> list[str]:
+    """A recording whose size or sha256 differs from the one the folder's marker recorded when
+    its command ended is *corrupt* (the bytes changed since: a flip the framing and the decoders
+    cannot see); a file the other checks already named is left to them."""
+    from twin.recording.folder_claim import MARKER_NAME, file_digest, read_marker
+
+    marker = read_marker(run_dir) if (run_dir / MARKER_NAME).exists() else None
+    sums = marker.get("checksums") if marker and marker.get("state") == "done" else None
+    if not isinstance(sums, dict):
+        return []
+    problems = []
+    for name, recorded in sorted(sums.items()):
+        path = run_dir / name
+        if not path.is_file() or any(p.startswith(f"{path}:") for p in found):
+            continue
+        if file_digest(path) != recorded:
+            problems.append(f"{path}: corrupt: its bytes differ from those `{marker['command']}` "
+                            f"wrote (size and sha256 in {MARKER_NAME})")
     return problems
 
 
@@ -75,8 +111,20 @@ def summary_ticks(path: Path) -> tuple[int | None, str | None]:
     return (ticks if isinstance(ticks, int) and not isinstance(ticks, bool) else None), None
 
 
-def trace_damage(path: Path, ticks: int | None = None) -> list[str]:
-    """Header, field counts, numbers, a cut last row, and the row count against ``ticks``."""
+def summary_min_range(path: Path) -> float | None:
+    """The summary's ``min_range_m`` when it is a number (else None: nothing to compare)."""
+    try:
+        value = json.loads(path.read_text(encoding="utf-8")).get("min_range_m")
+    except (OSError, ValueError, AttributeError):
+        return None
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+    return float(value) if ok and math.isfinite(value) else None
+
+
+def trace_damage(path: Path, ticks: int | None = None,
+                 min_range_m: float | None = None) -> list[str]:
+    """Header, field counts, numbers, a cut last row, time increasing, and the row count
+    against ``ticks`` and the smallest range against ``min_range_m`` (the summary's)."""
     try:
         data = path.read_bytes()
     except OSError as error:
@@ -97,18 +145,40 @@ def trace_damage(path: Path, ticks: int | None = None) -> list[str]:
         problems.append(f"{path}: the last row is cut off (no newline after line {len(lines)})")
         lines = lines[1:-1]
     width = len(COLUMN_NAMES)
+    time_at, range_at = COLUMN_NAMES.index("t_ns"), COLUMN_NAMES.index("range_m")
+    previous, closest, whole = None, math.inf, True
     for number, line in enumerate(lines, start=2):
         fields = line.split(",")
         if len(fields) != width:
             problems.append(f"{path}: line {number} has {len(fields)} fields, not {width}")
+            whole = False
             break
         if not all(_number(f) for f in fields):
             problems.append(f"{path}: line {number} holds a field that is not a number")
+            whole = False
             break
+        t_ns = float(fields[time_at])
+        if previous is not None and not t_ns > previous:
+            problems.append(f"{path}: line {number}: t_ns = {fields[time_at]} does not exceed the "
+                            "line before's: the time must strictly increase (rows shuffled or "
+                            "duplicated)")
+            whole = False
+            break
+        previous, closest = t_ns, min(closest, float(fields[range_at]))
     if ticks is not None and len(lines) < ticks:
         problems.append(f"{path}: {len(lines)} rows, but summary.json reports {ticks} ticks "
                         "(the file was cut)")
+    elif ticks is not None and len(lines) > ticks:
+        problems.append(f"{path}: {len(lines)} rows, but summary.json reports {ticks} ticks: "
+                        "they disagree")
+    if whole and min_range_m is not None and closest < min_range_m - MIN_RANGE_TOL_M:
+        problems.append(f"{path}: its smallest range_m {closest!r} m is below summary.json's "
+                        f"min_range_m = {min_range_m!r} m: they disagree")
     return problems
+
+
+MIN_RANGE_TOL_M = 1e-9
+"""Round-off allowed between the trace's range and the summary's closest approach [m]."""
 
 
 def _number(text: str) -> bool:
@@ -134,6 +204,9 @@ def rrd_damage(path: Path) -> list[str]:
         kind, length = struct.unpack_from("<QQ", data, pos)
         if kind > RRD_MAX_KIND:
             return [f"{path}: corrupt: a broken message header at byte {pos} of {size}"]
+        if length > RRD_MAX_MESSAGE:
+            return [f"{path}: corrupt: a message header at byte {pos} of {size} gives a length "
+                    f"of {length} bytes"]
         if pos + 16 + length > size:
             return [f"{path}: truncated inside a message at byte {pos} of {size}"]
         pos += 16 + length
@@ -162,15 +235,70 @@ def mcap_damage(path: Path) -> list[str]:
                 return [f"{path}: truncated: the data ends mid-record (the writer never "
                         "closed it)"]
             return [f"{path}: corrupt: {type(error).__name__}: {error}"]
-    return [] if footer else [f"{path}: truncated (no footer: the writer never closed it)"]
+    if not footer:
+        return [f"{path}: truncated (no footer: the writer never closed it)"]
+    return mcap_decode_damage(path)
+
+
+def mcap_decode_damage(path: Path) -> list[str]:
+    """Every message of a whole .mcap decoded through its channel's schema: *corrupt* at the
+    first schema or message that does not decode."""
+    from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory
+
+    factory = DecoderFactory()
+    decoders: dict[int, Any] = {}
+    where = "a record"
+    with path.open("rb") as file:
+        try:
+            for schema, channel, message in make_reader(file).iter_messages():
+                decoder = decoders.get(channel.id)
+                if decoder is None:
+                    where = f"the schema {schema.name if schema else None!r} of {channel.topic}"
+                    decoder = factory.decoder_for(channel.message_encoding, schema)
+                    if decoder is None:
+                        return [f"{path}: corrupt: no decoder for {where}"]
+                    decoders[channel.id] = decoder
+                where = f"a message on {channel.topic} at log time {message.log_time} ns"
+                decoder(message.data)
+        except Exception as error:  # protobuf DecodeError, a bad descriptor, a bad record
+            text = " ".join(str(error).split())[:160]
+            return [f"{path}: corrupt: {where} does not "
+                    f"decode ({type(error).__name__}: {text})"]
+    return []
 
 
 def rrd_payload_damage(path: Path) -> list[str]:
-    """A .rrd whose framing is whole but which rerun cannot decode is corrupt."""
-    from twin.recording.readback import read_rrd
+    """A .rrd whose framing is whole but which rerun cannot decode is corrupt. rerun's reader is
+    run in a child process: on some damaged payloads its Arrow decoder panics and aborts the
+    process it runs in (measured: a flipped byte in an IPC schema, "Type <UNKNOWN 72> not
+    supported", SIGABRT), which must not take ``twin inspect`` with it."""
+    import os
+    import signal
+    import subprocess
+    import sys
 
+    from twin.paths import REPO_ROOT
+
+    code = ("import sys\nfrom twin.recording.readback import read_rrd\ntry:\n"
+            "    read_rrd(sys.argv[1])\nexcept Exception as error:\n"
+            "    print(f'{type(error).__name__}: {error}'[:300]); sys.exit(1)\n")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+        p for p in (str(REPO_ROOT), os.environ.get("PYTHONPATH", "")) if p),
+        "RUST_BACKTRACE": "0"}
     try:
-        read_rrd(path)
-    except Exception as error:  # rerun's decoder: a damaged message payload
-        return [f"{path}: corrupt: rerun cannot decode it ({type(error).__name__}: {error})"]
+        done = subprocess.run([sys.executable, "-c", code, str(path)], capture_output=True,
+                              text=True, env=env, timeout=RRD_DECODE_TIMEOUT_S, check=False)
+    except subprocess.TimeoutExpired:
+        return [f"{path}: corrupt: rerun's reader did not finish in {RRD_DECODE_TIMEOUT_S:g} s"]
+    if done.returncode < 0:
+        name = signal.Signals(-done.returncode).name
+        return [f"{path}: corrupt: rerun's reader crashed on it ({name})"]
+    if done.returncode != 0:
+        why = " ".join((done.stdout.strip() or done.stderr.strip()).split())[:300]
+        return [f"{path}: corrupt: rerun cannot decode it ({why})"]
     return []
+
+
+RRD_DECODE_TIMEOUT_S = 120.0
+"""Longest the child decoding a .rrd may take [s] (a 150 s paper run takes about 1 s)."""

@@ -18,8 +18,10 @@ runs) the same way, and removes a folder the command created only when that leav
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import errno
 import fcntl
+import hashlib
 import json
 import os
 from collections.abc import Iterable, Sequence
@@ -55,6 +57,7 @@ class _Claim:
     before: Inventory  # what already lay under the outputs at the claim (not this command's)
     previous: Inventory  # what an earlier session of the same command wrote (--resume)
     marker_text: str  # the marker as written at the claim ("" when none was written)
+    checksums: tuple[str, ...] = ()  # files whose sha256 the final marker records
 
 
 _HELD: dict[Path, _Claim] = {}
@@ -66,7 +69,7 @@ def _why(error: OSError) -> str:
 
 def claim_folder(out_dir: Path, outputs: Iterable[str], *, overwrite: bool = False,
                  option: str = "--out", resume: bool = False, command: str = "twin run",
-                 inputs: Sequence[Path | str] = (),
+                 inputs: Sequence[Path | str] = (), checksums: Sequence[str] = (),
                  hint: str = "pass --overwrite to replace the run in it, or choose another "
                  "folder") -> Path:
     """Create ``out_dir``, lock it, and check it is free to write; ``RunFolderError`` if not.
@@ -77,6 +80,8 @@ def claim_folder(out_dir: Path, outputs: Iterable[str], *, overwrite: bool = Fal
     command: the command, as the marker names it (``"twin run"``).
     inputs: files the command reads: never counted as content, never removed; an input that
         sits where the command would write (``--out d`` for ``d/scenario.toml``) is refused.
+    checksums: files (of ``outputs``) whose size and sha256 the final marker records, so that
+        ``twin inspect`` can tell a file changed since (``damage``).
     hint: what the refusal of a non-empty folder tells the user to do.
 
     Nothing in the folder changes unless every check passes.
@@ -96,7 +101,7 @@ def claim_folder(out_dir: Path, outputs: Iterable[str], *, overwrite: bool = Fal
     except BaseException:
         _unlock(out_dir, fd)
         raise
-    _HELD[out_dir.resolve()] = claim
+    _HELD[out_dir.resolve()] = dataclasses.replace(claim, checksums=tuple(checksums))
     return out_dir
 
 
@@ -283,8 +288,19 @@ def _remove_if_empty(path: Path) -> None:
         path.rmdir()  # ENOTEMPTY: it holds a user's file; it stays
 
 
-def _marker_text(command: str, state: str, outputs: Sequence[str], wrote: Inventory, *,
-                 planned: bool = False) -> str:
+def file_digest(path: Path) -> dict[str, Any]:
+    """``{"bytes": size, "sha256": hex}`` of a file (read in 1 MiB blocks)."""
+    digest = hashlib.sha256()
+    size = 0
+    with contextlib.suppress(OSError), path.open("rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+            size += len(block)
+    return {"bytes": size, "sha256": digest.hexdigest()}
+
+
+def _marker_text(command: str, state: str, outputs: Sequence[str], wrote: Inventory,
+                 sums: dict[str, Any] | None = None, *, planned: bool = False) -> str:
     marker: dict[str, Any] = {
         "format": MARKER_FORMAT,
         "command": command,
@@ -294,6 +310,8 @@ def _marker_text(command: str, state: str, outputs: Sequence[str], wrote: Invent
         "folders": sorted(wrote.folders),
         "nested": sorted(wrote.nested),
     }
+    if sums:
+        marker["checksums"] = dict(sorted(sums.items()))
     if planned:
         marker["note"] = "written at the claim; rewritten with the files written at the end"
     return json.dumps(marker, indent=1) + "\n"
@@ -373,7 +391,9 @@ def _finish_marker(claim: _Claim) -> None:
         (now.folders - claim.before.folders) | claim.previous.folders,
         (now.nested - claim.before.nested) | claim.previous.nested,
     )
-    text = _marker_text(claim.command, "done", claim.outputs, wrote)
+    sums = {name: file_digest(claim.folder / name) for name in claim.checksums
+            if name in wrote.files and (claim.folder / name).is_file()}
+    text = _marker_text(claim.command, "done", claim.outputs, wrote, sums)
     path = claim.folder / MARKER_NAME
     with contextlib.suppress(OSError):
         if path.read_text(encoding="utf-8") == text:

@@ -50,6 +50,10 @@ RUN_OUTPUTS = (
 ``--overwrite`` removes is the part of it the folder's marker says the command wrote."""
 
 
+RECORDINGS = ("trace.csv", "run.rrd", "run.mcap")
+"""The files whose size and sha256 the folder's marker records when the command ends."""
+
+
 def recording_sinks(out_dir: Path, *, background: bool = False) -> list[TraceSink]:
     """run.rrd and run.mcap sinks.
 
@@ -128,7 +132,7 @@ def prepare_run_dir(scenario: Scenario, out: Path | None, *, overwrite: bool = F
     out_dir = out if out is not None else default_run_dir(scenario.name)
     sources = [scenario.source] if scenario.source else []
     claim_folder(out_dir, RUN_OUTPUTS, overwrite=overwrite, command=command,
-                 inputs=[*sources, *inputs])
+                 inputs=[*sources, *inputs], checksums=RECORDINGS)
     try:
         write_whole(out_dir / "scenario.toml", tomli_w.dumps(scenario_to_dict(scenario)))
     except OSError as error:
