@@ -129,7 +129,7 @@ def test_serve_on_a_port_in_use_is_one_line_exit_2():
         port = busy.getsockname()[1]
         done = _serve("--qtm-port", str(port), "--robot-port", "0")
     lines = done.stderr.strip().splitlines()
-    assert done.returncode == 2 and len(lines) == 1 and "address already in use" in lines[0]
+    assert done.returncode == 2 and len(lines) == 1 and "address already in use" in lines[0].lower()
 
 
 def test_serve_refuses_to_replace_a_truth_file(tmp_path):
@@ -194,3 +194,51 @@ def test_sigterm_of_twin_lab_is_ctrl_c_and_stops_the_robot(tmp_path):
         assert summary["status"] == "error" and summary["lab"]["stop_sent"] is True
     finally:
         lab.close()
+
+
+def test_an_argparse_refusal_is_one_line_with_a_hint_to_help(capsys):
+    """Issue 27 item 18: argparse's usage block before its error becomes one line.
+    (``twin.cli._Parser.error`` calls ``one_line_error``; here a parser of the same kind.)"""
+    import argparse
+
+    from twin.cli.parse_error import one_line_error
+
+    class OneLine(argparse.ArgumentParser):
+        def error(self, message):
+            one_line_error(self, message)
+
+    parser = OneLine(prog="twin serve")
+    parser.add_argument("--qtm-port", type=int)
+    parser.add_argument("--robot-server", choices=("python", "c"))
+    for argv in (["--qtm-port", "x"], ["--robot-server", "rust"], ["--nope"]):
+        with pytest.raises(SystemExit) as info:
+            parser.parse_args(argv)
+        assert info.value.code == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("twin serve: error: ")
+        assert err[0].endswith("(see `twin serve --help`)")
+
+
+def test_serve_refuses_an_empty_host(capsys):
+    """Issue 27 item 18: `--host ''` would bind every interface."""
+    with pytest.raises(SystemExit) as info:  # argparse's refusal
+        main(["serve", "--host", ""])
+    assert info.value.code == 2
+    err = capsys.readouterr().err
+    assert "would bind every interface: give 0.0.0.0" in err
+
+
+def test_serve_with_a_robot_port_in_use_is_one_line(capsys):
+    """Issue 27 item 18: `twin serve --robot-server c --robot-port <in use>`: one line, exit 2,
+    nothing started."""
+    with socket.socket() as busy:
+        busy.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        busy.bind(("127.0.0.1", 0))
+        busy.listen(1)
+        port = busy.getsockname()[1]
+        code = main(["serve", "--robot-server", "c", "--robot-port", str(port),
+                     "--qtm-port", "0"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1, err
+    assert err[0] == (f"twin: error: --robot-port = '127.0.0.1:{port}': cannot listen there: "
+                      "Address already in use")

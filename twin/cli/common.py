@@ -8,7 +8,7 @@ from typing import Any
 
 import tomli_w
 
-from twin.errors import ScenarioFileError
+from twin.errors import ScenarioError, ScenarioFileError
 from twin.paths import DEFAULT_SCENARIO
 from twin.scenario.overrides import unset_item
 from twin.scenario.toml_io import read_toml
@@ -80,6 +80,38 @@ def inline_toml(value: Any) -> str:
 
 def _toml_key(key: str) -> str:
     return tomli_w.dumps({key: 0}).partition("=")[0].strip()
+
+
+def bind_host(text: str) -> str:
+    """``--host`` of a server: an address to bind. An empty one (``--host ''``), which the
+    socket layer takes for every interface, is refused: that must be said as ``0.0.0.0`` (or
+    ``::``) so that nobody opens the robot to the network by accident."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError(
+            f"{text!r} would bind every interface: give 0.0.0.0 (or ::) to mean that, or an "
+            "address such as 127.0.0.1")
+    return text.strip()
+
+
+def check_listen(host: str, ports: Sequence[tuple[str, int]]) -> None:
+    """Refuse, before anything starts, a port (not 0) that cannot be bound on ``host``:
+    ``ScenarioError(option, "host:port", "cannot listen there: <reason>")`` (exit 2, one line).
+    The port is bound and released at once (SO_REUSEADDR, as the servers bind)."""
+    import socket
+
+    for option, port in ports:
+        if not port:
+            continue
+        try:
+            infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
+            family, kind, proto, _name, address = infos[0]
+            with socket.socket(family, kind, proto) as probe:
+                probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+                probe.bind(address)
+                probe.listen(1)
+        except OSError as error:
+            raise ScenarioError(option, f"{host}:{port}",
+                                f"cannot listen there: {error.strerror or error}") from None
 
 
 class _UnsetAction(argparse.Action):

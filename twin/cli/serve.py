@@ -11,7 +11,7 @@ import sys
 from pathlib import Path
 
 from twin.cli import EXIT_FAILED, EXIT_OK
-from twin.cli.common import add_scenario_arguments
+from twin.cli.common import add_scenario_arguments, bind_host, check_listen
 from twin.errors import ScenarioError
 from twin.lab.robot_protocol import DEFAULT_ROBOT_PORT, MAX_TIMEOUT_MS
 from twin.qtm.server import DEFAULT_QTM_PORT
@@ -32,7 +32,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "takes wheel commands. The clock starts at the first non-zero wheel command.",
     )
     add_scenario_arguments(parser)
-    parser.add_argument("--host", default="127.0.0.1",
+    parser.add_argument("--host", default="127.0.0.1", type=bind_host,
                         help="address to bind both servers (default: loopback only)")
     parser.add_argument("--qtm-port", type=int, default=DEFAULT_QTM_PORT,
                         help=f"QTM RT port, little-endian (default {DEFAULT_QTM_PORT}; 0: any)")
@@ -106,6 +106,7 @@ def check_truth_path(path: Path, overwrite: bool) -> None:
 
 def run(args: argparse.Namespace) -> int:
     check_arguments(args)
+    check_listen(args.host, [("--qtm-port", args.qtm_port), ("--robot-port", args.robot_port)])
     scenario = load_scenario(args.scenario, args.overrides)
     logging.basicConfig(level=logging.WARNING if args.quiet else logging.INFO, stream=sys.stderr,
                         format="%(asctime)s %(message)s")
