@@ -49,3 +49,18 @@ def test_a_bad_end_or_corner_of_a_range_is_refused_before_any_run(tmp_path, rand
     with pytest.raises(SweepError) as info:
         check_runs(spec, expand(spec))
     assert info.value.key == key
+
+
+def test_a_sweep_prints_no_matplotlib_warning(tmp_path, capsys):
+    """Issue 27 item 18: the legend warning of most sweeps (no labelled artist) is gone."""
+    import warnings
+
+    from twin.cli import main
+
+    path = sweep(tmp_path, '[set]\nduration_s = 0.5\n[grid]\n"robot.range_m" = [0.9, 1.2]\n')
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert main(["sweep", str(path), "--out", str(tmp_path / "out"), "--workers", "1",
+                     "--quiet"]) in (0, 1)
+    assert not [w for w in caught if "No artists with labels" in str(w.message)]
+    assert "UserWarning" not in capsys.readouterr().err
