@@ -8,7 +8,7 @@ from typing import Any
 
 import tomli_w
 
-from twin.errors import ScenarioFileError
+from twin.errors import ScenarioError, ScenarioFileError
 from twin.paths import DEFAULT_SCENARIO
 from twin.scenario.overrides import unset_item
 from twin.scenario.toml_io import read_toml
@@ -49,14 +49,69 @@ def add_override_arguments(parser: argparse.ArgumentParser) -> None:
 
 def override_items(path: str) -> list[str]:
     """A TOML file of scenario keys as ``--set`` items: ``[link] latency_s = 0.035`` ->
-    ``"link.latency_s=0.035"`` (top-level keys bare)."""
+    ``"link.latency_s=0.035"`` (top-level keys bare). A table value stays a table
+    (``[expect] min_range_m = { min = 0.45 }`` -> ``"expect.min_range_m={min = 0.45}"``), and
+    ``[controller.params]`` gives one ``controller.params.<name>`` item per key."""
     items = []
     for name, value in read_toml(path).items():
         pairs = value.items() if isinstance(value, dict) else [(None, value)]
         for key, item in pairs:
             dotted = name if key is None else f"{name}.{key}"
-            items.append(f"{dotted}={tomli_w.dumps({'v': item})[4:].strip()}")
+            if dotted == PARAMS_TABLE and isinstance(item, dict):
+                items += [f"{dotted}.{param}={inline_toml(v)}" for param, v in item.items()]
+            else:
+                items.append(f"{dotted}={inline_toml(item)}")
     return items
+
+
+PARAMS_TABLE = "controller.params"
+
+
+def inline_toml(value: Any) -> str:
+    """A value as one line of TOML that ``--set`` parses back: tables inline
+    (``{min = 0.45}``), arrays bracketed, scalars as tomli_w writes them."""
+    if isinstance(value, dict):
+        return "{" + ", ".join(f"{_toml_key(k)} = {inline_toml(v)}"
+                               for k, v in value.items()) + "}"
+    if isinstance(value, list):
+        return "[" + ", ".join(inline_toml(v) for v in value) + "]"
+    return tomli_w.dumps({"v": value}).partition("=")[2].strip()
+
+
+def _toml_key(key: str) -> str:
+    return tomli_w.dumps({key: 0}).partition("=")[0].strip()
+
+
+def bind_host(text: str) -> str:
+    """``--host`` of a server: an address to bind. An empty one (``--host ''``), which the
+    socket layer takes for every interface, is refused: that must be said as ``0.0.0.0`` (or
+    ``::``) so that nobody opens the robot to the network by accident."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError(
+            f"{text!r} would bind every interface: give 0.0.0.0 (or ::) to mean that, or an "
+            "address such as 127.0.0.1")
+    return text.strip()
+
+
+def check_listen(host: str, ports: Sequence[tuple[str, int]]) -> None:
+    """Refuse, before anything starts, a port (not 0) that cannot be bound on ``host``:
+    ``ScenarioError(option, "host:port", "cannot listen there: <reason>")`` (exit 2, one line).
+    The port is bound and released at once (SO_REUSEADDR, as the servers bind)."""
+    import socket
+
+    for option, port in ports:
+        if not port:
+            continue
+        try:
+            infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
+            family, kind, proto, _name, address = infos[0]
+            with socket.socket(family, kind, proto) as probe:
+                probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+                probe.bind(address)
+                probe.listen(1)
+        except OSError as error:
+            raise ScenarioError(option, f"{host}:{port}",
+                                f"cannot listen there: {error.strerror or error}") from None
 
 
 class _UnsetAction(argparse.Action):

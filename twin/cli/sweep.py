@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import shutil
 import sys
-from collections.abc import Sequence
+import warnings
 from pathlib import Path
 
 from twin.cli.run import refuse_wrong_file
@@ -21,6 +21,7 @@ from twin.recording.folder_claim import claim_folder
 from twin.scenario import Scenario
 from twin.sim.engine import engine_choice
 from twin.sweep.execute import make_executor, run_sweep
+from twin.sweep.expand import check_note
 from twin.sweep.identity import IDENTITY_NAME, SWEEP_OUTPUTS, check_identity, write_identity
 from twin.sweep.progress import ProgressBar
 from twin.sweep.report import exit_status, write_report
@@ -60,10 +61,10 @@ def _refuse_retired_executor(args: argparse.Namespace) -> None:
                          "loop are as fast (docs/sweeps.md); use auto or process")
 
 
-def _note_a_stale_compiled_loop(scenarios: Sequence[Scenario]) -> None:
+def _note_a_stale_compiled_loop(first: Scenario | None) -> None:
     """One line when the runs will take the Python loop because the compiled one is stale."""
-    if scenarios:
-        choice = engine_choice(scenarios[0], "auto")
+    if first is not None:
+        choice = engine_choice(first, "auto")
         if choice.stale:
             print(f"twin sweep: note: running the Python loop: {choice.reason}", file=sys.stderr)
 
@@ -80,10 +81,13 @@ def run(args: argparse.Namespace) -> int:
     for note in spec.notes:
         print(f"twin sweep: note: {note}", file=sys.stderr)
     runs = expand(spec)
-    scenarios = check_runs(spec, runs)
-    _note_a_stale_compiled_loop(scenarios)
+    _note_a_stale_compiled_loop(check_runs(spec, runs))
+    note = check_note(spec, runs)
+    if note:
+        print(f"twin sweep: note: {note}", file=sys.stderr)
     out_dir = args.out if args.out is not None else LOGS_DIR / "sweeps" / spec.name
-    claim_folder(out_dir, SWEEP_OUTPUTS, overwrite=args.overwrite, resume=args.resume,
+    claim_folder(out_dir, sweep_outputs(spec, out_dir), overwrite=args.overwrite,
+                 resume=args.resume, command="twin sweep", inputs=(spec.path, spec.base),
                  hint="pass --resume to continue the sweep in it, --overwrite to replace it, "
                  "or choose another folder")
     if args.resume:
@@ -116,7 +120,12 @@ def run(args: argparse.Namespace) -> int:
         "wall_time_s": round(wall_s, 3) if wall_s is not None else None,
         "runs_per_s": round((len(rows) - before) / wall_s, 4) if wall_s else None,
     }
-    summary = write_report(out_dir, spec, runs, rows, execution)
+    with warnings.catch_warnings():
+        # plots.py calls legend() on an axis with no labelled artist when a sweep has no
+        # group to label (most sweeps): matplotlib's UserWarning says nothing to the user
+        warnings.filterwarnings("ignore", message="No artists with labels found",
+                                category=UserWarning)
+        summary = write_report(out_dir, spec, runs, rows, execution)
     if interrupted:
         print(f"twin sweep: interrupted: {len(rows)} of {len(runs)} runs are in {table.path}; "
               "continue with --resume", file=sys.stderr)
@@ -126,6 +135,15 @@ def run(args: argparse.Namespace) -> int:
         stream = sys.stdout if code == 0 else sys.stderr
         print(f"{summary['finding']}\n  -> {out_dir / 'report.md'}", file=stream)
     return code
+
+
+def sweep_outputs(spec: SweepSpec, out_dir: Path) -> tuple[str, ...]:
+    """What this sweep writes into ``out_dir``: ``SWEEP_OUTPUTS``, less the copy of the sweep
+    file when the sweep file is that copy (``twin sweep d/sweep.toml --out d``)."""
+    target = out_dir / "sweep.toml"
+    if target.exists() and target.samefile(spec.path):
+        return tuple(name for name in SWEEP_OUTPUTS if name != "sweep.toml")
+    return SWEEP_OUTPUTS
 
 
 def _keep_sweep_file(spec: SweepSpec, out_dir: Path) -> None:

@@ -16,6 +16,7 @@ from typing import Any
 
 from twin.errors import ScenarioError
 from twin.law.builtin import BUILTIN_LAWS
+from twin.law.guard import guard_certify
 from twin.law.session import registered_law
 
 KEY = "controller.law"
@@ -69,7 +70,7 @@ def resolve_law(reference: Any) -> LawSpec:
         raise ScenarioError(KEY, reference, f"{attribute!r} is a {type(target).__name__}, not a "
                             "law: give a function law(m) or a class Law(params, context)")
     certify = getattr(module, "certify", None)
-    return _spec(reference, target, certify if callable(certify) else None)
+    return _spec(reference, target, guard_certify(certify) if callable(certify) else None)
 
 
 def _spec(reference: str, target: Any, certify: Callable[[Any], dict] | None) -> LawSpec:

@@ -12,12 +12,12 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from twin.errors import ScenarioError
+from twin.errors import LawError, ScenarioError
 from twin.law.binding import bind_law
 from twin.law.session import law_reference
 from twin.robot.robot_params import RANGES as ROBOT_MODEL_RANGES
 from twin.robot.robot_params import RobotModel
-from twin.scenario.bounds import check_cost, check_limits
+from twin.scenario.bounds import check_cost, check_limits, check_magnitudes
 from twin.scenario.config import (
     LabConfig,
     LinkConfig,
@@ -55,6 +55,7 @@ def validate(raw: Mapping[str, Any], source: str = "") -> Scenario:
         raise ScenarioError("seed", top["seed"], "must be in [0, 2^63)")
     sections = {s: section(raw, s) for s in SECTIONS}
     check_limits(top, sections)
+    check_magnitudes(sections)
     target = TargetConfig(**sections["target"])
     robot = robot_config(sections["robot"], target)
     circles = circles_config(sections["circles"])
@@ -110,8 +111,18 @@ def validate(raw: Mapping[str, Any], source: str = "") -> Scenario:
         estimator=estimator,
         robot_model=robot_model,
     )
-    bind_law(scenario)  # params the law rejects: exit 2 here, before any work
+    _try_law(scenario)
     return scenario
+
+
+def _try_law(scenario: Scenario) -> None:
+    """Build the law and ``reset()`` it once, so that params it rejects, or a constructor or
+    ``reset()`` that raises (or exits), are exit 2 here, before any work."""
+    law = bind_law(scenario)
+    try:
+        law.reset()
+    except LawError as error:
+        raise ScenarioError("controller.law", scenario.controller.law, error.rule) from None
 
 
 def _robot_model(table: dict[str, Any]) -> RobotModel:
