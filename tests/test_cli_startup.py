@@ -37,8 +37,8 @@ def test_top_level_imports_nothing_heavy(argv):
     _, modules = modules_loaded_by(*argv)
     heavy = [m for m in modules if m.split(".")[0] in HEAVY]
     assert heavy == []
-    commands = [m for m in modules if m.startswith("twin.cli.")]
-    assert commands == []
+    commands = [m for m in modules if m.startswith("twin.cli.") and m != "twin.cli.parse_error"]
+    assert commands == []  # parse_error: the one-line argparse error, standard library only
 
 
 def test_help_lists_every_command_with_its_line():

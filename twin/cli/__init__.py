@@ -16,8 +16,9 @@ import os
 import signal
 import sys
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, NoReturn
 
+from twin.cli.parse_error import one_line_error
 from twin.errors import ScenarioError, ScenarioFileError, TwinError
 
 EXIT_OK = 0
@@ -52,9 +53,8 @@ EPILOG = ("exit status: 0 ok, 1 a failed verdict, 2 invalid input (one line nami
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # argparse exits 2 too; keep its one-line style
-        self.print_usage(sys.stderr)
-        self.exit(EXIT_INVALID, f"twin: error: {message}\n")
+    def error(self, message: str) -> NoReturn:  # one line, exit 2, not argparse's usage block
+        one_line_error(self, message)
 
 
 def package_version() -> str:
