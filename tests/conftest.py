@@ -13,6 +13,7 @@ import pytest
 
 from twin.paths import REPO_ROOT, SCENARIOS_DIR
 from twin.robot import physics as physics_module
+from twin.sim import closed_loop as closed_loop_module
 from twin.sim.compiled import glue as compiled_loop
 
 PAPER_MULTI = SCENARIOS_DIR / "paper_multi_entry.toml"
@@ -49,23 +50,24 @@ def write_scenario(tmp_path: Path):
 @contextlib.contextmanager
 def nan_in_physics_after(patch: pytest.MonkeyPatch, t_s: float) -> Iterator[None]:
     """Once a run's loop starts, a NaN goes into qvel at every MuJoCo step after ``t_s`` [s], so
-    MuJoCo itself warns: a real divergence, whichever engine steps (both take their handles
-    from ``KheperaPhysics`` just before the loop; the model compiler's own steps are spared)."""
+    MuJoCo itself warns: a real divergence, whichever engine steps (armed when the Python loop
+    builds its schedule or the compiled loop takes its handles, just before the loop; the model
+    compiler's and the settling steps are spared)."""
 
     def control(model, data):
         if data.time > t_s:
             data.qvel[0] = math.nan
 
     def arming(real):
-        def handles(self):
+        def armed(*args):
             mujoco.set_mjcb_control(control)
-            return real(self)
+            return real(*args)
 
-        return handles
+        return armed
 
     cls = physics_module.KheperaPhysics
-    patch.setattr(cls, "step_handles", arming(cls.step_handles))
     patch.setattr(cls, "raw_handles", arming(cls.raw_handles))
+    patch.setattr(closed_loop_module, "loop_schedule", arming(closed_loop_module.loop_schedule))
     try:
         yield
     finally:

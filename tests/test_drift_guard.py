@@ -25,7 +25,7 @@ from twin.sim.loop import run_scenario
 
 from .conftest import PAPER_MULTI, UNDER_CI, requires_compiled_loop
 
-LAW_FILE, LAW_FUNCTION = "control/blf.py", "_blf_core_scalar"
+LAW_FILE, LAW_FUNCTION = "control/blf.py", "blf_core_scalar"
 KAPPA_TERM = "p.kappa * c / gap"
 SHORT = "duration_s=10"
 

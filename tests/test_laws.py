@@ -9,8 +9,7 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from twin.control.circles import Circles
-from twin.control.laws import (
+from twin.control import (
     DEFAULT_BARRIER_FLOOR,
     BLFParams,
     ParameterError,
@@ -23,6 +22,7 @@ from twin.control.laws import (
     gain_k,
     phi,
 )
+from twin.control.circles import Circles
 from twin.errors import NonFiniteInputError, ScenarioError
 
 PAPER = Circles(1.0, 0.7, 0.4)

@@ -9,8 +9,7 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from twin.control.certificate import certify
-from twin.control.laws import (
+from twin.control import (
     DEFAULT_BARRIER_FLOOR,
     ParameterError,
     blf_turn_rate,
@@ -18,6 +17,7 @@ from twin.control.laws import (
     gain_k,
     phi,
 )
+from twin.control.certificate import certify
 from twin.control.reference import simulate_reference
 
 from .test_laws import PAPER, R0, THETA0, V, paper_params, valid_circles

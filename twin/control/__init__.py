@@ -1,4 +1,35 @@
 """The seed paper's mathematics: control laws, design certificate, ideal reference model.
 
-Pure functions and small frozen dataclasses over numpy; no MuJoCo, no I/O.
+Pure functions and small frozen dataclasses over numpy; no MuJoCo, no I/O. Where each concept
+lives: ``circles`` (the three radii, Assumption 1), ``phi`` (phi, eta, W), ``bearing`` (the
+bearing theta and its wrap to [0, 2 pi)), ``blf`` (the BLF law), ``cao`` (Cao et al.'s
+baseline), ``law_output`` (what a law returns), ``inputs`` (input checks), ``certificate`` and
+``certificate_record`` (the design certificate), ``reference`` and ``reference_crossing`` (the
+ideal closed loop by RK4 with exact crossings of the auxiliary circle).
 """
+
+from twin.control.bearing import TWO_PI, bearing_rad, wrap_bearing
+from twin.control.blf import (
+    DEFAULT_BARRIER_FLOOR,
+    BLFParams,
+    blf_core_scalar,
+    blf_range_only_scalar,
+    blf_turn_rate,
+    blf_turn_rate_range_only,
+)
+from twin.control.cao import cao_turn_rate, cao_turn_rate_from_bearing
+from twin.control.certificate import LAWS, certify
+from twin.control.certificate_record import Certificate
+from twin.control.circles import Circles, Condition
+from twin.control.inputs import DIRECTIONS, ParameterError
+from twin.control.law_output import LawOutput
+from twin.control.phi import Geometry, barrier_W, eta, eta_from_parts, gain_k, geometry, phi
+from twin.control.reference import ReferenceTrajectory, simulate_reference
+
+__all__ = [
+    "DEFAULT_BARRIER_FLOOR", "DIRECTIONS", "LAWS", "TWO_PI", "BLFParams", "Certificate", "Circles",
+    "Condition", "Geometry", "LawOutput", "ParameterError", "ReferenceTrajectory", "barrier_W",
+    "bearing_rad", "blf_core_scalar", "blf_range_only_scalar", "blf_turn_rate",
+    "blf_turn_rate_range_only", "cao_turn_rate", "cao_turn_rate_from_bearing", "certify", "eta",
+    "eta_from_parts", "gain_k", "geometry", "phi", "simulate_reference", "wrap_bearing",
+]

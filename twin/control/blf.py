@@ -39,14 +39,14 @@ import numpy as np
 from twin.control.circles import Circles
 from twin.control.inputs import (
     ParameterError,
-    _finite_array,
-    _is_scalar,
-    _require_direction,
-    _require_finite,
-    _require_positive,
+    finite_array,
+    is_scalar,
+    require_direction,
+    require_finite,
+    require_positive,
 )
-from twin.control.law_output import _NP_FALSE, _NP_TRUE, LawOutput
-from twin.control.phi import Geometry, geometry, phi_array, phi_scalar
+from twin.control.law_output import NP_FALSE, NP_TRUE, LawOutput
+from twin.control.phi import Geometry, eta_from_parts, geometry, phi_array, phi_scalar
 
 DEFAULT_BARRIER_FLOOR = 0.05
 """Default floor of (delta^2 - eta^2) as a fraction of delta^2: the barrier gain never exceeds
@@ -72,10 +72,10 @@ class BLFParams:
     _geometry: Geometry = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        _require_positive("speed_mps", self.speed_mps)
-        _require_positive("delta", self.delta)
-        _require_positive("kappa", self.kappa)
-        _require_direction(self.direction)
+        require_positive("speed_mps", self.speed_mps)
+        require_positive("delta", self.delta)
+        require_positive("kappa", self.kappa)
+        require_direction(self.direction)
         floor = self.barrier_floor
         if not (isinstance(floor, (int, float)) and 0.0 < floor < 1.0):
             raise ParameterError("barrier_floor", floor, "must be a number in (0, 1)")
@@ -92,11 +92,17 @@ class BLFParams:
         return self._geometry
 
 
-def _blf_core_scalar(r: float, s: float, c: float, p: BLFParams) -> tuple[float, float, bool]:
-    """f(r, theta) of eq. control for r >= r_a (clockwise frame): (Omega, eta, floor acted)."""
+def blf_core_scalar(r: float, s: float, c: float, p: BLFParams) -> tuple[float, float, bool]:
+    """f(r, theta) of eq. control in the clockwise frame, for one range r >= r_a [m].
+
+    s = sin(theta), c = cos(theta) [-] (the range-only form passes sqrt(V^2 - rdot^2)/V and
+    -rdot/V). Returns (f [rad/s], eta [-], whether the barrier floor acted). No input checks and
+    no switch at r_a: the callers (``blf_turn_rate``, ``blf_range_only_scalar``, the reference
+    model's RK4 stages) do that. The compiled loop mirrors it float for float.
+    """
     g, V, delta2 = p._geometry, p.speed_mps, p.delta * p.delta
     q = math.sqrt(max(r * r - g.r_a * g.r_a, 0.0))
-    e = 1.0 - s + phi_scalar(r, q, g)
+    e = eta_from_parts(s, phi_scalar(r, q, g))
     gap = delta2 - e * e
     floor = p.barrier_floor * delta2
     breach = gap < floor
@@ -108,7 +114,7 @@ def _blf_core_scalar(r: float, s: float, c: float, p: BLFParams) -> tuple[float,
 def _blf_core_array(r, s, c, p: BLFParams):
     g, V, delta2 = p._geometry, p.speed_mps, p.delta * p.delta
     q = np.sqrt(np.maximum(r * r - g.r_a * g.r_a, 0.0))
-    e = 1.0 - s + phi_array(r, g)
+    e = eta_from_parts(s, phi_array(r, g))
     gap = delta2 - e * e
     floor = p.barrier_floor * delta2
     breach = gap < floor
@@ -123,16 +129,16 @@ def blf_turn_rate(r: Any, theta: Any, params: BLFParams) -> LawOutput:
     """
     sign = 1.0 if params.direction == "cw" else -1.0
     r_a = params._geometry.r_a
-    if _is_scalar(r) and _is_scalar(theta):
-        _require_finite("r", r)
-        _require_finite("theta", theta)
+    if is_scalar(r) and is_scalar(theta):
+        require_finite("r", r)
+        require_finite("theta", theta)
         if r < r_a:
-            return LawOutput(0.0, math.nan, _NP_TRUE, _NP_FALSE, _NP_FALSE)
-        omega, e, breach = _blf_core_scalar(
+            return LawOutput(0.0, math.nan, NP_TRUE, NP_FALSE, NP_FALSE)
+        omega, e, breach = blf_core_scalar(
             float(r), sign * math.sin(theta), math.cos(theta), params
         )
-        return LawOutput(sign * omega, e, _NP_FALSE, _NP_TRUE if breach else _NP_FALSE, _NP_FALSE)
-    r, theta = np.broadcast_arrays(_finite_array("r", r), _finite_array("theta", theta))
+        return LawOutput(sign * omega, e, NP_FALSE, NP_TRUE if breach else NP_FALSE, NP_FALSE)
+    r, theta = np.broadcast_arrays(finite_array("r", r), finite_array("theta", theta))
     return _blf_array(r, sign * np.sin(theta), np.cos(theta), sign, np.zeros(r.shape, bool), params)
 
 
@@ -142,19 +148,19 @@ def blf_turn_rate_range_only(r: Any, rdot: Any, params: BLFParams) -> LawOutput:
     r: range [m]; rdot: measured range rate [m/s], clipped to [-V, V].
     sin(theta) = sqrt(V^2 - rdot^2)/V, cos(theta) = -rdot/V. CCW: Omega = -f(r, rdot).
     """
-    if _is_scalar(r) and _is_scalar(rdot):
+    if is_scalar(r) and is_scalar(rdot):
         omega, e, inside, breach = blf_range_only_scalar(float(r), float(rdot), params)
         clipped = abs(rdot) > params.speed_mps
         return LawOutput(
             omega,
             e,
-            _NP_TRUE if inside else _NP_FALSE,
-            _NP_TRUE if breach else _NP_FALSE,
-            _NP_TRUE if clipped else _NP_FALSE,
+            NP_TRUE if inside else NP_FALSE,
+            NP_TRUE if breach else NP_FALSE,
+            NP_TRUE if clipped else NP_FALSE,
         )
     sign = 1.0 if params.direction == "cw" else -1.0
     V = params.speed_mps
-    r, rdot = np.broadcast_arrays(_finite_array("r", r), _finite_array("rdot", rdot))
+    r, rdot = np.broadcast_arrays(finite_array("r", r), finite_array("rdot", rdot))
     clipped = np.abs(rdot) > V
     rd = np.clip(rdot, -V, V)
     return _blf_array(r, np.sqrt(V * V - rd * rd) / V, -rd / V, sign, clipped, params)
@@ -167,13 +173,13 @@ def blf_range_only_scalar(
     (Omega [rad/s], eta, inside_aux, barrier_breach). The controller's per-tick path; the same
     floats as the array path. Raises ``NonFiniteInputError`` for a non-finite input."""
     if not (math.isfinite(r) and math.isfinite(rdot)):
-        _require_finite("r", r)
-        _require_finite("rdot", rdot)
+        require_finite("r", r)
+        require_finite("rdot", rdot)
     V = params.speed_mps
     rd = V if rdot > V else (-V if rdot < -V else rdot)
     if r < params._geometry.r_a:
         return 0.0, math.nan, True, False
-    omega, e, breach = _blf_core_scalar(r, math.sqrt(V * V - rd * rd) / V, -rd / V, params)
+    omega, e, breach = blf_core_scalar(r, math.sqrt(V * V - rd * rd) / V, -rd / V, params)
     return (omega if params.direction == "cw" else -omega), e, False, breach
 
 

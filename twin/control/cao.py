@@ -14,13 +14,13 @@ import numpy as np
 
 from twin.control.circles import Circles
 from twin.control.inputs import (
-    _finite_array,
-    _is_scalar,
-    _require_direction,
-    _require_finite,
-    _require_positive,
+    finite_array,
+    is_scalar,
+    require_direction,
+    require_finite,
+    require_positive,
 )
-from twin.control.law_output import _NP_FALSE, _NP_TRUE, LawOutput
+from twin.control.law_output import NP_FALSE, NP_TRUE, LawOutput
 from twin.control.phi import geometry
 
 
@@ -33,21 +33,21 @@ def cao_turn_rate(
     No barrier, no safety guarantee; eta is NaN.
     """
     g = geometry(circles)
-    _require_positive("speed_mps", speed_mps)
-    sign = 1.0 if _require_direction(direction) == "cw" else -1.0
+    require_positive("speed_mps", speed_mps)
+    sign = 1.0 if require_direction(direction) == "cw" else -1.0
     V = float(speed_mps)
-    if _is_scalar(r) and _is_scalar(rdot):
-        _require_finite("r", r)
-        _require_finite("rdot", rdot)
+    if is_scalar(r) and is_scalar(rdot):
+        require_finite("r", r)
+        require_finite("rdot", rdot)
         clipped = abs(rdot) > V
         rd = (V if rdot > 0 else -V) if clipped else float(rdot)
-        flag = _NP_TRUE if clipped else _NP_FALSE
+        flag = NP_TRUE if clipped else NP_FALSE
         if r < g.r_a:
-            return LawOutput(0.0, math.nan, _NP_TRUE, _NP_FALSE, flag)
+            return LawOutput(0.0, math.nan, NP_TRUE, NP_FALSE, flag)
         q = math.sqrt(max(r * r - g.r_a * g.r_a, 0.0))
         omega = g.k * (-V * q / r - rd)
-        return LawOutput(sign * omega, math.nan, _NP_FALSE, _NP_FALSE, flag)
-    r, rdot = np.broadcast_arrays(_finite_array("r", r), _finite_array("rdot", rdot))
+        return LawOutput(sign * omega, math.nan, NP_FALSE, NP_FALSE, flag)
+    r, rdot = np.broadcast_arrays(finite_array("r", r), finite_array("rdot", rdot))
     clipped = np.abs(rdot) > V
     rd = np.clip(rdot, -V, V)
     inside = r < g.r_a
@@ -66,9 +66,9 @@ def cao_turn_rate_from_bearing(
 
     theta: true bearing [rad]; the mirror keeps rdot, so CCW is again -(CW law).
     """
-    if _is_scalar(theta):
-        _require_finite("theta", theta)
+    if is_scalar(theta):
+        require_finite("theta", theta)
         rdot = -float(speed_mps) * math.cos(theta)
     else:
-        rdot = -float(speed_mps) * np.cos(_finite_array("theta", theta))
+        rdot = -float(speed_mps) * np.cos(finite_array("theta", theta))
     return cao_turn_rate(r, rdot, circles, speed_mps, direction)  # |V cos| <= V: never clipped

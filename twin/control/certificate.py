@@ -45,11 +45,12 @@ import math
 
 import numpy as np
 
+from twin.control.bearing import wrap_bearing
 from twin.control.blf import DEFAULT_BARRIER_FLOOR
 from twin.control.certificate_record import Certificate
 from twin.control.circles import Circles
-from twin.control.inputs import ParameterError, _require_direction, _require_positive
-from twin.control.phi import geometry, phi
+from twin.control.inputs import ParameterError, require_direction, require_positive
+from twin.control.phi import eta_from_parts, geometry, phi
 
 LAWS = ("blf", "cao")
 NAN = math.nan
@@ -90,17 +91,17 @@ def _validate(speed_mps, delta, kappa, r0_m, theta0_rad, direction, law, wheel_b
               wheel_limit_mps, circles: Circles) -> None:
     if law not in LAWS:
         raise ParameterError("law", law, f"must be one of {', '.join(LAWS)}")
-    _require_direction(direction)
+    require_direction(direction)
     for name, value in (("speed_mps", speed_mps), ("wheel_base_m", wheel_base_m),
                         ("wheel_limit_mps", wheel_limit_mps)):
-        _require_positive(name, value)
+        require_positive(name, value)
     for name, value in (("delta", delta), ("kappa", kappa)):
         if law == "blf" or value is not None:
-            _require_positive(name, value)
+            require_positive(name, value)
     for name, value in (("circles.desired_m", circles.desired_m),
                         ("circles.auxiliary_m", circles.auxiliary_m),
                         ("circles.safety_m", circles.safety_m)):
-        _require_positive(name, value)
+        require_positive(name, value)
     if not (math.isfinite(r0_m) and r0_m > 0.0):
         raise ParameterError("r0_m", r0_m, "must be finite and > 0")
     if not math.isfinite(theta0_rad):
@@ -134,11 +135,11 @@ def certify(
     V, r_d, r_a = float(speed_mps), circles.desired_m, circles.auxiliary_m
     d = NAN if delta is None else float(delta)
     kap = NAN if kappa is None else float(kappa)
-    theta_cw = (theta0_rad if direction == "cw" else -theta0_rad) % (2.0 * math.pi)
+    theta_cw = wrap_bearing(theta0_rad if direction == "cw" else -theta0_rad)
     conditions = circles.assumption_1()
     k, beta, Delta, phi_ra = _geometry_numbers(circles)
     phi0 = _phi(r0_m, circles, k)
-    eta0 = 1.0 - math.sin(theta_cw) + phi0
+    eta0 = eta_from_parts(math.sin(theta_cw), phi0)
     gap0 = d * d - eta0 * eta0
     W0 = 0.5 * math.log(d * d / gap0) if gap0 > 0 else (math.inf if math.isfinite(gap0) else NAN)
     in_range, in_bearing = r0_m >= r_a, 0.0 < theta_cw < math.pi

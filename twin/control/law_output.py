@@ -6,7 +6,8 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-_NP_TRUE, _NP_FALSE = np.True_, np.False_
+NP_TRUE, NP_FALSE = np.True_, np.False_
+"""The flags a scalar ``LawOutput`` carries: numpy booleans, as the array path gives."""
 
 
 class LawOutput(NamedTuple):

@@ -7,9 +7,9 @@ With q(r) = sqrt(r^2 - r_a^2) and k = 1/q(r_d) (eq. gain_k):
     eta    = 1 - sin(theta) + phi(r)                                                  (eq. eta)
     W(eta) = 1/2 ln(delta^2 / (delta^2 - eta^2))                                        (eq. W)
 
-``phi_from_parts`` is the formula; every caller (the laws' scalar and array paths, the
-certificate, the trace's ``eta_true``) goes through it, so they all give the same floats. The
-compiled loop (C) evaluates the same expression in the same order.
+``phi_from_parts`` and ``eta_from_parts`` are the formulas; every caller (the laws' scalar and
+array paths, the certificate, the trace's ``eta_true``) goes through them, so they all give the
+same floats. The compiled loop (C) evaluates the same expressions in the same order.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from twin.control.circles import Circles
-from twin.control.inputs import ParameterError, _finite_array, _is_scalar, _require_finite
+from twin.control.inputs import ParameterError, finite_array, is_scalar, require_finite
 
 
 class Geometry(NamedTuple):
@@ -56,6 +56,12 @@ def phi_from_parts(q: Any, atan_q: Any, log_rd_r: Any, g: Geometry) -> Any:
     return g.k * (q - g.q_d) - g.k * g.r_a * (atan_q - g.atan_beta) + log_rd_r
 
 
+def eta_from_parts(sin_theta: Any, phi_r: Any) -> Any:
+    """eta = 1 - sin(theta) + phi(r) [-] (eq. eta) from sin(theta) [-] and phi(r) [-] (floats or
+    arrays), evaluated as (1 - sin(theta)) + phi(r)."""
+    return 1.0 - sin_theta + phi_r
+
+
 def phi_scalar(r: float, q: float, g: Geometry) -> float:
     """phi(r) for one range r >= r_a [m] whose q(r) [m] is known (the laws' per-tick path)."""
     return phi_from_parts(q, float(np.arctan(q / g.r_a)), float(np.log(g.r_d / r)), g)
@@ -73,13 +79,13 @@ def phi(r: Any, circles: Circles) -> Any:
     r: range [m], defined for r >= r_a (NaN below). phi >= 0 with phi(r_d) = 0 (Lemma 1).
     """
     g = geometry(circles)
-    if _is_scalar(r):
-        _require_finite("r", r)
+    if is_scalar(r):
+        require_finite("r", r)
         if not r >= g.r_a:
             return math.nan
         r = float(r)
         return phi_scalar(r, math.sqrt(max(r * r - g.r_a * g.r_a, 0.0)), g)
-    r = _finite_array("r", r)
+    r = finite_array("r", r)
     safe = np.where(r >= g.r_a, r, g.r_a)
     return np.where(r >= g.r_a, phi_array(safe, g), np.nan)
 
@@ -89,16 +95,16 @@ def eta(r: Any, theta: Any, circles: Circles) -> Any:
 
     r: range [m] (>= r_a, NaN below); theta: bearing in the clockwise frame [rad].
     """
-    if _is_scalar(r) and _is_scalar(theta):
-        _require_finite("theta", theta)
-        return 1.0 - math.sin(theta) + phi(r, circles)
-    theta = _finite_array("theta", theta)
-    return 1.0 - np.sin(theta) + phi(r, circles)
+    if is_scalar(r) and is_scalar(theta):
+        require_finite("theta", theta)
+        return eta_from_parts(math.sin(theta), phi(r, circles))
+    theta = finite_array("theta", theta)
+    return eta_from_parts(np.sin(theta), phi(r, circles))
 
 
 def barrier_W(eta_value: Any, delta: float) -> Any:  # noqa: N802 (the paper's W)
     """W = 1/2 ln(delta^2 / (delta^2 - eta^2)) [-] (eq. W); +inf where |eta| >= delta."""
-    if _is_scalar(eta_value):
+    if is_scalar(eta_value):
         gap = delta * delta - eta_value * eta_value
         return 0.5 * math.log(delta * delta / gap) if gap > 0.0 else math.inf
     e = np.asarray(eta_value, dtype=float)

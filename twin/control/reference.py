@@ -32,14 +32,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from twin.control.blf import BLFParams, _blf_core_scalar
+from twin.control.bearing import wrap_bearing
+from twin.control.blf import BLFParams, blf_core_scalar
 from twin.control.circles import Circles
-from twin.control.inputs import ParameterError, _require_direction, _require_positive
-from twin.control.phi import geometry as _geometry
-from twin.control.reference_crossing import _crossing_step, _Line
+from twin.control.inputs import ParameterError, require_direction, require_positive
+from twin.control.phi import geometry
+from twin.control.reference_crossing import StraightLine, crossing_step
 
 LAWS = ("blf", "cao")
-TWO_PI = 2.0 * math.pi
 FINE_SUBSTEPS = 8
 """RK4 substeps for a step that comes within V dt of r = r_a, where the field is not smooth."""
 
@@ -88,13 +88,13 @@ class _Law:
             self.params = BLFParams(circles, V, delta, kappa, direction)
         else:
             self.params = None
-        self.g, self.V = _geometry(circles), V
+        self.g, self.V = geometry(circles), V
 
     def __call__(self, r: float, theta: float) -> tuple[float, float, bool]:
         """(Omega [rad/s], eta [-], barrier floor acted)."""
         sign = self.sign
         if self.params is not None:
-            omega, e, breach = _blf_core_scalar(
+            omega, e, breach = blf_core_scalar(
                 r, sign * math.sin(theta), math.cos(theta), self.params
             )
             return sign * omega, e, breach
@@ -163,10 +163,10 @@ def simulate_reference(
     """
     if law not in LAWS:
         raise ParameterError("law", law, f"must be one of {', '.join(LAWS)}")
-    _require_direction(direction)
+    require_direction(direction)
     for name, value in (("speed_mps", speed_mps), ("r0_m", r0_m), ("duration_s", duration_s),
                         ("dt_s", dt_s)):
-        _require_positive(name, value)
+        require_positive(name, value)
     for name, value in (("theta0_rad", theta0_rad), ("gamma0_rad", gamma0_rad)):
         if not math.isfinite(value):
             raise ParameterError(name, value, "must be finite")
@@ -186,7 +186,7 @@ def _integrate(fn: _Law, law: str, direction: str, r: float, th: float, ga: floa
     exits: list[float] = []
     bearings: list[float] = []
     starts_inside = r < r_a
-    line = _Line.start(0.0, r, th, ga, r_a, V) if starts_inside else None
+    line = StraightLine.start(0.0, r, th, ga, r_a, V) if starts_inside else None
     min_range, breach_any = r, False
     for i in range(n):
         t_end = float(grid[i])
@@ -211,15 +211,15 @@ def _integrate(fn: _Law, law: str, direction: str, r: float, th: float, ga: floa
                 r, th, ga = r1, th1, ga1
                 break
             start = (r, th, ga)
-            hc = _crossing_step(lambda x, s=start: _advance(*s, x, fn, True)[0] - r_a, h)
+            hc = crossing_step(lambda x, s=start: _advance(*s, x, fn, True)[0] - r_a, h)
             _, th_c, ga_c = _advance(*start, hc, fn, True) if hc > 0.0 else start
             if math.cos(th_c) <= 0.0:  # grazing the circle while moving outwards: no entry
                 r, th, ga = max(r1, r_a), th1, ga1
                 break
             r, th, ga, t = r_a, th_c, ga_c, t + hc
-            line = _Line.start(t, r_a, th, ga, r_a, V)
+            line = StraightLine.start(t, r_a, th, ga, r_a, V)
             entries.append(t)
-            bearings.append(th % TWO_PI)
+            bearings.append(wrap_bearing(th))
         inside = line is not None
         if inside:
             omega, e, breach = 0.0, math.nan, False
@@ -228,7 +228,7 @@ def _integrate(fn: _Law, law: str, direction: str, r: float, th: float, ga: floa
         breach_any = breach_any or breach
         min_range = min(min_range, r)
         inside_flags[i] = inside
-        out[:, i] = (r, th % TWO_PI, omega, e, -r * math.cos(ga), -r * math.sin(ga))
+        out[:, i] = (r, wrap_bearing(th), omega, e, -r * math.cos(ga), -r * math.sin(ga))
     if line is not None:
         min_range = min(min_range, line.min_range(float(grid[-1])))
     arrays = [grid.astype(float), *out, inside_flags]

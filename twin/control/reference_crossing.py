@@ -17,8 +17,13 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 
-def _crossing_step(g: Callable[[float], float], h_max: float) -> float:
-    """Root of g on [0, h_max] with g(0) >= 0 > g(h_max) (Illinois regula falsi) [s]."""
+def crossing_step(g: Callable[[float], float], h_max: float) -> float:
+    """Root of g on [0, h_max] [s] with g(0) >= 0 > g(h_max), by Illinois regula falsi.
+
+    g: the signed distance to the circle after a step of length h [m] (``reference`` passes
+    r(h) - r_a along its RK4 map). Returns 0 when g(0) <= 0; else the bracket end nearer the
+    root once the bracket is below 1e-15 max(1, h_max) or |g| < 1e-15 (at most 100 steps).
+    """
     lo, hi, g_lo, g_hi = 0.0, h_max, g(0.0), g(h_max)
     if g_lo <= 0.0:
         return 0.0
@@ -44,8 +49,9 @@ def _crossing_step(g: Callable[[float], float], h_max: float) -> float:
 
 
 @dataclass(frozen=True)
-class _Line:
-    """Straight motion inside C_a from time t0 at (r0, theta0, gamma0); exit after s_x [m]."""
+class StraightLine:
+    """Straight motion inside C_a (Omega = 0) at speed V [m/s] from time t0 [s] at range r0 [m],
+    bearing theta0 and line-of-sight angle gamma0 [rad]; it leaves C_a after a path s_exit [m]."""
 
     t0: float
     r0: float
@@ -55,12 +61,15 @@ class _Line:
     V: float
 
     @classmethod
-    def start(cls, t0: float, r0: float, th0: float, ga0: float, r_a: float, V: float) -> _Line:
+    def start(cls, t0: float, r0: float, th0: float, ga0: float, r_a: float,
+              V: float) -> StraightLine:
+        """The line from (t0, r0, th0, ga0) inside the circle of radius r_a [m]."""
         c, s = r0 * math.cos(th0), r0 * math.sin(th0)
         return cls(t0, r0, th0, ga0, c + math.sqrt(max(r_a * r_a - s * s, 0.0)), V)
 
     @property
     def t_exit(self) -> float:
+        """When the line leaves C_a [s]."""
         return self.t0 + self.s_exit / self.V
 
     def at(self, t: float) -> tuple[float, float, float]:

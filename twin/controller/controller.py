@@ -9,9 +9,8 @@ the same code. Per tick:
    not a whole multiple of the loop rate; or a filter, or range from a ranging radio:
    ``range_pipeline``), and evaluate the scenario's law (``twin.law``, docs/laws.md) on a
    ``Measurement``: the BLF law in range-only form (or from the measured bearing,
-   ``bearing_source = "true"``), the Cao et al. baseline, or a user's ``module:attribute``. The
-   BLF range-only law is called directly (``blf_range_only_scalar``, the function ``BLFLaw``
-   calls), without building the record: the same floats, every tick of the paper's runs.
+   ``bearing_source = "true"``), the Cao et al. baseline, or a user's ``module:attribute``, every
+   one through the law interface (``BoundLaw.evaluate``).
 2. If the frame is lost (NaN) or not new, hold the previous command.
 3. Watchdog: if no valid frame has arrived for ``stale_after_s`` (or, with a ranging radio, no
    reading for ``ranging.stale_after_s`` after its first), command both wheels to zero; resume
@@ -28,10 +27,10 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-from twin.control.blf import blf_range_only_scalar
+from twin.control.bearing import bearing_rad
+from twin.controller.protocols import Estimator
 from twin.controller.range_pipeline import make_estimator
 from twin.law.binding import bind_law
-from twin.law.builtin import BLFLaw
 from twin.law.record import Measurement
 from twin.robot.drive import STOP, WheelCommand, unicycle_to_wheels
 from twin.robot.mocap import MocapFrame
@@ -67,7 +66,7 @@ class CircumnavigationController:
         c = scenario.controller
         self.speed_mps = scenario.robot.speed_mps
         self.stale_after_ns = round(c.stale_after_s * NS_PER_S)
-        self.estimator = make_estimator(scenario)
+        self.estimator: Estimator = make_estimator(scenario)
         self._await_range = scenario.ranging.radio  # until the radio's first reading arrives
         self.radio_stale_ns = (round(scenario.ranging.stale_after_s * NS_PER_S)
                                if scenario.ranging.radio else None)
@@ -75,10 +74,6 @@ class CircumnavigationController:
         self.law.reset()
         self.use_bearing = c.bearing_source == "true"
         self.target_xy = (scenario.target.x_m, scenario.target.y_m)
-        inner = self.law.law
-        self._blf_range_only = (
-            inner.params if isinstance(inner, BLFLaw) and not inner.use_bearing else None
-        )
         self._record = (self.speed_mps, scenario.circles, c.direction, self.law.params)
         self._last_frame_number = -1
         self._last_valid_ns = 0
@@ -91,8 +86,7 @@ class CircumnavigationController:
 
     def bearing(self, frame: MocapFrame) -> float:
         """Measured bearing theta = (yaw - LoS angle) mod 2 pi [rad] of a frame."""
-        los = math.atan2(self.target_xy[1] - frame.y_m, self.target_xy[0] - frame.x_m)
-        return (frame.yaw_rad - los) % (2 * math.pi)
+        return bearing_rad(frame.yaw_rad, frame.x_m, frame.y_m, *self.target_xy)
 
     def _radio_silent(self, now_ns: int) -> bool:
         """No radio reading for ``ranging.stale_after_s`` since its first one."""
@@ -124,14 +118,9 @@ class CircumnavigationController:
                     self._watchdog = False
                     self.estimator.reset()
                 r, rdot, period, reading = self.estimator.update_frame(frame, now_ns)
-                if self._blf_range_only is not None:
-                    omega, eta, inside, breach = blf_range_only_scalar(
-                        r, rdot, self._blf_range_only
-                    )
-                else:
-                    bearing = self.bearing(frame) if self.use_bearing else math.nan
-                    m = _new(Measurement, (now_s, tick_period_s, r, rdot, bearing, *self._record))
-                    omega, eta, inside, breach, self._diagnostics = self.law.evaluate(m)
+                bearing = self.bearing(frame) if self.use_bearing else math.nan
+                m = _new(Measurement, (now_s, tick_period_s, r, rdot, bearing, *self._record))
+                omega, eta, inside, breach, self._diagnostics = self.law.evaluate(m)
                 self._held = (reading, rdot, period, eta, inside, breach)
                 self._command = unicycle_to_wheels(self.speed_mps, omega)
                 self._omega = omega

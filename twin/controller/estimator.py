@@ -3,8 +3,9 @@
 r(K) = |p(K) - H|; rdot(K) = (r(K) - r(K-1)) / T with T the measured time between the two
 ticks whose ranges are differenced (the loop period when no frame was lost), and rdot(0) = 0;
 with ``frame_clock`` (``estimator.kind = "euler_stamp"``) T is the time between the two frames'
-capture stamps instead. The compiled loop (``twin/sim/compiled``) mirrors this arithmetic.
-Every other estimator, and range from a ranging radio, is ``range_pipeline``'s.
+capture stamps instead. ``euler_rate`` is the difference, the one place it is written (the
+pipeline's Euler kinds call it too). The compiled loop (``twin/sim/compiled``) mirrors this
+arithmetic. Every other estimator, and range from a ranging radio, is ``range_pipeline``'s.
 """
 
 from __future__ import annotations
@@ -12,11 +13,27 @@ from __future__ import annotations
 import math
 
 from twin.robot.mocap import MocapFrame
+from twin.robot.ranging import RangeFeed
 from twin.units import NS_PER_S
 
 
+def euler_rate(
+    z: float, t_s: float, last_z: float | None, last_t_s: float, held_rate_mps: float
+) -> tuple[float, float]:
+    """The paper's Euler difference: (rdot [m/s], T [s]) for range z [m] at time t_s [s].
+
+    rdot = (z - last_z) / T with T = t_s - last_t_s [s]; rdot = 0 and T = NaN at the first
+    range (``last_z`` None); ``held_rate_mps`` [m/s] is kept when T <= 0 (two ranges at one
+    instant).
+    """
+    if last_z is None:
+        return 0.0, math.nan
+    period = t_s - last_t_s
+    return ((z - last_z) / period if period > 0 else held_rate_mps), period
+
+
 class RangeRateEstimator:
-    """Euler-difference range-rate on the controller clock.
+    """Euler-difference range-rate on the controller clock, range from MoCap (an ``Estimator``).
 
     Args:
         target_xy: known target position H [m].
@@ -26,6 +43,8 @@ class RangeRateEstimator:
     def __init__(self, target_xy: tuple[float, float], frame_clock: bool = False) -> None:
         self.target_x, self.target_y = float(target_xy[0]), float(target_xy[1])
         self.frame_clock = frame_clock
+        self.newest_arrival_ns = 0
+        """Stays 0: range comes from MoCap, so there is no radio to fall silent."""
         self.reset()
 
     def reset(self) -> None:
@@ -39,11 +58,8 @@ class RangeRateEstimator:
     def update(self, x_m: float, y_m: float, now_s: float) -> tuple[float, float, float]:
         """New measurement at controller time ``now_s`` [s] -> (r [m], rdot [m/s], T [s])."""
         r = math.hypot(x_m - self.target_x, y_m - self.target_y)
-        if self._last_range is None:
-            rdot, period = 0.0, math.nan
-        else:
-            period = now_s - self._last_time_s
-            rdot = (r - self._last_range) / period if period > 0 else self.range_rate_mps
+        rdot, period = euler_rate(r, now_s, self._last_range, self._last_time_s,
+                                  self.range_rate_mps)
         self._last_range, self._last_time_s = r, now_s
         self.range_m, self.range_rate_mps, self.period_s = r, rdot, period
         return r, rdot, period
@@ -54,3 +70,13 @@ class RangeRateEstimator:
         stamp_ns = frame.capture_ns if self.frame_clock else now_ns
         r, rdot, period = self.update(frame.x_m, frame.y_m, stamp_ns / NS_PER_S)
         return r, rdot, period, r
+
+    def has_range(self, frame: MocapFrame | None, now_ns: int) -> bool:
+        """Always: range comes with every MoCap frame."""
+        return True
+
+    def attach(self, feed: RangeFeed) -> None:
+        """Refused: this estimator takes range from MoCap (``make_estimator`` builds a
+        ``RangeRatePipeline`` for a radio)."""
+        raise TypeError("RangeRateEstimator takes range from MoCap; a ranging radio's feed "
+                        "needs RangeRatePipeline (make_estimator builds it)")

@@ -24,9 +24,10 @@ from __future__ import annotations
 import math
 
 from twin.controller.alpha_beta import AlphaBetaFilter
-from twin.controller.estimator import RangeRateEstimator
+from twin.controller.estimator import RangeRateEstimator, euler_rate
 from twin.controller.kalman import ConstantVelocityKalman
 from twin.controller.line_fit import SlidingLineFit
+from twin.controller.protocols import Estimator, RangeFilter
 from twin.robot.mocap import MocapFrame
 from twin.robot.ranging import RangeFeed, RangeReading, RangingConfig
 from twin.scenario import EstimatorConfig, Scenario
@@ -34,10 +35,8 @@ from twin.units import NS_PER_S
 
 EULER_KINDS = ("euler_loop", "euler_stamp")
 
-Filter = ConstantVelocityKalman | AlphaBetaFilter | SlidingLineFit
 
-
-def make_filter(config: EstimatorConfig, speed_mps: float) -> Filter:
+def make_filter(config: EstimatorConfig, speed_mps: float) -> RangeFilter:
     """The filter of a filtering ``kind`` with its tuning (``config`` as validated)."""
     sigma, accel, gate = config.noise_std_m, config.accel_std_mps2, config.gate_sigma
     if config.kind == "kalman":
@@ -50,7 +49,8 @@ def make_filter(config: EstimatorConfig, speed_mps: float) -> Filter:
 
 
 class RangeRatePipeline:
-    """The estimator of the module docstring for one kind and one range source.
+    """The estimator of the module docstring for one kind and one range source (an
+    ``Estimator``, running a ``RangeFilter`` for the filtering kinds).
 
     Args:
         config: the validated ``[estimator]``.
@@ -69,7 +69,8 @@ class RangeRatePipeline:
         self.kind = config.kind
         self.radio = ranging.radio
         self.target_x, self.target_y = float(target_xy[0]), float(target_xy[1])
-        self.filter = None if self.kind in EULER_KINDS else make_filter(config, speed_mps)
+        self.filter: RangeFilter | None = (
+            None if self.kind in EULER_KINDS else make_filter(config, speed_mps))
         self.stamp_clock = self.kind == "euler_stamp"
         self.feed: RangeFeed | None = None
         self._inbox: list[RangeReading] = []
@@ -140,11 +141,7 @@ class RangeRatePipeline:
     def _difference(self, reading: RangeReading, now_ns: int) -> None:
         z = reading.range_m
         t = (reading.capture_ns if self.stamp_clock else now_ns) / NS_PER_S
-        if self._last_z is None:
-            rdot, period = 0.0, math.nan
-        else:
-            period = t - self._last_t
-            rdot = (z - self._last_z) / period if period > 0 else self.range_rate_mps
+        rdot, period = euler_rate(z, t, self._last_z, self._last_t, self.range_rate_mps)
         self._last_z, self._last_t = z, t
         self.range_m, self.range_rate_mps, self.period_s = z, rdot, period
 
@@ -157,7 +154,7 @@ class RangeRatePipeline:
         self._arrival_ns = readings[-1].arrival_ns
 
 
-def make_estimator(scenario: Scenario) -> RangeRateEstimator | RangeRatePipeline:
+def make_estimator(scenario: Scenario) -> Estimator:
     """The scenario's range-rate estimator: the paper's Euler difference on MoCap range as it
     always was (the compiled loop mirrors it), or the pipeline for any other kind or source."""
     kind, target = scenario.estimator.kind, (scenario.target.x_m, scenario.target.y_m)

@@ -81,16 +81,17 @@ class BoundLaw:
             omega, diagnostics = out
         else:
             omega = out
-        if isinstance(omega, bool) or not isinstance(omega, Real) or not math.isfinite(omega):
+        if type(omega) is not float and (isinstance(omega, bool) or not isinstance(omega, Real)):
+            omega = math.nan  # refused below, as a non-finite turn rate is
+        if not math.isfinite(omega):
             raise LawError(self.reference, out, f"at t = {m.t_s:.6f} s: the turn rate must be a "
                            "finite number [rad/s] (or (turn_rate, {name: value}), or LawResult)")
         if inside is None:
             inside = m.range_m < self.r_a
-        return float(omega), float(eta), bool(inside), bool(breach), self._values(diagnostics, m)
+        values = () if not diagnostics and not self.names else self._values(diagnostics, m)
+        return float(omega), float(eta), bool(inside), bool(breach), values
 
     def _values(self, diagnostics: Mapping[str, float] | None, m: Measurement) -> tuple:
-        if not diagnostics and not self.names:
-            return ()
         if diagnostics is None or set(diagnostics) != set(self.names):
             got = sorted(diagnostics) if diagnostics else []
             raise LawError(self.reference, got, f"at t = {m.t_s:.6f} s: diagnostics must have "

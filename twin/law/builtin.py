@@ -2,9 +2,9 @@
 
 Both are classes ``Law(params, context)``; with ``bearing_source = "true"`` they use the measured
 bearing, else range and range-rate only. They return ``LawResult`` with the trace's own ``eta``,
-``inside_aux`` and ``barrier_breach`` filled, and no extra diagnostics. The controller runs the
-BLF range-only form through ``blf_range_only_scalar`` directly (the same function ``BLFLaw``
-calls, so the same floats), skipping the per-tick record.
+``inside_aux`` and ``barrier_breach`` filled, and no extra diagnostics. The controller calls them
+as it calls any law (``BoundLaw.evaluate``); the compiled loop mirrors ``BLFLaw``'s range-only
+form.
 """
 
 from __future__ import annotations
@@ -15,6 +15,9 @@ from typing import Any
 from twin.control.blf import BLFParams, blf_range_only_scalar, blf_turn_rate
 from twin.control.cao import cao_turn_rate, cao_turn_rate_from_bearing
 from twin.law.record import NO_DIAGNOSTICS, LawContext, LawResult, Measurement
+
+_new = tuple.__new__
+"""``_new(LawResult, fields)`` builds the named tuple in C (the BLF law runs every tick)."""
 
 
 def _result(out: Any) -> LawResult:
@@ -41,7 +44,7 @@ class BLFLaw:
             return _result(blf_turn_rate(m.range_m, m.bearing_rad, self.params))
         omega, eta, inside, breach = blf_range_only_scalar(m.range_m, m.range_rate_mps,
                                                            self.params)
-        return LawResult(omega, NO_DIAGNOSTICS, eta, inside, breach)
+        return _new(LawResult, (omega, NO_DIAGNOSTICS, eta, inside, breach))
 
 
 class CaoLaw:

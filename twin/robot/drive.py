@@ -11,6 +11,9 @@ from typing import NamedTuple
 
 from twin.robot.hardware import MAX_SPEED_UNITS, SPEED_UNIT_MPS, WHEEL_BASE_M
 
+_new = tuple.__new__
+"""``_new(WheelCommand, fields)`` builds the named tuple in C (this runs every control tick)."""
+
 
 class WheelCommand(NamedTuple):
     """Wheel set-points as sent to the robot (units) and what they mean at the rim [m/s]."""
@@ -47,17 +50,14 @@ def wheel_command(units_left: int, units_right: int) -> WheelCommand:
 
 
 def unicycle_to_wheels(speed_mps: float, turn_rate_radps: float) -> WheelCommand:
-    """(V [m/s], Omega [rad/s]) -> clamped integer wheel command (``to_speed_units`` for each
-    wheel, written out: this runs every control tick)."""
+    """(V [m/s], Omega [rad/s]) -> clamped integer wheel command: V -+ Omega d_w / 2 per wheel
+    through ``to_speed_units``."""
     half = 0.5 * turn_rate_radps * WHEEL_BASE_M
-    left = round((speed_mps - half) / SPEED_UNIT_MPS)
-    right = round((speed_mps + half) / SPEED_UNIT_MPS)
-    if -MAX_SPEED_UNITS <= left <= MAX_SPEED_UNITS and -MAX_SPEED_UNITS <= right <= MAX_SPEED_UNITS:
-        fields = (left, right, left * SPEED_UNIT_MPS, right * SPEED_UNIT_MPS, False)
-        return tuple.__new__(WheelCommand, fields)  # the named tuple, built in C
-    left = max(-MAX_SPEED_UNITS, min(MAX_SPEED_UNITS, left))
-    right = max(-MAX_SPEED_UNITS, min(MAX_SPEED_UNITS, right))
-    return WheelCommand(left, right, left * SPEED_UNIT_MPS, right * SPEED_UNIT_MPS, True)
+    left, left_clamped = to_speed_units(speed_mps - half)
+    right, right_clamped = to_speed_units(speed_mps + half)
+    fields = (left, right, from_speed_units(left), from_speed_units(right),
+              left_clamped or right_clamped)
+    return _new(WheelCommand, fields)
 
 
 STOP = WheelCommand(0, 0, 0.0, 0.0, False)

@@ -7,6 +7,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
+from twin.control.bearing import wrap_bearing
 from twin.control.circles import Circles
 from twin.robot.mocap import MocapConfig
 from twin.robot.ranging import RangingConfig
@@ -154,4 +155,4 @@ class Scenario:
     @property
     def initial_bearing_rad(self) -> float:
         """True bearing theta0 = psi - gamma, wrapped to [0, 2 pi) [rad]."""
-        return (self.robot.heading_rad - self.initial_los_rad) % (2 * math.pi)
+        return wrap_bearing(self.robot.heading_rad - self.initial_los_rad)

@@ -5,8 +5,8 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from twin.control.blf import BLFParams
 from twin.control.certificate import Certificate, certify
-from twin.control.laws import BLFParams
 from twin.control.reference import ReferenceTrajectory, simulate_reference
 from twin.errors import LawError
 from twin.law.reference import resolve_law

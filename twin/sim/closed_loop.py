@@ -21,7 +21,7 @@ from twin.trace.writer import TraceWriter
 from twin.units import NS_PER_S
 
 
-def _closed_loop(
+def run_closed_loop(
     plant: Plant,
     controller: CircumnavigationController,
     ticks: np.ndarray,
@@ -29,11 +29,16 @@ def _closed_loop(
     writer: TraceWriter,
     interrupt: DeferredInterrupt,
 ) -> None:
-    """Run the schedule: physics in blocks between events, no per-physics-step Python.
+    """Run the schedule of one run: physics in blocks between events, no per-physics-step Python.
 
-    The physics steps before each event are known in advance (every instant is), so the loop
-    only steps, captures, applies and ticks; ``plant.now_ns`` and ``plant.steps`` are brought up
-    to date when it ends, also when the physics raises.
+    ticks: the controller's tick times [ns]; frame_for_tick: the MoCap frame each tick reads (-1:
+    none has arrived yet); writer: fills the trace row of each tick; interrupt: Ctrl-C is taken
+    at the next tick boundary (``KeyboardInterrupt``).
+
+    The physics steps before each event are known in advance (every instant is,
+    ``loop_schedule``), so the loop only steps (``KheperaPhysics.step``), captures, applies and
+    ticks; ``plant.now_ns`` and ``plant.steps`` are brought up to date when it ends, also when
+    the physics raises ``SimulationDivergedError``.
     """
     physics, mocap, step_ns = plant.physics, plant.mocap, plant.step_ns
     schedule = loop_schedule(ticks, frame_for_tick, plant)
@@ -47,26 +52,22 @@ def _closed_loop(
     frame_numbers = frame_for_tick.tolist()
     frames: dict[int, MocapFrame] = {}
     commands: list[WheelCommand | None] = [None] * len(frame_numbers)
-    pose, wheel_speeds = physics.pose, physics.wheel_speeds
-    mj_step, model, data, warnings, seen = physics.step_handles()
-    dt = model.opt.timestep
+    step, pose, wheel_speeds = physics.step, physics.pose, physics.wheel_speeds
     start_steps, done = plant.steps, 0
     previous_s = math.nan
     try:
         for n, t_ns, kind, i in zip(nsteps, times, kinds, indices, strict=True):
             if n:
-                mj_step(model, data, n)  # KheperaPhysics.step, written out (hot path)
                 done += n
-                if warnings.tobytes() != seen:
-                    physics.diverged((start_steps + done - n) * dt, n)
+                step(n)
             if kind == TICK:
                 if interrupt.requested:  # the safe point: every row so far is whole
                     raise KeyboardInterrupt
                 f = frame_numbers[i]
-                step = controller.tick(t_ns, frames.pop(f, None) if f >= 0 else None)
-                commands[i] = step.command
+                tick = controller.tick(t_ns, frames.pop(f, None) if f >= 0 else None)
+                commands[i] = tick.command
                 now_s = t_ns / NS_PER_S
-                writer.row(i, t_ns, now_s - previous_s, pose(), wheel_speeds(), step)
+                writer.row(i, t_ns, now_s - previous_s, pose(), wheel_speeds(), tick)
                 previous_s = now_s
             elif kind == COMMAND:
                 command = commands[i]

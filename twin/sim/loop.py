@@ -27,7 +27,7 @@ from twin.errors import RunInterrupted, SimulationDivergedError
 from twin.law.binding import law_columns
 from twin.scenario import Scenario
 from twin.scenario.streams import RunGenerators, tick_times_ns
-from twin.sim.closed_loop import _closed_loop
+from twin.sim.closed_loop import run_closed_loop
 from twin.sim.compiled import glue as compiled_loop
 from twin.sim.engine import EngineChoice, engine_choice
 from twin.sim.interrupts import DeferredInterrupt
@@ -45,7 +45,7 @@ def run_scenario(
 ) -> RunResult:
     """Run one scenario headless and return its trace and summary.
 
-    ``engine``: "python" runs ``_closed_loop``; "compiled" the same loop in C
+    ``engine``: "python" runs ``run_closed_loop``; "compiled" the same loop in C
     (``compiled_loop``, the BLF range-only law only), giving the same numbers; "auto" the
     compiled loop where it was built and applies. ``summary["timing"]["engine"]`` says which ran.
 
@@ -88,7 +88,7 @@ def _run(
             compiled_loop.run_compiled(plant, scenario, schedule, frame_for_tick, writer, interrupt)
         else:
             controller = CircumnavigationController(scenario)
-            _closed_loop(plant, controller, ticks, frame_for_tick, writer, interrupt)
+            run_closed_loop(plant, controller, ticks, frame_for_tick, writer, interrupt)
         interrupt.raise_if_requested()
     except SimulationDivergedError as exc:
         status, error = "error", str(exc)

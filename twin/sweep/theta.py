@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from twin.control.laws import eta
+from twin.control import eta
 
 
 def clockwise_bearing(theta_rad: Any, direction: str) -> Any:

@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-TWO_PI = 2 * math.pi
+from twin.control.bearing import wrap_bearing
 
 
 def hypot(dx: np.ndarray, dy: np.ndarray) -> np.ndarray:
@@ -26,5 +26,6 @@ def atan2(y: np.ndarray, x: np.ndarray) -> np.ndarray:
 
 def frame_bearing(x: np.ndarray, y: np.ndarray, yaw: np.ndarray, tx: float,
                   ty: float) -> np.ndarray:
-    """theta = (psi - atan2(H_y - y, H_x - x)) mod 2 pi [rad], the paper's bearing."""
-    return (yaw - atan2(ty - y, tx - x)) % TWO_PI
+    """theta = (psi - atan2(H_y - y, H_x - x)) mod 2 pi [rad], the paper's bearing
+    (``control.bearing``) of every logged pose."""
+    return wrap_bearing(yaw - atan2(ty - y, tx - x))

@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from twin.control.laws import blf_range_only_scalar
+from twin.control.blf import blf_range_only_scalar
 from twin.robot.drive import unicycle_to_wheels
 from twin.robot.hardware import MAX_SPEED_UNITS, SPEED_UNIT_MPS, WHEEL_BASE_M
 from twin.robot.physics import mj_step_address
