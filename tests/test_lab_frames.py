@@ -11,11 +11,12 @@ from qtm_rt.packet import QRTPacket
 
 from twin.lab.frames import FrameReceiver, LabError, body_index
 from twin.qtm import protocol as qp
+from twin.qtm.components import encode_data
 
 
 def packet(n: int, robot: qp.Body6D) -> QRTPacket:
     frame = qp.QtmFrame(n * 10_000, n, (qp.pose_to_body6d(0.0, 0.0, 0.0, 0.0), robot))
-    return QRTPacket(qp.encode_frame(frame)[8:])
+    return QRTPacket(encode_data(frame)[8:])
 
 
 def test_body_index():

@@ -1,4 +1,5 @@
-"""QTM RT packet codec: round trips, the stock client's own parser, stream splitting, limits."""
+"""QTM RT packets: the data packet the server sends read back by the stock client's own parser,
+text packets, stream splitting, limits."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ from qtm_rt.packet import QRTPacket
 from twin.errors import ProtocolError
 from twin.lab.frames import body6d_to_pose
 from twin.qtm import protocol as qp
+from twin.qtm.components import encode_data
 
 
 def _frame() -> qp.QtmFrame:
@@ -47,26 +49,24 @@ def test_occluded_body_is_all_nan():
     assert all(math.isnan(v) for v in (*body.position_mm, *body.rotation))
 
 
-def test_frame_round_trip():
-    packet = qp.encode_frame(_frame())
+def test_the_6d_packet_the_server_sends_reads_back_in_the_stock_client():
+    packet = encode_data(_frame())  # the server's encoder; by default the plain 6D component
     size, kind = qp.HEADER.unpack_from(packet)
     assert size == len(packet) == 8 + 16 + 8 + 8 + 2 * 48
     assert kind == qp.PacketType.DATA
-    back = qp.decode_frame(packet[8:])
-    assert (back.timestamp_us, back.frame_number) == (1_234_567_890, 42)
-    assert (back.drop_rate, back.out_of_sync_rate) == (3, 1)
-    assert back.bodies[0].position_mm == pytest.approx((500.0, -250.0, 30.0))
-    assert back.bodies[1].occluded
-
-
-def test_stock_client_parses_our_frame():
-    header, bodies = QRTPacket(qp.encode_frame(_frame())[8:]).get_6d()
-    assert header.body_count == 2
-    assert header.drop_rate == 3
+    back = QRTPacket(packet[8:])
+    assert (back.timestamp, back.framenumber) == (1_234_567_890, 42)
+    header, bodies = back.get_6d()
+    assert (header.body_count, header.drop_rate, header.out_of_sync_rate) == (2, 3, 1)
     position, rotation = bodies[0]
     assert (position.x, position.y, position.z) == pytest.approx((500.0, -250.0, 30.0))
     assert math.atan2(rotation.matrix[1], rotation.matrix[0]) == pytest.approx(2.5, abs=1e-6)
-    assert math.isnan(bodies[1][0].x)
+    assert math.isnan(bodies[1][0].x) and all(math.isnan(v) for v in bodies[1][1].matrix)
+
+
+def test_a_component_that_needs_markers_is_refused_without_them():
+    with pytest.raises(ValueError, match="component 6dres needs the frame's markers"):
+        encode_data(_frame(), ("6d", "6dres"))
 
 
 def test_text_packets_are_nul_terminated():
@@ -84,14 +84,8 @@ def test_decode_text_accepts_missing_nul_and_refuses_non_ascii():
         qp.decode_text(b"\xff\xfe")
 
 
-def test_decode_frame_refuses_truncated_payload():
-    payload = qp.encode_frame(_frame())[8:]
-    with pytest.raises(ProtocolError, match="truncated"):
-        qp.decode_frame(payload[:40])
-
-
 def test_reader_splits_a_stream_cut_anywhere():
-    stream = qp.encode_command("Version 1.25") + qp.encode_frame(_frame()) + qp.encode_xml("<a/>")
+    stream = qp.encode_command("Version 1.25") + encode_data(_frame()) + qp.encode_xml("<a/>")
     for cut in range(1, len(stream)):
         reader = qp.PacketReader()
         packets = reader.feed(stream[:cut]) + reader.feed(stream[cut:])

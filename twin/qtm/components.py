@@ -140,12 +140,17 @@ def _body_row(kind: str, body: Body6D, residual: float) -> bytes:
     return BODY_EULER_RES.pack(*body.position_mm, *angles, residual)
 
 
-def encode_data(frame: QtmFrame, components: tuple[str, ...],
-                markers: Callable[[], MarkerFrame]) -> bytes:
-    """A complete data packet of ``frame`` holding ``components`` in the order asked.
+def encode_data(frame: QtmFrame, components: tuple[str, ...] = ("6d",),
+                markers: Callable[[], MarkerFrame] | None = None) -> bytes:
+    """A complete data packet of ``frame`` holding ``components`` in the order asked (by
+    default the plain 6D packet): the one encoder of a data packet, the one the server sends.
 
-    markers: returns the frame's markers; called only for 3D components and residuals.
+    markers: returns the frame's markers; called only for 3D components and residuals, and
+        needed only for them (``ValueError`` naming the component otherwise).
     """
+    needy = [kind for kind in components if kind.startswith("3d") or kind.endswith("res")]
+    if needy and markers is None:
+        raise ValueError(f"component {needy[0]} needs the frame's markers (markers=None)")
     parts = []
     for kind in components:
         if kind.startswith("3d"):

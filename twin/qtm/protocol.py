@@ -3,12 +3,11 @@
 Every packet is an 8-byte header ``<uint32 size, uint32 type>`` (size counts the header) followed
 by ``size - 8`` bytes of payload. Text payloads (command, error, XML) are NUL-terminated ASCII.
 A data packet holds a frame header ``<int64 timestamp [us], uint32 frame number, uint32 component
-count>`` and components ``<uint32 size (incl. its 8-byte header), uint32 type>``; the 6D component
-(type 5) is ``<int32 body count, int16 2-D drop rate, int16 out-of-sync rate>`` and per body 3
-float32 position [mm] and 9 float32 rotation matrix entries in column-major order. An occluded
-body is all NaN. See the QTM RT protocol documentation and the stock client ``qtm_rt/packet.py``.
-The other components (3D, residuals, Euler) are encoded in ``qtm_components``; ``encode_frame``
-here is the plain 6D packet.
+count>`` and components ``<uint32 size (incl. its 8-byte header), uint32 type>``; the frame
+(``QtmFrame``, ``Body6D``) is here, its components (6D, 3D, residuals, Euler) are encoded in
+``components`` (``encode_data``, the one encoder of a data packet: the one the server sends). An
+occluded body is all NaN. See the QTM RT protocol documentation and the stock client
+``qtm_rt/packet.py``, whose decoder the tests read our packets with.
 """
 
 from __future__ import annotations
@@ -31,15 +30,11 @@ HEADER = struct.Struct("<II")
 FRAME_HEADER = struct.Struct("<qII")
 COMPONENT_HEADER = struct.Struct("<II")
 SIXD_HEADER = struct.Struct("<ihh")
-SIXD_BODY = struct.Struct("<12f")
-
-COMPONENT_6D = 5
-"""Component type of plain 6D (position + rotation matrix)."""
+"""A 6D component's header: body count, 2-D drop rate, out-of-sync rate."""
 
 MAX_INCOMING_PACKET_BYTES = 16 * 1024
 """Largest packet a client may send [bytes]; commands are tens of bytes, so more is an attack
 or garbage. A bigger header size is refused and the connection closed."""
-
 
 
 class PacketType(IntEnum):
@@ -112,8 +107,6 @@ def occluded_body() -> Body6D:
     return Body6D((math.nan,) * 3, NAN9)
 
 
-
-
 def encode_packet(kind: PacketType, payload: bytes = b"") -> bytes:
     """Header + payload; size = 8 + len(payload) [bytes]."""
     return HEADER.pack(HEADER.size + len(payload), int(kind)) + payload
@@ -147,50 +140,6 @@ def encode_no_more_data() -> bytes:
 def encode_event(event: int) -> bytes:
     """An event packet: one byte event number (1 = connected, 3 = capture started, ...)."""
     return encode_packet(PacketType.EVENT, bytes((int(event) & 0xFF,)))
-
-
-def encode_6d_component(frame: QtmFrame) -> bytes:
-    """The 6D component of ``frame`` with its own 8-byte header."""
-    body = SIXD_HEADER.pack(len(frame.bodies), frame.drop_rate, frame.out_of_sync_rate)
-    body += b"".join(SIXD_BODY.pack(*b.position_mm, *b.rotation) for b in frame.bodies)
-    return COMPONENT_HEADER.pack(COMPONENT_HEADER.size + len(body), COMPONENT_6D) + body
-
-
-def encode_frame(frame: QtmFrame) -> bytes:
-    """A complete data packet carrying the frame's 6D component."""
-    payload = FRAME_HEADER.pack(frame.timestamp_us, frame.frame_number, 1)
-    return encode_packet(PacketType.DATA, payload + encode_6d_component(frame))
-
-
-def decode_frame(payload: bytes) -> QtmFrame:
-    """Parse a data packet payload (header stripped) back to a frame; only 6D is read.
-
-    Raises ProtocolError when the payload is shorter than its own sizes say or has no 6D.
-    """
-    try:
-        timestamp, number, count = FRAME_HEADER.unpack_from(payload, 0)
-        position = FRAME_HEADER.size
-        for _ in range(count):
-            size, kind = COMPONENT_HEADER.unpack_from(payload, position)
-            if kind == COMPONENT_6D:
-                return _decode_6d(payload, position + COMPONENT_HEADER.size, timestamp, number)
-            if size < COMPONENT_HEADER.size:
-                break
-            position += size
-    except struct.error as error:
-        raise ProtocolError(f"truncated data packet ({len(payload)} bytes): {error}") from error
-    raise ProtocolError(f"data packet has no 6D component (frame {number})")
-
-
-def _decode_6d(payload: bytes, position: int, timestamp: int, number: int) -> QtmFrame:
-    n, drop, sync = SIXD_HEADER.unpack_from(payload, position)
-    position += SIXD_HEADER.size
-    bodies = []
-    for _ in range(n):
-        values = SIXD_BODY.unpack_from(payload, position)
-        position += SIXD_BODY.size
-        bodies.append(Body6D(tuple(values[:3]), tuple(values[3:])))
-    return QtmFrame(timestamp, number, tuple(bodies), drop, sync)
 
 
 def decode_text(payload: bytes) -> str:
