@@ -10,9 +10,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from twin.control import BLFParams, ParameterError, blf_turn_rate, gain_k, phi
+from twin.control import BLFParams, ParameterError, blf_turn_rate, gain_k
 from twin.control.certificate import certify
 from twin.control.circles import Circles
+from twin.control.phi import phi
 
 from .test_laws import PAPER, R0, THETA0, V, valid_circles
 

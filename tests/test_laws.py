@@ -20,9 +20,9 @@ from twin.control import (
     cao_turn_rate_from_bearing,
     eta,
     gain_k,
-    phi,
 )
 from twin.control.circles import Circles
+from twin.control.phi import phi
 from twin.errors import NonFiniteInputError, ScenarioError
 
 PAPER = Circles(1.0, 0.7, 0.4)

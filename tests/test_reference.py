@@ -15,9 +15,9 @@ from twin.control import (
     blf_turn_rate,
     eta,
     gain_k,
-    phi,
 )
 from twin.control.certificate import certify
+from twin.control.phi import phi
 from twin.control.reference import simulate_reference
 
 from .test_laws import PAPER, R0, THETA0, V, paper_params, valid_circles

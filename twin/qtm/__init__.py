@@ -1,7 +1,35 @@
 """The stand-in for Qualisys Track Manager: a QTM real-time protocol server (``twin serve``).
 
-``protocol`` (packet framing), ``components`` (data components), ``commands`` / ``queries`` /
-``control`` (the RT commands), ``params`` (``GetParameters`` XML), ``state`` (the measurement),
-``markers`` (simulated 3D markers), ``export`` (``Save``), ``connection`` (one client),
-``server`` (the asyncio server). It knows nothing of the simulator: ``twin serve`` feeds it poses.
+``protocol`` (packet framing, the frame and its bodies), ``components`` (data components: the
+one encoder of a data packet), ``commands`` / ``queries`` / ``control`` (the RT commands),
+``params`` (``GetParameters`` XML), ``state`` (the measurement), ``markers`` (simulated 3D
+markers), ``export`` (``Save``), ``connection`` (one client), ``server`` (the asyncio server),
+``config``. It knows nothing of the simulator: ``twin serve`` feeds it poses. Names load on
+first use (PEP 562).
 """
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+_LAZY = {
+    "QtmServer": "server",
+    "DEFAULT_QTM_PORT": "config",
+    "QtmServerConfig": "config",
+    "MarkerNoise": "markers",
+    "Body6D": "protocol",
+    "QtmFrame": "protocol",
+    "occluded_body": "protocol",
+    "pose_to_body6d": "protocol",
+    "encode_data": "components",
+}
+"""Public name -> its module, imported on first use (PEP 562)."""
+
+__all__ = [*_LAZY]
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        return getattr(importlib.import_module(f"{__name__}.{_LAZY[name]}"), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

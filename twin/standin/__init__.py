@@ -1,4 +1,35 @@
 """What replaces the lab in a dry-run: ``twin serve`` (the twin's plant on the wall clock behind
 the QTM stand-in and a robot endpoint), the robot servers (Python, and the robot's own C server on
 its shim) and ``twin dryrun`` (serve + the real lab runner on loopback, against the offline run).
+
+``serve`` (``TwinServer``; the function ``serve.serve`` is imported from its module),
+``robot_server`` and ``robot_server_c``, ``dryrun``, ``truth`` (the true poses a dry-run
+compares with), ``loop_thread``. Names load on first use (PEP 562): serve runs the simulator.
 """
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+_LAZY = {
+    "ServeConfig": "serve",
+    "TwinServer": "serve",
+    "ROBOT_SERVERS": "robot_server",
+    "RobotServer": "robot_server",
+    "make_robot_server": "robot_server",
+    "CRobotServer": "robot_server_c",
+    "DryRunOptions": "dryrun",
+    "format_report": "dryrun",
+    "run_dryrun": "dryrun",
+    "write_truth": "truth",
+}
+"""Public name -> its module, imported on first use (PEP 562)."""
+
+__all__ = [*_LAZY]
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        return getattr(importlib.import_module(f"{__name__}.{_LAZY[name]}"), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
