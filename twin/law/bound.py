@@ -19,6 +19,7 @@ from __future__ import annotations
 import copy
 import math
 from collections.abc import Mapping
+from math import isfinite
 from numbers import Real
 from types import MappingProxyType
 from typing import Any
@@ -74,16 +75,17 @@ class BoundLaw:
         except Exception as error:
             raise LawError(self.reference, error, f"raised at t = {m.t_s:.6f} s: "
                            f"{type(error).__name__}: {error}") from error
-        eta, inside, breach, diagnostics = math.nan, None, False, None
-        if isinstance(out, LawResult):
+        if isinstance(out, LawResult):  # the built-in laws' result, every tick
             omega, diagnostics, eta, inside, breach = out
-        elif isinstance(out, tuple) and len(out) == 2 and isinstance(out[1], Mapping):
-            omega, diagnostics = out
         else:
-            omega = out
+            eta, inside, breach, diagnostics = math.nan, None, False, None
+            if isinstance(out, tuple) and len(out) == 2 and isinstance(out[1], Mapping):
+                omega, diagnostics = out
+            else:
+                omega = out
         if type(omega) is not float and (isinstance(omega, bool) or not isinstance(omega, Real)):
             omega = math.nan  # refused below, as a non-finite turn rate is
-        if not math.isfinite(omega):
+        if not isfinite(omega):
             raise LawError(self.reference, out, f"at t = {m.t_s:.6f} s: the turn rate must be a "
                            "finite number [rad/s] (or (turn_rate, {name: value}), or LawResult)")
         if inside is None:
