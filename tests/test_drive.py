@@ -31,3 +31,14 @@ def test_link_delays_to_the_next_step_boundary_in_order():
     assert link.send(2_000_000, 0.2, 0.2) == 12_000_000
     assert link.pop() == (12_000_000, 0.1, 0.1)
     assert link.next_due_ns() == 12_000_000
+
+
+def test_each_wheel_is_to_speed_units_of_its_rim_speed():
+    for v in (0.0, 0.3, 0.6, 0.8, -0.4):
+        for omega in (-30.0, -2.0, -0.6, 0.0, 0.001, 0.6, 2.0, 30.0):
+            half = 0.5 * omega * WHEEL_BASE_M
+            (left, sat_l), (right, sat_r) = to_speed_units(v - half), to_speed_units(v + half)
+            cmd = unicycle_to_wheels(v, omega)
+            assert cmd == (left, right, left * SPEED_UNIT_MPS, right * SPEED_UNIT_MPS,
+                           sat_l or sat_r)
+            assert type(cmd.saturated) is bool and type(cmd.left_units) is int

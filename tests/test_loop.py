@@ -237,3 +237,35 @@ def test_without_the_extension_auto_runs_the_python_loop(monkeypatch):
     assert run_scenario(scenario).summary["timing"]["engine"] == "python"
     with pytest.raises(ScenarioError, match="was not built"):
         run_scenario(scenario, engine="compiled")
+
+
+def test_the_python_loop_steps_the_physics_through_khepera_physics_step(monkeypatch):
+    from twin.robot.physics import KheperaPhysics
+
+    real_step, taken = KheperaPhysics.step, []
+
+    def step(self, nstep=1):
+        taken.append(nstep)
+        real_step(self, nstep)
+
+    monkeypatch.setattr(KheperaPhysics, "step", step)
+    summary = run_scenario(load_scenario(PAPER_MULTI, {"duration_s": 3.0}), engine="python").summary
+    assert summary["status"] == "ok"
+    assert sum(taken[1:]) == summary["timing"]["physics_steps"] > 1000  # [0]: settling at build
+
+
+def test_the_controller_runs_the_blf_law_through_the_law_interface(monkeypatch):
+    from twin.law.builtin import BLFLaw
+
+    real_call, seen = BLFLaw.__call__, []
+
+    def call(self, m):
+        seen.append(m)
+        return real_call(self, m)
+
+    monkeypatch.setattr(BLFLaw, "__call__", call)
+    result = run_scenario(load_scenario(PAPER_MULTI, {"duration_s": 3.0}), engine="python")
+    measured = result.trace.view()["range_meas_m"]
+    # MoCap at 100 Hz without losses: every 50 Hz tick after the first frame has a new one
+    assert len(seen) == int(np.isfinite(measured).sum()) > 100
+    assert all(math.isnan(m.bearing_rad) for m in seen)  # the range-only form
