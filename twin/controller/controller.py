@@ -89,8 +89,8 @@ class CircumnavigationController:
         return bearing_rad(frame.yaw_rad, frame.x_m, frame.y_m, *self.target_xy)
 
     def _radio_silent(self, now_ns: int) -> bool:
-        """No radio reading for ``ranging.stale_after_s`` since its first one."""
-        return (self.radio_stale_ns is not None and not self._await_range
+        """With a ranging radio: no reading for ``ranging.stale_after_s`` since its first one."""
+        return (not self._await_range
                 and now_ns - self.estimator.newest_arrival_ns > self.radio_stale_ns)
 
     @property
@@ -126,7 +126,8 @@ class CircumnavigationController:
                 self._omega = omega
             else:
                 lost = True
-        if now_ns - self._last_valid_ns > self.stale_after_ns or self._radio_silent(now_ns):
+        if now_ns - self._last_valid_ns > self.stale_after_ns or (
+                self.radio_stale_ns is not None and self._radio_silent(now_ns)):
             self._watchdog = True
         r, rdot, period, eta, inside, breach = self._held
         diagnostics = self._diagnostics
