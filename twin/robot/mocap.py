@@ -19,9 +19,9 @@ from typing import NamedTuple
 
 import numpy as np
 
+from twin.control.bearing import TWO_PI
 from twin.units import NS_PER_S
 
-TWO_PI = 2 * math.pi
 _new = tuple.__new__  # builds a named tuple in C, for the per-frame path
 
 

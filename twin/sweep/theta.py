@@ -11,14 +11,14 @@ from typing import Any
 
 import numpy as np
 
-from twin.control import eta
+from twin.control import TWO_PI, eta, wrap_bearing
 
 
 def clockwise_bearing(theta_rad: Any, direction: str) -> Any:
     """The bearing in the law's clockwise frame [rad]: theta (cw), (2 pi - theta) mod 2 pi (ccw)."""
     if direction == "cw":
         return theta_rad
-    return np.mod(2 * np.pi - np.asarray(theta_rad), 2 * np.pi)
+    return wrap_bearing(TWO_PI - np.asarray(theta_rad))
 
 
 def theta_region(circles: Any, delta: float, r_m: np.ndarray, theta_rad: np.ndarray) -> np.ndarray:
