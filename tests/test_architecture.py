@@ -140,21 +140,25 @@ def test_a_subpackage_says_what_it_is_and_names_its_api(name):
     declared = [node for node in tree.body if isinstance(node, ast.Assign)
                 and any(isinstance(t, ast.Name) and t.id == "__all__" for t in node.targets)]
     assert declared, f"twin.{name}/__init__.py declares no __all__"
-    submodules = {p.stem for p in (PACKAGE / name).glob("*.py")} | {
-        p.name for p in (PACKAGE / name).iterdir() if (p / "__init__.py").exists()}
-    names = {e.value for e in ast.walk(declared[0].value) if isinstance(e, ast.Constant)}
-    hidden = sorted(names & submodules - SHADOWING.get(name, set()))  # twin.x.m: not the module
-    assert not hidden, f"twin.{name} exports names of its own modules: {hidden}"
 
 
 def test_every_public_name_of_every_subpackage_resolves_and_robot_stays_light():
+    """Each name of ``__all__`` resolves (the lazy ones load), and none is the name of one of
+    the subpackage's own modules (``twin.x.m`` would then be that name, not the module)."""
+    submodules = {name: sorted({p.stem for p in (PACKAGE / name).glob("*.py")}
+                               | {p.name for p in (PACKAGE / name).iterdir()
+                                  if (p / "__init__.py").exists()})
+                  for name in API_PACKAGES}
     code = ("import importlib, sys\n"
             "import twin.robot\n"
             "assert 'mujoco' not in sys.modules, 'twin.robot loaded mujoco'\n"
+            f"submodules, allowed = {submodules!r}, {SHADOWING!r}\n"
             f"for name in {API_PACKAGES!r}:\n"
             "    module = importlib.import_module('twin.' + name)\n"
             "    missing = [n for n in module.__all__ if not hasattr(module, n)]\n"
-            "    assert not missing, (name, missing)\n"
+            "    assert not missing, (name, 'unresolved', missing)\n"
+            "    hidden = set(module.__all__) & set(submodules[name]) - allowed.get(name, set())\n"
+            "    assert not hidden, (name, 'exports the names of its own modules', hidden)\n"
             "assert 'mujoco' in sys.modules  # the lazy physics names did load it\n")
     done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True,
                           timeout=120)
