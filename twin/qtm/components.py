@@ -203,17 +203,23 @@ def _encode_6d_legacy(kind: str, frame: QtmFrame, residuals: tuple[float, ...]) 
     return _component(kind, head + b"".join(rows))
 
 
-def encode_data(frame: QtmFrame, components: tuple[str, ...],
-                markers: Callable[[], MarkerFrame]) -> bytes:
-    """A complete data packet of ``frame`` holding ``components`` in the order asked.
+def encode_data(frame: QtmFrame, components: tuple[str, ...] = ("6d",),
+                markers: Callable[[], MarkerFrame] | None = None) -> bytes:
+    """A complete data packet of ``frame`` holding ``components`` in the order asked (by
+    default the plain 6D packet): the one encoder of a data packet, the one the server sends.
 
     components: as ``legacy_components`` gives them (a leading ``LEGACY_LAYOUT``: pre-1.8 layout).
-    markers: returns the frame's markers; called only for 3D components and residuals.
+    markers: returns the frame's markers; called only for 3D components and residuals, and
+        needed only for them (``ValueError`` naming the component otherwise).
     """
     legacy = bool(components) and components[0] == LEGACY_LAYOUT
     six_d = _encode_6d_legacy if legacy else _encode_6d
+    kinds = components[1:] if legacy else components
+    needy = [kind for kind in kinds if kind.startswith("3d") or kind.endswith("res")]
+    if needy and markers is None:
+        raise ValueError(f"component {needy[0]} needs the frame's markers (markers=None)")
     parts = []
-    for kind in components[1:] if legacy else components:
+    for kind in kinds:
         if kind.startswith("3d"):
             parts.append(_encode_3d(kind, frame, markers(), legacy))
         elif kind.endswith("res"):

@@ -58,7 +58,7 @@ C_SOURCE = "sim/compiled/_loop.c"
 PACKAGE = "twin"
 
 ROOTS: tuple[str, ...] = (
-    "sim/closed_loop.py:_closed_loop",
+    "sim/closed_loop.py:run_closed_loop",
     "controller/controller.py:CircumnavigationController",
     "controller/estimator.py:RangeRateEstimator",
     "control/blf.py:blf_range_only_scalar",

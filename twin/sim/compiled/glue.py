@@ -1,6 +1,6 @@
 """The offline closed loop run by compiled code (``_loop.c``), configured from the live objects.
 
-The same schedule as ``closed_loop._closed_loop`` (``loop_schedule``), the same MuJoCo calls
+The same schedule as ``closed_loop.run_closed_loop`` (``loop_schedule``), the same MuJoCo calls
 and the same controller arithmetic, float for float, at a fraction of the Python loop's cost per
 tick. It covers the paper's configuration, the BLF law in range-only form on range from MoCap
 with an Euler difference (``supports``); any other law, and an install without the extension
@@ -222,7 +222,7 @@ def run_compiled(
     writer: TraceWriter,
     interrupt: DeferredInterrupt,
 ) -> None:
-    """``closed_loop._closed_loop`` in compiled code (see the module docstring), configured from
+    """``closed_loop.run_closed_loop`` in compiled code (see the module docstring), configured from
     ``controller`` and ``plant``; ``plant.now_ns`` and ``plant.steps`` are brought up to date
     when it ends, also when it raises."""
     if not available():
