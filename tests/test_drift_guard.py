@@ -178,7 +178,7 @@ def test_the_closure_reaches_what_the_list_missed():
     not."""
     items = fingerprint.closure(PACKAGE).items
     for key in ("robot/drive.py:STOP", "law/binding.py:law_params", "units.py:NS_PER_S",
-                "robot/mocap.py:TWO_PI", "control/blf.py:DEFAULT_BARRIER_FLOOR",
+                "control/bearing.py:TWO_PI", "control/blf.py:DEFAULT_BARRIER_FLOOR",
                 "law/builtin.py:BLFLaw", "robot/hardware.py:SPEED_UNIT_MPS"):
         assert key in items, key
     assert not any(key.startswith("scenario/design.py:") for key in items)

@@ -25,7 +25,6 @@ from twin.robot.drive import (
     unicycle_to_wheels,
     wheel_command,
 )
-from twin.robot.handles import RawHandles
 from twin.robot.hardware import (
     BODY_RADIUS_M,
     MAX_SPEED_UNITS,
@@ -43,7 +42,7 @@ _LAZY = {
     "SceneIndex": "physics",
     "apply_robot_model": "physics",
     "read_robot_model": "physics",
-    "mj_step_address": "physics",
+    "RawHandles": "physics",
 }
 
 __all__ = [

@@ -132,7 +132,7 @@ EXTERNAL_ATTRIBUTES: dict[str, str] = {
         "shape", "strides", "sum", "append", "pop", "popleft", "get", "items", "values", "keys",
         "opt", "timestep", "time", "warning", "number", "qpos", "qvel", "ctrl", "type", "name",
         "startswith", "removeprefix", "removesuffix", "join", "split", "partition",
-        "encode", "hexdigest", "parents", "resolve", "_fields", "__name__",
+        "encode", "hexdigest", "parents", "resolve", "_fields", "__name__", "code",
     )},
     **{name: _LOOP for name in (
         "run_block", "rows", "done", "last_t_ns", "fail_nstep", "fail_r", "fail_rdot",
