@@ -22,9 +22,9 @@ import time
 from pathlib import Path
 
 from twin.paths import DEFAULT_SCENARIO, SCENARIOS_DIR
-from twin.sweep.execute import make_executor, run_sweep
-from twin.sweep.spec import check_runs, expand, load_sweep
-from twin.sweep.table import ResultsTable, columns_for
+from twin.sweeps.execute import make_executor, run_sweep
+from twin.sweeps.spec import check_runs, expand, load_sweep
+from twin.sweeps.table import ResultsTable, columns_for
 
 SWEEP = """base = "{base}"
 runs = {runs}

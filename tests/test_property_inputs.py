@@ -24,7 +24,7 @@ from twin.scenario import load_scenario, read_toml
 from twin.scenario.schema import SCHEMA
 from twin.standin.loop_thread import LoopThread
 from twin.standin.robot_server import RobotServer, RobotServerConfig
-from twin.sweep.spec import check_runs, expand, load_sweep
+from twin.sweeps.spec import check_runs, expand, load_sweep
 
 REFUSALS = (ScenarioError, ScenarioFileError)
 FAST = settings(max_examples=40, deadline=None,

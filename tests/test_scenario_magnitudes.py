@@ -11,7 +11,7 @@ from twin.cli import main
 from twin.paths import REPO_ROOT
 from twin.scenario import load_scenario
 from twin.scenario.bounds import MAGNITUDES
-from twin.sweep.spec import check_runs, expand, load_sweep
+from twin.sweeps.spec import check_runs, expand, load_sweep
 
 from .conftest import PAPER_MULTI
 

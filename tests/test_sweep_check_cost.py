@@ -9,8 +9,8 @@ import pytest
 
 from twin.errors import SweepError
 from twin.paths import DEFAULT_SCENARIO
-from twin.sweep.expand import EXACT_CHECK_RUNS, check_note, probe_runs
-from twin.sweep.spec import MAX_RUNS, check_runs, expand, load_sweep
+from twin.sweeps.expand import EXACT_CHECK_RUNS, check_note, probe_runs
+from twin.sweeps.spec import MAX_RUNS, check_runs, expand, load_sweep
 
 
 def sweep(tmp_path: Path, body: str) -> Path:

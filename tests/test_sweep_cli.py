@@ -124,8 +124,8 @@ def test_reproduce_command_of_a_row_gives_the_same_summary(tmp_path):
     main(["sweep", str(sweep), "--out", str(out), "--quiet"])
     row = read_rows(out / "results.csv")[1]
     summary = json.loads((out / "sweep.json").read_text())
-    from twin.sweep.report import reproduce_command
-    from twin.sweep.spec import expand, load_sweep
+    from twin.sweeps.report import reproduce_command
+    from twin.sweeps.spec import expand, load_sweep
 
     spec = load_sweep(sweep)
     command = reproduce_command(spec, expand(spec)[1])

@@ -10,9 +10,9 @@ import pytest
 
 from twin.cli import main
 from twin.paths import DEFAULT_SCENARIO
-from twin.sweep.execute import DaskExecutor, execute_run, run_sweep
-from twin.sweep.spec import SweepError, expand, load_sweep
-from twin.sweep.table import ResultsTable, columns_for
+from twin.sweeps.execute import DaskExecutor, execute_run, run_sweep
+from twin.sweeps.spec import SweepError, expand, load_sweep
+from twin.sweeps.table import ResultsTable, columns_for
 
 SWEEP = """runs = 2
 seed = 33

@@ -16,7 +16,7 @@ from twin.control.certificate import certify
 from twin.control.reference import simulate_reference
 from twin.paths import DEFAULT_SCENARIO
 from twin.scenario import load_scenario
-from twin.sweep.execute import (
+from twin.sweeps.execute import (
     ProcessExecutor,
     SerialExecutor,
     SweepInterruptedError,
@@ -30,8 +30,8 @@ from twin.sweep.execute import (
     run_sweep,
     summary_fields,
 )
-from twin.sweep.spec import RunSpec, expand, load_sweep
-from twin.sweep.table import ResultsTable, columns_for
+from twin.sweeps.spec import RunSpec, expand, load_sweep
+from twin.sweeps.table import ResultsTable, columns_for
 
 FAILING_RUN = 2
 

@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from twin.sweep.intervals import Z_95, wilson
+from twin.sweeps.intervals import Z_95, wilson
 
 
 @pytest.mark.parametrize(("k", "n", "low", "high"), [

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import io
 
-from twin.sweep.execute import SweepProgress
-from twin.sweep.progress import ProgressBar, format_duration, render
+from twin.sweeps.execute import SweepProgress
+from twin.sweeps.progress import ProgressBar, format_duration, render
 
 
 def test_render_counts_rate_and_eta():

@@ -10,15 +10,15 @@ import pytest
 from twin.control.certificate import certify
 from twin.paths import DEFAULT_SCENARIO
 from twin.scenario import load_scenario, parse_overrides, scenario_to_dict
-from twin.sweep.execute import certificate_fields
-from twin.sweep.report import (
+from twin.sweeps.execute import certificate_fields
+from twin.sweeps.report import (
     exit_status,
     finding,
     reproduce_command,
     summarise,
     write_report,
 )
-from twin.sweep.spec import expand, load_sweep
+from twin.sweeps.spec import expand, load_sweep
 
 
 @pytest.fixture

@@ -16,7 +16,7 @@ import pytest
 from twin.cli import main
 from twin.errors import SweepError
 from twin.paths import DEFAULT_SCENARIO, REPO_ROOT
-from twin.sweep.spec import MAX_RUNS, load_sweep
+from twin.sweeps.spec import MAX_RUNS, load_sweep
 
 from .test_crash_safety import children, wait_gone
 

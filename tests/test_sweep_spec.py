@@ -10,7 +10,7 @@ import tomllib
 
 from twin.errors import ScenarioError, ScenarioFileError
 from twin.paths import DEFAULT_SCENARIO, SCENARIOS_DIR
-from twin.sweep.spec import (
+from twin.sweeps.spec import (
     SweepError,
     check_runs,
     expand,

@@ -13,8 +13,8 @@ from pathlib import Path
 import pytest
 
 from twin.paths import DEFAULT_SCENARIO
-from twin.sweep.spec import RunSpec, SweepError, expand, load_sweep
-from twin.sweep.table import (
+from twin.sweeps.spec import RunSpec, SweepError, expand, load_sweep
+from twin.sweeps.table import (
     ResultsTable,
     columns_for,
     format_cell,
@@ -174,8 +174,8 @@ def test_status_predicates():
 
 WRITER = """
 import sys, time
-from twin.sweep.spec import load_sweep, expand
-from twin.sweep.table import ResultsTable, columns_for
+from twin.sweeps.spec import load_sweep, expand
+from twin.sweeps.table import ResultsTable, columns_for
 spec = load_sweep(sys.argv[1])
 runs = expand(spec)
 table = ResultsTable.open(sys.argv[2], columns_for(spec), resume=False)

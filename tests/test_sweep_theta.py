@@ -7,7 +7,7 @@ import pytest
 
 from twin.control.certificate import certify
 from twin.control.circles import Circles
-from twin.sweep.theta import clockwise_bearing, theta_region
+from twin.sweeps.theta import clockwise_bearing, theta_region
 
 CIRCLES = Circles(1.0, 0.7, 0.4)
 

@@ -22,8 +22,8 @@ if TYPE_CHECKING:
     import pandas as pd
 
     from twin.api.run import Run
-    from twin.sweep.intervals import Rate
-    from twin.sweep.spec import RunSpec, SweepSpec
+    from twin.sweeps.intervals import Rate
+    from twin.sweeps.spec import RunSpec, SweepSpec
 
 
 @dataclass(frozen=True)
@@ -43,7 +43,7 @@ class SweepResult:
         "breach" (entered the safety circle r_s) or "converged" (settled onto C_d).
         ``rate.text()`` reads "3/12 = 25 % (95 % CI 9-53 %)"."""
         from twin.errors import ScenarioError
-        from twin.sweep.report import breach_rate, convergence_rate
+        from twin.sweeps.report import breach_rate, convergence_rate
 
         rates = {"breach": breach_rate, "converged": convergence_rate}
         if what not in rates:
@@ -112,8 +112,8 @@ def sweep(spec_or_path: SweepSpec | str | Path, out: str | Path | None = None,
         SweepError / ScenarioError: naming the key, value and rule, before any run.
     """
     from twin.errors import SweepInterruptedError
-    from twin.sweep.execute import execute_run, make_executor, run_sweep
-    from twin.sweep.spec import check_runs, expand, load_sweep
+    from twin.sweeps.execute import execute_run, make_executor, run_sweep
+    from twin.sweeps.spec import check_runs, expand, load_sweep
 
     spec = spec_or_path if not isinstance(spec_or_path, (str, Path)) else load_sweep(spec_or_path)
     spec = _with_set(spec, set or {})
@@ -156,8 +156,8 @@ def _claim(spec: SweepSpec, runs: tuple[RunSpec, ...], out: str | Path | None, o
     from twin.errors import SweepError
     from twin.paths import LOGS_DIR
     from twin.recording.folder_claim import claim_folder
-    from twin.sweep.identity import IDENTITY_NAME, SWEEP_OUTPUTS, check_identity, write_identity
-    from twin.sweep.table import ResultsTable, columns_for
+    from twin.sweeps.identity import IDENTITY_NAME, SWEEP_OUTPUTS, check_identity, write_identity
+    from twin.sweeps.table import ResultsTable, columns_for
 
     if resume and overwrite:
         raise SweepError("overwrite", True, "cannot go with resume")
@@ -197,7 +197,7 @@ def _finish(spec: SweepSpec, runs: tuple[RunSpec, ...], folder: Path, table: Any
             before: int, wall_s: float | None) -> SweepResult:
     import pandas as pd
 
-    from twin.sweep.report import write_report
+    from twin.sweeps.report import write_report
 
     rows = table.rows()
     execution = {

@@ -20,13 +20,13 @@ from twin.paths import LOGS_DIR
 from twin.recording.folder_claim import claim_folder
 from twin.scenario import Scenario
 from twin.sim.engine import engine_choice
-from twin.sweep.execute import make_executor, run_sweep
-from twin.sweep.expand import check_note
-from twin.sweep.identity import IDENTITY_NAME, SWEEP_OUTPUTS, check_identity, write_identity
-from twin.sweep.progress import ProgressBar
-from twin.sweep.report import exit_status, write_report
-from twin.sweep.spec import SweepError, SweepSpec, check_runs, expand, load_sweep
-from twin.sweep.table import ResultsTable, columns_for
+from twin.sweeps.execute import make_executor, run_sweep
+from twin.sweeps.expand import check_note
+from twin.sweeps.identity import IDENTITY_NAME, SWEEP_OUTPUTS, check_identity, write_identity
+from twin.sweeps.progress import ProgressBar
+from twin.sweeps.report import exit_status, write_report
+from twin.sweeps.spec import SweepError, SweepSpec, check_runs, expand, load_sweep
+from twin.sweeps.table import ResultsTable, columns_for
 
 EXIT_INTERRUPTED = 130
 
@@ -156,7 +156,7 @@ def _keep_sweep_file(spec: SweepSpec, out_dir: Path) -> None:
 def _run_function(record_dir: Path | None):
     from functools import partial
 
-    from twin.sweep.execute import execute_run
+    from twin.sweeps.execute import execute_run
 
     if record_dir is None:
         return execute_run

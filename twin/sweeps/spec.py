@@ -21,9 +21,9 @@ The code is in ``model`` (the values), ``parse`` (the file, its keys and bounds)
 """
 
 from twin.errors import SweepError
-from twin.sweep.expand import check_runs, expand, random_values, run_seed
-from twin.sweep.model import DERIVED_KEYS, SECTIONS, SWEEP_KEYS, RunSpec, SweepSpec, toml_value
-from twin.sweep.parse import MAX_GRID_VALUES, MAX_RUNS, load_sweep, parse_sweep
+from twin.sweeps.expand import check_runs, expand, random_values, run_seed
+from twin.sweeps.model import DERIVED_KEYS, SECTIONS, SWEEP_KEYS, RunSpec, SweepSpec, toml_value
+from twin.sweeps.parse import MAX_GRID_VALUES, MAX_RUNS, load_sweep, parse_sweep
 
 __all__ = [
     "DERIVED_KEYS",

@@ -5,7 +5,7 @@
 ``progress`` (the bar on stderr).
 """
 
-from twin.sweep.execute import (
+from twin.sweeps.execute import (
     DaskExecutor,
     ProcessExecutor,
     SerialExecutor,
@@ -13,8 +13,8 @@ from twin.sweep.execute import (
     make_executor,
     run_sweep,
 )
-from twin.sweep.spec import RunSpec, SweepError, SweepSpec, expand, load_sweep, run_seed
-from twin.sweep.table import ResultsTable, columns_for
+from twin.sweeps.spec import RunSpec, SweepError, SweepSpec, expand, load_sweep, run_seed
+from twin.sweeps.table import ResultsTable, columns_for
 
 __all__ = [
     "DaskExecutor",

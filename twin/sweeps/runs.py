@@ -15,8 +15,8 @@ from twin.errors import TwinError
 from twin.scenario import load_scenario
 from twin.scenario.design import certificate_for, law_certificate
 from twin.sim.loop import run_scenario
-from twin.sweep.model import RunSpec
-from twin.sweep.table import SUMMARY_COLUMNS
+from twin.sweeps.model import RunSpec
+from twin.sweeps.table import SUMMARY_COLUMNS
 
 Row = dict[str, Any]
 RunFunction = Callable[[RunSpec], Row]

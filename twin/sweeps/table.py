@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from twin.errors import SweepError
-from twin.sweep.model import RunSpec, SweepSpec, toml_value
+from twin.sweeps.model import RunSpec, SweepSpec, toml_value
 
 HEAD_COLUMNS = ("run", "seed")
 VERDICT_COLUMNS = (

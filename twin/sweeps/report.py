@@ -15,7 +15,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from twin.sweep.counts import (
+from twin.sweeps.counts import (
     closest,
     entry_counts,
     exit_status,
@@ -24,9 +24,9 @@ from twin.sweep.counts import (
     reproduce_command,
     summarise,
 )
-from twin.sweep.intervals import Rate, wilson
-from twin.sweep.model import RunSpec, SweepSpec, toml_value
-from twin.sweep.table import is_breach, is_failed, is_number
+from twin.sweeps.intervals import Rate, wilson
+from twin.sweeps.model import RunSpec, SweepSpec, toml_value
+from twin.sweeps.table import is_breach, is_failed, is_number
 
 __all__ = ["breach_rate", "closest", "entry_counts", "exit_status", "finding", "markdown",
            "rates", "reproduce_command", "summarise", "write_json", "write_report"]
@@ -200,7 +200,7 @@ def _clean(value: Any) -> Any:
 def grid_panels(spec: SweepSpec, runs: Sequence[RunSpec], rows: Sequence[Row]) -> list[Any]:
     """One plane panel per grid point, with the circles, delta and direction of that point."""
     from twin.scenario import load_scenario
-    from twin.sweep.plots import Panel
+    from twin.sweeps.plots import Panel
 
     count = spec.grid_points
     panels = []
@@ -236,7 +236,7 @@ def write_report(
     execution: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Write sweep.json, report.md and the PNGs into ``out_dir``; return the summary."""
-    from twin.sweep import plots
+    from twin.sweeps import plots
 
     r_s, r_a = sweep_circles(spec, runs)
     summary = dict(summarise(spec, runs, rows, safety_m=r_s, execution=execution))

@@ -2,7 +2,7 @@
 
 Run ``i`` (sample ``s = i // G``, grid point ``g = i % G``) gets the seed
 ``SeedSequence(seed, spawn_key=(i,)).generate_state(1)[0]``; the random values are drawn once, row
-by row, from ``numpy.random.default_rng(seed)`` (see ``twin.sweep.spec``).
+by row, from ``numpy.random.default_rng(seed)`` (see ``twin.sweeps.spec``).
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ import numpy as np
 
 from twin.errors import ScenarioError, SweepError
 from twin.scenario import Scenario
-from twin.sweep.model import RunSpec, SweepSpec, toml_value
+from twin.sweeps.model import RunSpec, SweepSpec, toml_value
 
 
 def run_seed(sweep_seed: int, index: int) -> int:

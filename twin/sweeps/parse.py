@@ -16,7 +16,7 @@ from typing import Any
 from twin.errors import ScenarioError, SweepError
 from twin.scenario import read_toml
 from twin.scenario.fields import folder_name
-from twin.sweep.model import DERIVED_KEYS, SECTIONS, SWEEP_KEYS, SweepSpec, toml_value
+from twin.sweeps.model import DERIVED_KEYS, SECTIONS, SWEEP_KEYS, SweepSpec, toml_value
 
 MAX_RUNS = 100_000
 """Most runs in one sweep. The checks before the first run cost about 0.15 ms and 4 kB per run

@@ -17,8 +17,8 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from twin.sweep.spec import RunSpec, SweepSpec, toml_value
-from twin.sweep.table import is_breach, is_failed, is_number
+from twin.sweeps.spec import RunSpec, SweepSpec, toml_value
+from twin.sweeps.table import is_breach, is_failed, is_number
 
 Row = Mapping[str, Any]
 

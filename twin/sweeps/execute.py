@@ -12,7 +12,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 from twin.errors import SweepInterruptedError, WorkerLostError
-from twin.sweep.executors import (
+from twin.sweeps.executors import (
     DaskExecutor,
     Executor,
     ProcessExecutor,
@@ -21,8 +21,8 @@ from twin.sweep.executors import (
     make_executor,
     worker_init,
 )
-from twin.sweep.model import RunSpec
-from twin.sweep.runs import (
+from twin.sweeps.model import RunSpec
+from twin.sweeps.runs import (
     Row,
     RunFunction,
     base_row,
@@ -33,7 +33,7 @@ from twin.sweep.runs import (
     prepare_row,
     summary_fields,
 )
-from twin.sweep.table import ResultsTable, is_breach, is_failed
+from twin.sweeps.table import ResultsTable, is_breach, is_failed
 
 __all__ = [
     "DaskExecutor", "Executor", "ProcessExecutor", "Row", "RunFunction", "SerialExecutor",

@@ -21,8 +21,8 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 from twin.errors import SweepError, WorkerLostError
-from twin.sweep.model import RunSpec
-from twin.sweep.runs import Row, RunFunction, base_row, describe, guarded
+from twin.sweeps.model import RunSpec
+from twin.sweeps.runs import Row, RunFunction, base_row, describe, guarded
 
 PR_SET_PDEATHSIG = 1
 """prctl(2) option: the signal the kernel sends this process when its parent exits."""

@@ -22,8 +22,8 @@ from typing import Any
 
 import numpy as np
 
-from twin.sweep.table import is_breach, is_failed, is_number
-from twin.sweep.theta import clockwise_bearing, theta_region
+from twin.sweeps.table import is_breach, is_failed, is_number
+from twin.sweeps.theta import clockwise_bearing, theta_region
 
 Row = Mapping[str, Any]
 MAX_PANELS = 48
@@ -219,7 +219,7 @@ def plot_by_grid(
     """For each grid key (numeric values in order, others by name): the worst closest approach
     (certified and not, lines) and the breach rate of the finished runs with its 95 % Wilson
     interval (bars with error bars, the count over each bar); the legend below the axes."""
-    from twin.sweep.intervals import wilson
+    from twin.sweeps.intervals import wilson
 
     plt = _pyplot()
     keys = [k for k in grid_keys if any(r.get(k) is not None for r in rows)]

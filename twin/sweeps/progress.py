@@ -6,7 +6,7 @@ import sys
 import time
 from typing import Any, TextIO
 
-from twin.sweep.execute import SweepProgress
+from twin.sweeps.execute import SweepProgress
 
 
 def format_duration(seconds: float) -> str:

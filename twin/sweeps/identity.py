@@ -15,7 +15,7 @@ from typing import Any
 
 from twin.errors import SweepError
 from twin.scenario import read_toml
-from twin.sweep.model import SweepSpec, toml_value
+from twin.sweeps.model import SweepSpec, toml_value
 
 IDENTITY_NAME = "sweep-identity.json"
 SWEEP_OUTPUTS = (
