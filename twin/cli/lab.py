@@ -7,12 +7,12 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from twin.cli import EXIT_OK
+from twin.cli import EXIT_INVALID, EXIT_OK
 from twin.cli.common import add_scenario_arguments
 from twin.cli.run import add_overwrite_argument, format_summary, verdict
 from twin.endpoints import parse_endpoint
 from twin.lab.robot_protocol import DEFAULT_ROBOT_PORT
-from twin.lab.runner import RunnerConfig
+from twin.lab.runner import LabConnectError, RunnerConfig
 from twin.lab.session import execute_lab
 from twin.qtm.server import DEFAULT_QTM_PORT
 from twin.recording.run_folder import prepare_run_dir
@@ -75,8 +75,18 @@ def run(args: argparse.Namespace) -> int:
                           robot_port=robot_port, body=args.body,
                           max_wheel_units=args.max_wheel_units,
                           schedule=args.schedule or "grid")
-    out_dir = prepare_run_dir(scenario, args.out, overwrite=args.overwrite)
-    summary = execute_lab(scenario, config, out_dir, record=not args.no_record)
+    claimed: list[Path] = []
+
+    def claim() -> Path:  # once QTM and the robot answered: an unreachable lab writes nothing
+        claimed.append(prepare_run_dir(scenario, args.out, overwrite=args.overwrite))
+        return claimed[0]
+
+    try:
+        summary = execute_lab(scenario, config, claim, record=not args.no_record)
+    except LabConnectError as error:
+        print(f"twin lab: {error}", file=sys.stderr)
+        return EXIT_INVALID
+    out_dir = claimed[0]
     code = verdict(summary, not args.no_expect)
     if not args.quiet or code != EXIT_OK:
         stream = sys.stdout if code == EXIT_OK else sys.stderr

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import asyncio
 import math
-import time
 import xml.etree.ElementTree as ET
 from typing import Any
 
+from twin.clock import WALL, Clock
 from twin.errors import LabError
 from twin.robot.mocap import MocapFrame
 from twin.units import MM_PER_M, NS_PER_S
@@ -39,11 +39,12 @@ class FrameReceiver:
     """The ``on_packet`` callback: keeps the newest frame of one body, with its arrival time.
 
     ``arrival_ns`` of the frames it returns is on the runner's clock (monotonic ns since ``t0``);
-    ``capture_ns`` is QTM's timestamp [ns] on QTM's own clock.
+    ``capture_ns`` is QTM's timestamp [ns] on QTM's own clock. Arrivals are read on ``clock``.
     """
 
-    def __init__(self, body_index: int) -> None:
+    def __init__(self, body_index: int, clock: Clock = WALL) -> None:
         self.body_index = body_index
+        self.clock = clock
         self.t0_ns: int | None = None
         self.newest: MocapFrame | None = None  # arrival_ns absolute (monotonic)
         self.last_valid: MocapFrame | None = None
@@ -53,7 +54,7 @@ class FrameReceiver:
         self.first_valid = asyncio.Event()
 
     def on_packet(self, packet: Any) -> None:
-        now = time.monotonic_ns()
+        now = self.clock.now_ns()
         got = packet.get_6d()
         if got is None or self.body_index >= len(got[1]):
             return

@@ -44,13 +44,48 @@ def clamp_command(command: WheelCommand, max_units: int) -> WheelCommand:
 
 @dataclass
 class LoopTiming:
-    """The loop's own timing: lateness of each tick after its deadline, periods, robot RTT."""
+    """The loop's own timing: lateness of each tick after its deadline, periods, robot RTT,
+    the gaps between wheel commands, and how far the run ended after its own deadline.
+
+    robot_timeout_s: the on-robot command timeout set at connect [s] (None: not set yet); a
+    gap between two ``D`` commands longer than it means the robot's timeout fired (the robot
+    stops when no ``D`` arrives in time: docs/robot-protocol.md).
+    """
 
     period_s: float
     late_threshold_s: float
+    robot_timeout_s: float | None = None
     lateness_s: list[float] = field(default_factory=list)
     rtt_s: list[float] = field(default_factory=list)
     skipped_ticks: int = 0
+    command_gap_max_s: float = 0.0
+    robot_timeout_gaps: int = 0
+    overrun_s: float | None = None
+    _last_send_s: float | None = None
+
+    def command_sent(self, t_s: float) -> None:
+        """A ``D`` went out at ``t_s`` [s]: the gap since the previous one is measured."""
+        if self._last_send_s is not None:
+            gap = t_s - self._last_send_s
+            self.command_gap_max_s = max(self.command_gap_max_s, gap)
+            if self.robot_timeout_s is not None and gap > self.robot_timeout_s:
+                self.robot_timeout_gaps += 1
+        self._last_send_s = t_s
+
+    def degradation(self) -> list[str]:
+        """Why the run was not the run it set out to be (empty: it was): skipped ticks, the
+        robot's timeout firing between two commands, an end later than its deadline + T_c."""
+        reasons = []
+        if self.skipped_ticks:
+            reasons.append(f"{self.skipped_ticks} ticks skipped (deadlines missed by more "
+                           "than a period)")
+        if self.robot_timeout_gaps:
+            reasons.append(f"the robot's command timeout ({self.robot_timeout_s:g} s) fired "
+                           f"{self.robot_timeout_gaps} times: longest gap between wheel "
+                           f"commands {self.command_gap_max_s:.3f} s")
+        if self.overrun_s is not None and self.overrun_s > self.period_s:
+            reasons.append(f"the run ended {self.overrun_s:.3f} s after its deadline")
+        return reasons
 
     def report(self) -> dict[str, Any]:
         late = np.asarray(self.lateness_s)
@@ -63,6 +98,10 @@ class LoopTiming:
             "late_ticks": int(np.count_nonzero(late > self.late_threshold_s)),
             "late_threshold_s": self.late_threshold_s,
             "skipped_ticks": self.skipped_ticks,
+            "command_gap_max_s": self.command_gap_max_s,
+            "robot_timeout_s": self.robot_timeout_s,
+            "robot_timeout_gaps": self.robot_timeout_gaps,
+            "overrun_s": self.overrun_s,
             "robot_rtt_mean_s": float(rtt.mean()) if rtt.size else None,
             "robot_rtt_max_s": float(rtt.max()) if rtt.size else None,
         }

@@ -23,6 +23,7 @@ import time
 from pathlib import Path
 from typing import Any, TextIO
 
+from twin.clock import WALL, Clock
 from twin.lab.robot_client import RobotClient, RobotStream
 from twin.units import MM_PER_M, NS_PER_S
 
@@ -133,12 +134,13 @@ class RecordingStream(RobotStream):
     """``RobotStream`` that also hands every ``E`` reply, with its send and receive times, to
     ``log.reading``."""
 
-    def __init__(self, client: RobotClient, reply_timeout_s: float, log: LabLog) -> None:
-        super().__init__(client, reply_timeout_s)
+    def __init__(self, client: RobotClient, reply_timeout_s: float, log: LabLog,
+                 clock: Clock = WALL) -> None:
+        super().__init__(client, reply_timeout_s, clock)
         self._log = log
 
     def _on_reply(self, line: str) -> None:
         expect, sent = self._pending[0] if self._pending else ("?", math.nan)
         super()._on_reply(line)
         if expect == "e":
-            self._log.reading(sent, time.monotonic(), *self.speeds)
+            self._log.reading(sent, self.clock.now(), *self.speeds)

@@ -6,9 +6,9 @@ import asyncio
 import contextlib
 import logging
 import socket
-import time
 from collections import deque
 
+from twin.clock import WALL, Clock
 from twin.lab import robot_protocol as rp
 
 LOG = logging.getLogger("twin.lab.robot_client")
@@ -91,11 +91,14 @@ class RobotStream:
     So a control loop keeps its deadlines whatever the link does; ``check()`` (call it every
     tick) raises when the robot refused a command, closed the connection, or left the oldest
     command unanswered for ``reply_timeout_s`` [s]. ``speeds`` is the newest ``e`` reply
-    [speed units]; ``rtt_s`` the round-trip time of every ``D`` [s].
+    [speed units]; ``rtt_s`` the round-trip time of every ``D`` [s]; send and reply times are
+    read on ``clock``.
     """
 
-    def __init__(self, client: RobotClient, reply_timeout_s: float = 1.0) -> None:
+    def __init__(self, client: RobotClient, reply_timeout_s: float = 1.0,
+                 clock: Clock = WALL) -> None:
         self.client = client
+        self.clock = clock
         self.reply_timeout_s = float(reply_timeout_s)
         self.speeds: tuple[int, int] = (0, 0)
         self.rtt_s: list[float] = []
@@ -110,7 +113,7 @@ class RobotStream:
 
     def _write(self, command: rp.Command, expect: str) -> None:
         self.client._writer.write(rp.format_command(command).encode("ascii"))
-        self._pending.append((expect, time.monotonic()))
+        self._pending.append((expect, self.clock.now()))
 
     def send(self, left_units: int, right_units: int) -> None:
         """Queue ``D,<left>,<right>`` and ``E``; returns at once."""
@@ -121,7 +124,7 @@ class RobotStream:
         """Raise the first failure seen (error reply, closed link, reply timeout)."""
         if self.error is not None:
             raise self.error
-        if self._pending and time.monotonic() - self._pending[0][1] > self.reply_timeout_s:
+        if self._pending and self.clock.now() - self._pending[0][1] > self.reply_timeout_s:
             raise ConnectionError(
                 f"robot {self.client.host}:{self.client.port} has not answered for "
                 f"{self.reply_timeout_s:g} s")
@@ -156,12 +159,12 @@ class RobotStream:
                 self._stopped.set_exception(error)
 
     def _on_reply(self, line: str) -> None:
-        expect, sent = self._pending.popleft() if self._pending else ("?", time.monotonic())
+        expect, sent = self._pending.popleft() if self._pending else ("?", self.clock.now())
         fields = rp.parse_reply(line)  # an error reply raises RobotProtocolError
         if fields[0] != expect:
             raise rp.RobotProtocolError("syntax", f"expected a {expect!r} reply, got {line!r}")
         if expect == "d":
-            self.rtt_s.append(time.monotonic() - sent)
+            self.rtt_s.append(self.clock.now() - sent)
         elif expect == "e":
             self.speeds = (int(fields[1]), int(fields[2]))
         elif expect == "s" and self._stopped is not None and not self._stopped.done():

@@ -28,13 +28,13 @@ import asyncio
 import contextlib
 import logging
 import math
-import time
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 import qtm_rt
 
+from twin.clock import WALL, Clock, require_loop_clock
 from twin.controller.controller import CircumnavigationController, ControlStep
 from twin.errors import TwinError
 from twin.lab.frames import FrameReceiver, LabError, body_index
@@ -56,15 +56,29 @@ from twin.units import NS_PER_S
 
 LOG = logging.getLogger("twin.lab.runner")
 
-__all__ = ["LabRunner", "RunnerConfig", "run_lab"]
+
+class LabConnectError(LabError):
+    """The connect phase of a lab run failed (a peer refused, timed out or is not what it should
+    be): the run never started, nothing was written; ``twin lab`` says so in one line, exit 2."""
+
+__all__ = ["LabConnectError", "LabRunner", "RunnerConfig", "run_lab"]
 
 
 class LabRunner:
-    """One lab run: ``await run()`` returns the RunResult (trace + summary)."""
+    """One lab run: ``await connect()`` (optional), ``await run()`` -> RunResult.
+
+    ``connect`` is the connect phase (QTM version and 6D settings, robot version and timeout);
+    every wait in it has a timeout and any failure raises ``LabConnectError`` (one line) before
+    a file is written. ``attach`` gives the sinks and the log once the run folder exists;
+    ``run`` connects if that was not done, then streams, checks the body and loops. All times
+    are read and slept on ``clock`` (the wall clock; a ``VirtualClock`` in tests).
+    """
 
     def __init__(self, scenario: Scenario, config: RunnerConfig,
-                 sinks: Sequence[TraceSink] = (), log: LabLog | None = None) -> None:
+                 sinks: Sequence[TraceSink] = (), log: LabLog | None = None,
+                 clock: Clock = WALL) -> None:
         self.scenario = scenario
+        self.clock = clock
         self.log = log
         self.config = config
         self.sinks = list(sinks)
@@ -88,41 +102,73 @@ class LabRunner:
         self.summary: dict[str, Any] | None = None
         self._qtm_lost: str | None = None
         self._disconnected = False
+        self._connected = False
+        self.body = -1  # index of the body in QTM's 6D data, known after connect
+        self.interrupted_by: str | None = None  # set by a signal handler before it cancels
+
+    def attach(self, sinks: Sequence[TraceSink], log: LabLog | None) -> None:
+        """The run's sinks and replay log (before ``run``)."""
+        self.sinks, self.log = list(sinks), log
 
     # -- connections -------------------------------------------------------------------------
     async def connect(self) -> None:
-        """QTM (version, 6D parameters, stream), robot (version, timeout), pre-flight."""
-        cfg = self.config
-        self.qtm = await qtm_rt.connect(cfg.qtm_host, cfg.qtm_port, timeout=cfg.connect_timeout_s,
-                                        on_disconnect=self._on_qtm_disconnect)
-        if self.qtm is None:
-            raise LabError(f"cannot connect to QTM at {cfg.qtm_host}:{cfg.qtm_port}")
-        index = body_index(await self.qtm.get_parameters(["6d"]), cfg.body)
+        """The connect phase: QTM (version, 6D parameters), robot (version, timeout). Each wait
+        ends after ``connect_timeout_s``; any failure is a ``LabConnectError`` naming the peer
+        (a robot already reached is sent the stop, and both connections are closed)."""
+        if self._connected:
+            return
         try:
-            self.robot = await RobotClient.connect(cfg.robot_host, cfg.robot_port,
-                                                   cfg.connect_timeout_s)
-        except (OSError, asyncio.TimeoutError) as error:
-            raise LabError(f"cannot connect to the robot at {cfg.robot_host}:{cfg.robot_port}: "
-                           f"{error}") from error
-        version, name = await self.robot.version()
-        timeout_s = cfg.robot_timeout_s
-        if timeout_s is None:
-            timeout_s = max(0.25, 5 * self.period_ns / NS_PER_S)
-        await self.robot.set_command_timeout(timeout_s)
-        self.link = (RecordingStream(self.robot, cfg.reply_timeout_s, self.log) if self.log
-                     else RobotStream(self.robot, cfg.reply_timeout_s))
+            await self._connect()
+        except BaseException:
+            await self._safe_stop()
+            raise
+
+    async def _connect(self) -> None:
+        require_loop_clock(self.clock)
+        cfg = self.config
+        timeout_s = cfg.connect_timeout_s
+        qtm_at = f"QTM at {cfg.qtm_host}:{cfg.qtm_port}"
+        self.qtm = await _within(qtm_rt.connect(cfg.qtm_host, cfg.qtm_port, timeout=timeout_s,
+                                                on_disconnect=self._on_qtm_disconnect),
+                                 timeout_s, f"{qtm_at}: no answer to the version handshake")
+        if self.qtm is None:
+            raise LabConnectError(f"cannot connect to {qtm_at} (refused, unreachable, or not a "
+                                  "QTM RT server)")
+        xml = await _within(self.qtm.get_parameters(["6d"]), timeout_s,
+                            f"{qtm_at}: no answer to GetParameters 6D")
+        self.body = body_index(xml, cfg.body)
+        robot_at = f"the robot at {cfg.robot_host}:{cfg.robot_port}"
+        try:
+            self.robot = await RobotClient.connect(cfg.robot_host, cfg.robot_port, timeout_s)
+            version, name = await self.robot.version()
+            robot_timeout_s = cfg.robot_timeout_s
+            if robot_timeout_s is None:
+                robot_timeout_s = max(0.25, 5 * self.period_ns / NS_PER_S)
+            await self.robot.set_command_timeout(robot_timeout_s)
+        except (OSError, asyncio.TimeoutError, TwinError, ValueError, IndexError) as error:
+            raise LabConnectError(f"cannot use {robot_at}: {error}") from error
+        self.timing.robot_timeout_s = robot_timeout_s
+        self._connected = True
+        LOG.info("lab: QTM %s:%d body %r (index %d); robot %s v%d at %s:%d, timeout %.3f s",
+                 cfg.qtm_host, cfg.qtm_port, cfg.body, self.body, name, version,
+                 cfg.robot_host, cfg.robot_port, robot_timeout_s)
+
+    async def _stream(self) -> None:
+        """The reply reader, the 6D stream, and the pre-flight: a valid frame of the body."""
+        cfg = self.config
+        self.link = (RecordingStream(self.robot, cfg.reply_timeout_s, self.log, self.clock)
+                     if self.log else RobotStream(self.robot, cfg.reply_timeout_s, self.clock))
         self.link.start()
-        self.receiver = FrameReceiver(index)
-        await self.qtm.stream_frames(frames=cfg.stream, components=["6d"],
-                                     on_packet=self._on_packet)
+        self.receiver = FrameReceiver(self.body, self.clock)
+        await _within(self.qtm.stream_frames(frames=cfg.stream, components=["6d"],
+                                             on_packet=self._on_packet),
+                      cfg.connect_timeout_s, f"QTM at {cfg.qtm_host}:{cfg.qtm_port}: no answer "
+                      "to StreamFrames")
         try:
             await asyncio.wait_for(self.receiver.first_valid.wait(), cfg.preflight_timeout_s)
         except asyncio.TimeoutError as error:
             raise LabError(f"pre-flight: no valid frame of body {cfg.body!r} within "
                            f"{cfg.preflight_timeout_s} s") from error
-        LOG.info("lab: QTM %s:%d body %r (index %d); robot %s v%d at %s:%d, timeout %.3f s",
-                 cfg.qtm_host, cfg.qtm_port, cfg.body, index, name, version, cfg.robot_host,
-                 cfg.robot_port, timeout_s)
 
     def _on_packet(self, packet: Any) -> None:
         """The receiver's frame, and with a log every frame of the body in ``frames.csv``."""
@@ -165,9 +211,7 @@ class LabRunner:
 
     # -- the loop ----------------------------------------------------------------------------
     async def _sleep_until(self, deadline_ns: int) -> None:
-        delay = (deadline_ns - time.monotonic_ns()) / NS_PER_S
-        if delay > 0:
-            await asyncio.sleep(delay)
+        await self.clock.sleep((deadline_ns - self.clock.now_ns()) / NS_PER_S)
 
     def deadlines_ns(self) -> np.ndarray:
         """Tick deadlines since t0 [ns]: the plain grid k T_c, or with ``schedule="scenario"``
@@ -182,14 +226,14 @@ class LabRunner:
     async def _loop(self) -> None:
         receiver, link = self.receiver, self.link
         deadlines = self.deadlines_ns().tolist()
-        t0 = time.monotonic_ns()
+        t0 = self.clock.now_ns()
         receiver.t0_ns = t0
         if self.log is not None:
             self.log.start(t0)
         k, slot, previous_s = 0, 0, math.nan
         while slot < len(deadlines):
             await self._sleep_until(t0 + deadlines[slot])
-            now_ns = time.monotonic_ns() - t0
+            now_ns = self.clock.now_ns() - t0
             self.timing.lateness_s.append((now_ns - deadlines[slot]) / NS_PER_S)
             slot += 1
             while slot < len(deadlines) and deadlines[slot] <= now_ns:  # never burst to catch up
@@ -201,8 +245,9 @@ class LabRunner:
             frame = receiver.for_controller()
             step = self.controller.tick(now_ns, frame)
             step, fence = self._interlocks(step)
-            send_ns = time.monotonic_ns() - t0
+            send_ns = self.clock.now_ns() - t0
             link.send(step.command.left_units, step.command.right_units)
+            self.timing.command_sent(send_ns / NS_PER_S)
             if self.log is not None:
                 self.log.tick(k, now_ns, frame, send_ns, step.command.left_units,
                               step.command.right_units)
@@ -213,6 +258,8 @@ class LabRunner:
             if fence:
                 self.interlock = fence
                 raise LabError(fence)
+        end_s = self.scenario.duration_ns / NS_PER_S
+        self.timing.overrun_s = (self.clock.now_ns() - t0) / NS_PER_S - end_s
 
     def _interlocks(self, step: ControlStep) -> tuple[ControlStep, str | None]:
         fence = self.geofence.violation(self.receiver.last_valid)
@@ -230,8 +277,11 @@ class LabRunner:
 
     # -- the whole run -----------------------------------------------------------------------
     async def run(self) -> RunResult:
-        """Connect, loop for the scenario's duration, stop, and summarise. Never skips the stop."""
-        wall_start = time.perf_counter()
+        """Connect (unless done), loop for the scenario's duration, stop, and summarise. Never
+        skips the stop. A failure of the connect phase raises ``LabConnectError`` and writes
+        nothing (no summary: the run never started)."""
+        wall_start = self.clock.now()
+        await self.connect()
         status, error = "ok", None
         opened: list[TraceSink] = []
         try:
@@ -240,10 +290,10 @@ class LabRunner:
                 sink.open(info)
                 opened.append(sink)
             self.writer.sinks = opened
-            await self.connect()
+            await self._stream()
             await self._loop()
         except asyncio.CancelledError:
-            status, error = "error", "interrupted (Ctrl-C)"
+            status, error = "error", f"interrupted ({self.interrupted_by or 'cancelled'})"
             self._event("error", error)
             await self._safe_stop()
             raise
@@ -258,7 +308,7 @@ class LabRunner:
         return RunResult(self.trace, self.summary)
 
     async def _safe_stop(self) -> None:
-        if not self.stop_sent:
+        if not self.stop_sent and self.robot is not None:  # no robot connection: never commanded
             await self.stop_robot()
         if not self._disconnected:
             self._disconnected = True
@@ -269,7 +319,7 @@ class LabRunner:
         self.writer.add_event(Event(t_ns, kind, message, {}))
 
     def _finish(self, opened: list[TraceSink], status: str, error: str | None,
-                wall_start: float) -> None:
+                wall_start_s: float) -> None:
         if self.summary is not None:
             return
         if self.log is not None:
@@ -280,18 +330,34 @@ class LabRunner:
         receiver = self.receiver
         if self.link is not None:
             self.timing.rtt_s = list(self.link.rtt_s)
-        timing = {"wall_s": time.perf_counter() - wall_start, "mode": "lab"}
+        timing = {"wall_s": self.clock.now() - wall_start_s, "mode": "lab"}
         summary = summarize(self.scenario, self.trace, status=status, error=error,
                             timing=timing, mocap_lost=receiver.lost if receiver else 0)
+        degraded = self.timing.degradation()
+        if status == "ok" and degraded:  # it ran, but not as the scenario says: exit non-zero
+            summary["status"], summary["error"] = "degraded", "degraded: " + "; ".join(degraded)
+        if self.trace.n == 0:  # no tick ran: nothing was measured, safe or not
+            summary["safe"] = None
         summary["lab"] = lab_section(self.timing.report(), receiver, self.interlock,
                                      self.stop_sent, self.config)
+        summary["lab"]["degraded"] = degraded
         self.summary = json_safe(summary)
         for sink in opened:
             with contextlib.suppress(Exception):
                 sink.close(self.summary)
 
 
-async def run_lab(scenario: Scenario, config: RunnerConfig,
-                  sinks: Sequence[TraceSink] = ()) -> RunResult:
-    """Run the lab loop once (see the module docstring)."""
-    return await LabRunner(scenario, config, sinks).run()
+async def run_lab(scenario: Scenario, config: RunnerConfig, sinks: Sequence[TraceSink] = (),
+                  clock: Clock = WALL) -> RunResult:
+    """Run the lab loop once (see the module docstring) on ``clock``."""
+    return await LabRunner(scenario, config, sinks, clock=clock).run()
+
+
+async def _within(awaitable: Any, timeout_s: float, what: str) -> Any:
+    """``await awaitable`` for at most ``timeout_s`` [s]; ``LabConnectError(what)`` after."""
+    try:
+        return await asyncio.wait_for(awaitable, timeout_s)
+    except asyncio.TimeoutError:
+        raise LabConnectError(f"{what} within {timeout_s:g} s") from None
+    except qtm_rt.QRTCommandException as error:
+        raise LabConnectError(f"{what.split(':')[0]}: {error}") from None

@@ -1,13 +1,23 @@
-"""One lab run into a run folder: the lab runner's sinks, its loop, and its summary."""
+"""One lab run into a run folder: the connect phase, then the folder, the sinks, the loop and
+its summary.
+
+The connect phase comes first, so a QTM or robot that cannot be reached (or does not answer)
+ends the command before a folder exists: nothing is written, nothing a previous run left is
+replaced. SIGINT and SIGTERM cancel the run; its summary names the signal.
+"""
 
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
+import signal
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from twin.clock import WALL, Clock
 from twin.lab.lab_log import LabLog
 from twin.lab.robot_client import send_stop_blocking
 from twin.lab.runner import LabRunner, RunnerConfig
@@ -15,6 +25,9 @@ from twin.recording.csv_sink import CsvSink
 from twin.recording.run_folder import recording_sinks, write_summary
 from twin.scenario import Scenario
 from twin.trace.columns import TraceSink
+
+SIGNALS = {signal.SIGINT: "SIGINT, Ctrl-C", signal.SIGTERM: "SIGTERM"}
+"""The signals that end a lab run, with the words its summary uses for them."""
 
 
 def lab_sinks(out_dir: Path, record: bool) -> list[TraceSink]:
@@ -25,18 +38,55 @@ def lab_sinks(out_dir: Path, record: bool) -> list[TraceSink]:
     return sinks
 
 
-def execute_lab(scenario: Scenario, config: RunnerConfig, out_dir: Path,
-                record: bool) -> dict[str, Any]:
-    """Run the lab loop into ``out_dir`` and write summary.json; Ctrl-C still writes it."""
+def execute_lab(scenario: Scenario, config: RunnerConfig, out_dir: Path | Callable[[], Path],
+                record: bool, clock: Clock = WALL) -> dict[str, Any]:
+    """Connect, then run the lab loop into the folder and write summary.json.
+
+    out_dir: the run folder, or a function that claims it (called once the connect phase
+    succeeded). ``LabConnectError`` when the connect phase fails (no folder claimed, no file
+    written); ``KeyboardInterrupt`` after SIGINT or SIGTERM, the summary written first.
+    """
     logging.basicConfig(level=logging.WARNING, stream=sys.stderr, format="%(asctime)s %(message)s")
-    runner = LabRunner(scenario, config, lab_sinks(out_dir, record), LabLog(out_dir))
+    runner = LabRunner(scenario, config, clock=clock)
+    folder: list[Path] = []
     try:
-        asyncio.run(runner.run())
+        clock.run(_session(runner, out_dir, record, folder))
     except KeyboardInterrupt:
-        if not runner.stop_sent:
+        if not runner.stop_sent and runner.robot is not None:
             send_stop_blocking(config.robot_host, config.robot_port)
-        if runner.summary is not None:
-            write_summary(out_dir, runner.summary)
+        if runner.summary is not None and folder:
+            write_summary(folder[0], runner.summary)
         raise
-    write_summary(out_dir, runner.summary)
+    write_summary(folder[0], runner.summary)
     return runner.summary
+
+
+async def _session(runner: LabRunner, out_dir: Path | Callable[[], Path], record: bool,
+                   folder: list[Path]) -> None:
+    """The run on the loop; a signal cancels it and is named (then ``KeyboardInterrupt``)."""
+    task = asyncio.current_task()
+    loop = asyncio.get_running_loop()
+
+    def interrupt(name: str) -> None:
+        runner.interrupted_by = runner.interrupted_by or name
+        task.cancel()
+
+    installed = []
+    for number, name in SIGNALS.items():
+        with contextlib.suppress(ValueError, RuntimeError, NotImplementedError):  # not main
+            previous = signal.getsignal(number)
+            loop.add_signal_handler(number, interrupt, name)
+            installed.append((number, previous))
+    try:
+        await runner.connect()
+        folder.append(out_dir() if callable(out_dir) else out_dir)
+        runner.attach(lab_sinks(folder[0], record), LabLog(folder[0]))
+        await runner.run()
+    except asyncio.CancelledError:
+        if runner.interrupted_by is None:
+            raise
+        raise KeyboardInterrupt(runner.interrupted_by) from None
+    finally:
+        for number, previous in installed:
+            loop.remove_signal_handler(number)
+            signal.signal(number, previous)

@@ -27,6 +27,8 @@ class QtmServerConfig:
     save_dir: folder of the ``Save`` exports.
     marker_noise: noise, occlusion and seed of the 3D markers (``qtm_markers``).
     scenario_name: what ``Load`` reports as the twin's "file".
+    idle_timeout_s: a connection that sent no whole packet for this long and neither streams
+      frames nor holds control is closed [s] (so idle connections cannot hold every slot).
     """
 
     host: str = "127.0.0.1"
@@ -42,6 +44,7 @@ class QtmServerConfig:
     save_dir: Path = Path(".")
     marker_noise: MarkerNoise = field(default_factory=MarkerNoise)
     scenario_name: str = "scenario"
+    idle_timeout_s: float = 30.0
 
 
 @dataclass
@@ -56,4 +59,5 @@ class ServerStats:
     errors_sent: int = 0
     protocol_closes: int = 0
     events_sent: int = 0
+    idle_closes: int = 0
     by_reason: dict[str, int] = field(default_factory=dict)

@@ -19,7 +19,9 @@ loses frames (counted and logged), it never slows the producer or other clients.
 size field is below 8 or above 16 KiB closes that connection after an error packet (the byte
 stream cannot be re-synchronised); every other bad input gets an error packet and the connection
 stays open. At most ``max_clients`` clients are served at once; one more gets ``Connection
-refused. Max number of clients reached.`` On ``close`` every client gets QTM Shutting Down.
+refused. Max number of clients reached.`` A connection that sent no whole packet for
+``idle_timeout_s`` and neither streams nor holds control is closed (slowloris). On ``close``
+every client gets QTM Shutting Down. Time (event delays, idle timeouts) is the injected clock's.
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ import logging
 import socket
 from collections.abc import Callable
 
+from twin.clock import WALL, Clock, require_loop_clock
 from twin.endpoints import close_connection
 from twin.errors import ProtocolError
 from twin.qtm import protocol as qp
@@ -60,12 +63,13 @@ class QtmServer:
     """The twin's QTM RT server; ``await start()``, ``publish(frame)``, ``await close()``.
 
     on_start: called on the loop when a capture or RT from file starts (``twin serve`` starts
-    the scenario clock then).
+    the scenario clock then). clock: the time of the loop it serves on.
     """
 
     def __init__(self, config: QtmServerConfig | None = None,
-                 on_start: Callable[[], None] | None = None) -> None:
+                 on_start: Callable[[], None] | None = None, clock: Clock = WALL) -> None:
         self.config = config or QtmServerConfig()
+        self.clock = clock
         self.stats = ServerStats()
         self.measurement = Measurement(self.config.wait_for_trigger, self.config.password)
         self.markers = MarkerModel(marker_sets_for(self.config.body_names),
@@ -85,6 +89,7 @@ class QtmServer:
     # -- lifecycle ---------------------------------------------------------------------------
     async def start(self) -> None:
         """Bind and listen; ``self.port`` is the bound port afterwards."""
+        require_loop_clock(self.clock)
         self._loop = asyncio.get_running_loop()
         self._server = await asyncio.start_server(
             self._handle, self.config.host, self.config.port, limit=qp.MAX_INCOMING_PACKET_BYTES
@@ -226,7 +231,7 @@ class QtmServer:
         if sock is not None:
             with contextlib.suppress(OSError):
                 sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        client = QtmClient(self.stats, writer, self.config.max_buffered_bytes)
+        client = QtmClient(self.stats, writer, self.config.max_buffered_bytes, self.clock)
         if len(self._clients) >= self.config.max_clients:
             self.stats.refused += 1
             LOG.warning("qtm: refusing %s: %d clients already", client.name, len(self._clients))
@@ -250,14 +255,38 @@ class QtmServer:
             await close_connection(writer)
             LOG.info("qtm: %s disconnected (%d frames dropped)", client.name, client.dropped)
 
+    def _busy(self, client: QtmClient) -> bool:
+        """A client that waits for frames or events with reason: it streams, awaits a frame,
+        or holds control (a capture it started may run for minutes)."""
+        return (client.selector is not None or client.current is not None
+                or self.measurement.master is client)
+
+    async def _read(self, client: QtmClient, reader: asyncio.StreamReader) -> bytes | None:
+        """The next bytes; None once the client has been idle for ``idle_timeout_s``."""
+        idle_s = self.config.idle_timeout_s
+        while True:
+            left_s = client.last_packet_s + idle_s - self.clock.now()
+            if left_s <= 0 and not self._busy(client):
+                return None
+            try:
+                return await asyncio.wait_for(reader.read(4096), max(left_s, 0.0) or idle_s)
+            except asyncio.TimeoutError:
+                continue
+
     async def _serve(self, client: QtmClient, reader: asyncio.StreamReader) -> None:
         packets = qp.PacketReader()
         while not client.closing:
-            data = await reader.read(4096)
+            data = await self._read(client, reader)
+            if data is None:
+                self.stats.idle_closes += 1
+                LOG.warning("qtm: %s sent no command for %g s; closing the idle connection",
+                            client.name, self.config.idle_timeout_s)
+                return
             if not data:
                 return
             try:
                 for kind, payload in packets.feed(data):
+                    client.last_packet_s = self.clock.now()
                     self._on_packet(client, kind, payload)
             except ProtocolError as error:
                 self.stats.protocol_closes += 1

@@ -11,6 +11,10 @@ positive), ``T,<ms>`` changes the sender's own, and the one in force is that of 
 that commands the wheels (sent the last non-zero ``D``). So a client that does not command the
 wheels cannot loosen (or switch off) the timeout of the one that does.
 
+A connection that sends no whole line for ``idle_timeout_s`` is closed (unless it commands the
+wheels: its own command timeout stops them first), so idle connections cannot hold every slot.
+Timers (command timeout, idle timeout) run on the injected clock's loop.
+
 Log lines about one client's bad input are rate-limited: the first ``LOG_BURST`` of each kind,
 then one summary when it disconnects (a client that pipelines 200 000 bad lines costs a few
 lines of log, not thousands).
@@ -25,6 +29,7 @@ import socket
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from twin.clock import WALL, Clock, require_loop_clock
 from twin.endpoints import close_connection
 from twin.errors import ScenarioError
 from twin.lab import robot_protocol as rp
@@ -43,6 +48,7 @@ class RobotServerConfig:
         changes its own with ``T``.
     max_clients: simultaneous connections; one more gets ``!,busy,...`` and is closed.
     name: server name in the ``B`` reply (no commas).
+    idle_timeout_s: a connection that sent no whole line for this long is closed [s].
     """
 
     host: str = "127.0.0.1"
@@ -50,6 +56,7 @@ class RobotServerConfig:
     timeout_ms: int = 1000
     max_clients: int = 10
     name: str = "khepera-twin"
+    idle_timeout_s: float = 30.0
 
     def __post_init__(self) -> None:
         timeout = self.timeout_ms
@@ -70,8 +77,10 @@ class RobotServer:
     """``await start()``; ``await close()``; ``port`` is the bound port after ``start``."""
 
     def __init__(self, on_speeds: SpeedsCallback, read_speeds: ReadSpeeds,
-                 config: RobotServerConfig | None = None) -> None:
+                 config: RobotServerConfig | None = None, clock: Clock = WALL) -> None:
         self.config = config or RobotServerConfig()
+        self.clock = clock
+        self.idle_closes = 0
         self._on_speeds = on_speeds
         self._read_speeds = read_speeds
         self.port = self.config.port
@@ -87,6 +96,7 @@ class RobotServer:
 
     async def start(self) -> None:
         """Bind and listen."""
+        require_loop_clock(self.clock)
         self._server = await asyncio.start_server(self._handle, self.config.host,
                                                   self.config.port)
         self.port = self._server.sockets[0].getsockname()[1]
@@ -180,12 +190,20 @@ class RobotServer:
     async def _serve(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter,
                      name: str, noise: _Noise) -> None:
         buffer = b""
+        last_line_s = self.clock.now()
         while not writer.is_closing():
-            data = await reader.read(1024)
+            data = await self._read(reader, writer, last_line_s)
+            if data is None:
+                self.idle_closes += 1
+                LOG.warning("robot: %s sent no line for %g s; closing the idle connection",
+                            name, self.config.idle_timeout_s)
+                return
             if not data:
                 return
             buffer += data
             *lines, buffer = buffer.split(b"\n")
+            if lines:
+                last_line_s = self.clock.now()
             for raw in lines:
                 if len(raw.rstrip(b"\r")) > rp.MAX_LINE_BYTES:
                     self._too_long(writer, name)
@@ -200,6 +218,20 @@ class RobotServer:
                 return
             with contextlib.suppress(asyncio.TimeoutError):
                 await asyncio.wait_for(writer.drain(), 1.0)
+
+    async def _read(self, reader: asyncio.StreamReader, writer: object,
+                    last_line_s: float) -> bytes | None:
+        """The next bytes; None once the connection sent no whole line for ``idle_timeout_s``
+        (the commanding connection is spared: its command timeout acts first)."""
+        idle_s = self.config.idle_timeout_s
+        while True:
+            left_s = last_line_s + idle_s - self.clock.now()
+            if left_s <= 0 and self._owner is not writer:
+                return None
+            try:
+                return await asyncio.wait_for(reader.read(1024), left_s if left_s > 0 else idle_s)
+            except asyncio.TimeoutError:
+                continue
 
     def _too_long(self, writer: asyncio.StreamWriter, name: str) -> None:
         self.errors += 1
@@ -271,10 +303,14 @@ ROBOT_SERVERS = ("python", "c")
 
 
 def make_robot_server(kind: str, on_speeds: SpeedsCallback, read_speeds: ReadSpeeds,
-                      config: RobotServerConfig | None = None) -> RobotServer:
+                      config: RobotServerConfig | None = None,
+                      clock: Clock = WALL) -> RobotServer:
     """``RobotServer`` (``kind="python"``) or the C server of ``robot/`` behind the same
-    interface (``kind="c"``, ``robot_server_c.CRobotServer``), calling the same callbacks."""
+    interface (``kind="c"``, ``robot_server_c.CRobotServer``), calling the same callbacks.
+    The C server is a process with its own clock: it runs on the wall clock only."""
     if kind == "c":
+        if clock is not WALL:
+            raise ValueError(f"the C robot server keeps its own wall clock, not {clock!r}")
         from twin.standin.robot_server_c import CRobotServer
 
         return CRobotServer(on_speeds, read_speeds, config)  # type: ignore[return-value]
@@ -282,4 +318,4 @@ def make_robot_server(kind: str, on_speeds: SpeedsCallback, read_speeds: ReadSpe
         from twin.errors import ScenarioError
 
         raise ScenarioError("robot_server", kind, f"must be one of {', '.join(ROBOT_SERVERS)}")
-    return RobotServer(on_speeds, read_speeds, config)
+    return RobotServer(on_speeds, read_speeds, config, clock)

@@ -1,4 +1,4 @@
-"""``twin serve``: the twin's Plant paced to the wall clock behind the QTM and robot servers.
+"""``twin serve``: the twin's Plant paced to a clock behind the QTM and robot servers.
 
 The Plant of ``loop`` (MuJoCo physics + command link + simulated MoCap) runs on the server's
 asyncio loop. Simulation time t [ns] is wall time since the start (the first non-zero wheel
@@ -9,7 +9,8 @@ the QTM clients at its arrival time n T_m + latency, with the scenario's noise a
 occluded frame goes out as NaN body). A wheel command received at wall time t enters the Plant's
 command link at t, so it takes effect ``link.latency_s`` later, exactly as in offline runs.
 The true pose at every frame's capture instant is kept as ground truth (``truth.csv``, one row
-per published frame, on request).
+per published frame, on request). "Wall time" is the injected clock's (the monotonic wall
+clock in ``twin serve``; a ``VirtualClock`` when a test or an in-process dry-run drives it).
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from twin.clock import WALL, Clock, require_loop_clock
 from twin.errors import ScenarioError, SimulationDivergedError
 from twin.lab.robot_protocol import DEFAULT_ROBOT_PORT
 from twin.qtm import protocol as qp
@@ -74,10 +76,13 @@ class ServeConfig:
 
 
 class TwinServer:
-    """The twin behind real sockets; ``await start()``, ``await run()``, ``await close()``."""
+    """The twin behind real sockets; ``await start()``, ``await run()``, ``await close()``;
+    paced to ``clock``."""
 
-    def __init__(self, scenario: Scenario, config: ServeConfig | None = None) -> None:
+    def __init__(self, scenario: Scenario, config: ServeConfig | None = None,
+                 clock: Clock = WALL) -> None:
         self.scenario = scenario
+        self.clock = clock
         self.config = config or ServeConfig()
         if self.config.start not in ("command", "now"):
             raise ScenarioError("serve.start", self.config.start, "must be 'command' or 'now'")
@@ -89,12 +94,12 @@ class TwinServer:
             frequency_hz=scenario.mocap.rate_hz, capture_time_s=scenario.duration_s,
             wait_for_trigger=self.config.wait_for_trigger, scenario_name=scenario.name,
             save_dir=self.config.save_dir or Path(), marker_noise=MarkerNoise(seed=scenario.seed),
-        ), on_start=self._start_clock)  # a QTM capture or RT from file starts the clock too
+        ), on_start=self._start_clock, clock=clock)  # a QTM capture starts the clock too
         self.robot = make_robot_server(self.config.robot_server, self._on_speeds,
                                        self._read_speeds, RobotServerConfig(
             host=self.config.host, port=self.config.robot_port,
             timeout_ms=self.config.robot_timeout_ms,
-        ))
+        ), clock)
         self.truth: list[tuple[float, ...]] = []
         self.commanded_units = (0, 0)
         self.commands = 0
@@ -109,7 +114,8 @@ class TwinServer:
     # -- lifecycle ---------------------------------------------------------------------------
     async def start(self) -> None:
         """Bind both servers; the clock starts now or at the first wheel command."""
-        self._origin = asyncio.get_running_loop().time()
+        require_loop_clock(self.clock)
+        self._origin = self.clock.now()
         await self.qtm.start()
         await self.robot.start()
         if self.config.start == "now":
@@ -137,7 +143,7 @@ class TwinServer:
             self.finished.set()
         LOG.info("serve: scenario over after %.2f s of wall time; lingering %.1f s",
                  self.wall_elapsed_s(), self.config.linger_s)
-        await asyncio.sleep(self.config.linger_s)
+        await self.clock.sleep(self.config.linger_s)
 
     async def close(self) -> None:
         await self.robot.close()
@@ -146,13 +152,12 @@ class TwinServer:
     # -- the clock ---------------------------------------------------------------------------
     def _start_clock(self) -> None:
         if self._t0 is None:
-            self._t0 = asyncio.get_running_loop().time()
+            self._t0 = self.clock.now()
             self._started.set()
             LOG.info("serve: clock started (%s)", self.config.start)
 
     async def _idle(self) -> None:
         """Until the start: the robot at rest at its initial pose, frame k at origin + k T_m."""
-        loop = asyncio.get_running_loop()
         x, y, yaw = self.plant.physics.pose()
         bodies = self._bodies(qp.pose_to_body6d(x, y, BODY_HEIGHT_M, yaw))
         period_s = self.plant.mocap.period_ns / NS_PER_S
@@ -160,7 +165,7 @@ class TwinServer:
             self._pre_frames += 1
             stamp_us = round((self._pre_frames - 1) * period_s * 1e6)
             self.qtm.publish(qp.QtmFrame(stamp_us, self._pre_frames, bodies))
-            delay = self._origin + self._pre_frames * period_s - loop.time()
+            delay = self._origin + self._pre_frames * period_s - self.clock.now()
             with contextlib.suppress(asyncio.TimeoutError):
                 await asyncio.wait_for(self._started.wait(), max(delay, 0.0))
 
@@ -168,7 +173,7 @@ class TwinServer:
         """Wall time since the clock started [s] (0 before)."""
         if self._t0 is None:
             return 0.0
-        return asyncio.get_running_loop().time() - self._t0
+        return self.clock.now() - self._t0
 
     def now_ns(self) -> int:
         """Simulation time = wall time since the start [ns]."""
@@ -176,12 +181,9 @@ class TwinServer:
 
     async def _sleep_until(self, t_ns: int) -> float:
         """Sleep until simulation time ``t_ns``; return how late we woke [s]."""
-        loop = asyncio.get_running_loop()
         target = self._t0 + t_ns / NS_PER_S
-        delay = target - loop.time()
-        if delay > 0:
-            await asyncio.sleep(delay)
-        return max(0.0, loop.time() - target)
+        await self.clock.sleep_until(target)
+        return max(0.0, self.clock.now() - target)
 
     def _events(self) -> Iterator[tuple[int, int, int]]:
         """(t_ns, kind, n) in time order, lazily: kind 0 = capture of frame n, 1 = its arrival."""
@@ -277,9 +279,10 @@ class TwinServer:
 
 
 async def serve(scenario: Scenario, config: ServeConfig, truth_path: Path | None = None,
-                ready: Any = None) -> dict[str, Any]:
-    """Run ``twin serve`` to the end; ``ready(server)`` is called once both ports are bound."""
-    server = TwinServer(scenario, config)
+                ready: Any = None, clock: Clock = WALL) -> dict[str, Any]:
+    """Run ``twin serve`` to the end on ``clock``; ``ready(server)`` is called once both ports
+    are bound."""
+    server = TwinServer(scenario, config, clock)
     await server.start()
     try:
         if ready is not None:
