@@ -28,6 +28,7 @@ import asyncio
 import contextlib
 import logging
 import math
+import xml.etree.ElementTree as ET
 from collections.abc import Sequence
 from typing import Any
 
@@ -136,7 +137,10 @@ class LabRunner:
                                   "QTM RT server)")
         xml = await _within(self.qtm.get_parameters(["6d"]), timeout_s,
                             f"{qtm_at}: no answer to GetParameters 6D")
-        self.body = body_index(xml, cfg.body)
+        try:
+            self.body = body_index(xml, cfg.body)
+        except (LabError, ET.ParseError) as error:
+            raise LabConnectError(f"{qtm_at}: {error}") from None
         robot_at = f"the robot at {cfg.robot_host}:{cfg.robot_port}"
         try:
             self.robot = await RobotClient.connect(cfg.robot_host, cfg.robot_port, timeout_s)

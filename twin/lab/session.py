@@ -47,6 +47,7 @@ def execute_lab(scenario: Scenario, config: RunnerConfig, out_dir: Path | Callab
     written); ``KeyboardInterrupt`` after SIGINT or SIGTERM, the summary written first.
     """
     logging.basicConfig(level=logging.WARNING, stream=sys.stderr, format="%(asctime)s %(message)s")
+    logging.getLogger("qtm_rt").setLevel(logging.CRITICAL)  # its connect errors: our one line
     runner = LabRunner(scenario, config, clock=clock)
     folder: list[Path] = []
     try:
