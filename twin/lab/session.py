@@ -62,6 +62,16 @@ def execute_lab(scenario: Scenario, config: RunnerConfig, out_dir: Path | Callab
     return runner.summary
 
 
+async def run_into(runner: LabRunner, out_dir: Path | Callable[[], Path], record: bool,
+                   claimed: list[Path]) -> None:
+    """On the running loop: the connect phase, then the folder (``out_dir`` or the folder it
+    claims; appended to ``claimed`` at once), its sinks and replay log, and the run."""
+    await runner.connect()
+    claimed.append(out_dir() if callable(out_dir) else out_dir)
+    runner.attach(lab_sinks(claimed[0], record), LabLog(claimed[0]))
+    await runner.run()
+
+
 async def _session(runner: LabRunner, out_dir: Path | Callable[[], Path], record: bool,
                    folder: list[Path]) -> None:
     """The run on the loop; a signal cancels it and is named (then ``KeyboardInterrupt``)."""
@@ -79,10 +89,7 @@ async def _session(runner: LabRunner, out_dir: Path | Callable[[], Path], record
             loop.add_signal_handler(number, interrupt, name)
             installed.append((number, previous))
     try:
-        await runner.connect()
-        folder.append(out_dir() if callable(out_dir) else out_dir)
-        runner.attach(lab_sinks(folder[0], record), LabLog(folder[0]))
-        await runner.run()
+        await run_into(runner, out_dir, record, folder)
     except asyncio.CancelledError:
         if runner.interrupted_by is None:
             raise

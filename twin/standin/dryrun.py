@@ -9,10 +9,16 @@ them) with the offline run's tick schedule; (4) the comparison, ``<out>/dryrun.j
 The checks: the twin's robot stayed outside r_s (truth) and the lab run was safe and ended
 normally; it entered the auxiliary circle if the offline run did; its closest approach (truth)
 is within ``tolerance_m`` of the offline one.
+
+With a ``clock`` (``run_dryrun(..., clock=VirtualClock())``) steps (2) and (3) run in this
+process on that clock instead, both on one loop over loopback sockets: in virtual time the
+dry-run is deterministic and takes the CPU time of its computation, not ``duration_s`` (the
+tests use it; ``twin dryrun`` is the real-time run). The robot endpoint is then the Python one.
 """
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import csv
 import itertools
@@ -29,6 +35,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from twin.clock import Clock
 from twin.errors import DryRunError
 from twin.lab.runner import RunnerConfig
 from twin.recording.csv_sink import CsvSink
@@ -236,22 +243,62 @@ def _cell(value: Any) -> str:
     return str(value)
 
 
-def run_dryrun(scenario: Scenario, options: DryRunOptions, out_dir: Path
-               ) -> tuple[dict[str, Any], dict[str, Any]]:
-    """Offline run, then serve + lab in real time; returns (lab summary, dry-run report)."""
+def lab_config(options: DryRunOptions, qtm: tuple[str, int], robot: tuple[str, int]
+               ) -> RunnerConfig:
+    """The lab runner's settings of a dry-run against the stand-in at ``qtm`` and ``robot``."""
+    return RunnerConfig(qtm_host=qtm[0], qtm_port=qtm[1], robot_host=robot[0],
+                        robot_port=robot[1], body=options.body,
+                        max_wheel_units=options.max_wheel_units, schedule=options.schedule)
+
+
+def lab_in_process(served: Scenario, lab: Scenario, options: DryRunOptions, out_dir: Path,
+                   clock: Clock) -> dict[str, Any]:
+    """``twin serve`` of ``served`` and a lab run of ``lab`` into ``out_dir``, both in this
+    process on ``clock`` (one loop, loopback sockets); the truth goes to ``out_dir/twin/``.
+    Returns the lab summary (also written as summary.json)."""
+    from twin.lab.runner import LabRunner
+    from twin.lab.session import run_into
+    from twin.recording.run_folder import write_summary
+    from twin.standin.serve import ServeConfig, TwinServer
+
+    async def both() -> LabRunner:
+        server = TwinServer(served, ServeConfig(qtm_port=0, robot_port=0, body=options.body,
+                                                linger_s=SERVE_LINGER_S), clock)
+        await server.start()
+        try:
+            serving = asyncio.get_running_loop().create_task(server.run())
+            runner = LabRunner(lab, lab_config(options, ("127.0.0.1", server.qtm_port),
+                                               ("127.0.0.1", server.robot_port)), clock=clock)
+            await run_into(runner, out_dir, options.record, [])
+            await serving
+        finally:
+            await server.close()
+            server.write_truth(out_dir / "twin" / "truth.csv")
+        return runner
+
+    (out_dir / "twin").mkdir(parents=True, exist_ok=True)
+    runner = clock.run(both())
+    write_summary(out_dir, runner.summary)
+    return runner.summary
+
+
+def run_dryrun(scenario: Scenario, options: DryRunOptions, out_dir: Path,
+               clock: Clock | None = None) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Offline run, then serve + lab in real time (``twin serve`` a child process), or with a
+    ``clock`` both in this process on it; returns (lab summary, dry-run report)."""
     from twin.lab.session import execute_lab
 
     offline = offline_run(scenario, out_dir / "offline")
-    serve = ServeProcess(options, out_dir / "twin", options.body)
-    try:
-        qtm_host, qtm_port, robot_host, robot_port = serve.wait_ready()
-        config = RunnerConfig(qtm_host=qtm_host, qtm_port=qtm_port, robot_host=robot_host,
-                              robot_port=robot_port, body=options.body,
-                              max_wheel_units=options.max_wheel_units,
-                              schedule=options.schedule)
-        lab = execute_lab(scenario, config, out_dir, record=options.record)
-    finally:
-        serve.stop()
+    if clock is not None:
+        lab = lab_in_process(scenario, scenario, options, out_dir, clock)
+    else:
+        serve = ServeProcess(options, out_dir / "twin", options.body)
+        try:
+            qtm_host, qtm_port, robot_host, robot_port = serve.wait_ready()
+            config = lab_config(options, (qtm_host, qtm_port), (robot_host, robot_port))
+            lab = execute_lab(scenario, config, out_dir, record=options.record)
+        finally:
+            serve.stop()
     truth = read_truth(out_dir / "twin" / "truth.csv")
     report = compare(scenario, lab, offline, truth, options.tolerance_m)
     serve_json = out_dir / "twin" / "serve.json"
