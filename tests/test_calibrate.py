@@ -10,8 +10,11 @@ import sys
 import pytest
 import tomllib
 
+from twin.clock import VirtualClock
 from twin.paths import DEFAULT_SCENARIO
-from twin.standin.dryrun import DryRunOptions, ServeProcess
+from twin.recording.run_folder import prepare_run_dir
+from twin.scenario import load_scenario
+from twin.standin.dryrun import DryRunOptions, lab_in_process
 
 TWIN = [sys.executable, "-c", "import sys; from twin.cli import main; sys.exit(main())"]
 HIDDEN = {
@@ -33,19 +36,18 @@ def twin(*args: str, timeout_s: float = 300) -> subprocess.CompletedProcess:
 
 
 def record_lab_run(root):
-    """A default-scenario lab run against ``twin serve`` with the hidden values."""
-    overrides = (f"duration_s={LAB_S + 10}", *(f"{k}={v}" for k, v in HIDDEN.items()))
-    serve = ServeProcess(DryRunOptions(str(DEFAULT_SCENARIO), overrides), root / "twin",
-                         "khepera")
-    try:
-        qtm_host, qtm_port, robot_host, robot_port = serve.wait_ready()
-        done = twin("lab", "--set", f"duration_s={LAB_S}", "--qtm", f"{qtm_host}:{qtm_port}",
-                    "--robot", f"{robot_host}:{robot_port}", "--out", str(root / "lab"),
-                    "--no-record", "--no-expect", "--quiet", timeout_s=120)
-    finally:
-        serve.stop()
-    assert done.returncode == 0, done.stderr
-    return root / "lab"
+    """A default-scenario lab run against the stand-in (``twin serve``) with the hidden values,
+    both in virtual time: deterministic, and the stand-in applies every command exactly as its
+    model says (no real-time jitter for the fit to absorb)."""
+    served = load_scenario(DEFAULT_SCENARIO, [f"duration_s={LAB_S + 1}",
+                                              *(f"{k}={v}" for k, v in HIDDEN.items())])
+    lab = load_scenario(DEFAULT_SCENARIO, [f"duration_s={LAB_S}"])
+    folder = root / "lab"
+    prepare_run_dir(lab, folder)
+    summary = lab_in_process(served, lab, DryRunOptions(str(DEFAULT_SCENARIO), (), record=False),
+                             folder, VirtualClock())
+    assert summary["status"] == "ok", summary["error"]
+    return folder
 
 
 def calibrate_run(lab_run, params=FIT, name="FIT.toml"):
@@ -55,24 +57,15 @@ def calibrate_run(lab_run, params=FIT, name="FIT.toml"):
     return out, json.loads(out.with_suffix(".json").read_text()), done.stderr
 
 
-ATTEMPTS = 3
 REQUIRED = ("link.latency_s", "robot_model.wheel_radius_m", "robot_model.axle_track_m",
             "robot_model.motor_time_constant_s")
 
 
 @pytest.fixture(scope="module")
 def calibrated(tmp_path_factory):
-    """A lab run and its fit. The stand-in is a real-time process: on an overloaded machine it
-    applies commands with jitter the twin does not model, and ``twin calibrate`` says so (a
-    ``misfit``, or a key the issue names reported not identifiable). Such a run is taken
-    again, up to ATTEMPTS runs in all; the tests judge the last."""
-    for attempt in range(ATTEMPTS):
-        lab = record_lab_run(tmp_path_factory.mktemp(f"calibrate{attempt}"))
-        out, report, _ = calibrate_run(lab)
-        unusable = [k for k in REQUIRED if not report["params"][k]["identifiable"]]
-        if report["misfit"] is None and not unusable:
-            break
-        print(f"attempt {attempt + 1}: {report['misfit'] or 'not identifiable: ' + str(unusable)}")
+    """A lab run (in virtual time, so never retaken) and its fit."""
+    lab = record_lab_run(tmp_path_factory.mktemp("calibrate"))
+    out, report, _ = calibrate_run(lab)
     return lab, out, report
 
 
@@ -109,7 +102,7 @@ def test_calibrate_recovers_the_hidden_values(lab_run, fit):
     params = report["params"]
     value = {k: p["value"] for k, p in params.items()}
     truth = stand_in_latency_s(lab_run)
-    assert 0.035 < truth < 0.04
+    assert 0.035 <= truth < 0.04
     assert value["link.latency_s"] == pytest.approx(truth, rel=0.10)
     assert value["robot_model.wheel_radius_m"] == pytest.approx(0.0206, rel=0.01)
     assert value["robot_model.axle_track_m"] == pytest.approx(0.107, rel=0.01)

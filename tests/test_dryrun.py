@@ -96,7 +96,7 @@ def test_paper_multi_entry_dryrun_is_safe_enters_and_matches_offline(tmp_path):
 def test_a_virtual_dryrun_is_deterministic_and_records(tmp_path):
     runs = [virtual_dryrun(tmp_path / name, ("duration_s=3",), record=True)
             for name in ("a", "b")]
-    (lab_a, report_a, _), (lab_b, report_b, _) = runs
+    (_, report_a, _), (_, report_b, _) = runs
     for report in (report_a, report_b):
         for key in ("qtm", "robot"):  # the free ports differ
             report["lab_timing"].pop(key)
