@@ -78,6 +78,7 @@ class QtmServer:
         self.capture: Capture | None = None
         self.last_capture: Capture | None = None
         self._clients: set[QtmClient] = set()
+        self._count_changed: asyncio.Condition | None = None
         self._server: asyncio.base_events.Server | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._running = False
@@ -109,10 +110,24 @@ class QtmServer:
         if self._server is not None:
             with contextlib.suppress(Exception):
                 await asyncio.wait_for(self._server.wait_closed(), 2.0)
+        with contextlib.suppress(asyncio.TimeoutError):  # each handler ends its connection
+            await asyncio.wait_for(self.wait_client_count(0), 2.0)
 
     @property
     def client_count(self) -> int:
         return len(self._clients)
+
+    async def wait_client_count(self, count: int) -> None:
+        """Return once exactly ``count`` clients are connected (on the server's loop)."""
+        if self._count_changed is None:
+            self._count_changed = asyncio.Condition()
+        async with self._count_changed:
+            await self._count_changed.wait_for(lambda: len(self._clients) == count)
+
+    async def _count_change(self) -> None:
+        if self._count_changed is not None:
+            async with self._count_changed:
+                self._count_changed.notify_all()
 
     @property
     def running(self) -> bool:
@@ -240,6 +255,7 @@ class QtmServer:
             return
         self._clients.add(client)
         self.stats.accepted += 1
+        await self._count_change()
         LOG.info("qtm: %s connected (%d clients)", client.name, len(self._clients))
         try:
             writer.write(qp.encode_command(qp.WELCOME))
@@ -253,6 +269,7 @@ class QtmServer:
             self.measurement.forget(client)
             client.stop_udp()
             await close_connection(writer)
+            await self._count_change()
             LOG.info("qtm: %s disconnected (%d frames dropped)", client.name, client.dropped)
 
     def _busy(self, client: QtmClient) -> bool:
