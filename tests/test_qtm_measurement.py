@@ -1,48 +1,35 @@
-"""Measurement control, events, refusals and UDP of the twin's QTM server, via the stock client.
+"""Measurement control, events, refusals and UDP of the twin's QTM server, via the stock client,
+in virtual time (``tests.virtual_qtm``: server, 100 Hz producer and clients on one loop).
 
-A synthetic producer publishes 100 Hz frames (tests.test_qtm_server); every refusal must be an
-error packet on a connection that stays usable.
+Every refusal must be an error packet on a connection that stays usable.
 """
 
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import math
 import socket
 import struct
-import time
 
 import pytest
 import qtm_rt
 from qtm_rt.packet import QRTComponentType, QRTPacket
 
-from tests.test_qtm_server import BODIES, RATE_HZ, Producer
+from tests.virtual_qtm import raw, read_packet
+from tests.virtual_qtm import served as serve_virtual
 from twin.qtm import protocol as qp
-from twin.qtm.server import QtmServer, QtmServerConfig
-from twin.standin.loop_thread import LoopThread
 
 Event = qtm_rt.QRTEvent
 
 
 @pytest.fixture
 def served(tmp_path):
-    def make(**settings) -> QtmServer:
-        server = QtmServer(QtmServerConfig(port=0, body_names=BODIES, frequency_hz=RATE_HZ,
-                                           save_dir=tmp_path, **settings))
-        loop.run(server.start())
-        producer = Producer(server)
-        producer.start()
-        started.append((server, producer))
-        return server
+    """``served(body, **settings)``: ``await body(server)`` in virtual time, saving to tmp."""
 
-    started: list[tuple[QtmServer, Producer]] = []
-    with LoopThread() as loop:
-        yield make
-        for server, producer in started:
-            producer.halt.set()
-            producer.join()
-            loop.run(server.close())
+    def run(body, **settings):
+        return serve_virtual(body, save_dir=tmp_path, **settings)
+
+    return run
 
 
 async def _refused(call) -> bytes:
@@ -52,9 +39,7 @@ async def _refused(call) -> bytes:
 
 
 def test_control_is_exclusive_and_ends_with_the_connection(served):
-    server = served()
-
-    async def two_clients():
+    async def two_clients(server):
         a = await qtm_rt.connect("127.0.0.1", server.port)
         b = await qtm_rt.connect("127.0.0.1", server.port)
         first = await a.take_control("password")
@@ -62,16 +47,12 @@ def test_control_is_exclusive_and_ends_with_the_connection(served):
         taken = await _refused(b.take_control("password"))
         not_master = await _refused(b.new())
         a.disconnect()
-        second = None
-        for _ in range(50):  # the server frees control once it sees a's connection close
-            await asyncio.sleep(0.1)
-            with contextlib.suppress(qtm_rt.QRTCommandException):
-                second = await b.take_control("password")
-                break
+        await server.wait_client_count(1)  # the server frees control when a's connection ends
+        second = await b.take_control("password")
         b.disconnect()
         return first, again, taken, not_master, second
 
-    first, again, taken, not_master, second = asyncio.run(two_clients())
+    first, again, taken, not_master, second = served(two_clients)
     assert (first, second) == (b"You are now master", b"You are now master")
     assert "b'You are already master'" in again
     assert taken.endswith(b") is already master") and taken.startswith(b"127.0.0.1 (")
@@ -79,22 +60,19 @@ def test_control_is_exclusive_and_ends_with_the_connection(served):
 
 
 def test_password(served):
-    server = served(password="secret")
-
-    async def session():
+    async def session(server):
         connection = await qtm_rt.connect("127.0.0.1", server.port)
         wrong = await _refused(connection.take_control("guess"))
         right = await connection.take_control("secret")
         connection.disconnect()
         return wrong, right
 
-    assert asyncio.run(session()) == (b"Wrong or missing password", b"You are now master")
+    assert served(session, password="secret") == (b"Wrong or missing password",
+                                                  b"You are now master")
 
 
 def test_refusals_are_error_packets_and_the_connection_stays(served):
-    server = served()
-
-    async def session():
+    async def session(server):
         connection = await qtm_rt.connect("127.0.0.1", server.port)
         await connection.take_control("")
         refusals = [
@@ -114,7 +92,7 @@ def test_refusals_are_error_packets_and_the_connection_stays(served):
         connection.disconnect()
         return refusals, order
 
-    refusals, order = asyncio.run(session())
+    refusals, order = served(session)
     assert refusals[:5] == [b"No measurement to save", b"QTM is not capturing",
                             b"QTM not waiting for trig", b"No file open", b"Missing file name"]
     assert b"image is not available" in refusals[5]
@@ -125,9 +103,7 @@ def test_refusals_are_error_packets_and_the_connection_stays(served):
 
 
 def test_events_reach_every_client_and_getstate_follows(served):
-    server = served(capture_time_s=0.3)
-
-    async def session():
+    async def session(server):
         events: list = []
         master = await qtm_rt.connect("127.0.0.1", server.port)
         watcher = await qtm_rt.connect("127.0.0.1", server.port, on_event=events.append)
@@ -139,21 +115,18 @@ def test_events_reach_every_client_and_getstate_follows(served):
         after = await watcher.get_state()
         master.disconnect()
         watcher.disconnect()
-        return events, during, after
+        return events, during, after, server.last_capture
 
-    events, during, after = asyncio.run(session())
+    events, during, after, capture = served(session, capture_time_s=0.3)
     assert during == Event.EventCaptureStarted and after == Event.EventCaptureStopped
     assert Event.EventCaptureStarted in events and Event.EventCaptureStopped in events
-    capture = server.last_capture
     assert len(capture.frames) == 30  # 0.3 s at 100 Hz: the capture time
     numbers = [f[0] for f in capture.frames]
     assert numbers == list(range(numbers[0], numbers[0] + 30))
 
 
 def test_close_stops_the_stream_and_new_restarts_the_clock(served):
-    server = served()
-
-    async def session():
+    async def session(server):
         connection = await qtm_rt.connect("127.0.0.1", server.port)
         await connection.take_control("")
         got: list = []
@@ -171,38 +144,36 @@ def test_close_stops_the_stream_and_new_restarts_the_clock(served):
         connection.disconnect()
         return closed, quiet, state, got[n_closed:]
 
-    closed, quiet, state, after = asyncio.run(session())
+    closed, quiet, state, after = served(session)
     assert closed == b"Closing connection" and quiet == 0
     assert state == Event.EventConnectionClosed
     assert after[0].framenumber == 1 and after[0].timestamp == 0  # a new measurement
 
 
-def test_shutting_down_event_on_close():
+def test_shutting_down_event_on_close(served):
     events: list = []
-    with LoopThread() as loop:
-        server = QtmServer(QtmServerConfig(port=0, body_names=BODIES))
-        loop.run(server.start())
 
-        async def session():
-            await qtm_rt.connect("127.0.0.1", server.port, on_event=events.append)
-            await asyncio.to_thread(loop.run, server.close())
-            await asyncio.sleep(1.0)
+    async def session(server):
+        lost = asyncio.get_running_loop().create_future()
+        await qtm_rt.connect("127.0.0.1", server.port, on_event=events.append,
+                             on_disconnect=lost.set_result)
+        await server.close()
+        await lost  # the event comes before the connection ends
 
-        asyncio.run(session())
+    served(session, producer=False)
     assert events == [Event.EventQTMShuttingDown]
 
 
 def test_every_component_in_one_current_frame(served):
-    server = served()
     names = ["3d", "3dres", "3dnolabels", "3dnolabelsres", "6d", "6dres", "6deuler", "6deulerres"]
 
-    async def session():
+    async def session(server):
         connection = await qtm_rt.connect("127.0.0.1", server.port)
         packet = await connection.get_current_frame(components=names)
         connection.disconnect()
         return packet
 
-    packet = asyncio.run(session())
+    packet = served(session)
     assert len(packet.components) == 8
     labelled = packet.get_3d_markers_residual()[1]
     assert len(labelled) == 7  # the cap (4) and the target's post (3)
@@ -213,68 +184,115 @@ def test_every_component_in_one_current_frame(served):
     assert all(0 < r < 2 for r in residuals if not math.isnan(r))
 
 
-def _udp_receiver() -> socket.socket:
-    receiver = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    receiver.bind(("127.0.0.1", 0))
-    receiver.settimeout(2.0)
-    return receiver
+class UdpReceiver(asyncio.DatagramProtocol):
+    """A loopback UDP socket on the loop; ``packets`` is a queue of the datagrams."""
+
+    def __init__(self) -> None:
+        self.packets: asyncio.Queue[bytes] = asyncio.Queue()
+
+    def datagram_received(self, data: bytes, addr) -> None:
+        self.packets.put_nowait(data)
+
+    @classmethod
+    async def open(cls):
+        transport, receiver = await asyncio.get_running_loop().create_datagram_endpoint(
+            cls, local_addr=("127.0.0.1", 0))
+        return transport, receiver, transport.get_extra_info("sockname")[1]
 
 
-@pytest.mark.parametrize("address", ["", "127.0.0.1:"])
+async def udp_stream(server, target: str, count: int = 30):
+    """``StreamFrames AllFrames UDP:<target> 6D 3D`` on a raw client; the first ``count``
+    frames, and how many more arrive in the 0.2 s after ``StreamFrames Stop``."""
+    transport, receiver, port = await UdpReceiver.open()
+    reader, writer = await raw(server)
+    writer.write(qp.encode_command("Version 1.25"))
+    assert await read_packet(reader) == (1, b"Version set to 1.25\0")
+    writer.write(qp.encode_command(f"StreamFrames AllFrames UDP:{target}{port} 6D 3D"))
+    packets = []
+    for _ in range(count):
+        data = await asyncio.wait_for(receiver.packets.get(), 2.0)
+        size, kind = struct.unpack_from("<II", data)
+        assert (size, kind) == (len(data), qp.PacketType.DATA)
+        packets.append(QRTPacket(data[8:]))
+    writer.write(qp.encode_command("StreamFrames Stop"))
+    await asyncio.sleep(0.05)
+    while not receiver.packets.empty():  # in flight before the Stop
+        receiver.packets.get_nowait()
+    await asyncio.sleep(0.2)
+    after = receiver.packets.qsize()
+    writer.close()
+    transport.close()
+    return packets, after
+
+
+@pytest.mark.parametrize("address", ["", "127.0.0.1:", "localhost:"])
 def test_udp_streaming(served, address):
-    server = served()
-    receiver = _udp_receiver()
-    port = receiver.getsockname()[1]
-    with socket.create_connection(("127.0.0.1", server.port), timeout=2) as tcp:
-        tcp.sendall(qp.encode_command("Version 1.25"))
-        tcp.sendall(qp.encode_command(f"StreamFrames AllFrames UDP:{address}{port} 6D 3D"))
-        packets = []
-        for _ in range(30):
-            data = receiver.recv(65536)
-            size, kind = struct.unpack_from("<II", data)
-            assert (size, kind) == (len(data), qp.PacketType.DATA)
-            packets.append(QRTPacket(data[8:]))
-        tcp.sendall(qp.encode_command("StreamFrames Stop"))
-        time.sleep(0.1)
-        receiver.settimeout(0.2)
-        with pytest.raises(TimeoutError):
-            while True:
-                receiver.recv(65536)
-    receiver.close()
+    packets, after = served(lambda server: udp_stream(server, address))
+    assert after == 0
     numbers = [p.framenumber for p in packets]
     assert numbers == list(range(numbers[0], numbers[0] + 30))
     assert set(packets[0].components) == {QRTComponentType.Component6d,
                                           QRTComponentType.Component3d}
 
 
-def test_udp_port_out_of_range_is_refused(served):
-    server = served()
+def test_a_udp_target_name_is_resolved_once_not_per_frame(served, monkeypatch):
+    """Issue 27, 5: ``UDP:localhost:port`` is looked up once, off the loop; the frames go to
+    the address found."""
+    calls = []
+    real = socket.getaddrinfo
 
-    async def session():
+    def counting(host, *args, **kw):
+        calls.append(host)
+        return real(host, *args, **kw)
+
+    monkeypatch.setattr(socket, "getaddrinfo", counting)
+    packets, _ = served(lambda server: udp_stream(server, "localhost:", count=200))
+    assert len(packets) == 200 and calls.count("localhost") == 1
+
+
+def test_a_udp_target_name_that_does_not_resolve_gets_an_error(served):
+    async def session(server):
+        reader, writer = await raw(server)
+        writer.write(qp.encode_command("StreamFrames AllFrames UDP:no-such-host.invalid:4545 6D"))
+        replies = [await read_packet(reader) for _ in range(1)]
+        writer.write(qp.encode_command("ByteOrder"))  # the connection stays usable
+        replies.append(await read_packet(reader))
+        writer.close()
+        return replies, server.stats.frames_dropped
+
+    (error, order), _ = served(session)
+    assert error[0] == qp.PacketType.ERROR
+    assert error[1].startswith(b"Cannot resolve UDP address 'no-such-host.invalid'")
+    assert order == (1, b"Byte order is little endian\0")
+
+
+def test_udp_port_out_of_range_is_refused(served):
+    async def session(server):
         connection = await qtm_rt.connect("127.0.0.1", server.port)
         text = await _refused(connection.stream_frames(frames="allframes udp:80",
                                                        components=["6d"], on_packet=print))
         connection.disconnect()
         return text
 
-    assert asyncio.run(session()) == b"UDP streaming: port 80 outside 1023..65535"
+    assert served(session) == b"UDP streaming: port 80 outside 1023..65535"
 
 
 def test_close_sends_no_more_data_then_the_event(served):
-    from tests.test_qtm_server import _read_packet
-
-    server = served()
-    with socket.create_connection(("127.0.0.1", server.port), timeout=2) as sock:
-        assert _read_packet(sock) == (1, b"QTM RT Interface connected\0")
-        sock.sendall(qp.encode_command("TakeControl"))
-        assert _read_packet(sock) == (1, b"You are now master\0")
-        sock.sendall(qp.encode_command("StreamFrames AllFrames 6D"))
-        assert _read_packet(sock)[0] == qp.PacketType.DATA
-        sock.sendall(qp.encode_command("Close"))
+    async def session(server):
+        reader, writer = await raw(server)
+        writer.write(qp.encode_command("TakeControl"))
+        assert await read_packet(reader) == (1, b"You are now master\0")
+        writer.write(qp.encode_command("StreamFrames AllFrames 6D"))
+        assert (await read_packet(reader))[0] == qp.PacketType.DATA
+        writer.write(qp.encode_command("Close"))
         kinds = []
         while qp.PacketType.EVENT not in kinds:
-            kind, payload = _read_packet(sock)
+            kind, payload = await read_packet(reader)
             kinds.append(kind)
-        assert payload == bytes([2])  # Connection Closed
-        tail = [k for k in kinds if k != qp.PacketType.DATA]
-        assert tail == [qp.PacketType.COMMAND, qp.PacketType.NO_MORE_DATA, qp.PacketType.EVENT]
+        writer.close()
+        return kinds, payload
+
+    kinds, payload = served(session)
+    assert payload == bytes([2])  # Connection Closed
+    tail = [k for k in kinds if k != qp.PacketType.DATA]
+    assert tail == [qp.PacketType.COMMAND, qp.PacketType.NO_MORE_DATA, qp.PacketType.EVENT]

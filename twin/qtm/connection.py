@@ -3,7 +3,8 @@
 Replies go over TCP. Frames go over TCP, or over UDP to ``(address, port)`` after
 ``StreamFrames ... UDP[:address]:port`` (a non-blocking datagram socket: a datagram that cannot
 be sent is dropped and counted, as UDP loses it). A target given as a name is resolved once, in
-the background (``loop.getaddrinfo``), never per frame nor blocking the loop; frames offered
+the background (``loop.getaddrinfo``, in the address family of the client's TCP connection),
+never per frame nor blocking the loop; frames offered
 before the address is known are dropped and counted, and a name that does not resolve gets an
 error packet and ends the UDP stream. A client whose TCP buffer holds more than
 ``max_buffered_bytes`` loses frames, and one that stops reading its replies altogether is closed.
@@ -101,7 +102,8 @@ class QtmClient:
         loop = asyncio.get_running_loop()
         self.udp = (socket.socket(socket.AF_INET, socket.SOCK_DGRAM), None)  # frames: dropped
         try:
-            found = await loop.getaddrinfo(host, port, type=socket.SOCK_DGRAM)
+            family = socket.AF_INET6 if ":" in self.host else socket.AF_INET  # the client's
+            found = await loop.getaddrinfo(host, port, family=family, type=socket.SOCK_DGRAM)
         except OSError as error:
             self.stop_udp()
             self.error(f"Cannot resolve UDP address {host!r}: {error.strerror or error}")
