@@ -1,4 +1,8 @@
-"""RobotStream: pipelined wheel commands, replies read in the background, failures surfaced."""
+"""RobotStream: pipelined wheel commands, replies read in the background, failures surfaced.
+
+Against the Python endpoint in virtual time (its waits exact, no wall time), against the C
+server (a process with its own clock) on the wall clock.
+"""
 
 from __future__ import annotations
 
@@ -6,6 +10,7 @@ import asyncio
 
 import pytest
 
+from tests.test_robot_server import _clock, run
 from twin.lab import robot_protocol as rp
 from twin.lab.robot_client import RobotClient, RobotStream
 from twin.standin.robot_server import RobotServerConfig, make_robot_server
@@ -23,7 +28,7 @@ async def _endpoint(kind: str):
     state = {"speeds": (0, 0)}
     server = make_robot_server(kind, lambda left, right: state.update(speeds=(left, right)),
                                lambda: state["speeds"],
-                               RobotServerConfig(port=0, timeout_ms=60_000))
+                               RobotServerConfig(port=0, timeout_ms=60_000), _clock())
     await server.start()
     return server, state
 
@@ -32,7 +37,7 @@ def test_pipelined_commands_are_answered_in_order(kind):
     async def session():
         server, state = await _endpoint(kind)
         client = await RobotClient.connect("127.0.0.1", server.port)
-        stream = RobotStream(client)
+        stream = RobotStream(client, clock=_clock())
         stream.start()
         for i in range(50):
             stream.send(i, -i)  # no waiting between sends
@@ -45,7 +50,7 @@ def test_pipelined_commands_are_answered_in_order(kind):
         await server.close()
         return speeds, rtts, stopped, state["speeds"]
 
-    speeds, rtts, stopped, final = asyncio.run(session())
+    speeds, rtts, stopped, final = run(kind, session)
     assert speeds == (49, -49)
     assert rtts == 50
     assert stopped and final == (0, 0)
@@ -55,7 +60,7 @@ def test_a_refused_command_surfaces_at_check(kind):
     async def session():
         server, _ = await _endpoint(kind)
         client = await RobotClient.connect("127.0.0.1", server.port)
-        stream = RobotStream(client)
+        stream = RobotStream(client, clock=_clock())
         stream.start()
         stream._write(rp.SetSpeeds(5000, 0), "d")  # bypasses the client-side types on purpose
         await asyncio.sleep(0.2)
@@ -66,7 +71,7 @@ def test_a_refused_command_surfaces_at_check(kind):
         await client.close()
         await server.close()
 
-    asyncio.run(session())
+    run(kind, session)
 
 
 def test_a_silent_robot_times_out_and_a_closed_one_is_reported(kind):
@@ -74,7 +79,7 @@ def test_a_silent_robot_times_out_and_a_closed_one_is_reported(kind):
         silent = await asyncio.start_server(lambda r, w: None, "127.0.0.1", 0)
         port = silent.sockets[0].getsockname()[1]
         client = await RobotClient.connect("127.0.0.1", port)
-        stream = RobotStream(client, reply_timeout_s=0.2)
+        stream = RobotStream(client, reply_timeout_s=0.2, clock=_clock())
         stream.start()
         stream.send(100, 100)
         stream.check()  # not yet late
@@ -87,7 +92,7 @@ def test_a_silent_robot_times_out_and_a_closed_one_is_reported(kind):
 
         server, _ = await _endpoint(kind)
         client = await RobotClient.connect("127.0.0.1", server.port)
-        stream = RobotStream(client)
+        stream = RobotStream(client, clock=_clock())
         stream.start()
         await server.close()
         await asyncio.sleep(0.2)
@@ -96,4 +101,4 @@ def test_a_silent_robot_times_out_and_a_closed_one_is_reported(kind):
         await stream.close()
         await client.close()
 
-    asyncio.run(session())
+    run(kind, session)

@@ -1,4 +1,9 @@
-"""Robot endpoint and client over real loopback sockets: commands, safety stops, bad clients."""
+"""Robot endpoint and client over real loopback sockets: commands, safety stops, bad clients.
+
+The Python endpoint runs in virtual time (server and clients on one ``VirtualClock`` loop: its
+timeouts are exact and cost no wall time); the robot's C server is a process with its own clock,
+so the tests of it run on the wall clock.
+"""
 
 from __future__ import annotations
 
@@ -7,6 +12,7 @@ import socket
 
 import pytest
 
+from twin.clock import WALL, VirtualClock, VirtualTimeLoop
 from twin.lab import robot_protocol as rp
 from twin.lab.robot_client import RobotClient, send_stop_blocking
 from twin.standin.loop_thread import LoopThread
@@ -14,14 +20,17 @@ from twin.standin.robot_server import RobotServer, RobotServerConfig, make_robot
 
 
 class Wheels:
-    """A stand-in wheel pair that records every set-point."""
+    """A stand-in wheel pair that records every set-point (and when, on ``clock``)."""
 
-    def __init__(self) -> None:
+    def __init__(self, clock=WALL) -> None:
+        self.clock = clock
         self.calls: list[tuple[int, int]] = []
+        self.times: list[float] = []
         self.speeds = (0, 0)
 
     def set(self, left: int, right: int) -> None:
         self.calls.append((left, right))
+        self.times.append(self.clock.now())
         self.speeds = (left, right)
 
     def read(self) -> tuple[int, int]:
@@ -36,10 +45,21 @@ def kind(request) -> str:
     return request.param
 
 
+def run(kind: str, session):
+    """``await session()`` in virtual time for the Python endpoint, on the wall clock for C."""
+    return VirtualClock().run(session()) if kind == "python" else asyncio.run(session())
+
+
+def _clock():
+    """The running loop's clock: its VirtualClock, or the wall clock."""
+    loop = asyncio.get_running_loop()
+    return loop.clock if isinstance(loop, VirtualTimeLoop) else WALL
+
+
 async def _server(kind: str, timeout_ms: int = 60_000, **kw) -> tuple[RobotServer, Wheels]:
-    wheels = Wheels()
+    wheels = Wheels(_clock())
     server = make_robot_server(kind, wheels.set, wheels.read,
-                               RobotServerConfig(port=0, timeout_ms=timeout_ms, **kw))
+                               RobotServerConfig(port=0, timeout_ms=timeout_ms, **kw), wheels.clock)
     await server.start()
     return server, wheels
 
@@ -83,7 +103,7 @@ def test_commands_and_replies(kind):
         await client.close()
         await server.close()
 
-    asyncio.run(session())
+    run(kind, session)
 
 
 def test_bad_lines_get_error_replies_and_the_connection_stays(kind):
@@ -94,7 +114,7 @@ def test_bad_lines_get_error_replies_and_the_connection_stays(kind):
         await server.close()
         return reply, wheels
 
-    reply, wheels = asyncio.run(session())
+    reply, wheels = run(kind, session)
     lines = reply.decode().splitlines()
     assert lines[0].startswith("!,unknown,")
     assert lines[1].startswith("!,range,")
@@ -112,7 +132,7 @@ def test_overlong_line_closes_that_connection_only(kind):
         await server.close()
         return reply
 
-    assert asyncio.run(session()).startswith(b"!,toolong,")
+    assert run(kind, session).startswith(b"!,toolong,")
 
 
 def test_command_timeout_stops_the_wheels(kind):
@@ -128,7 +148,7 @@ def test_command_timeout_stops_the_wheels(kind):
         await client.close()
         await server.close()
 
-    asyncio.run(session())
+    run(kind, session)
 
 
 def test_commanding_client_vanishing_stops_the_wheels_others_do_not(kind):
@@ -149,7 +169,7 @@ def test_commanding_client_vanishing_stops_the_wheels_others_do_not(kind):
         await _still_works(server)
         await server.close()
 
-    asyncio.run(session())
+    run(kind, session)
 
 
 def test_ten_clients_and_the_eleventh_is_busy(kind):
@@ -168,7 +188,7 @@ def test_ten_clients_and_the_eleventh_is_busy(kind):
         await _still_works(server)
         await server.close()
 
-    asyncio.run(session())
+    run(kind, session)
 
 
 def test_blocking_stop_from_another_thread(kind):
@@ -202,7 +222,8 @@ def test_both_servers_reply_byte_for_byte_alike():
         await server.close()
         return data, wheels.calls
 
-    python, c = asyncio.run(replies("python")), asyncio.run(replies("c"))
+    python = VirtualClock().run(replies("python"))
+    c = asyncio.run(replies("c"))
     assert python[0].count(b"\n") == 26
     assert c[0] == python[0]
     assert c[1] == [(0, 0), *python[1]]  # the C server also stops the wheels at start
@@ -267,19 +288,18 @@ def test_only_the_commanding_client_sets_the_timeout_in_force():
         b = await RobotClient.connect("127.0.0.1", server.port)
         await a.set_command_timeout(0.3)
         await a.set_speeds(300, 300)
-        start = asyncio.get_running_loop().time()
+        start = server.clock.now()
         await b.set_command_timeout(0.0)  # B's own; A commands, so A's 300 ms stays in force
         assert server.timeout_ms == 300
         await b.close()
-        while wheels.speeds != (0, 0) and asyncio.get_running_loop().time() - start < 2.0:
-            await asyncio.sleep(0.01)
-        stopped_after = asyncio.get_running_loop().time() - start
+        await asyncio.sleep(2.0)
         assert wheels.speeds == (0, 0) and server.timeouts == 1
-        assert 0.25 < stopped_after < 0.6
+        assert wheels.calls[-1] == (0, 0)
+        assert wheels.times[-1] - start == pytest.approx(0.3, abs=1e-3)
         await a.close()
         await server.close()
 
-    asyncio.run(session())
+    run("python", session)
 
 
 def test_a_client_timeout_applies_to_its_own_commands():
@@ -288,14 +308,41 @@ def test_a_client_timeout_applies_to_its_own_commands():
         b = await RobotClient.connect("127.0.0.1", server.port)
         await b.set_command_timeout(0.5)
         await b.set_speeds(200, 200)
-        await asyncio.sleep(0.25)  # past the server's 100 ms, within B's own 500 ms
+        await asyncio.sleep(0.49)  # past the server's 100 ms, within B's own 500 ms
         assert wheels.speeds == (200, 200) and server.timeouts == 0
-        await asyncio.sleep(0.4)
+        await asyncio.sleep(0.02)
         assert wheels.speeds == (0, 0) and server.timeouts == 1
         await b.close()
         await server.close()
 
-    asyncio.run(session())
+    run("python", session)
+
+
+def test_idle_connections_are_closed_and_free_their_slots():
+    """Slowloris (issue 27, 18): ten connections that never send a whole line hold every slot
+    only until the idle timeout; the commanding connection is kept while it commands."""
+    async def session():
+        server, wheels = await _server("python", timeout_ms=60_000, idle_timeout_s=5.0)
+        driver = await RobotClient.connect("127.0.0.1", server.port)
+        await driver.set_speeds(100, 100)  # then silent: its 60 s command timeout is in force
+        idle = [await asyncio.open_connection("127.0.0.1", server.port) for _ in range(9)]
+        idle[0][1].write(b"D,1")  # a line begun, never ended
+        busy = await _raw(server, b"B\n")
+        start = server.clock.now()
+        for reader, _ in idle:
+            assert await reader.read(1) == b""
+        closed_after_s = server.clock.now() - start
+        await _still_works(server)
+        await asyncio.sleep(32.5)
+        assert wheels.speeds == (100, 100)  # the commanding connection is still there
+        idle_closes = server.idle_closes
+        await driver.close()
+        await server.close()
+        return busy, closed_after_s, idle_closes
+
+    busy, closed_after_s, idle_closes = run("python", session)
+    assert busy.startswith(b"!,busy,")
+    assert closed_after_s == pytest.approx(5.0, abs=0.01) and idle_closes == 9
 
 
 @pytest.mark.parametrize("timeout_ms", [0, -5, 60_001, True])
@@ -309,25 +356,20 @@ def test_the_server_timeout_must_be_positive(timeout_ms):
 
 def test_a_client_that_pipelines_and_leaves_costs_a_few_log_lines(caplog):
     """Issue 17 case 11: 200 000 pipelined E, then a reset: no line per unsent reply."""
-    import threading
-
-    def flood(port: int) -> None:
-        with socket.create_connection(("127.0.0.1", port)) as sock:
-            sock.sendall(b"E\n" * 200_000)
-            sock.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, b"\1\0\0\0\0\0\0\0")
-
     async def session():
         server, _ = await _server("python")
-        thread = threading.Thread(target=flood, args=(server.port,))
-        thread.start()
-        while thread.is_alive():
-            await asyncio.sleep(0.05)
+        _, writer = await asyncio.open_connection("127.0.0.1", server.port)
+        writer.write(b"E\n" * 200_000)
+        await writer.drain()
+        sock = writer.get_extra_info("socket")
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, b"\1\0\0\0\0\0\0\0")
+        writer.transport.abort()
         await asyncio.sleep(0.5)
         await _still_works(server)
         await server.close()
 
     with caplog.at_level("INFO"):
-        asyncio.run(session())
+        run("python", session)
     assert len(caplog.records) < 20, [r.getMessage() for r in caplog.records[:5]]
 
 
@@ -338,7 +380,7 @@ def test_bad_lines_are_logged_a_few_times_then_counted(caplog):
         await server.close()
 
     with caplog.at_level("INFO"):
-        asyncio.run(session())
+        run("python", session)
     messages = [r.getMessage() for r in caplog.records]
     assert sum("unknown command" in m for m in messages) == 5
     assert any("495 more unknown" in m for m in messages)

@@ -93,6 +93,7 @@ class RobotServer:
         self._timer: asyncio.TimerHandle | None = None
         self._clients: set[object] = set()
         self._server: asyncio.base_events.Server | None = None
+        self._all_gone: asyncio.Event | None = None  # set when the last client has gone
 
     async def start(self) -> None:
         """Bind and listen."""
@@ -114,6 +115,10 @@ class RobotServer:
                 writer.close()
             with contextlib.suppress(Exception):
                 await asyncio.wait_for(self._server.wait_closed(), 2.0)
+            if self._clients:  # each handler ends its connection (and logs its summary)
+                self._all_gone = asyncio.Event()
+                with contextlib.suppress(asyncio.TimeoutError):
+                    await asyncio.wait_for(self._all_gone.wait(), 2.0)
 
     @property
     def client_count(self) -> int:
@@ -183,9 +188,11 @@ class RobotServer:
                 self._apply(0, 0, None, f"commanding client {name} disconnected")
                 self._arm_timer()
             self._timeouts_ms.pop(writer, None)
-            await close_connection(writer)
             noise.summarise()
+            await close_connection(writer)
             LOG.info("robot: %s disconnected", name)
+            if not self._clients and self._all_gone is not None:
+                self._all_gone.set()
 
     async def _serve(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter,
                      name: str, noise: _Noise) -> None:
