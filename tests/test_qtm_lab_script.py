@@ -1,4 +1,5 @@
-"""A lab's own script, written with the stock ``qtm_rt`` client, against a real ``twin serve``.
+"""A lab's own script, written with the stock ``qtm_rt`` client, against ``twin serve`` (in
+this process, in virtual time).
 
 Take control, New, Start, await Capture Started, stream 6D + 6DEuler + 3D, Stop, await Capture
 Stopped, Save, await Capture Saved, release; a client pinned to protocol 1.19 that parses the 6D
@@ -11,22 +12,21 @@ from __future__ import annotations
 import asyncio
 import itertools
 import math
-import time
 import xml.etree.ElementTree as ET
 
 import pytest
 import qtm_rt
 
-from tests.test_qtm_sdk_examples import serve  # noqa: F401  (the fixture)
+from tests.test_qtm_sdk_examples import OFF_GRID_S, serve  # noqa: F401  (the fixture)
 from twin.lab.robot_client import RobotClient
 from twin.qtm.markers import KHEPERA_CAP_MM
 
 
 def test_lab_script_capture_stream_6d_euler_3d_and_save(serve, tmp_path):  # noqa: F811
-    port, _ = serve()
     events: list = []
 
-    async def script():
+    async def script(server):
+        port = server.qtm_port
         connection = await qtm_rt.connect("127.0.0.1", port, on_event=events.append)
         replies = [await connection.take_control("")]
         replies.append(await connection.new())
@@ -34,7 +34,7 @@ def test_lab_script_capture_stream_6d_euler_3d_and_save(serve, tmp_path):  # noq
         await connection.await_event(qtm_rt.QRTEvent.EventCaptureStarted, timeout=5)
         got = []
         await connection.stream_frames(components=["6d", "6deuler", "3d"], on_packet=got.append)
-        await asyncio.sleep(1.0)
+        await asyncio.sleep(1.0 + OFF_GRID_S)
         await connection.stream_frames_stop()
         replies.append(await connection.stop())
         await connection.await_event(qtm_rt.QRTEvent.EventCaptureStopped, timeout=5)
@@ -46,7 +46,7 @@ def test_lab_script_capture_stream_6d_euler_3d_and_save(serve, tmp_path):  # noq
         connection.disconnect()
         return replies, got, refused.value.value
 
-    replies, got, refused = asyncio.run(script())
+    replies, got, refused = serve(script)
     assert replies == [b"You are now master", b"Already connected", b"Starting measurement",
                        b"Stopping measurement", b"Measurement saved",
                        b"You are now a regular client"]
@@ -79,9 +79,9 @@ def test_lab_script_capture_stream_6d_euler_3d_and_save(serve, tmp_path):  # noq
 
 
 def test_client_pinned_to_1_19_parses_the_6d_parameters(serve):  # noqa: F811
-    port, _ = serve("--target-body", "target")
 
-    async def pinned():
+    async def pinned(server):
+        port = server.qtm_port
         connection = await qtm_rt.connect("127.0.0.1", port, version="1.19")
         assert connection is not None
         xml = await connection.get_parameters(["6d"])
@@ -92,7 +92,7 @@ def test_client_pinned_to_1_19_parses_the_6d_parameters(serve):  # noqa: F811
         connection.disconnect()
         return xml, every, got
 
-    xml, every, got = asyncio.run(pinned())
+    xml, every, got = serve(pinned, target_body="target")
     root = ET.fromstring(xml)
     assert root.tag == "QTM_Parameters_Ver_1.19"
     six = root.find("The_6D")
@@ -111,13 +111,14 @@ def test_client_pinned_to_1_19_parses_the_6d_parameters(serve):  # noqa: F811
 
 
 def test_capture_clock_runs_through_the_start_of_the_scenario(serve):  # noqa: F811
-    port, robot_port = serve()
 
-    async def across_start():
+    async def across_start(server):
+        port = server.qtm_port
+        robot_port = server.robot_port
         connection = await qtm_rt.connect("127.0.0.1", port)
         got: list[tuple[float, object]] = []
         await connection.stream_frames(components=["6d"],
-                                       on_packet=lambda p: got.append((time.monotonic(), p)))
+                                       on_packet=lambda p: got.append((server.clock.now(), p)))
         await asyncio.sleep(1.5)
         robot = await RobotClient.connect("127.0.0.1", robot_port)
         await robot.set_speeds(300, 300)  # starts the scenario clock
@@ -126,11 +127,13 @@ def test_capture_clock_runs_through_the_start_of_the_scenario(serve):  # noqa: F
         connection.disconnect()
         return got
 
-    got = asyncio.run(across_start())
+    got = serve(across_start)
     numbers = [p.framenumber for _, p in got]
     assert numbers == list(range(numbers[0], numbers[0] + len(numbers)))
     assert {b.timestamp - a.timestamp for (_, a), (_, b) in itertools.pairwise(got)} == {10_000}
-    rate = (len(got) - 1) / (got[-1][0] - got[0][0])
-    assert rate == pytest.approx(100.0, rel=0.05)  # loose: the precise figure is the benchmark's
+    gaps = [b - a for (a, _), (b, _) in itertools.pairwise(got)]
+    odd = [g for g in gaps if abs(g - 0.01) > 1e-9]
+    print("arrival gaps off the 10 ms grid:", odd)
+    assert len(odd) <= 1 and all(0 < g < 0.01 + 0.02 for g in odd)
     xs = [p.get_6d()[1][0][0].x for _, p in got]
     assert max(xs[:100]) - min(xs[:100]) < 1e-3 < max(xs) - min(xs)  # at rest, then moving

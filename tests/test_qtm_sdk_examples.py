@@ -1,4 +1,5 @@
-"""Lab scripts written with Qualisys' stock ``qtm_rt`` client against a real ``twin serve`` process.
+"""Lab scripts written with Qualisys' stock ``qtm_rt`` client against ``twin serve`` (in this
+process, in virtual time: the scripts' sleeps and the server's pacing take no wall time).
 
 Each test does what one of the SDK's examples does (only host, port and body name changed; sleeps
 shortened): the basic example (3D stream), the 6DOF streaming example (TakeControl, Load, Start
@@ -11,43 +12,49 @@ from __future__ import annotations
 
 import asyncio
 import math
-import re
-import subprocess
-import sys
 import xml.etree.ElementTree as ET
 
 import pytest
 import qtm_rt
 
+from twin.clock import VirtualClock
+from twin.paths import DEFAULT_SCENARIO
 from twin.qtm.markers import KHEPERA_CAP_MM
+from twin.scenario import load_scenario
+from twin.standin.serve import ServeConfig, TwinServer
 
-READY = re.compile(r"ready qtm=\S+:(\d+) robot=\S+:(\d+)")
 BODY = "khepera"
+OFF_GRID_S = 0.000_313_7
+"""Added to a script's sleep before ``stream_frames_stop`` [s]. ``stream_frames`` returns with
+the first frame, so a sleep of whole frame periods ends as the next frame is sent; the stock
+client then hands that frame (sent before its StreamFrames Stop arrived) to its next command as
+the reply. Real time rarely lines up so exactly; virtual time always does."""
 
 
 @pytest.fixture
 def serve(tmp_path):
-    """Start ``twin serve`` in ``tmp_path`` (where QTM ``Save`` writes); yields a starter that
-    returns the (qtm, robot) ports."""
-    processes: list[subprocess.Popen] = []
+    """``serve(session, **config)``: ``twin serve`` of the default scenario (30 s) in this
+    process, in virtual time, QTM ``Save`` writing to ``tmp_path``; returns ``await
+    session(server)`` (the client's sleeps and waits take no wall time)."""
 
-    def start(*extra: str) -> tuple[int, int]:
-        argv = [sys.executable, "-c", "import sys; from twin.cli import main; sys.exit(main())",
-                "serve", "--set", "duration_s=30", "--qtm-port", "0", "--robot-port", "0",
-                "--linger-s", "0.2", "--quiet", *extra]
-        process = subprocess.Popen(argv, stdout=subprocess.PIPE, text=True, cwd=tmp_path)
-        processes.append(process)
-        match = READY.search(process.stdout.readline())
-        assert match, "no ready line from twin serve"
-        return int(match[1]), int(match[2])
+    def run(session, **config):
+        clock = VirtualClock()
+        scenario = load_scenario(DEFAULT_SCENARIO, ["duration_s=30"])
 
-    yield start
-    for process in processes:
-        process.send_signal(2)
-        try:
-            process.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            process.kill()
+        async def main():
+            server = TwinServer(scenario, ServeConfig(qtm_port=0, robot_port=0, linger_s=0.2,
+                                                      save_dir=tmp_path, **config), clock)
+            await server.start()
+            playing = asyncio.get_running_loop().create_task(server.run())
+            try:
+                return await session(server)
+            finally:
+                playing.cancel()
+                await server.close()
+
+        return clock.run(main())
+
+    return run
 
 
 def body_index(xml_string: bytes) -> dict[str, int]:
@@ -57,9 +64,9 @@ def body_index(xml_string: bytes) -> dict[str, int]:
 
 
 def test_basic_example_streams_3d_markers(serve):
-    port, _ = serve()
 
-    async def basic():
+    async def basic(server):
+        port = server.qtm_port
         connection = await qtm_rt.connect("127.0.0.1", port)
         got = []
         await connection.stream_frames(components=["3d"], on_packet=got.append)
@@ -67,7 +74,7 @@ def test_basic_example_streams_3d_markers(serve):
         connection.disconnect()
         return got
 
-    got = asyncio.run(basic())
+    got = serve(basic)
     assert len(got) >= 30
     header, markers = got[-1].get_3d_markers()
     assert header.marker_count == len(KHEPERA_CAP_MM) == len(markers)
@@ -75,9 +82,9 @@ def test_basic_example_streams_3d_markers(serve):
 
 
 def test_6dof_example_take_control_load_rtfromfile(serve):
-    port, _ = serve()
 
-    async def six_dof():
+    async def six_dof(server):
+        port = server.qtm_port
         connection = await qtm_rt.connect("127.0.0.1", port)
         async with qtm_rt.TakeControl(connection, "password"):
             loaded = await connection.load("Demo.qtm")
@@ -92,7 +99,7 @@ def test_6dof_example_take_control_load_rtfromfile(serve):
         connection.disconnect()
         return loaded, started, index, enabled, got
 
-    loaded, started, index, enabled, got = asyncio.run(six_dof())
+    loaded, started, index, enabled, got = serve(six_dof)
     assert (loaded, started) == (b"Measurement loaded", b"Starting RT from file")
     assert index == {BODY: 0} and enabled == 1
     first, last = (p.get_6d()[1][index[BODY]][0] for p in (got[0], got[-1]))
@@ -102,9 +109,9 @@ def test_6dof_example_take_control_load_rtfromfile(serve):
 
 
 def test_control_example_capture_stop_save(serve, tmp_path):
-    port, _ = serve()
 
-    async def control():
+    async def control(server):
+        port = server.qtm_port
         connection = await qtm_rt.connect("127.0.0.1", port)
         async with qtm_rt.TakeControl(connection, "password"):
             state = await connection.get_state()
@@ -121,7 +128,7 @@ def test_control_example_capture_stop_save(serve, tmp_path):
         connection.disconnect()
         return state, saved, stopped_state
 
-    state, saved, stopped_state = asyncio.run(control())
+    state, saved, stopped_state = serve(control)
     assert state == qtm_rt.QRTEvent.EventConnected
     assert saved == b"Measurement saved"
     assert stopped_state == qtm_rt.QRTEvent.EventCaptureStopped
@@ -159,7 +166,7 @@ async def _everything_round(port: int, events: list) -> dict:
         await connection.stream_frames(components=["3d"], on_packet=queue.put_nowait)
         await asyncio.sleep(0.3)
         await connection.byte_order()
-        await asyncio.sleep(0.3)
+        await asyncio.sleep(0.3 + OFF_GRID_S)
         await connection.stream_frames_stop()
         seen["streamed"] = queue.qsize()
         seen["params"] = await connection.get_parameters(parameters=["3d"])
@@ -186,13 +193,13 @@ async def _everything_round(port: int, events: list) -> dict:
 
 
 def test_asyncio_everything_example_twice_round(serve, tmp_path):
-    port, _ = serve("--wait-for-trigger")
     events: list = []
 
-    async def everything():
+    async def everything(server):
+        port = server.qtm_port
         return [await _everything_round(port, events) for _ in range(2)]
 
-    first, second = asyncio.run(everything())
+    first, second = serve(everything, wait_for_trigger=True)
     assert first["close"] == b"Closing connection" and second["close"] == b"No connection to close"
     assert len(first["current"][1]) == 4 and first["streamed"] >= 30
     assert b"2d is not available" in first["refused"]

@@ -20,6 +20,10 @@ from twin.qtm.server import QtmServer, QtmServerConfig
 
 RATE_HZ = 100.0
 BODIES = ("khepera", "target")
+OFF_GRID_S = 0.000_313_7
+"""The clients start this far off the producer's 10 ms grid [s], so a client's sleep never ends
+in the loop pass that sends a frame (the stock client would take a frame sent just before its
+StreamFrames Stop as the reply to its next command)."""
 
 
 def pose_of(n: int) -> tuple[float, float, float, float]:
@@ -57,6 +61,7 @@ def served(body: Callable[[QtmServer], Awaitable[Any]], *, producer: bool = True
         await server.start()
         task = asyncio.get_running_loop().create_task(produce(server)) if producer else None
         try:
+            await asyncio.sleep(OFF_GRID_S)
             return await body(server)
         finally:
             if task is not None:
