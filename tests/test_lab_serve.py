@@ -1,4 +1,5 @@
-"""``twin serve`` as a real process, driven by the stock ``qtm_rt`` client and the robot client.
+"""``twin serve`` driven by the stock ``qtm_rt`` client and the robot client: once as a real
+process on the wall clock (the smoke test of the real command), once in virtual time.
 
 The scenario is the paper's, 5 s long, with a MoCap blackout from 1.5 s to 2.0 s. The client's
 decoded positions are compared with the ground truth ``twin serve`` writes (the true pose at
@@ -20,6 +21,7 @@ from pathlib import Path
 import pytest
 import qtm_rt
 
+from tests.test_qtm_sdk_examples import serve  # noqa: F401  (the fixture)
 from twin.lab.robot_client import RobotClient
 
 READY = re.compile(r"ready qtm=\S+:(\d+) robot=\S+:(\d+)")
@@ -81,7 +83,7 @@ def test_stock_client_streams_the_twin(tmp_path):
 
     times = [t for t, _ in got]
     rate = (len(times) - 1) / (times[-1] - times[0])
-    assert rate == pytest.approx(100.0, rel=0.05)
+    assert rate == pytest.approx(100.0, rel=0.2)  # generous: a wall-clock smoke on any load
 
     # robot commands reach the Plant through its link model: the wheels follow D,300,300
     assert speeds[0] == pytest.approx(300, abs=15) and speeds[1] == pytest.approx(300, abs=15)
@@ -112,32 +114,30 @@ def test_stock_client_streams_the_twin(tmp_path):
     assert max(errors) < 6 * NOISE_M
 
 
-def test_serve_waits_for_the_first_command_and_streams_the_robot_at_rest(tmp_path):
-    process, qtm_port, robot_port = start_serve(tmp_path)
+def test_serve_waits_for_the_first_command_and_streams_the_robot_at_rest(serve):  # noqa: F811
+    """In this process, in virtual time: frames of the robot at rest until the first non-zero
+    wheel command (a stop does not count), then the scenario clock runs."""
 
-    async def session():
-        connection = await qtm_rt.connect("127.0.0.1", qtm_port)
+    async def session(server):
+        connection = await qtm_rt.connect("127.0.0.1", server.qtm_port)
         got = []
         await connection.stream_frames(components=["6d"], on_packet=got.append)
         await asyncio.sleep(0.5)
         before = [p.get_6d()[1][0][0] for p in got]
-        robot = await RobotClient.connect("127.0.0.1", robot_port)
+        robot = await RobotClient.connect("127.0.0.1", server.robot_port)
         await robot.stop()  # a stop does not start the clock
         await asyncio.sleep(0.2)
+        started_after_stop = server.wall_elapsed_s()
         n_idle = len(got)
         await robot.set_speeds(400, 400)  # this does
         await asyncio.sleep(0.5)
         moving = [p.get_6d()[1][0][0] for p in got[n_idle:]]
         await robot.close()
         connection.disconnect()
-        return before, moving
+        return before, started_after_stop, moving
 
-    try:
-        before, moving = asyncio.run(session())
-    finally:
-        process.send_signal(2)
-        process.wait(timeout=20)
-    assert len(before) >= 40
+    before, started_after_stop, moving = serve(session)
+    assert len(before) == 50 and started_after_stop == 0.0
     assert {(p.x, p.y) for p in before} == {(before[0].x, before[0].y)}  # at rest
     assert before[0].x == pytest.approx(1000.0, abs=1.0)  # the scenario's start (1.0, 0.8) m
     assert before[0].y == pytest.approx(800.0, abs=1.0)
