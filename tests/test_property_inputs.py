@@ -5,10 +5,9 @@ and on the sockets a protocol reply; never an exception escaping, never a dead s
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
-import socket
 import struct
-import time
 from pathlib import Path
 
 import pytest
@@ -16,13 +15,13 @@ import tomli_w
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from twin.clock import VirtualClock
 from twin.errors import ScenarioError, ScenarioFileError
 from twin.paths import DEFAULT_SCENARIO
 from twin.qtm import protocol as qp
 from twin.qtm.server import QtmServer, QtmServerConfig
 from twin.scenario import load_scenario, read_toml
 from twin.scenario.schema import SCHEMA
-from twin.standin.loop_thread import LoopThread
 from twin.standin.robot_server import RobotServer, RobotServerConfig
 from twin.sweep.spec import check_runs, expand, load_sweep
 
@@ -127,56 +126,70 @@ class Wheels:
         self.speeds = (left, right)
 
 
-@pytest.fixture(scope="module")
-def servers():
-    with LoopThread() as loop:
+def against_servers(session):
+    """``await session(robot, qtm)`` with fresh robot and QTM servers, in virtual time (the
+    wait for a quiet line costs no wall time)."""
+    clock = VirtualClock()
+
+    async def main():
         wheels = Wheels()
-        robot = RobotServer(wheels.set, lambda: wheels.speeds, RobotServerConfig(port=0))
-        qtm = QtmServer(QtmServerConfig(port=0, body_names=("khepera",), frequency_hz=100.0))
-        loop.run(robot.start())
-        loop.run(qtm.start())
-        yield robot, qtm
-        loop.run(robot.close())
-        loop.run(qtm.close())
-
-
-def _exchange(port: int, payload: bytes, quiet_s: float = 0.08) -> bytes:
-    with socket.create_connection(("127.0.0.1", port), timeout=2) as sock:
-        sock.settimeout(quiet_s)
-        with_welcome = b""
+        robot = RobotServer(wheels.set, lambda: wheels.speeds, RobotServerConfig(port=0),
+                            clock=clock)
+        qtm = QtmServer(QtmServerConfig(port=0, body_names=("khepera",), frequency_hz=100.0),
+                        clock=clock)
+        await robot.start()
+        await qtm.start()
         try:
-            sock.sendall(payload)
-        except OSError:  # the server closed on us mid-send (toolong, packet size)
-            return with_welcome
-        deadline = time.monotonic() + 2.0
-        while time.monotonic() < deadline:
-            try:
-                chunk = sock.recv(65536)
-            except (TimeoutError, OSError):
-                break
-            if not chunk:
-                break
-            with_welcome += chunk
-        return with_welcome
+            return await session(robot, qtm)
+        finally:
+            await robot.close()
+            await qtm.close()
+
+    return clock.run(main())
+
+
+async def _exchange(port: int, payload: bytes, quiet_s: float = 0.08) -> bytes:
+    """Send ``payload``; everything the server sends until it closes or is quiet for
+    ``quiet_s`` [s] (at most 2 s)."""
+    reader, writer = await asyncio.open_connection("127.0.0.1", port)
+    received = b""
+    try:
+        writer.write(payload)
+        await writer.drain()
+    except OSError:  # the server closed on us mid-send (toolong, packet size)
+        writer.close()
+        return received
+    end = asyncio.get_running_loop().time() + 2.0
+    while asyncio.get_running_loop().time() < end:
+        try:
+            chunk = await asyncio.wait_for(reader.read(65536), quiet_s)
+        except (asyncio.TimeoutError, OSError):
+            break
+        if not chunk:
+            break
+        received += chunk
+    writer.close()
+    return received
 
 
 REPLY_LETTERS = set("dsebt!")
 
 
-@settings(max_examples=25, deadline=None,
-          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=25, deadline=None)
 @given(payload=st.one_of(
     st.binary(max_size=300),
     st.lists(st.sampled_from([b"D,300,300", b"E", b"S", b"B", b"T,0", b"T,99999", b"D,1e3,0",
                               b"D,-1200,1200", b"\xff\xfe", b"x" * 70, b"", b"D,,", b"T,-1"]),
              max_size=20).map(lambda parts: b"\n".join(parts) + b"\n"),
 ))
-def test_robot_endpoint_answers_every_line_with_a_reply(servers, payload):
-    robot, _ = servers
-    replies = _exchange(robot.port, payload)
+def test_robot_endpoint_answers_every_line_with_a_reply(payload):
+    async def session(robot, _qtm):
+        return await _exchange(robot.port, payload), await _exchange(robot.port, b"B\n")
+
+    replies, fresh = against_servers(session)
     for line in replies.split(b"\n")[:-1]:
         assert line[:1].decode("ascii", "replace") in REPLY_LETTERS, line
-    assert _exchange(robot.port, b"B\n") == b"b,1,khepera-twin\n"
+    assert fresh == b"b,1,khepera-twin\n"
 
 
 def _packets(data: bytes) -> list[tuple[int, bytes]]:
@@ -189,8 +202,7 @@ def _packets(data: bytes) -> list[tuple[int, bytes]]:
     return out
 
 
-@settings(max_examples=25, deadline=None,
-          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=25, deadline=None)
 @given(payload=st.one_of(
     st.binary(max_size=300),
     st.lists(st.sampled_from(["Version 1.25", "version 9", "GetParameters 6d", "StreamFrames",
@@ -200,11 +212,14 @@ def _packets(data: bytes) -> list[tuple[int, bytes]]:
     st.builds(lambda size, kind, body: struct.pack("<II", size, kind) + body,
               st.integers(0, 2**32 - 1), st.integers(0, 2**32 - 1), st.binary(max_size=64)),
 ))
-def test_qtm_server_answers_with_packets_and_survives(servers, payload):
-    _, qtm = servers
-    packets = _packets(_exchange(qtm.port, payload))
+def test_qtm_server_answers_with_packets_and_survives(payload):
+    async def session(_robot, qtm):
+        return await _exchange(qtm.port, payload), await _exchange(qtm.port, b"")
+
+    replies, fresh = against_servers(session)
+    packets = _packets(replies)
     assert packets and packets[0][1].startswith(qp.WELCOME.encode())
-    fresh = _packets(_exchange(qtm.port, b""))
+    fresh = _packets(fresh)
     assert fresh and fresh[0][1].startswith(qp.WELCOME.encode())
 
 
