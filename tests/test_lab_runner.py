@@ -89,14 +89,15 @@ class Outcome:
 def lab_run(duration_s: float = 2.0, *, pose=circle_pose, occluded: bool = False,
             stall_at_s: float | None = None, close_qtm_at_s: float | None = None,
             before_tick: Callable[[LabRunner, int], None] | None = None,
-            robot_timeout_ms: int = 60_000, **config) -> Outcome:
+            robot_timeout_ms: int = 60_000, scenario_extra: tuple[str, ...] = (),
+            **config) -> Outcome:
     """QTM server + a 100 Hz producer task + recording robot + the runner on a virtual clock.
 
     stall_at_s: the producer stops publishing then; close_qtm_at_s: the QTM server closes then;
     before_tick(runner, k): called before each controller tick (a stall advances the clock).
     """
     clock = VirtualClock()
-    sc = scenario(duration_s)
+    sc = scenario(duration_s, *scenario_extra)
     qtm = QtmServer(QtmServerConfig(port=0, body_names=("khepera",), frequency_hz=RATE_HZ),
                     clock=clock)
     robot = RecordingRobot(clock, robot_timeout_ms)

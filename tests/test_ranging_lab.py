@@ -1,29 +1,24 @@
 """The lab runner with ``ranging.source = "radio"``: the radio model on the measured MoCap range,
-over real loopback sockets (the synthetic robot of ``test_lab_runner`` circles at r = 1 m)."""
+over real loopback sockets in virtual time (the synthetic robot of ``test_lab_runner`` circles
+at r = 1 m)."""
 
 from __future__ import annotations
 
-import asyncio
-
 import numpy as np
 
-from twin.lab.runner import run_lab
 from twin.robot.ranging import RadioRanging
 from twin.scenario.streams import RunGenerators
 
-from .test_lab_runner import Lab, scenario
+from .test_lab_runner import lab_run, scenario
 
 
 def test_lab_run_takes_its_range_from_the_emulated_radio():
-    sc = scenario(2.0, "ranging.source=radio", "ranging.rate_hz=50", "ranging.noise_std_m=0.05",
-                  "estimator.kind=kalman")  # fmt: skip
-    setup = Lab()
-    try:
-        result = asyncio.run(run_lab(sc, setup.config()))
-    finally:
-        setup.close()
+    extra = ("ranging.source=radio", "ranging.rate_hz=50", "ranging.noise_std_m=0.05",
+             "estimator.kind=kalman")
+    sc = scenario(2.0, *extra)
+    result = lab_run(2.0, scenario_extra=extra)
     assert result.summary["status"] == "ok", result.summary["error"]
-    cols = result.trace.view()
+    cols = result.runner.trace.view()
     readings = cols["range_meas_m"][np.isfinite(cols["range_meas_m"])]
     distinct = np.unique(readings)
     assert 70 <= distinct.size <= 101  # 50 readings per second, 2 s
