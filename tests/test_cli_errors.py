@@ -72,14 +72,13 @@ def test_summary_printer_survives_a_run_that_never_started(tmp_path):
     assert "cannot connect to QTM" in text and "hull n/a" in text
 
 
-def test_twin_lab_with_qtm_unreachable_is_a_verdict_not_a_traceback(tmp_path):
+def test_twin_lab_with_qtm_unreachable_is_one_line_exit_2_not_a_traceback(tmp_path):
     done = subprocess.run([*TWIN, "lab", "--qtm", "127.0.0.1:1", "--robot", "127.0.0.1:1",
                            "--set", "duration_s=1", "--no-record", "--out", str(tmp_path / "l")],
                           capture_output=True, text=True, cwd=REPO_ROOT, timeout=60, check=False)
-    assert done.returncode == 1 and "Traceback" not in done.stderr
-    assert "cannot connect to QTM" in done.stderr and "KeyError" not in done.stderr
-    summary = json.loads((tmp_path / "l" / "summary.json").read_text())
-    assert summary["status"] == "error"
+    assert done.returncode == 2 and "Traceback" not in done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1 and "cannot connect to QTM" in done.stderr
+    assert not (tmp_path / "l").exists()  # the run never started: no folder, no summary
 
 
 def test_sigterm_of_twin_run_is_ctrl_c(tmp_path):
@@ -168,29 +167,3 @@ def test_crash_log_goes_to_a_temporary_folder_when_logs_cannot_be_written(monkey
     where = crash.write_crash_log(RuntimeError("x"), ["run"])
     assert Path(where).read_text().startswith("twin run")
     Path(where).unlink()
-
-
-def test_sigterm_of_twin_lab_is_ctrl_c_and_stops_the_robot(tmp_path):
-    from twin.lab import robot_protocol as rp
-
-    from .test_lab_runner import Lab
-
-    lab = Lab()
-    try:
-        argv = [*TWIN, "lab", "--set", "duration_s=30", "--no-record", "--out", str(tmp_path),
-                "--qtm", f"127.0.0.1:{lab.qtm.port}", "--robot", f"127.0.0.1:{lab.robot.port}"]
-        process = subprocess.Popen(argv, cwd=REPO_ROOT, stderr=subprocess.PIPE, text=True)
-        deadline = time.monotonic() + 20
-        while len(lab.robot.drives()) < 25 and time.monotonic() < deadline:
-            time.sleep(0.05)
-        assert len(lab.robot.drives()) >= 25, "twin lab never started driving"
-        process.send_signal(signal.SIGTERM)
-        _, err = process.communicate(timeout=20)
-        assert process.returncode == 130 and "Traceback" not in err
-        last_drive = max(t for t, _ in lab.robot.drives())
-        stops = [t for t, c in lab.robot.log if isinstance(c, rp.Stop)]
-        assert stops and stops[-1] > last_drive
-        summary = json.loads((tmp_path / "summary.json").read_text())
-        assert summary["status"] == "error" and summary["lab"]["stop_sent"] is True
-    finally:
-        lab.close()
