@@ -131,12 +131,12 @@ class LabRunner:
         qtm_at = f"QTM at {cfg.qtm_host}:{cfg.qtm_port}"
         self.qtm = await _within(qtm_rt.connect(cfg.qtm_host, cfg.qtm_port, timeout=timeout_s,
                                                 on_disconnect=self._on_qtm_disconnect),
-                                 timeout_s, f"{qtm_at}: no answer to the version handshake")
+                                 timeout_s, qtm_at, "the version handshake")
         if self.qtm is None:
             raise LabConnectError(f"cannot connect to {qtm_at} (refused, unreachable, or not a "
                                   "QTM RT server)")
-        xml = await _within(self.qtm.get_parameters(["6d"]), timeout_s,
-                            f"{qtm_at}: no answer to GetParameters 6D")
+        xml = await _within(self.qtm.get_parameters(["6d"]), timeout_s, qtm_at,
+                            "GetParameters 6D")
         try:
             self.body = body_index(xml, cfg.body)
         except (LabError, ET.ParseError) as error:
@@ -166,8 +166,8 @@ class LabRunner:
         self.receiver = FrameReceiver(self.body, self.clock)
         await _within(self.qtm.stream_frames(frames=cfg.stream, components=["6d"],
                                              on_packet=self._on_packet),
-                      cfg.connect_timeout_s, f"QTM at {cfg.qtm_host}:{cfg.qtm_port}: no answer "
-                      "to StreamFrames")
+                      cfg.connect_timeout_s, f"QTM at {cfg.qtm_host}:{cfg.qtm_port}",
+                      "StreamFrames")
         try:
             await asyncio.wait_for(self.receiver.first_valid.wait(), cfg.preflight_timeout_s)
         except asyncio.TimeoutError as error:
@@ -357,11 +357,12 @@ async def run_lab(scenario: Scenario, config: RunnerConfig, sinks: Sequence[Trac
     return await LabRunner(scenario, config, sinks, clock=clock).run()
 
 
-async def _within(awaitable: Any, timeout_s: float, what: str) -> Any:
-    """``await awaitable`` for at most ``timeout_s`` [s]; ``LabConnectError(what)`` after."""
+async def _within(awaitable: Any, timeout_s: float, peer: str, request: str) -> Any:
+    """``await awaitable`` (``peer``'s answer to ``request``) for at most ``timeout_s`` [s];
+    ``LabConnectError`` naming both when it does not come or is an error packet."""
     try:
         return await asyncio.wait_for(awaitable, timeout_s)
     except asyncio.TimeoutError:
-        raise LabConnectError(f"{what} within {timeout_s:g} s") from None
+        raise LabConnectError(f"{peer}: no answer to {request} within {timeout_s:g} s") from None
     except qtm_rt.QRTCommandException as error:
-        raise LabConnectError(f"{what.split(':')[0]}: {error}") from None
+        raise LabConnectError(f"{peer}: {request} refused: {error}") from None
