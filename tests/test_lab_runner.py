@@ -295,7 +295,14 @@ def test_a_qtm_that_never_answers_get_parameters_times_out():
     assert took_s == pytest.approx(3.0, abs=0.01)
 
 
-def test_qtm_and_robot_ports_swapped_is_a_connect_error():
+@pytest.mark.parametrize(("swap", "words"), [
+    ("both", "QTM at 127.0.0.1:{robot}: no answer to the version handshake within 2 s"),
+    ("robot", "cannot use the robot at 127.0.0.1:{qtm}: robot 127.0.0.1:{qtm} did not answer "
+              "within 2.0 s"),
+])
+def test_qtm_and_robot_ports_swapped_is_a_connect_error(swap, words):
+    """Issue 27, 4: QTM pointed at the robot's port (and the robot at QTM's), or only the robot
+    at QTM's: a timeout, one line naming the peer, no summary."""
     clock = VirtualClock()
 
     async def main():
@@ -304,17 +311,18 @@ def test_qtm_and_robot_ports_swapped_is_a_connect_error():
         await qtm.start()
         await robot.start()
         try:
+            qtm_port = robot.port if swap == "both" else qtm.port
             runner = LabRunner(scenario(1.0), RunnerConfig(
-                qtm_port=robot.port, robot_port=qtm.port, connect_timeout_s=2.0), clock=clock)
+                qtm_port=qtm_port, robot_port=qtm.port, connect_timeout_s=2.0), clock=clock)
             with pytest.raises(LabConnectError) as caught:
                 await runner.run()
-            return caught.value, runner
+            return caught.value, runner, qtm.port, robot.port
         finally:
             await robot.close()
             await qtm.close()
 
-    error, runner = clock.run(main())
-    assert "no answer to the version handshake within 2 s" in str(error)
+    error, runner, qtm_port, robot_port = clock.run(main())
+    assert str(error) == words.format(qtm=qtm_port, robot=robot_port)
     assert runner.summary is None
 
 
