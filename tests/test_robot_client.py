@@ -41,10 +41,9 @@ def test_pipelined_commands_are_answered_in_order(kind):
         stream.start()
         for i in range(50):
             stream.send(i, -i)  # no waiting between sends
-        await asyncio.sleep(0.2)
+        stopped = await stream.stop()  # its reply comes after every earlier one
         stream.check()
         speeds, rtts = stream.speeds, len(stream.rtt_s)
-        stopped = await stream.stop()
         await stream.close()
         await client.close()
         await server.close()
