@@ -67,6 +67,14 @@ def format_lab(summary: dict[str, Any]) -> str:
             f"{ms('robot_rtt_mean_s')}; stop sent: {lab.get('stop_sent')}")
 
 
+def refused_at_once(out: Path | None, overwrite: bool) -> bool:
+    """Whether claiming ``out`` would be refused whatever the lab does (a file, or a non-empty
+    folder without ``--overwrite``): then the refusal comes first, before any connection."""
+    if out is None or not out.exists():
+        return False
+    return not out.is_dir() or (not overwrite and any(out.iterdir()))
+
+
 def run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario, args.overrides)
     qtm_host, qtm_port = parse_endpoint(args.qtm, DEFAULT_QTM_PORT, "--qtm")
@@ -80,6 +88,9 @@ def run(args: argparse.Namespace) -> int:
     def claim() -> Path:  # once QTM and the robot answered: an unreachable lab writes nothing
         claimed.append(prepare_run_dir(scenario, args.out, overwrite=args.overwrite))
         return claimed[0]
+
+    if refused_at_once(args.out, args.overwrite):  # bad input: refused before connecting
+        claim()
 
     try:
         summary = execute_lab(scenario, config, claim, record=not args.no_record)
