@@ -68,8 +68,9 @@ def test_lost_frames_are_nan_and_blackouts_are_total():
 
 
 def test_same_seed_same_frames():
-    a = [sensor(7, dropout_rate=0.2).measure(n, 1.0, 1.0, 0.0) for n in range(200)]
-    b = [sensor(7, dropout_rate=0.2).measure(n, 1.0, 1.0, 0.0) for n in range(200)]
+    first, second = sensor(7, dropout_rate=0.2), sensor(7, dropout_rate=0.2)
+    a = [first.measure(n, 1.0, 1.0, 0.0) for n in range(200)]
+    b = [second.measure(n, 1.0, 1.0, 0.0) for n in range(200)]
     assert any(not f.valid for f in a)
     np.testing.assert_equal(np.array(a, dtype=float), np.array(b, dtype=float))
 
