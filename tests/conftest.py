@@ -87,7 +87,13 @@ def c_robot_server() -> Path:
         if not C_SERVER.is_file():
             pytest.skip("no make/cc to build robot/ (make -C robot host)")
         return C_SERVER
-    done = subprocess.run(["make", "-s", "-C", str(REPO_ROOT / "robot"), "host"],
-                          capture_output=True, text=True, check=False)
+    import fcntl
+
+    lock_path = REPO_ROOT / "robot" / "build" / ".make.lock"  # build/ is ignored by git
+    lock_path.parent.mkdir(parents=True, exist_ok=True)
+    with open(lock_path, "w") as lock:  # one make at a time
+        fcntl.flock(lock, fcntl.LOCK_EX)  # (pytest -n 2: each worker asks for the server)
+        done = subprocess.run(["make", "-s", "-C", str(REPO_ROOT / "robot"), "host"],
+                              capture_output=True, text=True, check=False)
     assert done.returncode == 0, done.stderr
     return C_SERVER
