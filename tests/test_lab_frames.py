@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import asyncio
 import math
-import time
 
 import pytest
 from qtm_rt.packet import QRTPacket
 
+from twin.clock import VirtualClock
 from twin.lab.frames import FrameReceiver, LabError, body_index
 from twin.qtm import protocol as qp
 
@@ -27,25 +27,28 @@ def test_body_index():
 
 
 def test_receiver_keeps_the_newest_frame_of_its_body_in_metres():
+    clock = VirtualClock()
+
     async def run():
-        receiver = FrameReceiver(body_index=1)
+        receiver = FrameReceiver(body_index=1, clock=clock)
         receiver.on_packet(packet(1, qp.pose_to_body6d(0.5, -0.2, 0.05, 1.0)))
         assert receiver.first_valid.is_set()
         assert receiver.for_controller() is None  # nothing before t0 reaches the controller
-        receiver.t0_ns = time.monotonic_ns()
+        receiver.t0_ns = clock.now_ns()
+        clock.advance(0.25)
         receiver.on_packet(packet(2, qp.pose_to_body6d(0.6, -0.1, 0.05, 1.1)))
         frame = receiver.for_controller()
         assert frame.frame_number == 2 and frame.valid
         assert (frame.x_m, frame.y_m, frame.yaw_rad) == pytest.approx((0.6, -0.1, 1.1), abs=1e-6)
         assert frame.capture_ns == 20_000 * 1000
-        assert 0 <= frame.arrival_ns < 1e9  # on the runner's clock, since t0
+        assert frame.arrival_ns == 250_000_000  # on the runner's clock, since t0
         receiver.on_packet(packet(3, qp.occluded_body()))
         lost = receiver.for_controller()
         assert not lost.valid and math.isnan(lost.x_m)
         assert receiver.last_valid.frame_number == 2
         assert (receiver.received, receiver.lost) == (2, 1)
 
-    asyncio.run(run())
+    clock.run(run())
 
 
 def test_receiver_ignores_packets_without_its_body():
