@@ -143,3 +143,14 @@ def test_serve_waits_for_the_first_command_and_streams_the_robot_at_rest(serve):
     assert before[0].y == pytest.approx(800.0, abs=1.0)
     travelled = math.hypot(moving[-1].x - moving[0].x, moving[-1].y - moving[0].y) / 1000
     assert travelled > 0.1  # the clock runs: about 0.5 s at 0.3-0.6 m/s
+
+
+def test_serve_refuses_an_empty_host():
+    """Issue 27, 18: ``--host ''`` bound every interface; now one line, exit 2."""
+    done = subprocess.run([sys.executable, "-c", "import sys; from twin.cli import main; "
+                           "sys.exit(main())", "serve", "--host", "", "--qtm-port", "0",
+                           "--robot-port", "0"], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2
+    assert done.stderr.strip().splitlines() == [
+        "twin: error: --host = '': must name an address (an empty host would bind every "
+        "interface; say 0.0.0.0 if that is meant)"]

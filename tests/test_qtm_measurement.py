@@ -296,3 +296,54 @@ def test_close_sends_no_more_data_then_the_event(served):
     assert payload == bytes([2])  # Connection Closed
     tail = [k for k in kinds if k != qp.PacketType.DATA]
     assert tail == [qp.PacketType.COMMAND, qp.PacketType.NO_MORE_DATA, qp.PacketType.EVENT]
+
+
+@pytest.mark.parametrize(("name", "error"), [
+    ("x" * 300, b"File name too long (300 characters, at most 200)"),
+    (".hidden", b"File name must not start with a dot"),
+    ("bad\x01name", b"File name has control characters"),
+])
+def test_save_refuses_bad_names_with_an_error_packet(served, tmp_path, name, error):
+    """Issue 27, 18: a 300-character name got no error packet (the connection dropped); hidden
+    and control-character names were written. Each is refused; the connection stays."""
+
+    async def session(server):
+        reader, writer = await raw(server)
+
+        async def ask(command: str) -> tuple[int, bytes]:
+            writer.write(qp.encode_command(command))
+            while True:  # the reply, past the events the commands cause
+                kind, text = await read_packet(reader)
+                if kind != qp.PacketType.EVENT:
+                    return kind, text
+
+        assert await ask("TakeControl") == (1, b"You are now master\0")
+        await ask("Start")
+        await asyncio.sleep(0.3)
+        assert await ask("Stop") == (1, b"Stopping measurement\0")
+        kind, text = await ask(f"Save {name}")
+        _, order = await ask("ByteOrder")
+        writer.close()
+        return kind, text, order
+
+    kind, text, order = served(session)
+    assert (kind, text) == (qp.PacketType.ERROR, error + b"\0")
+    assert order == b"Byte order is little endian\0"
+    assert list(tmp_path.iterdir()) == []  # nothing written
+
+
+def test_save_writes_only_into_the_save_folder(served, tmp_path):
+    async def session(server):
+        connection = await qtm_rt.connect("127.0.0.1", server.port)
+        await connection.take_control("")
+        await connection.start()
+        await connection.await_event(Event.EventCaptureStarted, timeout=2)
+        await asyncio.sleep(0.3)
+        await connection.stop()
+        await connection.await_event(Event.EventCaptureStopped, timeout=2)
+        saved = await connection.save("../../outside/run.qtm")
+        connection.disconnect()
+        return saved
+
+    assert served(session) == b"Measurement saved"
+    assert [p.name for p in tmp_path.iterdir()] == ["run_6d.tsv"]

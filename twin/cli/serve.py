@@ -54,6 +54,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                         help="who serves the robot protocol: the twin's Python endpoint "
                         "(default) or the robot's own C server (robot/, `make -C robot host`), "
                         "its libkhepera shim driving the twin's wheels")
+    parser.add_argument("--save-dir", type=Path, default=None,
+                        help="the only folder QTM Save writes into (default: logs/qtm/)")
     parser.add_argument("--truth", type=Path, default=None,
                         help="write the ground truth CSV here (and serve.json beside it); "
                         "an existing file is refused unless --overwrite")
@@ -69,7 +71,10 @@ def ready_line(server: TwinServer) -> str:
 
 
 def check_arguments(args: argparse.Namespace) -> None:
-    """Ports, timeout, linger and the truth file, refused before anything binds (exit 2)."""
+    """Host, ports, timeout, linger and the truth file, refused before anything binds (exit 2)."""
+    if not args.host.strip():
+        raise ScenarioError("--host", args.host, "must name an address (an empty host would "
+                            "bind every interface; say 0.0.0.0 if that is meant)")
     for option, port in (("--qtm-port", args.qtm_port), ("--robot-port", args.robot_port)):
         if not 0 <= port <= 65535:
             raise ScenarioError(option, port, "must be a TCP port in 0..65535 (0: any free one)")
@@ -113,7 +118,7 @@ def run(args: argparse.Namespace) -> int:
                          body=args.body, target_body=args.target_body, start=args.start,
                          linger_s=args.linger_s, robot_timeout_ms=args.robot_timeout_ms,
                          wait_for_trigger=args.wait_for_trigger,
-                         robot_server=args.robot_server)
+                         robot_server=args.robot_server, save_dir=args.save_dir)
 
     def ready(server: TwinServer) -> None:
         print(ready_line(server), flush=True)

@@ -5,9 +5,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from twin.paths import LOGS_DIR
 from twin.qtm.markers import MarkerNoise
 
 DEFAULT_QTM_PORT = 22223
+DEFAULT_SAVE_DIR = LOGS_DIR / "qtm"
+"""Where ``Save`` writes unless told otherwise (never the current directory)."""
 
 
 @dataclass(frozen=True)
@@ -24,7 +27,7 @@ class QtmServerConfig:
     qtm_version: text of the ``QTMVersion`` answer.
     wait_for_trigger: a ``Start`` waits for ``Trig`` (General/Start_On_External_Trigger).
     password: the ``TakeControl`` password; None: any (QTM's "allow all clients control").
-    save_dir: folder of the ``Save`` exports.
+    save_dir: folder of the ``Save`` exports (the only place ``Save`` writes).
     marker_noise: noise, occlusion and seed of the 3D markers (``qtm_markers``).
     scenario_name: what ``Load`` reports as the twin's "file".
     idle_timeout_s: a connection that sent no whole packet for this long and neither streams
@@ -41,7 +44,7 @@ class QtmServerConfig:
     qtm_version: str = "QTM Version is 2024.2 (khepera-twin)"
     wait_for_trigger: bool = False
     password: str | None = None
-    save_dir: Path = Path(".")
+    save_dir: Path = DEFAULT_SAVE_DIR
     marker_noise: MarkerNoise = field(default_factory=MarkerNoise)
     scenario_name: str = "scenario"
     idle_timeout_s: float = 30.0

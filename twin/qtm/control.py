@@ -86,6 +86,24 @@ def load(server: Any, client: QtmClient, words: tuple[str, ...]) -> None:
     server.apply(client, outcome)
 
 
+MAX_SAVE_NAME = 200
+"""Longest ``Save`` file name [characters] (the export adds ``_<n>_6d.tsv``; NAME_MAX is 255)."""
+
+
+def save_name_refusal(name: str) -> str | None:
+    """Why ``Save name`` is refused (an error packet), or None: a name is at most
+    MAX_SAVE_NAME printable characters and not hidden (no leading dot). Directories in it are
+    dropped (``target_path``): a Save writes only into the server's save folder."""
+    base = name.replace("\\", "/").rsplit("/", 1)[-1]
+    if len(base) > MAX_SAVE_NAME:
+        return f"File name too long ({len(base)} characters, at most {MAX_SAVE_NAME})"
+    if not base.isprintable():
+        return "File name has control characters"
+    if base.startswith("."):
+        return "File name must not start with a dot"
+    return None
+
+
 def save(server: Any, client: QtmClient, words: tuple[str, ...]) -> None:
     if not _master(server, client):
         return
@@ -94,14 +112,16 @@ def save(server: Any, client: QtmClient, words: tuple[str, ...]) -> None:
     refusal = server.measurement.can_save()
     if refusal is None and not name:
         refusal = Outcome(None, "Missing file name")
+    if refusal is None and save_name_refusal(name):
+        refusal = Outcome(None, save_name_refusal(name))
     if refusal is not None or server.last_capture is None:
         server.apply(client, refusal or Outcome(None, "No measurement to save"))
         return
-    path = target_path(server.config.save_dir, name, overwrite)
     try:
+        path = target_path(server.config.save_dir, name, overwrite)
         write_tsv(server.last_capture, path)
     except OSError as error:
-        LOG.warning("qtm: cannot save %s: %s", path, error)
+        LOG.warning("qtm: cannot save %r in %s: %s", name, server.config.save_dir, error)
         client.error("Failed to save measurement")
         return
     LOG.info("qtm: %s saved %d frames to %s", client.name, len(server.last_capture.frames), path)

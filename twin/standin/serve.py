@@ -29,6 +29,7 @@ from twin.clock import WALL, Clock, require_loop_clock
 from twin.errors import ScenarioError, SimulationDivergedError
 from twin.lab.robot_protocol import DEFAULT_ROBOT_PORT
 from twin.qtm import protocol as qp
+from twin.qtm.config import DEFAULT_SAVE_DIR
 from twin.qtm.server import DEFAULT_QTM_PORT, MarkerNoise, QtmServer, QtmServerConfig
 from twin.robot.drive import from_speed_units
 from twin.robot.hardware import SPEED_UNIT_MPS
@@ -58,7 +59,8 @@ class ServeConfig:
     start: ``"command"`` (the clock starts at the first non-zero wheel command) or ``"now"``.
     linger_s: how long both servers stay up after the scenario ended [s].
     robot_timeout_ms: initial on-robot command timeout [ms] (clients set theirs with ``T``).
-    wait_for_trigger: QTM ``Start`` waits for ``Trig``; save_dir: where ``Save`` writes (None: cwd).
+    wait_for_trigger: QTM ``Start`` waits for ``Trig``; save_dir: where ``Save`` writes (None:
+      ``logs/qtm/``; never the current directory).
     robot_server: ``"python"`` or ``"c"`` (the robot's own C server, ``robot/``, on a shim).
     """
 
@@ -93,7 +95,8 @@ class TwinServer:
             host=self.config.host, port=self.config.qtm_port, body_names=names,
             frequency_hz=scenario.mocap.rate_hz, capture_time_s=scenario.duration_s,
             wait_for_trigger=self.config.wait_for_trigger, scenario_name=scenario.name,
-            save_dir=self.config.save_dir or Path(), marker_noise=MarkerNoise(seed=scenario.seed),
+            save_dir=self.config.save_dir or DEFAULT_SAVE_DIR,
+            marker_noise=MarkerNoise(seed=scenario.seed),
         ), on_start=self._start_clock, clock=clock)  # a QTM capture starts the clock too
         self.robot = make_robot_server(self.config.robot_server, self._on_speeds,
                                        self._read_speeds, RobotServerConfig(
