@@ -154,3 +154,22 @@ def test_serve_refuses_an_empty_host():
     assert done.stderr.strip().splitlines() == [
         "twin: error: --host = '': must name an address (an empty host would bind every "
         "interface; say 0.0.0.0 if that is meant)"]
+
+
+def test_serve_with_the_c_robot_server_on_a_port_in_use_is_one_line_exit_2(c_robot_server):
+    """Issue 27, 18: it exited 1; the C server's bind failure is the same mistake as the Python
+    server's: one line naming the option, exit 2."""
+    import socket
+
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        done = subprocess.run([sys.executable, "-c", "import sys; from twin.cli import main; "
+                               "sys.exit(main())", "serve", "--robot-server", "c",
+                               "--robot-port", str(port), "--qtm-port", "0", "--quiet"],
+                              capture_output=True, text=True, timeout=60)
+    lines = done.stderr.strip().splitlines()
+    assert done.returncode == 2 and len(lines) == 1, done.stderr
+    assert lines[0] == (f"twin: error: --host/--robot-port = '127.0.0.1:{port}': the C robot "
+                        "server cannot listen there: Address already in use")

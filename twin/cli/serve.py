@@ -12,7 +12,7 @@ from pathlib import Path
 
 from twin.cli import EXIT_FAILED, EXIT_OK
 from twin.cli.common import add_scenario_arguments
-from twin.errors import ScenarioError
+from twin.errors import CServerError, ScenarioError
 from twin.lab.robot_protocol import DEFAULT_ROBOT_PORT, MAX_TIMEOUT_MS
 from twin.qtm.server import DEFAULT_QTM_PORT
 from twin.scenario import load_scenario
@@ -134,6 +134,13 @@ def run(args: argparse.Namespace) -> int:
         raise ScenarioError("--host/--qtm-port/--robot-port",
                             f"{args.host}:{args.qtm_port},{args.robot_port}",
                             f"cannot listen there: {error.strerror or error}") from None
+    except CServerError as error:  # the C server's own bind failure is the same mistake
+        reason = str(error).rpartition("cannot listen on ")[2]
+        if not reason or reason == str(error):
+            raise
+        raise ScenarioError("--host/--robot-port", f"{args.host}:{args.robot_port}",
+                            f"the C robot server cannot listen there: "
+                            f"{reason.partition(': ')[2] or reason}") from None
     print(f"twin serve: {report['frames_published']} frames published "
           f"(late mean {_ms(report['publish_late_mean_s'])}, max "
           f"{_ms(report['publish_late_max_s'])}), {report['wheel_commands']} wheel commands, "
