@@ -7,12 +7,12 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from twin.cli import EXIT_OK
+from twin.cli import EXIT_INVALID, EXIT_OK
 from twin.cli.common import add_scenario_arguments
 from twin.cli.run import add_overwrite_argument, format_summary, verdict
 from twin.endpoints import parse_endpoint
 from twin.lab.robot_protocol import DEFAULT_ROBOT_PORT
-from twin.lab.runner import RunnerConfig
+from twin.lab.runner import LabConnectError, RunnerConfig
 from twin.lab.session import execute_lab
 from twin.qtm.server import DEFAULT_QTM_PORT
 from twin.recording.run_folder import prepare_run_dir
@@ -67,6 +67,14 @@ def format_lab(summary: dict[str, Any]) -> str:
             f"{ms('robot_rtt_mean_s')}; stop sent: {lab.get('stop_sent')}")
 
 
+def refused_at_once(out: Path | None, overwrite: bool) -> bool:
+    """Whether claiming ``out`` would be refused whatever the lab does (a file, or a non-empty
+    folder without ``--overwrite``): then the refusal comes first, before any connection."""
+    if out is None or not out.exists():
+        return False
+    return not out.is_dir() or (not overwrite and any(out.iterdir()))
+
+
 def run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario, args.overrides)
     qtm_host, qtm_port = parse_endpoint(args.qtm, DEFAULT_QTM_PORT, "--qtm")
@@ -75,8 +83,22 @@ def run(args: argparse.Namespace) -> int:
                           robot_port=robot_port, body=args.body,
                           max_wheel_units=args.max_wheel_units,
                           schedule=args.schedule or "grid")
-    out_dir = prepare_run_dir(scenario, args.out, overwrite=args.overwrite, command="twin lab")
-    summary = execute_lab(scenario, config, out_dir, record=not args.no_record)
+    claimed: list[Path] = []
+
+    def claim() -> Path:  # once QTM and the robot answered: an unreachable lab writes nothing
+        claimed.append(prepare_run_dir(scenario, args.out, overwrite=args.overwrite,
+                                       command="twin lab"))
+        return claimed[0]
+
+    if refused_at_once(args.out, args.overwrite):  # bad input: refused before connecting
+        claim()
+
+    try:
+        summary = execute_lab(scenario, config, claim, record=not args.no_record)
+    except LabConnectError as error:
+        print(f"twin lab: {error}", file=sys.stderr)
+        return EXIT_INVALID
+    out_dir = claimed[0]
     code = verdict(summary, not args.no_expect)
     if not args.quiet or code != EXIT_OK:
         stream = sys.stdout if code == EXIT_OK else sys.stderr

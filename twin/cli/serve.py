@@ -13,7 +13,7 @@ from pathlib import Path
 
 from twin.cli import EXIT_FAILED, EXIT_OK
 from twin.cli.common import add_scenario_arguments, bind_host, check_listen
-from twin.errors import ScenarioError
+from twin.errors import CServerError, ScenarioError
 from twin.lab.robot_protocol import DEFAULT_ROBOT_PORT, MAX_TIMEOUT_MS
 from twin.qtm.config import DEFAULT_SAVE_DIR
 from twin.qtm.discovery import DISCOVERY_PORT
@@ -78,7 +78,8 @@ def ready_line(server: TwinServer) -> str:
 
 
 def check_arguments(args: argparse.Namespace) -> None:
-    """Ports, timeout, linger and the truth file, refused before anything binds (exit 2)."""
+    """Ports, timeout, linger and the truth file, refused before anything binds (exit 2); an
+    empty ``--host`` is refused when parsed (``common.bind_host``)."""
     for option, port in (("--qtm-port", args.qtm_port), ("--robot-port", args.robot_port)):
         if not 0 <= port <= 65535:
             raise ScenarioError(option, port, "must be a TCP port in 0..65535 (0: any free one)")
@@ -146,6 +147,13 @@ def run(args: argparse.Namespace) -> int:
         raise ScenarioError("--host/--qtm-port/--robot-port",
                             f"{args.host}:{args.qtm_port},{args.robot_port}",
                             f"cannot listen there: {error.strerror or error}") from None
+    except CServerError as error:  # the C server's own bind failure is the same mistake
+        reason = str(error).rpartition("cannot listen on ")[2]
+        if not reason or reason == str(error):
+            raise
+        raise ScenarioError("--host/--robot-port", f"{args.host}:{args.robot_port}",
+                            f"the C robot server cannot listen there: "
+                            f"{reason.partition(': ')[2] or reason}") from None
     print(f"twin serve: {report['frames_published']} frames published "
           f"(late mean {_ms(report['publish_late_mean_s'])}, max "
           f"{_ms(report['publish_late_max_s'])}), {report['wheel_commands']} wheel commands, "

@@ -28,9 +28,11 @@ class QtmServerConfig:
     qtm_version: text of the ``QTMVersion`` answer (QTM's form, ``identity``).
     wait_for_trigger: a ``Start`` waits for ``Trig`` (General/Start_On_External_Trigger).
     password: the ``TakeControl`` password; None: any (QTM's "allow all clients control").
-    save_dir: folder of the ``Save`` exports (created on the first save).
+    save_dir: folder of the ``Save`` exports (the only place ``Save`` writes).
     marker_noise: noise, occlusion and seed of the 3D markers (``qtm_markers``).
     scenario_name: what ``Load`` reports as the twin's "file".
+    idle_timeout_s: a connection that sent no whole packet for this long and neither streams
+      frames nor holds control is closed [s] (so idle connections cannot hold every slot).
     """
 
     host: str = "127.0.0.1"
@@ -46,6 +48,7 @@ class QtmServerConfig:
     save_dir: Path = DEFAULT_SAVE_DIR
     marker_noise: MarkerNoise = field(default_factory=MarkerNoise)
     scenario_name: str = "scenario"
+    idle_timeout_s: float = 30.0
 
 
 @dataclass
@@ -60,4 +63,5 @@ class ServerStats:
     errors_sent: int = 0
     protocol_closes: int = 0
     events_sent: int = 0
+    idle_closes: int = 0
     by_reason: dict[str, int] = field(default_factory=dict)

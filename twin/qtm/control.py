@@ -97,11 +97,11 @@ def save(server: Any, client: QtmClient, words: tuple[str, ...]) -> None:
     if refusal is not None or server.last_capture is None:
         server.apply(client, refusal or Outcome(None, "No measurement to save"))
         return
-    path = target_path(server.config.save_dir, name, overwrite)
     try:
+        path = target_path(server.config.save_dir, name, overwrite)
         write_tsv(server.last_capture, path)
     except OSError as error:
-        LOG.warning("qtm: cannot save %s: %s", path, error)
+        LOG.warning("qtm: cannot save %r in %s: %s", name, server.config.save_dir, error)
         client.error("Failed to save measurement")
         return
     LOG.info("qtm: %s saved %d frames to %s", client.name, len(server.last_capture.frames), path)

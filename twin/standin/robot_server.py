@@ -17,6 +17,9 @@ with a byte outside printable ASCII (tab and one trailing CR excepted) is refuse
 (``robot_protocol.line_fault``), and every reply is byte for byte the C server's
 (``robot/khepera_server.c``; tests/test_robot_parity.py). A callback that raises is a failed
 libkhepera call: ``!,robot,...``, and a failed set is followed by a stop (tried 3 times).
+A connection that sends no whole line for ``idle_timeout_s`` is closed (unless it commands the
+wheels: its own command timeout stops them first), so idle connections cannot hold every slot.
+Timers (command timeout, idle timeout) run on the injected clock's loop.
 
 Log lines about one client's bad input are rate-limited: the first ``LOG_BURST`` of each kind,
 then one summary when it disconnects (a client that pipelines 200 000 bad lines costs a few
@@ -33,6 +36,7 @@ import socket
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from twin.clock import WALL, Clock, require_loop_clock
 from twin.endpoints import close_connection
 from twin.errors import ScenarioError
 from twin.lab import robot_protocol as rp
@@ -52,6 +56,7 @@ class RobotServerConfig:
     max_clients: simultaneous connections; one more gets ``!,busy,...`` and is closed.
     name: server name in the ``B`` reply (no commas).
     allow: the client addresses that may connect (numeric IPv4 / IPv6); empty: loopback only.
+    idle_timeout_s: a connection that sent no whole line for this long is closed [s].
     """
 
     host: str = "127.0.0.1"
@@ -60,6 +65,7 @@ class RobotServerConfig:
     max_clients: int = 10
     name: str = "khepera-twin"
     allow: tuple[str, ...] = ()
+    idle_timeout_s: float = 30.0
 
     def __post_init__(self) -> None:
         timeout = self.timeout_ms
@@ -106,8 +112,10 @@ class RobotServer:
     """``await start()``; ``await close()``; ``port`` is the bound port after ``start``."""
 
     def __init__(self, on_speeds: SpeedsCallback, read_speeds: ReadSpeeds,
-                 config: RobotServerConfig | None = None) -> None:
+                 config: RobotServerConfig | None = None, clock: Clock = WALL) -> None:
         self.config = config or RobotServerConfig()
+        self.clock = clock
+        self.idle_closes = 0
         self._on_speeds = on_speeds
         self._read_speeds = read_speeds
         self.port = self.config.port
@@ -120,9 +128,11 @@ class RobotServer:
         self._timer: asyncio.TimerHandle | None = None
         self._clients: set[object] = set()
         self._server: asyncio.base_events.Server | None = None
+        self._all_gone: asyncio.Event | None = None  # set when the last client has gone
 
     async def start(self) -> None:
         """Bind and listen."""
+        require_loop_clock(self.clock)
         self._server = await asyncio.start_server(self._handle, self.config.host,
                                                   self.config.port)
         self.port = self._server.sockets[0].getsockname()[1]
@@ -140,6 +150,10 @@ class RobotServer:
                 writer.close()
             with contextlib.suppress(Exception):
                 await asyncio.wait_for(self._server.wait_closed(), 2.0)
+            if self._clients:  # each handler ends its connection (and logs its summary)
+                self._all_gone = asyncio.Event()
+                with contextlib.suppress(asyncio.TimeoutError):
+                    await asyncio.wait_for(self._all_gone.wait(), 2.0)
 
     @property
     def client_count(self) -> int:
@@ -215,19 +229,29 @@ class RobotServer:
                 self._apply(0, 0, None, f"commanding client {name} disconnected")
                 self._arm_timer()
             self._timeouts_ms.pop(writer, None)
-            await close_connection(writer)
             noise.summarise()
+            await close_connection(writer)
             LOG.info("robot: %s disconnected", name)
+            if not self._clients and self._all_gone is not None:
+                self._all_gone.set()
 
     async def _serve(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter,
                      name: str, noise: _Noise) -> None:
         buffer = b""
+        last_line_s = self.clock.now()
         while not writer.is_closing():
-            data = await reader.read(1024)
+            data = await self._read(reader, writer, last_line_s)
+            if data is None:
+                self.idle_closes += 1
+                LOG.warning("robot: %s sent no line for %g s; closing the idle connection",
+                            name, self.config.idle_timeout_s)
+                return
             if not data:
                 return
             buffer += data
             *lines, buffer = buffer.split(b"\n")
+            if lines:
+                last_line_s = self.clock.now()
             for raw in lines:
                 raw = raw[:-1] if raw.endswith(b"\r") else raw  # one CR, as the C server
                 if len(raw) > rp.MAX_LINE_BYTES:
@@ -243,6 +267,20 @@ class RobotServer:
                 return
             with contextlib.suppress(asyncio.TimeoutError):
                 await asyncio.wait_for(writer.drain(), 1.0)
+
+    async def _read(self, reader: asyncio.StreamReader, writer: object,
+                    last_line_s: float) -> bytes | None:
+        """The next bytes; None once the connection sent no whole line for ``idle_timeout_s``
+        (the commanding connection is spared: its command timeout acts first)."""
+        idle_s = self.config.idle_timeout_s
+        while True:
+            left_s = last_line_s + idle_s - self.clock.now()
+            if left_s <= 0 and self._owner is not writer:
+                return None
+            try:
+                return await asyncio.wait_for(reader.read(1024), left_s if left_s > 0 else idle_s)
+            except asyncio.TimeoutError:
+                continue
 
     LINGER_S = 1.0
     """After ``toolong`` the connection is shut down for writing and drained this long for
@@ -354,10 +392,14 @@ ROBOT_SERVERS = ("python", "c")
 
 
 def make_robot_server(kind: str, on_speeds: SpeedsCallback, read_speeds: ReadSpeeds,
-                      config: RobotServerConfig | None = None) -> RobotServer:
+                      config: RobotServerConfig | None = None,
+                      clock: Clock = WALL) -> RobotServer:
     """``RobotServer`` (``kind="python"``) or the C server of ``robot/`` behind the same
-    interface (``kind="c"``, ``robot_server_c.CRobotServer``), calling the same callbacks."""
+    interface (``kind="c"``, ``robot_server_c.CRobotServer``), calling the same callbacks.
+    The C server is a process with its own clock: it runs on the wall clock only."""
     if kind == "c":
+        if clock is not WALL:
+            raise ValueError(f"the C robot server keeps its own wall clock, not {clock!r}")
         from twin.standin.robot_server_c import CRobotServer
 
         return CRobotServer(on_speeds, read_speeds, config)  # type: ignore[return-value]
@@ -365,4 +407,4 @@ def make_robot_server(kind: str, on_speeds: SpeedsCallback, read_speeds: ReadSpe
         from twin.errors import ScenarioError
 
         raise ScenarioError("robot_server", kind, f"must be one of {', '.join(ROBOT_SERVERS)}")
-    return RobotServer(on_speeds, read_speeds, config)
+    return RobotServer(on_speeds, read_speeds, config, clock)
