@@ -117,9 +117,10 @@ duration_s = 5
 """
 
 
-def _sweep_file(tmp_path: Path) -> Path:
+def _sweep_file(tmp_path: Path, grid: str = '"controller.kappa" = [0.015, 0.05]') -> Path:
     path = tmp_path / "tiny.toml"
-    path.write_text(textwrap.dedent(SWEEP.format(base=SCENARIOS_DIR / "paper_multi_entry.toml")))
+    text = SWEEP.format(base=SCENARIOS_DIR / "paper_multi_entry.toml")
+    path.write_text(textwrap.dedent(text).replace('"controller.kappa" = [0.015, 0.05]', grid))
     return path
 
 
@@ -142,7 +143,7 @@ def session_law(m):
 
 def test_a_law_object_reaches_spawned_workers_by_value(tmp_path):
     session_law.__module__ = "__main__"  # as a notebook cell defines it: not importable
-    spec = _sweep_file(tmp_path)
+    spec = _sweep_file(tmp_path, grid='"robot.bearing_deg" = [30.0, 60.0]')
     change = {"controller.law": session_law, "controller.delta": None, "controller.kappa": None}
     result = twin.sweep(spec, out=tmp_path / "law", workers=2, progress=False, set=change)
     assert (result.table["status"] == "ok").all(), result.table.get("error")

@@ -124,13 +124,13 @@ def test_the_private_name_check_finds_each_form(source, expected):
     assert all(e in f for e, f in zip(expected, found, strict=True))
 
 
-SHADOWING = {"scenario": {"validate"}, "sweep": {"expand"}}
+SHADOWING = {"scenario": {"validate"}, "sweeps": {"expand"}}
 """Functions exported under the name of their own module, from before this check: callers import
 the function (``from twin.scenario import validate``) and get it; ``import twin.scenario.validate
 as m`` would too. Left as they are (renaming the modules would touch every importer)."""
 
 API_PACKAGES = ("control", "controller", "law", "robot", "scenario", "trace", "sim", "recording",
-                "sweep", "fit", "lab", "qtm", "standin")
+                "sweeps", "fit", "lab", "qtm", "standin", "api")
 
 
 @pytest.mark.parametrize("name", API_PACKAGES)

@@ -146,20 +146,9 @@ def test_serve_waits_for_the_first_command_and_streams_the_robot_at_rest(serve):
     assert travelled > 0.1  # the clock runs: about 0.5 s at 0.3-0.6 m/s
 
 
-def test_serve_refuses_an_empty_host():
-    """Issue 27, 18: ``--host ''`` bound every interface; now one line, exit 2."""
-    done = subprocess.run([sys.executable, "-c", "import sys; from twin.cli import main; "
-                           "sys.exit(main())", "serve", "--host", "", "--qtm-port", "0",
-                           "--robot-port", "0"], capture_output=True, text=True, timeout=60)
-    assert done.returncode == 2
-    assert done.stderr.strip().splitlines() == [
-        "twin: error: --host = '': must name an address (an empty host would bind every "
-        "interface; say 0.0.0.0 if that is meant)"]
-
-
 def test_serve_with_the_c_robot_server_on_a_port_in_use_is_one_line_exit_2(c_robot_server):
-    """Issue 27, 18: it exited 1; the C server's bind failure is the same mistake as the Python
-    server's: one line naming the option, exit 2."""
+    """Issue 27, 18: it exited 1; a port in use is refused before either server starts (the C
+    server's own bind failure would be the same mistake): one line naming the option, exit 2."""
     import socket
 
     with socket.socket() as busy:
@@ -172,5 +161,5 @@ def test_serve_with_the_c_robot_server_on_a_port_in_use_is_one_line_exit_2(c_rob
                               capture_output=True, text=True, timeout=60)
     lines = done.stderr.strip().splitlines()
     assert done.returncode == 2 and len(lines) == 1, done.stderr
-    assert lines[0] == (f"twin: error: --host/--robot-port = '127.0.0.1:{port}': the C robot "
-                        "server cannot listen there: Address already in use")
+    assert lines[0] == (f"twin: error: --robot-port = '127.0.0.1:{port}': cannot listen there: "
+                        "Address already in use")

@@ -299,9 +299,9 @@ def test_close_sends_no_more_data_then_the_event(served):
 
 
 @pytest.mark.parametrize(("name", "error"), [
-    ("x" * 300, b"File name too long (300 characters, at most 200)"),
-    (".hidden", b"File name must not start with a dot"),
-    ("bad\x01name", b"File name has control characters"),
+    ("x" * 300, b"Invalid file name: 300 characters, at most 200"),
+    (".hidden", b"Invalid file name '.hidden': it must not start with a dot"),
+    ("bad\x01name", b"Invalid file name 'bad\\x01name': control characters are not allowed"),
 ])
 def test_save_refuses_bad_names_with_an_error_packet(served, tmp_path, name, error):
     """Issue 27, 18: a 300-character name got no error packet (the connection dropped); hidden
@@ -341,9 +341,13 @@ def test_save_writes_only_into_the_save_folder(served, tmp_path):
         await asyncio.sleep(0.3)
         await connection.stop()
         await connection.await_event(Event.EventCaptureStopped, timeout=2)
-        saved = await connection.save("../../outside/run.qtm")
+        with pytest.raises(qtm_rt.QRTCommandException) as refused:
+            await connection.save("../../outside/run.qtm")
+        saved = await connection.save("run.qtm")
         connection.disconnect()
-        return saved
+        return refused.value.value, saved
 
-    assert served(session) == b"Measurement saved"
-    assert [p.name for p in tmp_path.iterdir()] == ["run_6d.tsv"]
+    refused, saved = served(session)
+    assert refused.startswith(b"Invalid file name '../../outside/run.qtm': a base name without")
+    assert saved == b"Measurement saved"
+    assert [p.name for p in tmp_path.iterdir()] == ["run_6d.tsv"]  # nothing outside it

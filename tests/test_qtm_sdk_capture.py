@@ -1,8 +1,9 @@
 """A script's capture as the SDKs drive it: SetParameters before Start, the capture's end, Save,
 GetCaptureC3D (read back with the ``c3d`` package), GetCaptureQTM, Close and its event.
 
-A synthetic producer publishes 100 Hz frames (tests.test_qtm_server); the C3D file is read back
-with the same library that wrote it and compared with the TSV export of the same capture.
+A synthetic producer publishes 100 Hz frames (``tests.virtual_qtm.frame_of``) on the wall clock
+to the stock client over a real socket; the C3D file is read back with the same library that
+wrote it and compared with the TSV export of the same capture.
 """
 
 from __future__ import annotations
@@ -15,13 +16,15 @@ import socket
 import struct
 import subprocess
 import sys
+import threading
+import time
 
 import c3d
 import numpy as np
 import pytest
 import qtm_rt
 
-from tests.test_qtm_server import BODIES, RATE_HZ, Producer
+from tests.virtual_qtm import BODIES, RATE_HZ, frame_of
 from twin.qtm.markers import KHEPERA_CAP_MM
 from twin.qtm.server import QtmServer, QtmServerConfig
 from twin.standin.loop_thread import LoopThread
@@ -32,6 +35,23 @@ SETTINGS = ("<QTM_Settings><General><Capture_Time>{t}</Capture_Time>"
             "<Start_On_External_Trigger>{trigger}</Start_On_External_Trigger>"
             "<External_Time_Base><Enabled>True</Enabled></External_Time_Base>"
             "</General></QTM_Settings>")
+
+
+class Producer(threading.Thread):
+    """Publish frame_of(n) at RATE_HZ on absolute wall-clock deadlines until halted."""
+
+    def __init__(self, server: QtmServer) -> None:
+        super().__init__(daemon=True)
+        self.server = server
+        self.halt = threading.Event()
+        self.n = 0
+
+    def run(self) -> None:
+        start = time.monotonic()
+        while not self.halt.is_set():
+            self.n += 1
+            self.server.publish(frame_of(self.n))
+            self.halt.wait(max(0.0, start + self.n / RATE_HZ - time.monotonic()))
 
 
 @pytest.fixture

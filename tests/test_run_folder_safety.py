@@ -16,7 +16,6 @@ import pytest
 from twin.cli import main
 from twin.errors import RunFolderError
 from twin.paths import REPO_ROOT
-from twin.recording import execute as execute_module
 from twin.recording import run_folder
 from twin.recording.csv_sink import CsvSink
 from twin.recording.damage import find_damage
@@ -141,7 +140,7 @@ def test_full_disk_ends_in_status_error_naming_the_file(tmp_path, monkeypatch, c
     def sinks(out_dir, record, recorder="process"):
         return [run_folder.NamedSink(FullDisk(out_dir / "trace.csv", 2), "trace.csv")]
 
-    monkeypatch.setattr(execute_module, "run_sinks", sinks)
+    monkeypatch.setattr(run_folder, "run_sinks", sinks)
     code = main(["run", str(PAPER_MULTI), "--out", str(out), "--set", "duration_s=6",
                  "--no-expect", "--recorder", "inline"])
     err = capsys.readouterr().err

@@ -11,11 +11,11 @@ The command line is built on the same steps; every function validates its input 
 the ``twin`` command does and raises the same errors (``ScenarioError(key, value, rule)``).
 """
 
-from twin.api.check import CheckResult, check
-from twin.api.run import Run, load_run, run
+from twin.api.certificates import CheckResult, check
+from twin.api.run_results import Run, load_run, run
 from twin.api.scenarios import load_scenario
 from twin.api.summary import Summary
-from twin.api.sweep import SweepResult, sweep
+from twin.api.sweep_results import SweepResult, sweep
 
 __all__ = [
     "CheckResult", "Run", "Summary", "SweepResult", "check", "load_run", "load_scenario", "run",

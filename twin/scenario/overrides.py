@@ -19,10 +19,14 @@ UNSET_PREFIX = "unset:"
 
 
 class _Unset:
-    """The value of an override that removes its key (``--unset``)."""
+    """The value of an override that removes its key (``--unset``); one instance, also after
+    pickling (a sweep's runs carry it to their worker processes)."""
 
     def __repr__(self) -> str:
         return "<unset>"
+
+    def __reduce__(self) -> str:
+        return "UNSET"
 
 
 UNSET = _Unset()

@@ -17,6 +17,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from twin.scenario.overrides import UNSET
 from twin.sweeps.spec import RunSpec, SweepSpec, toml_value
 from twin.sweeps.table import is_breach, is_failed, is_number
 
@@ -180,7 +181,9 @@ def exit_status(summary: Mapping[str, Any]) -> int:
 def reproduce_command(spec: SweepSpec, run: RunSpec) -> str:
     """The ``twin run`` command that repeats one run alone (every override, the derived seed)."""
     base = _display_path(spec.base)
-    sets = [f"--set {shlex.quote(f'{key}={toml_value(value)}')}" for key, value in run.overrides]
+    sets = [f"--unset {shlex.quote(key)}" if value is UNSET
+            else f"--set {shlex.quote(f'{key}={toml_value(value)}')}"
+            for key, value in run.overrides]
     return " ".join(["twin run", shlex.quote(base), *sets])
 
 

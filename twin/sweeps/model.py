@@ -11,6 +11,8 @@ from typing import Any
 
 import tomli_w
 
+from twin.scenario.overrides import UNSET
+
 SWEEP_KEYS = ("base", "runs", "seed", "name", "description", "set", "grid", "random")
 SECTIONS = ("set", "grid", "random")
 DERIVED_KEYS = ("seed",)
@@ -82,7 +84,10 @@ class RunSpec:
 
 
 def toml_value(value: Any) -> str:
-    """A value as one line of TOML, as ``--set key=<text>`` parses it back (``1.5``, ``"cw"``)."""
+    """A value as one line of TOML, as ``--set key=<text>`` parses it back (``1.5``, ``"cw"``);
+    a removed key (``UNSET``, from ``twin.sweep(..., set={key: None})``) as ``<unset>``."""
+    if value is UNSET:
+        return repr(UNSET)
     if isinstance(value, (list, tuple)):
         return "[" + ", ".join(toml_value(v) for v in value) + "]"
     if isinstance(value, Mapping):

@@ -21,7 +21,7 @@ from twin.scenario import Scenario
 if TYPE_CHECKING:
     import pandas as pd
 
-    from twin.api.run import Run
+    from twin.api.run_results import Run
     from twin.sweeps.intervals import Rate
     from twin.sweeps.spec import RunSpec, SweepSpec
 
@@ -69,7 +69,7 @@ class SweepResult:
 
     def rerun(self, index: int, out: str | Path | None = None, record: bool = False) -> Run:
         """Run ``index`` again (the same numbers: a row depends only on its run)."""
-        from twin.api.run import run
+        from twin.api.run_results import run
 
         return run(self.scenario_of(index), out=out, record=record)
 
@@ -78,7 +78,7 @@ class SweepResult:
         ``out/shown/<index>/`` the first time)."""
         folder = self.out / "shown" / str(index)
         if (folder / "run.rrd").exists():
-            from twin.api.run import load_run
+            from twin.api.run_results import load_run
 
             return load_run(folder).show(width, height)
         return self.rerun(index, out=folder, record=True).show(width, height)
@@ -138,15 +138,13 @@ def sweep(spec_or_path: SweepSpec | str | Path, out: str | Path | None = None,
 
 
 def _with_set(spec: SweepSpec, changes: Mapping[str, Any]) -> SweepSpec:
-    from twin.scenario.overrides import UNSET
     from twin.scenario.validate import scenario_overrides
 
     if not changes:
         return spec
     extra = scenario_overrides(changes)
     fixed = tuple((k, v) for k, v in spec.fixed if k not in extra)
-    return dataclasses.replace(spec, fixed=fixed + tuple(
-        (k, v) for k, v in extra.items() if v is not UNSET))
+    return dataclasses.replace(spec, fixed=fixed + tuple(extra.items()))
 
 
 def _claim(spec: SweepSpec, runs: tuple[RunSpec, ...], out: str | Path | None, overwrite: bool,
