@@ -15,6 +15,7 @@ import pytest
 import twin
 from twin.cli import main
 from twin.paths import REPO_ROOT, SCENARIOS_DIR
+from twin.recording.csv_sink import read_trace_csv
 from twin.scenario import load_scenario as load_scenario_file
 
 from .conftest import PAPER_MULTI
@@ -70,11 +71,11 @@ def test_run_in_memory_gives_the_summary_and_trace_of_twin_run(tmp_path):
     cli_summary = json.loads((tmp_path / "c" / "summary.json").read_text())
     assert _without_timing(result.summary.to_dict()) == _without_timing(cli_summary)
     assert result.summary.timing["engine"] == cli_summary["timing"]["engine"]
-    cli_trace = pd.read_csv(tmp_path / "c" / "trace.csv", float_precision="round_trip")
-    assert list(result.trace.columns) == list(cli_trace.columns)
-    for name in cli_trace.columns:
-        np.testing.assert_array_equal(result.trace[name].to_numpy(),
-                                      cli_trace[name].to_numpy().astype(result.trace[name].dtype))
+    cli_trace = read_trace_csv(tmp_path / "c" / "trace.csv")
+    assert list(result.trace.columns) == list(cli_trace)
+    for name, column in cli_trace.items():
+        assert result.trace[name].dtype == column.dtype, name
+        np.testing.assert_array_equal(result.trace[name].to_numpy(), column)
     assert result.out is None and len(result.trace) == result.summary.ticks
     assert set(result.events["kind"]) >= {"barrier_breach", "aux_entry"}
 
@@ -129,7 +130,7 @@ def test_sweep_gives_the_table_of_twin_sweep(tmp_path):
     result = twin.sweep(spec, out=tmp_path / "api", workers=1, progress=False)
     assert main(["sweep", str(spec), "--out", str(tmp_path / "cli"), "--workers", "1",
                  "--quiet"]) in (0, 1)
-    cli = pd.read_csv(tmp_path / "cli" / "results.csv", float_precision="round_trip")
+    cli = pd.read_csv(tmp_path / "cli" / "results.csv")
     timing = [c for c in cli.columns if c.endswith("wall_s")]
     pd.testing.assert_frame_equal(result.table.drop(columns=timing), cli.drop(columns=timing))
     assert "report" in result.report().lower() or "runs" in result.report()

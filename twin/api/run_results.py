@@ -120,7 +120,8 @@ def _in_memory(scenario: Scenario, engine: str) -> Run:
 def load_run(path: str | Path) -> Run:
     """A run folder that ``twin run`` (or ``run(..., out=...)``) wrote, as a ``Run``.
 
-    The trace is read from trace.csv (bool columns as bool), the events from run.mcap when
+    The trace is read from trace.csv with the trace's own reader (exact floats, bool columns as
+    bool), the events from run.mcap when
     the run was recorded (an empty table otherwise), the scenario from its resolved copy.
     ``RunFolderError`` names what is missing.
     """
@@ -128,7 +129,7 @@ def load_run(path: str | Path) -> Run:
 
     import pandas as pd
 
-    from twin.trace.columns import COLUMNS
+    from twin.recording.csv_sink import read_trace_csv
 
     folder = Path(path)
     needed = [folder / name for name in ("summary.json", "trace.csv", "scenario.toml")]
@@ -137,10 +138,7 @@ def load_run(path: str | Path) -> Run:
         raise RunFolderError("path", str(folder),
                              f"not a finished run folder (no {', '.join(missing)})")
     summary = Summary.of(json.loads((folder / "summary.json").read_text()))
-    trace = pd.read_csv(folder / "trace.csv", float_precision="round_trip")
-    for column in COLUMNS:
-        if column.dtype == "bool" and column.name in trace:
-            trace[column.name] = trace[column.name].astype(bool)
+    trace = pd.DataFrame(read_trace_csv(folder / "trace.csv"))  # exact floats, the trace's dtypes
     return Run(summary, trace, _recorded_events(folder), load_scenario(folder / "scenario.toml"),
                folder)
 

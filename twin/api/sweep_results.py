@@ -206,5 +206,5 @@ def _finish(spec: SweepSpec, runs: tuple[RunSpec, ...], folder: Path, table: Any
         "runs_per_s": round((len(rows) - before) / wall_s, 4) if wall_s else None,
     }
     summary = write_report(folder, spec, runs, rows, execution)
-    frame = pd.read_csv(folder / "results.csv", float_precision="round_trip")
+    frame = pd.read_csv(folder / "results.csv")
     return SweepResult(frame, summary, folder, spec, tuple(runs), tuple(rows))

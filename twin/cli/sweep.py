@@ -11,7 +11,6 @@ from __future__ import annotations
 import argparse
 import shutil
 import sys
-import warnings
 from pathlib import Path
 
 from twin.cli.run import refuse_wrong_file
@@ -120,12 +119,7 @@ def run(args: argparse.Namespace) -> int:
         "wall_time_s": round(wall_s, 3) if wall_s is not None else None,
         "runs_per_s": round((len(rows) - before) / wall_s, 4) if wall_s else None,
     }
-    with warnings.catch_warnings():
-        # plots.py calls legend() on an axis with no labelled artist when a sweep has no
-        # group to label (most sweeps): matplotlib's UserWarning says nothing to the user
-        warnings.filterwarnings("ignore", message="No artists with labels found",
-                                category=UserWarning)
-        summary = write_report(out_dir, spec, runs, rows, execution)
+    summary = write_report(out_dir, spec, runs, rows, execution)
     if interrupted:
         print(f"twin sweep: interrupted: {len(rows)} of {len(runs)} runs are in {table.path}; "
               "continue with --resume", file=sys.stderr)

@@ -206,7 +206,8 @@ def plot_entries(path: Path, rows: Sequence[Row]) -> Path:
     ax.axvline(1.0, color="green", lw=1.2)
     ax.set(xlabel="kappa / kappa_thr,  kappa_thr = k V delta^2 exp(-2 W(0))",
            ylabel="entries into C_a", title="Auxiliary-circle entries against the kappa threshold")
-    ax.legend(fontsize=7)
+    if ax.get_legend_handles_labels()[0]:  # a legend only when something carries a label
+        ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
