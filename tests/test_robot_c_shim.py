@@ -12,6 +12,7 @@ import subprocess
 
 import pytest
 
+from tests.robot_fixtures import Wheels
 from twin.errors import CServerError, ScenarioError
 from twin.lab import robot_protocol as rp
 from twin.paths import REPO_ROOT
@@ -24,16 +25,6 @@ START = ["C,20", "P,10,5,1", "F,3,0,20,1,400", "M,1"]
 """kh4_SetPositionMargin(20), kh4_ConfigurePID(10, 5, 1), kh4_SetSpeedProfile(3, 0, 20, 1,
 400) (K-Team's kh4server.c initMot), then kh4_SetMode(kh4RegSpeed)."""
 
-
-class Wheels:
-    def __init__(self) -> None:
-        self.calls: list[tuple[int, int]] = []
-
-    def set(self, left: int, right: int) -> None:
-        self.calls.append((left, right))
-
-    def read(self) -> tuple[int, int]:
-        return self.calls[-1] if self.calls else (0, 0)
 
 
 async def _c_server(fail: str = "", **config) -> tuple[CRobotServer, Wheels]:

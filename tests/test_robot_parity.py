@@ -10,19 +10,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from tests.robot_fixtures import Wheels
 from twin.standin.loop_thread import LoopThread
 from twin.standin.robot_server import RobotServerConfig, make_robot_server
-
-
-class Wheels:
-    def __init__(self) -> None:
-        self.calls: list[tuple[int, int]] = []
-
-    def set(self, left: int, right: int) -> None:
-        self.calls.append((left, right))
-
-    def read(self) -> tuple[int, int]:
-        return self.calls[-1] if self.calls else (0, 0)
 
 
 @pytest.fixture(scope="module")

@@ -196,8 +196,10 @@ def test_sigkill_of_a_sweep_leaves_no_worker_running(tmp_path):
 
 
 def test_sigterm_of_a_sweep_is_ctrl_c(tmp_path):
-    # 400 runs: never done before the signal, however slowly this test's own process is woken
-    sweep = write(tmp_path, BODY.replace("runs = 2", "runs = 200"))
+    # 400 runs of 30 s (tens of seconds of work): never done before the signal, however slowly
+    # this test's own process is woken (400 runs of 1 s once finished first, under load)
+    sweep = write(tmp_path, BODY.replace("runs = 2", "runs = 200").replace("duration_s = 1.0",
+                                                                          "duration_s = 30.0"))
     out = tmp_path / "o"
     process = subprocess.Popen(
         [sys.executable, "-m", "twin.cli", "sweep", str(sweep), "--out", str(out), "--workers",

@@ -195,16 +195,11 @@ def _finish(spec: SweepSpec, runs: tuple[RunSpec, ...], folder: Path, table: Any
             before: int, wall_s: float | None) -> SweepResult:
     import pandas as pd
 
+    from twin.sweeps.execute import execution_record
     from twin.sweeps.report import write_report
 
     rows = table.rows()
-    execution = {
-        "executor": executor.name,
-        "workers": executor.workers,
-        "runs_this_session": len(rows) - before,
-        "wall_time_s": round(wall_s, 3) if wall_s is not None else None,
-        "runs_per_s": round((len(rows) - before) / wall_s, 4) if wall_s else None,
-    }
+    execution = execution_record(executor, before, len(rows), wall_s)
     summary = write_report(folder, spec, runs, rows, execution)
     frame = pd.read_csv(folder / "results.csv")
     return SweepResult(frame, summary, folder, spec, tuple(runs), tuple(rows))

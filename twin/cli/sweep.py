@@ -19,7 +19,7 @@ from twin.paths import LOGS_DIR
 from twin.recording.folder_claim import claim_folder
 from twin.scenario import Scenario
 from twin.sim.engine import engine_choice
-from twin.sweeps.execute import make_executor, run_sweep
+from twin.sweeps.execute import execution_record, make_executor, run_sweep
 from twin.sweeps.expand import check_note
 from twin.sweeps.identity import IDENTITY_NAME, SWEEP_OUTPUTS, check_identity, write_identity
 from twin.sweeps.progress import ProgressBar
@@ -112,13 +112,7 @@ def run(args: argparse.Namespace) -> int:
     finally:
         bar.close()
     rows = table.rows()
-    execution = {
-        "executor": executor.name,
-        "workers": executor.workers,
-        "runs_this_session": len(rows) - before,
-        "wall_time_s": round(wall_s, 3) if wall_s is not None else None,
-        "runs_per_s": round((len(rows) - before) / wall_s, 4) if wall_s else None,
-    }
+    execution = execution_record(executor, before, len(rows), wall_s)
     summary = write_report(out_dir, spec, runs, rows, execution)
     if interrupted:
         print(f"twin sweep: interrupted: {len(rows)} of {len(runs)} runs are in {table.path}; "

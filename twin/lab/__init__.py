@@ -13,8 +13,7 @@ lab run writes). Names load on first use (PEP 562).
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from twin.lazy import lazy_attributes
 
 _LAZY = {
     "LabRunner": "runner",
@@ -41,7 +40,4 @@ _LAZY = {
 __all__ = [*_LAZY]
 
 
-def __getattr__(name: str) -> Any:
-    if name in _LAZY:
-        return getattr(importlib.import_module(f"{__name__}.{_LAZY[name]}"), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__ = lazy_attributes(__name__, _LAZY)

@@ -10,8 +10,7 @@ nothing of the simulator: ``twin serve`` feeds it poses. Names load on first use
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from twin.lazy import lazy_attributes
 
 _LAZY = {
     "QtmServer": "server",
@@ -29,7 +28,4 @@ _LAZY = {
 __all__ = [*_LAZY]
 
 
-def __getattr__(name: str) -> Any:
-    if name in _LAZY:
-        return getattr(importlib.import_module(f"{__name__}.{_LAZY[name]}"), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__ = lazy_attributes(__name__, _LAZY)

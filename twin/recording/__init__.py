@@ -7,11 +7,12 @@ so importing the package, or ``recording.csv_sink``, stays cheap.
 
 from __future__ import annotations
 
-import importlib
 import queue
 import threading
 from collections.abc import Callable
 from typing import Any
+
+from twin.lazy import lazy_attributes
 
 RGB = tuple[int, int, int]
 
@@ -133,8 +134,4 @@ _LAZY = {
 __all__ = [*_LAZY, "BlockOutlet", "BlockWorker", "event_severity"]
 
 
-def __getattr__(name: str) -> Any:
-    if name in _LAZY:
-        module = importlib.import_module(f"{__name__}.{_LAZY[name]}")
-        return getattr(module, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__ = lazy_attributes(__name__, _LAZY)

@@ -12,9 +12,7 @@ The physics names load MuJoCo, so they are imported on first use (PEP 562): impo
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
-
+from twin.lazy import lazy_attributes
 from twin.robot.drive import (
     STOP,
     CommandLink,
@@ -54,7 +52,4 @@ __all__ = [
 ]
 
 
-def __getattr__(name: str) -> Any:
-    if name in _LAZY:
-        return getattr(importlib.import_module(f"{__name__}.{_LAZY[name]}"), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__ = lazy_attributes(__name__, _LAZY)

@@ -38,8 +38,8 @@ from twin.sweeps.table import ResultsTable, is_breach, is_failed
 __all__ = [
     "DaskExecutor", "Executor", "ProcessExecutor", "Row", "RunFunction", "SerialExecutor",
     "SweepInterruptedError", "SweepProgress", "WorkerLostError", "available_cores", "base_row",
-    "certificate_fields", "describe", "execute_run", "guarded", "make_executor", "prepare_row",
-    "run_sweep", "summary_fields", "worker_init",
+    "certificate_fields", "describe", "execute_run", "execution_record", "guarded",
+    "make_executor", "prepare_row", "run_sweep", "summary_fields", "worker_init",
 ]
 
 
@@ -88,3 +88,16 @@ def run_sweep(
         table.finish()
     return time.perf_counter() - start
 
+
+def execution_record(executor: Executor, runs_before: int, runs_now: int,
+                     wall_s: float | None) -> dict[str, object]:
+    """What ``sweep.json`` says of how the sweep ran: executor, workers, the runs of this
+    session, its wall time [s] (None when interrupted) and runs per second."""
+    ran = runs_now - runs_before
+    return {
+        "executor": executor.name,
+        "workers": executor.workers,
+        "runs_this_session": ran,
+        "wall_time_s": round(wall_s, 3) if wall_s is not None else None,
+        "runs_per_s": round(ran / wall_s, 4) if wall_s else None,
+    }

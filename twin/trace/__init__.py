@@ -12,9 +12,7 @@ columns does not load the controller and the scenario design.
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
-
+from twin.lazy import lazy_attributes
 from twin.trace.columns import (
     COLUMN_NAMES,
     COLUMNS,
@@ -49,7 +47,4 @@ __all__ = [
 ]
 
 
-def __getattr__(name: str) -> Any:
-    if name in _LAZY:
-        return getattr(importlib.import_module(f"{__name__}.{_LAZY[name]}"), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+__getattr__ = lazy_attributes(__name__, _LAZY)
