@@ -59,6 +59,7 @@
 #define MAX_LINE_BYTES 64
 #define MAX_SPEED_UNITS 1200
 #define MAX_TIMEOUT_MS 60000
+#define MAX_IDLE_MS 3600000 /* --idle-timeout-ms: at most an hour */
 #define MAX_DIGITS 6
 #define MAX_CLIENTS_LIMIT 64
 #define MAX_ALLOW 16
@@ -95,6 +96,7 @@ struct client {
   int timeout_ms; /* -1: the server's default */
   int closing;    /* close once the output is flushed */
   long long linger_until_ms; /* > 0: output flushed and shut down; drained until EOF */
+  long long last_line_ms;    /* monotonic time of the last whole line (or of the accept) */
 };
 
 struct address {
@@ -106,11 +108,12 @@ static struct {
   const char *host;
   int port;
   int default_timeout_ms;
+  int idle_timeout_ms; /* a connection with no whole line for this long is closed */
   int max_clients;
   const char *name;
   struct address allow[MAX_ALLOW];
   int allow_count; /* 0: loopback only */
-} config = {"0.0.0.0", 50000, 1000, 10, "khepera4", {{0, {0}}}, 0};
+} config = {"0.0.0.0", 50000, 1000, 30000, 10, "khepera4", {{0, {0}}}, 0};
 
 static knet_dev_t *dsPic;
 static struct client clients[MAX_CLIENTS_LIMIT];
@@ -565,6 +568,7 @@ static void accept_one(void) {
   c->fd = fd;
   c->out = out;
   c->timeout_ms = -1;
+  c->last_line_ms = now_ms();
   snprintf(c->name, sizeof c->name, "%s", name);
   logline("%s connected (%d clients)", name, client_count());
 }
@@ -628,6 +632,7 @@ static void process_input(int index) {
       too_long(index);
       return;
     }
+    c->last_line_ms = now_ms();
     on_line(index, c->in, len);
     memmove(c->in, c->in + used, c->in_len - used);
     c->in_len -= used;
@@ -806,7 +811,7 @@ static int parse_arguments(int argc, char *argv[]) {
     const char *option = argv[i];
     if (strcmp(option, "--help") == 0 || strcmp(option, "-h") == 0) {
       printf("usage: khepera-server [--host ADDR] [--port N] [--timeout-ms N] "
-             "[--max-clients N] [--name NAME] [--allow ADDR,ADDR,...]\n"
+             "[--idle-timeout-ms N] [--max-clients N] [--name NAME] [--allow ADDR,ADDR,...]\n"
              "  --allow: the client addresses that may connect (default: loopback only)\n");
       exit(0);
     }
@@ -827,6 +832,8 @@ static int parse_arguments(int argc, char *argv[]) {
       ok = int_argument(option, value, 0, 65535, &config.port);
     } else if (strcmp(option, "--timeout-ms") == 0) {
       ok = int_argument(option, value, 1, MAX_TIMEOUT_MS, &config.default_timeout_ms);
+    } else if (strcmp(option, "--idle-timeout-ms") == 0) {
+      ok = int_argument(option, value, 1, MAX_IDLE_MS, &config.idle_timeout_ms);
     } else if (strcmp(option, "--max-clients") == 0) {
       ok = int_argument(option, value, 1, MAX_CLIENTS_LIMIT, &config.max_clients);
     } else if (strcmp(option, "--allow") == 0) {
@@ -844,6 +851,22 @@ static int parse_arguments(int argc, char *argv[]) {
     if (ok != 0) return -1;
   }
   return 0;
+}
+
+/* Idle connections (no whole line for --idle-timeout-ms) are closed, so that a few silent peers
+ * cannot hold every slot; the commanding client is spared: its command timeout stops the wheels
+ * first (as the Python endpoint does). */
+static void close_idle(void) {
+  long long now = now_ms();
+  for (int i = 0; i < config.max_clients; ++i) {
+    struct client *c = &clients[i];
+    if (c->fd < 0 || c->linger_until_ms > 0 || i == owner) continue;
+    if (now - c->last_line_ms >= config.idle_timeout_ms) {
+      char why[64];
+      snprintf(why, sizeof why, "idle: no line for %d ms", config.idle_timeout_ms);
+      drop(i, why);
+    }
+  }
 }
 
 /* One pass of the loop: wait for the sockets (and stderr, if log lines wait), serve them. */
@@ -894,6 +917,7 @@ static void serve_once(void) {
     if (clients[i].fd >= 0 && clients[i].linger_until_ms > 0 &&
         now_ms() >= clients[i].linger_until_ms)
       drop(i, "closed by the server");
+  close_idle();
   if (ready > 0 && (fds[0].revents & POLLIN)) accept_one();
   if (log_slot >= 0) log_flush();
   if (stop_pending) stop_wheels("the retried stop took");

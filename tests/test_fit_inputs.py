@@ -101,6 +101,12 @@ def test_calibrate_checks_every_file_it_writes_and_never_an_input(copy, capsys, 
                  str(run / "scenario.toml"), "--overwrite"]) == 2
     assert "an input of this command" in capsys.readouterr().err
     assert (run / "scenario.toml").read_text() == scenario
+    given = tmp_path / "prior.toml"  # an --overrides file is an input as well
+    given.write_text('[link]\nlatency_s = 0.02\n')
+    assert main(["calibrate", str(run), "--params", "link.latency_s", "--overrides", str(given),
+                 "--out", str(given), "--overwrite"]) == 2
+    assert "an input of this command" in capsys.readouterr().err
+    assert given.read_text() == '[link]\nlatency_s = 0.02\n'
 
 
 def test_one_run_is_validated_on_its_held_out_part_and_says_so(copy, capsys, tmp_path):

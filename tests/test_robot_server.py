@@ -345,6 +345,28 @@ def test_idle_connections_are_closed_and_free_their_slots():
     assert closed_after_s == pytest.approx(5.0, abs=0.01) and idle_closes == 9
 
 
+def test_the_c_server_closes_idle_connections_too(c_robot_server):
+    """Slowloris on the robot's own C server (issue 27, 18): connections that never send a
+    whole line are closed after --idle-timeout-ms and free their slots (wall clock: the C server
+    keeps its own time); the commanding connection is spared."""
+    async def session():
+        server, wheels = await _server("c", timeout_ms=60_000, idle_timeout_s=0.3)
+        driver = await RobotClient.connect("127.0.0.1", server.port)
+        await driver.set_speeds(100, 100)
+        idle = [await asyncio.open_connection("127.0.0.1", server.port) for _ in range(9)]
+        idle[0][1].write(b"D,1")  # a line begun, never ended
+        ends = [await asyncio.wait_for(reader.read(1), 10) for reader, _ in idle]
+        after = await _raw(server, b"B\n")  # a slot is free again
+        speeds = wheels.speeds
+        await driver.close()
+        await server.close()
+        return ends, after, speeds
+
+    ends, after, speeds = run("c", session)
+    assert ends == [b""] * 9
+    assert after.startswith(b"b,") and speeds == (100, 100)
+
+
 @pytest.mark.parametrize("timeout_ms", [0, -5, 60_001, True])
 def test_the_server_timeout_must_be_positive(timeout_ms):
     from twin.errors import ScenarioError

@@ -113,6 +113,7 @@ def run(args: argparse.Namespace) -> int:
     folders = [*args.lab_runs, *args.validate]
     inputs = [f / name for f in folders
               for name in (SCENARIO_TOML, TICKS_CSV, WHEELS_CSV, FRAMES_CSV)]
+    inputs += getattr(args, "override_files", [])  # --overrides FILE is an input too
     check_outputs(args.out, args.overwrite, inputs)
     loaded = [load_lab_run(path) for path in args.lab_runs]
     validation = [load_lab_run(path) for path in args.validate]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 import tomli_w
@@ -136,3 +137,4 @@ class _OverridesFile(argparse.Action):
         count = getattr(namespace, "_override_file_items", 0)
         setattr(namespace, self.dest, [*current[:count], *items, *current[count:]])
         namespace._override_file_items = count + len(items)
+        namespace.override_files = [*getattr(namespace, "override_files", []), Path(values)]

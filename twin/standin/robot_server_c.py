@@ -129,6 +129,7 @@ class CRobotServer:
         bus_port = self._bus.sockets[0].getsockname()[1]
         command = [str(binary), "--host", self.config.host, "--port", str(self.config.port),
                    "--timeout-ms", str(self.config.timeout_ms),
+                   "--idle-timeout-ms", str(max(1, round(self.config.idle_timeout_s * 1000))),
                    "--max-clients", str(self.config.max_clients), "--name", self.config.name]
         if self.config.allow:
             command += ["--allow", ",".join(self.config.allow)]
