@@ -37,6 +37,7 @@ class SweepResult:
     spec: SweepSpec = field(repr=False)
     runs: tuple[RunSpec, ...] = field(repr=False)
     rows: tuple[Mapping[str, Any], ...] = field(repr=False, default=())
+    interrupted: bool = False
 
     def rate(self, what: str = "breach") -> Rate:
         """A rate over the sweep's finished runs with its count and 95 % Wilson interval:
@@ -93,8 +94,9 @@ def run_with_session_laws(laws: bytes, fn: Callable[[RunSpec], Any], run: RunSpe
 def sweep(spec_or_path: SweepSpec | str | Path, out: str | Path | None = None,
           workers: int | None = None, scheduler: str | None = None, progress: bool = True,
           set: Mapping[str, Any] | None = None,
-          overwrite: bool = False, resume: bool = False, record: bool = False) -> SweepResult:
-    """Run a sweep as ``twin sweep`` does and return its table.
+          overwrite: bool = False, resume: bool = False, record: bool = False,
+          note: Callable[[str], None] | None = None) -> SweepResult:
+    """Run a sweep and return its table: the very steps of ``twin sweep`` (which calls this).
 
     Args:
         spec_or_path: a sweep file (``docs/sweeps.md``) or a parsed ``SweepSpec``.
@@ -107,34 +109,76 @@ def sweep(spec_or_path: SweepSpec | str | Path, out: str | Path | None = None,
         overwrite: replace a sweep folder an earlier sweep wrote (as ``--overwrite``).
         resume: continue the sweep in ``out`` (as ``--resume``).
         record: write every run's folder under ``out/runs/``.
+        note: called with each note for the user (a stale compiled loop, a resumed folder's
+            differences, a sample of checks on a very large sweep); default: printed on stderr.
+
+    Returns:
+        The ``SweepResult``; ``interrupted`` is true after Ctrl-C or SIGTERM (the table holds
+        every finished run; ``resume=True`` continues it).
 
     Raises:
-        SweepError / ScenarioError: naming the key, value and rule, before any run.
+        SweepError / ScenarioError / RunFolderError: naming the key, value and rule, before any
+        run.
     """
-    from twin.errors import SweepInterruptedError
-    from twin.sweeps.execute import execute_run, make_executor, run_sweep
+    from twin.errors import SweepError, SweepInterruptedError
+    from twin.sweeps.execute import make_executor, run_sweep
+    from twin.sweeps.expand import check_note
     from twin.sweeps.spec import check_runs, expand, load_sweep
 
+    tell = note or _print_note
+    if resume and overwrite:
+        raise SweepError("overwrite", True, "cannot go with resume (it would remove the runs to "
+                         "resume)")
     spec = spec_or_path if not isinstance(spec_or_path, (str, Path)) else load_sweep(spec_or_path)
+    for text in spec.notes:
+        tell(text)
     spec = _with_set(spec, set or {})
     runs = expand(spec)
-    check_runs(spec, runs)
-    folder, table = _claim(spec, runs, out, overwrite, resume)
-    fn: Callable[[RunSpec], Any] = execute_run
-    if record:
-        fn = functools.partial(execute_run, record_dir=str(folder / "runs"))
-    fn = functools.partial(run_with_session_laws, export_laws(), fn)
+    _note_a_stale_compiled_loop(check_runs(spec, runs), tell)
+    for text in filter(None, [check_note(spec, runs)]):
+        tell(text)
+    folder, table = _claim(spec, runs, out, overwrite, resume, tell)
+    if scheduler and workers is not None:
+        tell("workers is ignored with a scheduler")
     executor = make_executor(workers, scheduler)
     before = len(table.done)
     bar = _Bar(len(runs), before, progress)
-    wall_s = None
+    wall_s, interrupted = None, False
     try:
-        wall_s = run_sweep(runs, table, executor, fn, on_row=lambda _row, p: bar(p))
+        wall_s = run_sweep(runs, table, executor, _run_function(folder if record else None),
+                           on_row=lambda _row, p: bar(p))
     except SweepInterruptedError:
-        pass
+        interrupted = True
     finally:
         bar.close()
-    return _finish(spec, runs, folder, table, executor, before, wall_s)
+    return _finish(spec, runs, folder, table, executor, before, wall_s, interrupted)
+
+
+def _print_note(text: str) -> None:
+    import sys
+
+    print(f"twin sweep: note: {text}", file=sys.stderr)
+
+
+def _note_a_stale_compiled_loop(first: Scenario | None, tell: Callable[[str], None]) -> None:
+    """A note when the runs will take the Python loop because the compiled one is stale."""
+    from twin.sim.engine import engine_choice
+
+    if first is not None:
+        choice = engine_choice(first, "auto")
+        if choice.stale:
+            tell(f"running the Python loop: {choice.reason}")
+
+
+def _run_function(record_dir: Path | None) -> Callable[[RunSpec], Any]:
+    """What each worker runs: the run (recorded under ``record_dir/runs`` when given), with
+    this session's law objects registered first."""
+    from twin.sweeps.execute import execute_run
+
+    fn: Callable[[RunSpec], Any] = execute_run
+    if record_dir is not None:
+        fn = functools.partial(execute_run, record_dir=str(record_dir / "runs"))
+    return functools.partial(run_with_session_laws, export_laws(), fn)
 
 
 def _with_set(spec: SweepSpec, changes: Mapping[str, Any]) -> SweepSpec:
@@ -147,23 +191,36 @@ def _with_set(spec: SweepSpec, changes: Mapping[str, Any]) -> SweepSpec:
     return dataclasses.replace(spec, fixed=fixed + tuple(extra.items()))
 
 
+def sweep_outputs(spec: SweepSpec, out_dir: Path) -> tuple[str, ...]:
+    """What this sweep writes into ``out_dir``: ``SWEEP_OUTPUTS``, less the copy of the sweep
+    file when the sweep file is that copy (``twin sweep d/sweep.toml --out d``)."""
+    from twin.sweeps.identity import SWEEP_OUTPUTS
+
+    target = out_dir / "sweep.toml"
+    if target.exists() and target.samefile(spec.path):
+        return tuple(name for name in SWEEP_OUTPUTS if name != "sweep.toml")
+    return SWEEP_OUTPUTS
+
+
 def _claim(spec: SweepSpec, runs: tuple[RunSpec, ...], out: str | Path | None, overwrite: bool,
-           resume: bool) -> tuple[Path, Any]:
+           resume: bool, tell: Callable[[str], None]) -> tuple[Path, Any]:
+    """The sweep folder claimed (inputs never removed), its table opened and checked against
+    the runs, its identity and the sweep file's copy written."""
     import shutil
 
-    from twin.errors import SweepError
     from twin.paths import LOGS_DIR
     from twin.recording.folder_claim import claim_folder
-    from twin.sweeps.identity import IDENTITY_NAME, SWEEP_OUTPUTS, check_identity, write_identity
+    from twin.sweeps.identity import IDENTITY_NAME, check_identity, write_identity
     from twin.sweeps.table import ResultsTable, columns_for
 
-    if resume and overwrite:
-        raise SweepError("overwrite", True, "cannot go with resume")
     folder = Path(out) if out is not None else LOGS_DIR / "sweeps" / spec.name
-    claim_folder(folder, SWEEP_OUTPUTS, overwrite=overwrite, resume=resume,
-                 hint="pass resume=True to continue the sweep in it, overwrite=True to replace it")
+    claim_folder(folder, sweep_outputs(spec, folder), overwrite=overwrite, resume=resume,
+                 command="twin sweep", inputs=(spec.path, spec.base),
+                 hint="pass --resume to continue the sweep in it, --overwrite to replace it, "
+                 "or choose another folder")
     if resume:
-        check_identity(folder, spec)
+        for text in filter(None, [check_identity(folder, spec)]):
+            tell(text)
     table = ResultsTable.open(folder / "results.csv", columns_for(spec), resume=resume)
     table.verify(runs)
     if not (folder / IDENTITY_NAME).exists():
@@ -175,13 +232,14 @@ def _claim(spec: SweepSpec, runs: tuple[RunSpec, ...], out: str | Path | None, o
 
 
 class _Bar:
-    """tqdm over the sweep's runs (resumed rows counted as done), closed once."""
+    """tqdm over the sweep's runs (resumed rows counted as done), closed once; off where the
+    terminal is not one (a CI log), a widget in a notebook."""
 
     def __init__(self, total: int, done: int, enabled: bool) -> None:
         from tqdm.auto import tqdm
 
-        self.bar = tqdm(total=total, initial=done, unit="run", disable=not enabled,
-                        desc="sweep", dynamic_ncols=True)
+        self.bar = tqdm(total=total, initial=done, unit="run", disable=None if enabled else True,
+                        desc="sweep", dynamic_ncols=True, leave=False)
 
     def __call__(self, progress: Any) -> None:
         self.bar.update(progress.done - self.bar.n)
@@ -192,7 +250,7 @@ class _Bar:
 
 
 def _finish(spec: SweepSpec, runs: tuple[RunSpec, ...], folder: Path, table: Any, executor: Any,
-            before: int, wall_s: float | None) -> SweepResult:
+            before: int, wall_s: float | None, interrupted: bool) -> SweepResult:
     import pandas as pd
 
     from twin.sweeps.execute import execution_record
@@ -202,4 +260,4 @@ def _finish(spec: SweepSpec, runs: tuple[RunSpec, ...], folder: Path, table: Any
     execution = execution_record(executor, before, len(rows), wall_s)
     summary = write_report(folder, spec, runs, rows, execution)
     frame = pd.read_csv(folder / "results.csv")
-    return SweepResult(frame, summary, folder, spec, tuple(runs), tuple(rows))
+    return SweepResult(frame, summary, folder, spec, tuple(runs), tuple(rows), interrupted)

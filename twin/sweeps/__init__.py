@@ -1,8 +1,9 @@
 """Many runs of one scenario: sweep files, local or Dask execution, results table, report.
 
 ``spec`` (sweep file -> runs), ``table`` (results.csv), ``execute`` (executors, ``run_sweep``),
-``report`` (sweep.json, report.md), ``plots`` (its PNGs), ``theta`` (the set Theta for plots),
-``progress`` (the bar on stderr).
+``report`` (sweep.json, report.md), ``intervals`` (rates with their 95 % intervals), ``plots``
+(its PNGs), ``theta`` (the set Theta for plots). ``twin.sweep`` (``twin.api``) runs a sweep
+into a folder, with its progress bar (tqdm); ``twin sweep`` calls it.
 """
 
 from twin.sweeps.execute import (
