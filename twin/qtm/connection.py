@@ -36,6 +36,7 @@ class QtmClient:
                  clock: Clock = WALL) -> None:
         self.stats = stats
         self.last_packet_s = clock.now()  # when the last whole packet came in [s]
+        self.idle_closed = False  # the server ended it for sending nothing
         self.writer = writer
         self.max_buffered = max_buffered
         peer = writer.get_extra_info("peername")

@@ -279,28 +279,39 @@ class QtmServer:
         return (client.selector is not None or client.current is not None
                 or self.measurement.master is client)
 
-    async def _read(self, client: QtmClient, reader: asyncio.StreamReader) -> bytes | None:
-        """The next bytes; None once the client has been idle for ``idle_timeout_s``."""
+    async def _idle_watch(self, client: QtmClient, reader: asyncio.StreamReader) -> None:
+        """End the connection (EOF to its reader) once the client has sent no packet for
+        ``idle_timeout_s`` and is not busy. One timer per connection, not one per read: a
+        ``wait_for`` around every read costs the command replies about 0.1 ms."""
         idle_s = self.config.idle_timeout_s
         while True:
-            left_s = client.last_packet_s + idle_s - self.clock.now()
-            if left_s <= 0 and not self._busy(client):
-                return None
-            try:
-                return await asyncio.wait_for(reader.read(4096), max(left_s, 0.0) or idle_s)
-            except asyncio.TimeoutError:
-                continue
+            due_s = client.last_packet_s + idle_s
+            now_s = self.clock.now()
+            if now_s >= due_s:
+                if not self._busy(client):
+                    client.idle_closed = True
+                    reader.feed_eof()
+                    return
+                due_s = now_s + idle_s
+            await self.clock.sleep_until(due_s)
 
     async def _serve(self, client: QtmClient, reader: asyncio.StreamReader) -> None:
         packets = qp.PacketReader()
+        watch = asyncio.ensure_future(self._idle_watch(client, reader))
+        try:
+            await self._receive(client, reader, packets)
+        finally:
+            watch.cancel()
+
+    async def _receive(self, client: QtmClient, reader: asyncio.StreamReader,
+                       packets: qp.PacketReader) -> None:
         while not client.closing:
-            data = await self._read(client, reader)
-            if data is None:
-                self.stats.idle_closes += 1
-                LOG.warning("qtm: %s sent no command for %g s; closing the idle connection",
-                            client.name, self.config.idle_timeout_s)
-                return
+            data = await reader.read(4096)
             if not data:
+                if client.idle_closed:
+                    self.stats.idle_closes += 1
+                    LOG.warning("qtm: %s sent no command for %g s; closing the idle connection",
+                                client.name, self.config.idle_timeout_s)
                 return
             try:
                 for kind, payload in packets.feed(data):
