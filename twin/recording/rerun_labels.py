@@ -92,10 +92,44 @@ def label_box(label: Label, px_per_m: float) -> tuple[float, float, float, float
     return (label.x_m - half_w, top - LABEL_HEIGHT_PX / px_per_m, label.x_m + half_w, top)
 
 
-def _box_point_distance(box: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Least distance [m] from each of the (c, 4) boxes to the (p, 2) points: (c,)."""
+PATH_CELL_M = 0.02
+"""The path is kept as the set of 2 cm cells it visits for label placement: a label's clearance
+is at most ``CLEARANCE_M``, so the cell size costs under 1.5 cm of it, and the work and memory
+stay bounded by the arena, not by the run's length (a 600 s run's 6000 points took 1.9 s and
+0.7 GB as 2560 boxes x 6000 points)."""
+
+
+def _visited_cells(points: np.ndarray) -> np.ndarray:
+    """The centres of the ``PATH_CELL_M`` cells the (p, 2) points fall in, each once [m]."""
+    if len(points) == 0:
+        return points
+    cells = np.unique(np.round(points / PATH_CELL_M).astype(np.int64), axis=0)
+    return cells * PATH_CELL_M
+
+
+def _box_point_distance(box: np.ndarray, points: np.ndarray,
+                        cap: float = math.inf) -> np.ndarray:
+    """Least distance [m] from each of the (c, 4) boxes to the (p, 2) points: (c,), capped at
+    ``cap`` [m]. A long path is looked up in a k-d tree from a 5 x 3 grid of points over each
+    box (within a third of the box's size of the exact distance, under ``PATH_CELL_M`` for the
+    labels' boxes), so it costs what the arena holds, not what the run drew."""
     if len(points) == 0:
         return np.full(len(box), np.inf)
+    if not math.isfinite(cap) or len(points) <= 64:
+        return _exact_box_point_distance(box, points)
+    from scipy.spatial import cKDTree
+
+    u = np.linspace(0.0, 1.0, 5)[None, :, None]
+    v = np.linspace(0.0, 1.0, 3)[None, None, :]
+    x = box[:, 0, None, None] + u * (box[:, 2] - box[:, 0])[:, None, None]
+    y = box[:, 1, None, None] + v * (box[:, 3] - box[:, 1])[:, None, None]
+    x, y = np.broadcast_arrays(x, y)
+    samples = np.column_stack([x.ravel(), y.ravel()])
+    distance, _ = cKDTree(points).query(samples, distance_upper_bound=cap)
+    return np.minimum(distance.reshape(len(box), -1).min(axis=1), cap)
+
+
+def _exact_box_point_distance(box: np.ndarray, points: np.ndarray) -> np.ndarray:
     px, py = points[None, :, 0], points[None, :, 1]
     dx = np.maximum(np.maximum(box[:, 0:1] - px, 0.0), px - box[:, 2:3])
     dy = np.maximum(np.maximum(box[:, 1:2] - py, 0.0), py - box[:, 3:4])
@@ -139,6 +173,7 @@ def place_labels(info: RunInfo, path_xy: np.ndarray | None = None,
     half_h = 0.5 * ARENA_VIEW_PX[1] / scale
     half_w = 0.5 * ARENA_VIEW_PX[0] / scale
     path = _predicted_path(info) if path_xy is None else np.asarray(path_xy, float)[:, :2]
+    path = _visited_cells(path[np.isfinite(path).all(axis=1)])
     gx, gy = np.meshgrid(np.linspace(hx - half_w, hx + half_w, 64),
                          np.linspace(hy - half_h, hy + half_h, 40))
     anchors = np.column_stack([gx.ravel(), gy.ravel()])
@@ -149,7 +184,7 @@ def place_labels(info: RunInfo, path_xy: np.ndarray | None = None,
         margin = 4.0 / scale  # keep the whole box 4 px inside the view
         inside = ((boxes[:, 0] > hx - half_w + margin) & (boxes[:, 2] < hx + half_w - margin)
                   & (boxes[:, 1] > hy - half_h + margin) & (boxes[:, 3] < hy + half_h - margin))
-        clear = np.minimum(_box_point_distance(boxes, path), CLEARANCE_M)
+        clear = _box_point_distance(boxes, path, CLEARANCE_M)
         for _t, other_radius, _c in label_texts(info):
             clear = np.minimum(clear, _box_circle_distance(boxes, (hx, hy), other_radius) * 3)
         clear = np.minimum(clear, _box_point_distance(boxes, np.array([[hx, hy]])))
