@@ -213,11 +213,15 @@ def test_user_law_runs_on_dask_workers_started_with_it_on_pythonpath(tmp_path, l
 
 
 def test_dryrun_runs_the_user_law_in_the_lab_runner(tmp_path, laws):
+    """The user's law in the lab runner against the stand-in, in virtual time (deterministic:
+    a loaded machine cannot skip its ticks)."""
+    from twin.clock import VirtualClock
+    from twin.standin.dryrun import DryRunOptions, run_dryrun
+
     path = write_scenario(tmp_path, duration_s=3.0)
     out = tmp_path / "dry"
-    done = twin(["dryrun", str(path), "--out", str(out), "--no-record", "--no-expect"], laws,
-                timeout_s=180)
-    assert done.returncode in (0, 1), done.stderr
+    options = DryRunOptions(str(path), (), record=False, schedule="scenario")
+    run_dryrun(load_scenario(path), options, out, clock=VirtualClock())
     lab = json.loads((out / "summary.json").read_text())
     assert lab["status"] == "ok" and lab["law"]["reference"] == "usrlaw:turn"
     cols = read_trace_csv(out / "trace.csv")
