@@ -25,7 +25,7 @@ import pytest
 
 from twin.cli import EXIT_FAILED
 from twin.cli.run import verdict
-from twin.clock import VirtualClock
+from twin.clock import VirtualClock, elapse
 from twin.errors import ScenarioError
 from twin.lab import robot_protocol as rp
 from twin.lab.runner import LabConnectError, LabRunner, RunnerConfig
@@ -354,7 +354,7 @@ def wall_lab():
                 n += 1
                 x, y, yaw = circle_pose(n / RATE_HZ)
                 qtm.publish(qp.QtmFrame(n * 10_000, n, (qp.pose_to_body6d(x, y, 0.05, yaw),)))
-                await asyncio.sleep(1 / RATE_HZ)
+                await elapse(1 / RATE_HZ)
 
         producer = asyncio.run_coroutine_threadsafe(produce(), thread.loop)
         yield qtm, robot

@@ -22,6 +22,7 @@ import pytest
 import qtm_rt
 
 from tests.test_qtm_sdk_examples import serve  # noqa: F401  (the fixture)
+from twin.clock import elapse
 from twin.lab.robot_client import RobotClient
 
 READY = re.compile(r"ready qtm=\S+:(\d+) robot=\S+:(\d+)")
@@ -55,16 +56,16 @@ async def client_session(qtm_port: int, robot_port: int):
     got: list[tuple[float, object]] = []
     await connection.stream_frames(frames="allframes", components=["6d"],
                                    on_packet=lambda p: got.append((time.monotonic(), p)))
-    await asyncio.sleep(3.0)
+    await elapse(3.0)
     await connection.stream_frames_stop()
     n_at_stop = len(got)
-    await asyncio.sleep(0.3)
+    await elapse(0.3)
     after_stop = len(got) - n_at_stop
     connection.disconnect()
 
     robot = await RobotClient.connect("127.0.0.1", robot_port)
     await robot.set_speeds(300, 300)
-    await asyncio.sleep(0.3)
+    await elapse(0.3)
     speeds = await robot.read_speeds()
     await robot.close()
     return names, got, after_stop, speeds
@@ -122,15 +123,15 @@ def test_serve_waits_for_the_first_command_and_streams_the_robot_at_rest(serve):
         connection = await qtm_rt.connect("127.0.0.1", server.qtm_port)
         got = []
         await connection.stream_frames(components=["6d"], on_packet=got.append)
-        await asyncio.sleep(0.5)
+        await elapse(0.5)
         before = [p.get_6d()[1][0][0] for p in got]
         robot = await RobotClient.connect("127.0.0.1", server.robot_port)
         await robot.stop()  # a stop does not start the clock
-        await asyncio.sleep(0.2)
+        await elapse(0.2)
         started_after_stop = server.wall_elapsed_s()
         n_idle = len(got)
         await robot.set_speeds(400, 400)  # this does
-        await asyncio.sleep(0.5)
+        await elapse(0.5)
         moving = [p.get_6d()[1][0][0] for p in got[n_idle:]]
         await robot.close()
         connection.disconnect()

@@ -9,7 +9,6 @@ the start of the scenario clock (consecutive numbers, exact 10,000 us steps).
 
 from __future__ import annotations
 
-import asyncio
 import itertools
 import math
 import xml.etree.ElementTree as ET
@@ -18,6 +17,7 @@ import pytest
 import qtm_rt
 
 from tests.test_qtm_sdk_examples import OFF_GRID_S, serve  # noqa: F401  (the fixture)
+from twin.clock import elapse
 from twin.lab.robot_client import RobotClient
 from twin.qtm.markers import KHEPERA_CAP_MM
 
@@ -34,7 +34,7 @@ def test_lab_script_capture_stream_6d_euler_3d_and_save(serve, tmp_path):  # noq
         await connection.await_event(qtm_rt.QRTEvent.EventCaptureStarted, timeout=5)
         got = []
         await connection.stream_frames(components=["6d", "6deuler", "3d"], on_packet=got.append)
-        await asyncio.sleep(1.0 + OFF_GRID_S)
+        await elapse(1.0 + OFF_GRID_S)
         await connection.stream_frames_stop()
         replies.append(await connection.stop())
         await connection.await_event(qtm_rt.QRTEvent.EventCaptureStopped, timeout=5)
@@ -88,7 +88,7 @@ def test_client_pinned_to_1_19_parses_the_6d_parameters(serve):  # noqa: F811
         every = await connection.get_parameters(["all"])
         got = []
         await connection.stream_frames(components=["6d"], on_packet=got.append)
-        await asyncio.sleep(0.3)
+        await elapse(0.3)
         connection.disconnect()
         return xml, every, got
 
@@ -119,10 +119,10 @@ def test_capture_clock_runs_through_the_start_of_the_scenario(serve):  # noqa: F
         got: list[tuple[float, object]] = []
         await connection.stream_frames(components=["6d"],
                                        on_packet=lambda p: got.append((server.clock.now(), p)))
-        await asyncio.sleep(1.5)
+        await elapse(1.5)
         robot = await RobotClient.connect("127.0.0.1", robot_port)
         await robot.set_speeds(300, 300)  # starts the scenario clock
-        await asyncio.sleep(1.5)
+        await elapse(1.5)
         await robot.close()
         connection.disconnect()
         return got

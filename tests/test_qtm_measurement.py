@@ -17,6 +17,7 @@ from qtm_rt.packet import QRTComponentType, QRTPacket
 
 from tests.virtual_qtm import raw, read_packet
 from tests.virtual_qtm import served as serve_virtual
+from twin.clock import elapse
 from twin.qtm import protocol as qp
 
 Event = qtm_rt.QRTEvent
@@ -131,16 +132,16 @@ def test_close_stops_the_stream_and_new_restarts_the_clock(served):
         await connection.take_control("")
         got: list = []
         await connection.stream_frames(components=["6d"], on_packet=got.append)
-        await asyncio.sleep(0.3)
+        await elapse(0.3)
         closed = await connection.close()
         await connection.await_event(Event.EventConnectionClosed, timeout=2)
         n_closed = len(got)
-        await asyncio.sleep(0.3)
+        await elapse(0.3)
         quiet = len(got) - n_closed
         state = await connection.get_state()
         await connection.new()
         await connection.await_event(Event.EventConnected, timeout=2)
-        await asyncio.sleep(0.3)
+        await elapse(0.3)
         connection.disconnect()
         return closed, quiet, state, got[n_closed:]
 
@@ -215,10 +216,10 @@ async def udp_stream(server, target: str, count: int = 30):
         assert (size, kind) == (len(data), qp.PacketType.DATA)
         packets.append(QRTPacket(data[8:]))
     writer.write(qp.encode_command("StreamFrames Stop"))
-    await asyncio.sleep(0.05)
+    await elapse(0.05)
     while not receiver.packets.empty():  # in flight before the Stop
         receiver.packets.get_nowait()
-    await asyncio.sleep(0.2)
+    await elapse(0.2)
     after = receiver.packets.qsize()
     writer.close()
     transport.close()
@@ -319,7 +320,7 @@ def test_save_refuses_bad_names_with_an_error_packet(served, tmp_path, name, err
 
         assert await ask("TakeControl") == (1, b"You are now master\0")
         await ask("Start")
-        await asyncio.sleep(0.3)
+        await elapse(0.3)
         assert await ask("Stop") == (1, b"Stopping measurement\0")
         kind, text = await ask(f"Save {name}")
         _, order = await ask("ByteOrder")
@@ -338,7 +339,7 @@ def test_save_writes_only_into_the_save_folder(served, tmp_path):
         await connection.take_control("")
         await connection.start()
         await connection.await_event(Event.EventCaptureStarted, timeout=2)
-        await asyncio.sleep(0.3)
+        await elapse(0.3)
         await connection.stop()
         await connection.await_event(Event.EventCaptureStopped, timeout=2)
         with pytest.raises(qtm_rt.QRTCommandException) as refused:

@@ -25,6 +25,7 @@ import pytest
 import qtm_rt
 
 from tests.virtual_qtm import BODIES, RATE_HZ, frame_of
+from twin.clock import elapse
 from twin.qtm.markers import KHEPERA_CAP_MM
 from twin.qtm.server import QtmServer, QtmServerConfig
 from twin.standin.loop_thread import LoopThread
@@ -156,7 +157,7 @@ def test_capture_as_c3d_and_qtm_file_then_close_event(server, tmp_path):
         await connection.take_control("")
         await connection.start()
         await connection.await_event(Event.EventCaptureStarted, timeout=5)
-        await asyncio.sleep(0.3)
+        await elapse(0.3)
         await connection.stop()
         await connection.await_event(Event.EventCaptureStopped, timeout=5)
         seen = {"saved": await connection.save("trial.qtm")}

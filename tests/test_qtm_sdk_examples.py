@@ -17,7 +17,7 @@ import xml.etree.ElementTree as ET
 import pytest
 import qtm_rt
 
-from twin.clock import VirtualClock
+from twin.clock import VirtualClock, elapse
 from twin.paths import DEFAULT_SCENARIO
 from twin.qtm.markers import KHEPERA_CAP_MM
 from twin.scenario import load_scenario
@@ -70,7 +70,7 @@ def test_basic_example_streams_3d_markers(serve):
         connection = await qtm_rt.connect("127.0.0.1", port)
         got = []
         await connection.stream_frames(components=["3d"], on_packet=got.append)
-        await asyncio.sleep(0.5)
+        await elapse(0.5)
         connection.disconnect()
         return got
 
@@ -94,7 +94,7 @@ def test_6dof_example_take_control_load_rtfromfile(serve):
         enabled = sum(e.text == "true" for e in ET.fromstring(xml_string).findall("*/Body/Enabled"))
         got = []
         await connection.stream_frames(components=["6d"], on_packet=got.append)
-        await asyncio.sleep(0.5)
+        await elapse(0.5)
         await connection.stream_frames_stop()
         connection.disconnect()
         return loaded, started, index, enabled, got
@@ -120,7 +120,7 @@ def test_control_example_capture_stop_save(serve, tmp_path):
                 await connection.await_event(qtm_rt.QRTEvent.EventConnected, timeout=10)
             await connection.start()
             await connection.await_event(qtm_rt.QRTEvent.EventCaptureStarted, timeout=10)
-            await asyncio.sleep(1.0)
+            await elapse(1.0)
             await connection.stop()
             await connection.await_event(qtm_rt.QRTEvent.EventCaptureStopped, timeout=10)
             saved = await connection.save("Demo.qtm")
@@ -164,9 +164,9 @@ async def _everything_round(port: int, events: list) -> dict:
             await connection.stream_frames(components=["2d"], on_packet=queue.put_nowait)
         seen["refused"] = refused.value.value
         await connection.stream_frames(components=["3d"], on_packet=queue.put_nowait)
-        await asyncio.sleep(0.3)
+        await elapse(0.3)
         await connection.byte_order()
-        await asyncio.sleep(0.3 + OFF_GRID_S)
+        await elapse(0.3 + OFF_GRID_S)
         await connection.stream_frames_stop()
         seen["streamed"] = queue.qsize()
         seen["params"] = await connection.get_parameters(parameters=["3d"])
@@ -178,15 +178,15 @@ async def _everything_round(port: int, events: list) -> dict:
         await connection.await_event(qtm_rt.QRTEvent.EventWaitingForTrigger, timeout=5)
         await connection.trig()
         await connection.await_event(qtm_rt.QRTEvent.EventCaptureStarted, timeout=5)
-        await asyncio.sleep(0.3)
+        await elapse(0.3)
         await connection.set_qtm_event()
-        await asyncio.sleep(0.001)
+        await elapse(0.001)
         await connection.set_qtm_event("with_label")
-        await asyncio.sleep(0.3)
+        await elapse(0.3)
         await connection.stop()
         await connection.await_event(qtm_rt.QRTEvent.EventCaptureStopped, timeout=5)
         seen["saved"] = await connection.save(r"measurement.qtm")
-        await asyncio.sleep(1.0)  # the example sleeps 3 s here: time for the Saved event
+        await elapse(1.0)  # the example sleeps 3 s here: time for the Saved event
         seen["final_close"] = await connection.close()
     connection.disconnect()
     return seen

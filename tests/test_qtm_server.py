@@ -29,6 +29,7 @@ from tests.virtual_qtm import (
     read_packet,
     served,
 )
+from twin.clock import elapse
 from twin.qtm import protocol as qp
 from twin.qtm.server import QtmServer
 
@@ -47,7 +48,7 @@ async def _stream(server: QtmServer, frames: str, seconds: float):
         frames=frames, components=["6d"], on_packet=lambda p: got.append((server.clock.now(), p))
     )
     assert reply == b"Ok"
-    await asyncio.sleep(seconds)
+    await elapse(seconds)
     await connection.stream_frames_stop()
     connection.disconnect()
     return got
@@ -74,10 +75,10 @@ def test_connect_parameters_stream_rate_positions_nan_and_stop():
             frames="allframes", components=["6d"],
             on_packet=lambda p: got.append((server.clock.now(), p)),
         )
-        await asyncio.sleep(3.0)
+        await elapse(3.0)
         await connection.stream_frames_stop()
         stopped_at = len(got)
-        await asyncio.sleep(0.3)
+        await elapse(0.3)
         after_stop = len(got) - stopped_at
         connection.disconnect()
         return version, xml, got, after_stop
@@ -243,7 +244,7 @@ def test_ten_clients_at_once_and_the_eleventh_is_refused():
                 counts[i] += 1
             await connection.stream_frames(components=["6d"], on_packet=count)
         extra = await qtm_rt.connect("127.0.0.1", server.port, timeout=2)
-        await asyncio.sleep(0.5)
+        await elapse(0.5)
         for connection in connections:
             await connection.stream_frames_stop()
             connection.disconnect()
@@ -273,7 +274,7 @@ def test_idle_connections_are_closed_and_free_their_slots():
         closed_after_s = server.clock.now() - start
         served_again = await _connect(server)  # a slot is free again
         before = len(got)
-        await asyncio.sleep(1.0)
+        await elapse(1.0)
         assert len(got) - before in (99, 100)  # the silent streaming client gets every frame
         served_again.disconnect()
         streaming.disconnect()
@@ -291,10 +292,10 @@ def test_a_client_that_does_not_read_loses_frames_not_the_server():
         lazy.setblocking(False)
         await asyncio.get_running_loop().sock_connect(lazy, ("127.0.0.1", server.port))
         lazy.send(qp.encode_command("StreamFrames AllFrames 6D"))
-        await asyncio.sleep(0.2)
+        await elapse(0.2)
         for n in range(1, 60_001):  # ~8 MB: more than any kernel socket buffer holds
             server.publish(frame_of(n))
-        await asyncio.sleep(0.5)
+        await elapse(0.5)
         assert server.stats.frames_dropped > 0
         producer = asyncio.get_running_loop().create_task(produce(server))
         try:
@@ -313,7 +314,7 @@ def test_stream_before_the_first_frame_gets_no_more_data_then_frames():
         reply = await connection.stream_frames(components=["6d"], on_packet=got.append)
         for n in range(1, 6):
             server.publish(frame_of(n))
-        await asyncio.sleep(0.3)
+        await elapse(0.3)
         connection.disconnect()
         return reply, got
 

@@ -13,6 +13,7 @@ import subprocess
 import pytest
 
 from tests.robot_fixtures import Wheels
+from twin.clock import elapse
 from twin.errors import CServerError, ScenarioError
 from twin.lab import robot_protocol as rp
 from twin.paths import REPO_ROOT
@@ -90,7 +91,7 @@ def test_a_failing_stop_is_retried_until_it_takes():
         for _ in range(100):  # the loop retries every 10 ms
             if len(wheels.calls) >= 2:
                 break
-            await asyncio.sleep(0.01)
+            await elapse(0.01)
         calls = list(wheels.calls)
         await server.close()
         return replies, calls, server
@@ -155,7 +156,7 @@ def test_an_address_not_allowed_gets_one_reply_and_a_log_line(kind, caplog):
         writer.write(b"D,500,500\n")
         data = await asyncio.wait_for(reader.read(), 2.0)  # until the server closes
         writer.close()
-        await asyncio.sleep(0.05)
+        await elapse(0.05)
         log = _log(server) if kind == "c" else [r.getMessage() for r in caplog.records]
         await server.close()
         return data, wheels.calls, log

@@ -11,6 +11,7 @@ import asyncio
 import pytest
 
 from tests.test_robot_server import _clock, run
+from twin.clock import elapse
 from twin.lab import robot_protocol as rp
 from twin.lab.robot_client import RobotClient, RobotStream
 from twin.standin.robot_server import RobotServerConfig, make_robot_server
@@ -62,7 +63,7 @@ def test_a_refused_command_surfaces_at_check(kind):
         stream = RobotStream(client, clock=_clock())
         stream.start()
         stream._write(rp.SetSpeeds(5000, 0), "d")  # bypasses the client-side types on purpose
-        await asyncio.sleep(0.2)
+        await elapse(0.2)
         with pytest.raises(rp.RobotProtocolError, match="range"):
             stream.check()
         assert not await stream.stop()  # the reader is gone: the caller must use a new socket
@@ -82,7 +83,7 @@ def test_a_silent_robot_times_out_and_a_closed_one_is_reported(kind):
         stream.start()
         stream.send(100, 100)
         stream.check()  # not yet late
-        await asyncio.sleep(0.3)
+        await elapse(0.3)
         with pytest.raises(ConnectionError, match="not answered for 0.2 s"):
             stream.check()
         await stream.close()
@@ -94,7 +95,7 @@ def test_a_silent_robot_times_out_and_a_closed_one_is_reported(kind):
         stream = RobotStream(client, clock=_clock())
         stream.start()
         await server.close()
-        await asyncio.sleep(0.2)
+        await elapse(0.2)
         with pytest.raises(ConnectionError, match="closed the connection"):
             stream.check()
         await stream.close()

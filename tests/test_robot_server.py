@@ -12,7 +12,7 @@ import socket
 
 import pytest
 
-from twin.clock import WALL, VirtualClock, VirtualTimeLoop
+from twin.clock import WALL, VirtualClock, VirtualTimeLoop, elapse
 from twin.lab import robot_protocol as rp
 from twin.lab.robot_client import RobotClient, send_stop_blocking
 from twin.standin.loop_thread import LoopThread
@@ -141,9 +141,9 @@ def test_command_timeout_stops_the_wheels(kind):
         client = await RobotClient.connect("127.0.0.1", server.port)
         for _ in range(5):  # commands faster than the timeout keep it moving
             await client.set_speeds(200, 200)
-            await asyncio.sleep(0.03)
+            await elapse(0.03)
         assert wheels.speeds == (200, 200) and server.timeouts == 0
-        await asyncio.sleep(0.3)
+        await elapse(0.3)
         assert wheels.speeds == (0, 0) and server.timeouts == 1
         await client.close()
         await server.close()
@@ -159,12 +159,12 @@ def test_commanding_client_vanishing_stops_the_wheels_others_do_not(kind):
         await driver.set_speeds(400, 400)
         await watcher.read_speeds()
         await watcher.close()
-        await asyncio.sleep(0.1)
+        await elapse(0.1)
         assert wheels.speeds == (400, 400)
         sock = driver._writer.get_extra_info("socket")
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, b"\1\0\0\0\0\0\0\0")
         driver._writer.transport.abort()  # vanish without a goodbye
-        await asyncio.sleep(0.1)
+        await elapse(0.1)
         assert wheels.speeds == (0, 0)
         await _still_works(server)
         await server.close()
@@ -184,7 +184,7 @@ def test_ten_clients_and_the_eleventh_is_busy(kind):
         for c in clients:
             await c.close()
         await extra.close()
-        await asyncio.sleep(0.1)
+        await elapse(0.1)
         await _still_works(server)
         await server.close()
 
@@ -241,9 +241,9 @@ def test_c_server_only_the_commanding_client_loosens_its_timeout():
         await a.set_speeds(300, 300)
         await b.set_command_timeout(0.0)
         await b.close()
-        await asyncio.sleep(0.15)
+        await elapse(0.15)
         moving_before = wheels.speeds
-        await asyncio.sleep(0.4)
+        await elapse(0.4)
         stopped = wheels.speeds, server.timeouts
         await a.close()
         await server.close()
@@ -292,7 +292,7 @@ def test_only_the_commanding_client_sets_the_timeout_in_force():
         await b.set_command_timeout(0.0)  # B's own; A commands, so A's 300 ms stays in force
         assert server.timeout_ms == 300
         await b.close()
-        await asyncio.sleep(2.0)
+        await elapse(2.0)
         assert wheels.speeds == (0, 0) and server.timeouts == 1
         assert wheels.calls[-1] == (0, 0)
         assert wheels.times[-1] - start == pytest.approx(0.3, abs=1e-3)
@@ -308,9 +308,9 @@ def test_a_client_timeout_applies_to_its_own_commands():
         b = await RobotClient.connect("127.0.0.1", server.port)
         await b.set_command_timeout(0.5)
         await b.set_speeds(200, 200)
-        await asyncio.sleep(0.49)  # past the server's 100 ms, within B's own 500 ms
+        await elapse(0.49)  # past the server's 100 ms, within B's own 500 ms
         assert wheels.speeds == (200, 200) and server.timeouts == 0
-        await asyncio.sleep(0.02)
+        await elapse(0.02)
         assert wheels.speeds == (0, 0) and server.timeouts == 1
         await b.close()
         await server.close()
@@ -333,7 +333,7 @@ def test_idle_connections_are_closed_and_free_their_slots():
             assert await reader.read(1) == b""
         closed_after_s = server.clock.now() - start
         await _still_works(server)
-        await asyncio.sleep(32.5)
+        await elapse(32.5)
         assert wheels.speeds == (100, 100)  # the commanding connection is still there
         idle_closes = server.idle_closes
         await driver.close()
@@ -386,7 +386,7 @@ def test_a_client_that_pipelines_and_leaves_costs_a_few_log_lines(caplog):
         sock = writer.get_extra_info("socket")
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, b"\1\0\0\0\0\0\0\0")
         writer.transport.abort()
-        await asyncio.sleep(0.5)
+        await elapse(0.5)
         await _still_works(server)
         await server.close()
 

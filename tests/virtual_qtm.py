@@ -3,7 +3,7 @@ a synthetic 100 Hz producer task and the test's clients (the stock ``qtm_rt`` or
 
 The producer publishes frames whose pose is a known function of the frame number (every 7th
 frame occluded), so a client can check each frame it decodes. Time jumps whenever every task
-waits: a client's ``await asyncio.sleep(3.0)`` streams exactly 300 frames, at once.
+waits: a client's ``await elapse(3.0)`` streams exactly 300 frames, at once.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ import struct
 from collections.abc import Awaitable, Callable
 from typing import Any
 
-from twin.clock import VirtualClock
+from twin.clock import VirtualClock, elapse
 from twin.qtm import protocol as qp
 from twin.qtm.server import QtmServer, QtmServerConfig
 
@@ -61,7 +61,7 @@ def served(body: Callable[[QtmServer], Awaitable[Any]], *, producer: bool = True
         await server.start()
         task = asyncio.get_running_loop().create_task(produce(server)) if producer else None
         try:
-            await asyncio.sleep(OFF_GRID_S)
+            await elapse(OFF_GRID_S)
             return await body(server)
         finally:
             if task is not None:

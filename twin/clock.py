@@ -31,7 +31,10 @@ from twin.units import NS_PER_S
 
 T = TypeVar("T")
 
-__all__ = ["WALL", "Clock", "VirtualClock", "VirtualTimeLoop", "WallClock", "require_loop_clock"]
+__all__ = [
+    "WALL", "Clock", "VirtualClock", "VirtualTimeLoop", "WallClock", "elapse", "loop_clock",
+    "require_loop_clock",
+]
 
 BUSY_POLL_S = 0.01
 """Longest real wait of a virtual loop while a thread works (time does not move meanwhile) [s]."""
@@ -187,3 +190,17 @@ def require_loop_clock(clock: Clock) -> None:
     if not agree:
         raise RuntimeError(f"{clock!r} is not the time of the running loop {loop!r}: run the "
                            "code with clock.run(...)")
+
+
+def loop_clock() -> Clock:
+    """The clock whose time the running asyncio loop keeps: its ``VirtualClock``, else
+    ``WALL``."""
+    loop = asyncio.get_running_loop()
+    return loop.clock if isinstance(loop, VirtualTimeLoop) else WALL
+
+
+async def elapse(seconds: float) -> None:
+    """Let ``seconds`` [s] pass on the running loop's clock: at once in virtual time (the clock
+    jumps when every task waits), for real on the wall clock. For code and tests that must let
+    time go by (a stream runs for 0.3 s), never to wait for a condition that can be awaited."""
+    await loop_clock().sleep(seconds)
