@@ -15,7 +15,6 @@ import os
 import signal
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
@@ -23,6 +22,7 @@ from mcap.exceptions import McapError
 from mcap.reader import NonSeekingReader, make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
+from tests.polling import poll_until
 from twin.paths import DEFAULT_SCENARIO, REPO_ROOT
 from twin.recording.csv_sink import read_trace_csv
 from twin.recording.execute import execute
@@ -51,12 +51,8 @@ BLOCK_NS = round(BLOCK_S * NS)
 
 def wait_for_rows(path, rows, timeout_s=60.0):
     """Poll trace.csv until it holds ``rows`` data lines (the run is well under way)."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if path.exists() and path.read_bytes().count(b"\n") > rows:
-            return
-        time.sleep(0.05)
-    raise AssertionError(f"{path} did not reach {rows} rows in {timeout_s} s")
+    poll_until(lambda: path.exists() and path.read_bytes().count(b"\n") > rows, timeout_s,
+               f"{path} with {rows} rows")
 
 
 def _stat(pid):
@@ -81,15 +77,13 @@ def children(pid):
 
 def wait_gone(pid, timeout_s=60.0):
     """Wait until ``pid`` (an orphan, not ours to reap) has exited or is a zombie."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
+    def gone() -> bool:
         try:
-            if _stat(pid)[0] in ("Z", "X"):
-                return
+            return _stat(pid)[0] in ("Z", "X")
         except OSError:
-            return
-        time.sleep(0.05)
-    raise AssertionError(f"process {pid} still running after {timeout_s} s")
+            return True
+
+    poll_until(gone, timeout_s, f"process {pid} gone")
 
 
 def kill_twin_run(out, *, recorder_too):

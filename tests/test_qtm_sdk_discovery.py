@@ -74,13 +74,13 @@ def test_cpp_sdk_style_request_on_loopback_is_answered(responder):
     loop, server = responder
     client = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     client.bind(("127.0.0.1", 0))
-    client.settimeout(5.0)
+    client.setblocking(False)  # the reply is awaited on the responder's own loop
     own_port = client.getsockname()[1]
     request = struct.pack("<II", 10, 7) + struct.pack(">H", own_port)  # DiscoverRTServer
     client.sendto(b"garbage", ("127.0.0.1", server.port))
     client.sendto(request, ("127.0.0.1", server.port))
-    loop.run_until_complete(asyncio.sleep(0.05))
-    data, address = client.recvfrom(2048)
+    data, address = loop.run_until_complete(
+        asyncio.wait_for(loop.sock_recvfrom(client, 2048), 5.0))
     client.close()
     # GetDiscoverResponseBasePort: size == 8 + strlen + 1 + 2, then ntohs
     text = data[8:].split(b"\0", 1)[0]

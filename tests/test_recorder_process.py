@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tests.polling import poll_until
 from tests.recording_fixtures import blocks, drive, run_info, synthetic_columns, synthetic_events
 from twin.cli import main
 from twin.errors import RecordingError
@@ -57,16 +58,14 @@ def verify_rrd(path: Path) -> subprocess.CompletedProcess:
 
 def wait_gone(pid: int, timeout_s: float = 60.0) -> None:
     """Wait until ``pid`` (not our child) has exited: gone from /proc, or a zombie."""
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
+    def gone() -> bool:
         try:
             state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
         except (FileNotFoundError, ProcessLookupError):
-            return
-        if state in ("Z", "X"):
-            return
-        time.sleep(0.05)
-    raise AssertionError(f"process {pid} still running after {timeout_s} s")
+            return True
+        return state in ("Z", "X")
+
+    poll_until(gone, timeout_s, f"process {pid} gone")
 
 
 @pytest.fixture(scope="module")
@@ -285,11 +284,12 @@ def test_ctrl_c_during_twin_run_leaves_a_summary_and_closed_files(tmp_path):
     process = subprocess.Popen(command, cwd=REPO_ROOT, stdout=subprocess.PIPE,
                                stderr=subprocess.PIPE, text=True)
     try:
-        deadline = time.monotonic() + 60
-        while not ((out / "trace.csv").exists()
-                   and (out / "trace.csv").read_bytes().count(b"\n") > 1000):
-            assert time.monotonic() < deadline and process.poll() is None
-            time.sleep(0.05)
+        def under_way() -> bool:
+            assert process.poll() is None, "the run ended before it was interrupted"
+            trace = out / "trace.csv"
+            return trace.exists() and trace.read_bytes().count(b"\n") > 1000
+
+        poll_until(under_way, 60, "1000 rows in trace.csv")
         process.send_signal(signal.SIGINT)
         _, stderr = process.communicate(timeout=60)
     finally:

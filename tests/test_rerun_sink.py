@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import math
 import subprocess
-import time
 
 import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
+from tests.polling import poll_until
 from tests.recording_fixtures import blocks, drive, run_info, synthetic_columns
 from twin.recording.readback import (
     EntityInfo,
@@ -186,10 +186,9 @@ def test_a_slow_run_writes_every_block_through(tmp_path):
     for block in blocks(cols, []):
         sink.write(block)
         written = block.stop
-        deadline = time.monotonic() + 10.0
-        while read_rrd(path).entities.get("/plots/range", EntityInfo("")).rows < written:
-            assert time.monotonic() < deadline, f"block ending at row {written} not on disk"
-            time.sleep(0.02)
+        poll_until(lambda rows=written: read_rrd(path).entities.get(
+            "/plots/range", EntityInfo("")).rows >= rows, 10.0,
+            f"the block ending at row {written} on disk", every_s=0.02)
     assert read_rrd(path).truncated  # still open: no footer yet
     sink.close({"status": "ok"})
     assert not read_rrd(path).truncated

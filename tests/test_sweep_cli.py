@@ -9,11 +9,11 @@ import shlex
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
 
+from tests.polling import poll_until
 from twin.cli import main
 from twin.paths import DEFAULT_SCENARIO, REPO_ROOT
 
@@ -149,9 +149,8 @@ def test_ctrl_c_leaves_a_consistent_table_and_resume_finishes_it(tmp_path):
         start_new_session=True,
     )
     table = out / "results.csv"
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and (not table.exists() or len(read_rows(table)) < 2):
-        time.sleep(0.1)
+    poll_until(lambda: table.exists() and len(read_rows(table)) >= 2, 120,
+               "two rows in results.csv", every_s=0.1)
     os.killpg(proc.pid, signal.SIGINT)  # what a terminal sends: the whole foreground group
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pytest
 
+from tests.polling import poll_until
 from twin.cli import main
 from twin.errors import SweepError
 from twin.paths import DEFAULT_SCENARIO, REPO_ROOT
@@ -177,12 +178,8 @@ def test_sigkill_of_a_sweep_leaves_no_worker_running(tmp_path):
          "--workers", "2", "--quiet"], cwd=REPO_ROOT, stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL, start_new_session=True)
     try:
-        deadline = time.monotonic() + 60
-        kids: list[int] = []
-        while time.monotonic() < deadline and len(kids) < 3:  # 2 workers + resource tracker
-            time.sleep(0.2)
-            kids = children(process.pid)
-        assert len(kids) >= 2, kids
+        poll_until(lambda: len(children(process.pid)) >= 2, 60, "the sweep's 2 workers",
+                   every_s=0.2)
         time.sleep(1.0)  # the workers are running their first runs
         kids = children(process.pid)
         os.kill(process.pid, signal.SIGKILL)
@@ -205,12 +202,9 @@ def test_sigterm_of_a_sweep_is_ctrl_c(tmp_path):
         [sys.executable, "-m", "twin.cli", "sweep", str(sweep), "--out", str(out), "--workers",
          "1", "--quiet"], cwd=REPO_ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
         text=True)
-    deadline = time.monotonic() + 60
-    while time.monotonic() < deadline:
-        results = out / "results.csv"
-        if results.exists() and results.read_text().count("\n") >= 3:
-            break
-        time.sleep(0.1)
+    results = out / "results.csv"
+    poll_until(lambda: results.exists() and results.read_text().count("\n") >= 3, 60,
+               "two rows in results.csv", every_s=0.1)
     process.send_signal(signal.SIGTERM)
     _, err = process.communicate(timeout=60)
     assert process.returncode == 130, err
