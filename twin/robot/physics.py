@@ -39,7 +39,7 @@ SETTLE_S = 0.2
 """Time the robot is left to settle on its contacts at construction [s] (contact tau <= 0.02 s)."""
 
 __all__ = [
-    "KheperaPhysics", "PhysicsInputError", "RawHandles", "SceneIndex", "StepHandles",
+    "KheperaPhysics", "PhysicsInputError", "RawHandles", "SceneIndex",
     "apply_robot_model", "read_robot_model",
 ]
 
@@ -67,17 +67,6 @@ class RawHandles(NamedTuple):
     wheel_radius_m: float
     warning_counts: np.ndarray
     warnings_seen: np.ndarray
-
-
-class StepHandles(NamedTuple):
-    """``KheperaPhysics.step_handles()``: the stepping function, its arguments and the warning
-    counters with their bytes at the start of the run."""
-
-    mj_step: Callable[..., None]
-    model: mujoco.MjModel
-    data: mujoco.MjData
-    warning_counts: np.ndarray
-    warning_bytes: bytes
 
 
 def _require_finite(key: str, value: Any) -> float:
@@ -395,15 +384,6 @@ class KheperaPhysics:
         if self._warning_counts.tobytes() == self._warning_bytes and d.time > start_s:
             return
         self.diverged(start_s, nstep)
-
-    def step_handles(self) -> StepHandles:
-        """What a hot loop needs to step in blocks without a Python call per block: call
-        ``h.mj_step(h.model, h.data, n)``, then compare ``h.warning_counts.tobytes()`` with
-        ``h.warning_bytes`` and call ``diverged`` if they differ (exactly the check ``step``
-        makes; every MuJoCo auto-reset raises a warning first)."""
-        return StepHandles(
-            mujoco.mj_step, self.model, self.data, self._warning_counts, self._warning_bytes
-        )
 
     def raw_handles(self) -> RawHandles:
         """What a compiled loop that steps itself takes (``sim.compiled``): MuJoCo's public
