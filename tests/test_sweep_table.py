@@ -173,7 +173,9 @@ def test_status_predicates():
 
 
 WRITER = """
-import sys, time
+import signal, sys, time
+signal.signal(signal.SIGINT, signal.default_int_handler)  # Ctrl-C as Python's default, even
+# where this process inherited SIGINT ignored (a background job without job control)
 from twin.sweeps.spec import load_sweep, expand
 from twin.sweeps.table import ResultsTable, columns_for
 spec = load_sweep(sys.argv[1])

@@ -124,10 +124,16 @@ def main(argv: Sequence[str] | None = None) -> int:
 def entry() -> None:
     """The ``twin`` command: ``main`` and the process's exit status.
 
+    A process started in the background by a shell without job control inherits SIGINT
+    ignored; the twin takes it back (Python's ``KeyboardInterrupt``), so that ``kill -INT`` ends
+    a run with its files closed and its summary written, as Ctrl-C and SIGTERM do.
+
     A rerun stream whose file writer stopped (a full disk) cannot be disconnected in rerun 0.41:
     it would wait forever at interpreter exit, so then the process ends with ``os._exit``, after
     its output is flushed and every other file is closed.
     """
+    if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
     code = main()
     rerun_sink = sys.modules.get("twin.recording.rerun_sink")
     if rerun_sink is not None and rerun_sink.ABANDONED:
