@@ -237,21 +237,28 @@ class RobotServer:
 
     async def _serve(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter,
                      name: str, noise: _Noise) -> None:
+        idle = _Idle(self.clock.now())
+        watch = asyncio.ensure_future(self._idle_watch(reader, writer, idle))
+        try:
+            await self._receive(reader, writer, name, noise, idle)
+        finally:
+            watch.cancel()
+
+    async def _receive(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter,
+                       name: str, noise: _Noise, idle: _Idle) -> None:
         buffer = b""
-        last_line_s = self.clock.now()
         while not writer.is_closing():
-            data = await self._read(reader, writer, last_line_s)
-            if data is None:
-                self.idle_closes += 1
-                LOG.warning("robot: %s sent no line for %g s; closing the idle connection",
-                            name, self.config.idle_timeout_s)
-                return
+            data = await reader.read(1024)
             if not data:
+                if idle.closed:
+                    self.idle_closes += 1
+                    LOG.warning("robot: %s sent no line for %g s; closing the idle connection",
+                                name, self.config.idle_timeout_s)
                 return
             buffer += data
             *lines, buffer = buffer.split(b"\n")
             if lines:
-                last_line_s = self.clock.now()
+                idle.last_line_s = self.clock.now()
             for raw in lines:
                 raw = raw[:-1] if raw.endswith(b"\r") else raw  # one CR, as the C server
                 if len(raw) > rp.MAX_LINE_BYTES:
@@ -268,19 +275,22 @@ class RobotServer:
             with contextlib.suppress(asyncio.TimeoutError):
                 await asyncio.wait_for(writer.drain(), 1.0)
 
-    async def _read(self, reader: asyncio.StreamReader, writer: object,
-                    last_line_s: float) -> bytes | None:
-        """The next bytes; None once the connection sent no whole line for ``idle_timeout_s``
-        (the commanding connection is spared: its command timeout acts first)."""
+    async def _idle_watch(self, reader: asyncio.StreamReader, writer: object,
+                          idle: _Idle) -> None:
+        """End the connection (EOF to its reader) once it sent no whole line for
+        ``idle_timeout_s``; the commanding connection is spared (its command timeout acts
+        first). One timer per connection, as the QTM server has, not one per read."""
         idle_s = self.config.idle_timeout_s
         while True:
-            left_s = last_line_s + idle_s - self.clock.now()
-            if left_s <= 0 and self._owner is not writer:
-                return None
-            try:
-                return await asyncio.wait_for(reader.read(1024), left_s if left_s > 0 else idle_s)
-            except asyncio.TimeoutError:
-                continue
+            due_s = idle.last_line_s + idle_s
+            now_s = self.clock.now()
+            if now_s >= due_s:
+                if self._owner is not writer:
+                    idle.closed = True
+                    reader.feed_eof()
+                    return
+                due_s = now_s + idle_s
+            await self.clock.sleep_until(due_s)
 
     LINGER_S = 1.0
     """After ``toolong`` the connection is shut down for writing and drained this long for
@@ -362,6 +372,15 @@ class RobotServer:
                 self._arm_timer()
             return f"t,{command.ms}\n"
         return f"b,{rp.PROTOCOL_VERSION},{self.config.name}\n"
+
+
+@dataclass
+class _Idle:
+    """One connection's idle state: when its last whole line came in [s], and whether the
+    server ended it for sending none."""
+
+    last_line_s: float
+    closed: bool = False
 
 
 class _Noise:
