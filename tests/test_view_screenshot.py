@@ -145,3 +145,34 @@ def test_the_mcap_layout_is_a_top_view_beside_the_events(tmp_path):
     assert eye["position"][:2] == [0.0, 0.0]
     for panel in ("/blueprint_panel", "/selection_panel"):
         assert layout[panel]["PanelBlueprint"]["state"] == "Hidden"
+
+
+def test_a_viewer_opened_on_run_mcap_shows_the_twins_layout(tmp_path):
+    """``twin view RUN/run.mcap`` on a display: the viewer left running has the top view and the
+    events set (read back from the viewer), not rerun's own MCAP layout."""
+    from tests.recording_fixtures import drive
+    from twin.cli.view import MCAP_TIMELINE
+    from twin.errors import RecordingError
+    from twin.recording.mcap_sink import McapSink
+    from twin.recording.screenshot import mcap_layout
+    from twin.recording.viewer_process import open_with_layout, stop_viewer
+
+    exe = rerun_executable()
+    if exe is None:
+        pytest.skip("no rerun viewer binary")
+    mcap = tmp_path / "run.mcap"
+    drive([McapSink(mcap)], duration_s=4.0)
+    try:
+        loaded = open_with_layout(exe, mcap, tmp_path / "viewer.log", timeline=MCAP_TIMELINE,
+                                  layout=mcap_layout(mcap), headless=True, size=(960, 540))
+    except RecordingError as error:
+        if any(s in str(error) for s in NO_RENDERER):
+            pytest.skip(f"the rerun viewer cannot render here: {error}")
+        raise
+    try:
+        blueprint = loaded.client.get_blueprint(store_id=loaded.recording.store_id)
+        assert loaded.viewer.process.poll() is None  # left running for the user
+    finally:
+        stop_viewer(loaded.viewer)
+    text = repr(blueprint)
+    assert "Arena (top view; run.mcap)" in text and "Events (run.mcap /events)" in text

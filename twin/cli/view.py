@@ -9,8 +9,9 @@ viewer runs headless, the time cursor is set to ``T_S`` and the picture saved
 (``recording.screenshot``). ``RUN_DIR/run.mcap`` (or a run folder that has only a run.mcap) is
 opened the same way: rerun reads MCAP and converts its Foxglove messages (the frame tree, the
 scene, the log) into its own views. Its picture uses the top view beside the events
-(``recording.screenshot.mcap_layout``); a viewer opened on a display shows rerun's own MCAP
-layout (a perspective 3D view and the log), which the user arranges.
+(``recording.screenshot.mcap_layout``), and so does a viewer opened on a display: rerun 0.41
+applies no blueprint file given beside an MCAP, so the layout is set through the viewer-control
+API once the file has loaded (``recording.viewer_process.open_with_layout``).
 """
 
 from __future__ import annotations
@@ -180,10 +181,34 @@ def run(args: argparse.Namespace) -> int:
         print(instructions(rrd, "No rerun viewer binary found in this environment"))
     elif not has_display():
         print(instructions(rrd, "No display here (DISPLAY and WAYLAND_DISPLAY are unset)"))
+    elif rrd.suffix == ".mcap":
+        return open_mcap(exe, rrd)
     else:
         process = subprocess.Popen(
             [exe, str(rrd)], start_new_session=True,
             stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
         )
         print(f"opened {rrd} in the rerun viewer (pid {process.pid})")
+    return EXIT_OK
+
+
+def open_mcap(exe: str, mcap: Path, *, headless: bool = False) -> int:
+    """A desktop viewer on ``mcap`` with the twin's layout (the top view beside the events),
+    set once rerun has loaded the file; the viewer stays open after ``twin view`` returns."""
+    import tempfile
+
+    from twin.errors import RecordingError
+    from twin.recording.screenshot import mcap_layout
+    from twin.recording.viewer_process import open_with_layout
+
+    log = Path(tempfile.mkstemp(prefix="twin-view-", suffix=".log")[1])
+    try:
+        loaded = open_with_layout(exe, mcap, log, timeline=MCAP_TIMELINE,
+                                  layout=mcap_layout(mcap), headless=headless,
+                                  size=(1280, 720) if headless else None)
+    except RecordingError as error:
+        print(f"twin: error: {error} (viewer output: {log})", file=sys.stderr)
+        return EXIT_FAILED
+    print(f"opened {mcap} in the rerun viewer at {loaded.client.url} with the twin's layout "
+          f"(top view and events; viewer output: {log})")
     return EXIT_OK

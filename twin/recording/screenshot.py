@@ -17,11 +17,6 @@ built it at close). ``at_s`` may be the run's nominal end (150 for a 150 s run w
 
 from __future__ import annotations
 
-import contextlib
-import os
-import signal
-import socket
-import subprocess
 import tempfile
 import time
 from dataclasses import dataclass
@@ -29,6 +24,7 @@ from pathlib import Path
 
 from twin.errors import RecordingError
 from twin.recording.rerun_columns import TIMELINE
+from twin.recording.viewer_process import start_viewer, stop_viewer, viewer_problem, wait_loaded
 from twin.units import NS_PER_S
 
 MIN_SIZE_PX = 200
@@ -151,57 +147,6 @@ def cursor_time(at_s: float | None, end_s: float, nominal_end_s: float | None) -
     return min(float(at_s), end_s)
 
 
-def _stop(process: subprocess.Popen) -> None:
-    """End the viewer and its children (the ``rerun`` launcher starts the binary as a child;
-    both are in the session started for them)."""
-    for sig in (signal.SIGTERM, signal.SIGKILL):
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(process.pid, sig)
-        try:
-            process.wait(timeout=5)
-            return
-        except subprocess.TimeoutExpired:
-            continue
-
-
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def _viewer_problem(log: Path) -> str:
-    text = log.read_text(errors="replace") if log.exists() else ""
-    lines = [ln for ln in text.splitlines() if "panicked" in ln or "ERROR" in ln]
-    problem = (lines[-1] if lines else text.strip()[-300:]) or "no output"
-    if any(s in problem for s in ("render context", "graphics adapter", "render state")):
-        problem += (" (no usable GPU here: the headless viewer needs a Vulkan driver, e.g. "
-                    "Mesa's software lavapipe, Debian package mesa-vulkan-drivers)")
-    return problem
-
-
-def _wait_loaded(url: str, process: subprocess.Popen, log: Path, deadline: float,
-                 name: str = TIMELINE):
-    """(client, recording, timeline) once the viewer listens and has loaded timeline ``name``."""
-    from rerun.experimental import ViewerClient
-
-    client = None
-    while time.monotonic() < deadline:
-        if process.poll() is not None:
-            raise RecordingError(f"rerun viewer exited ({process.returncode}) before the "
-                                 f"screenshot: {_viewer_problem(log)}")
-        with contextlib.suppress(Exception):  # not listening yet, or still loading
-            client = client or ViewerClient.connect(url)
-            state = client.get_state()
-            for recording in state.recordings:
-                for timeline in recording.timelines:
-                    if timeline.name == name and timeline.end is not None \
-                            and not state.loading:
-                        return client, recording, timeline
-        time.sleep(0.1)
-    raise RecordingError(f"rerun viewer did not load the recording in time: {_viewer_problem(log)}")
-
-
 def take_screenshot(rrd: str | Path, png: str | Path, *, at_s: float | None = None,
                     size: tuple[int, int] = (1280, 720), executable: str | None = None,
                     timeout_s: float = 60.0, settle_s: float = 1.0, notices_s: float = 6.5,
@@ -224,21 +169,13 @@ def take_screenshot(rrd: str | Path, png: str | Path, *, at_s: float | None = No
     if exe is None:
         raise RecordingError("no rerun viewer binary in this environment (pip install rerun-sdk)")
     png.parent.mkdir(parents=True, exist_ok=True)
-    port = _free_port()
+    files = [rrd, *([Path(blueprint).resolve()] if blueprint else [])]
     with tempfile.TemporaryDirectory() as tmp:
-        log = Path(tmp) / "viewer.log"
         started = time.monotonic()
-        with log.open("wb") as sink:
-            process = subprocess.Popen(
-                [exe, "--headless", "--window-size", f"{size[0]}x{size[1]}", "--port", str(port),
-                 "--hide-welcome-screen", "--memory-limit", "2GB", str(rrd),
-                 *([str(Path(blueprint).resolve())] if blueprint else [])],
-                stdin=subprocess.DEVNULL, stdout=sink, stderr=sink, start_new_session=True,
-            )
+        viewer = start_viewer(exe, files, Path(tmp) / "viewer.log", headless=True, size=size)
         try:
-            client, recording, line = _wait_loaded(
-                f"rerun+http://127.0.0.1:{port}/proxy", process, log,
-                time.monotonic() + timeout_s, timeline)
+            loaded = wait_loaded(viewer, timeline, time.monotonic() + timeout_s)
+            client, recording, line = loaded.client, loaded.recording, loaded.timeline
             start_s = (line.start or 0) / NS_PER_S if timeline != TIMELINE else 0.0
             end_s = line.end / NS_PER_S - start_s
             at = cursor_time(at_s, end_s, nominal_end_s)
@@ -256,9 +193,9 @@ def take_screenshot(rrd: str | Path, png: str | Path, *, at_s: float | None = No
             raise
         except Exception as error:
             raise RecordingError(f"rerun viewer screenshot failed: {error}; "
-                                 f"viewer said: {_viewer_problem(log)}") from None
+                                 f"viewer said: {viewer_problem(viewer.log)}") from None
         finally:
-            _stop(process)
+            stop_viewer(viewer)
     if not png.exists():
         raise RecordingError(f"{png}: the viewer reported a screenshot but wrote no file")
     return Shot(png, at, end_s)
