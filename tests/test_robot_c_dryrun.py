@@ -23,12 +23,19 @@ def test_dryrun_with_the_c_robot_server(tmp_path):
     report = json.loads((out / "dryrun.json").read_text())
     lab = json.loads((out / "summary.json").read_text())
     # A wall-clock run: on a loaded machine the 50 Hz loop may skip a tick; the run then says
-    # degraded (exit 1) and names it. Every other check must pass whatever the load.
+    # degraded (exit 1) and names it, and its entries and closest approach are the loop timing's
+    # (at load 7 on 2 cores, one tick skipped: no entry where offline had one, 11.3 cm from
+    # offline). Every other check must pass whatever the load; on a quiet machine, all of them.
+    timing = {"the lab run ended normally", "entered the auxiliary circle as offline did",
+              "closest approach within 0.05 m of offline"}
     if lab["status"] == "degraded":
         assert all("ticks skipped" in reason for reason in lab["lab"]["degraded"]), lab["error"]
+        checks = [c for c in report["checks"] if c["rule"] not in timing]
+        assert len(checks) == len(report["checks"]) - len(timing), report["checks"]
     else:
         assert done.returncode == 0 and report["pass"], done.stderr
-    assert all(c["pass"] for c in report["checks"][1:]), report["checks"]
+        checks = report["checks"]
+    assert all(c["pass"] for c in checks), report["checks"]
     serve_log = (out / "twin" / "serve.log").read_text()
     assert "khepera-server: listening on 127.0.0.1:" in serve_log
     assert "khepera-server: shutting down: wheels to 0" in serve_log
