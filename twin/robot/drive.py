@@ -1,7 +1,8 @@
 """From a unicycle command to Khepera IV wheel commands, and the command link's latency.
 
 V_r = V + Omega d_w / 2, V_l = V - Omega d_w / 2 [m/s] (the seed paper), then integer speed units
-of 0.6781 mm/s (libkhepera), clamped to +-1200 units (0.8137 m/s), as the lab script sends them.
+of 0.6781 mm/s (libkhepera), clamped to +-1200 units (0.8137 m/s), as the lab script sends them;
+``exact_wheels`` is the same without rounding or clamp (the ideal actuation of ``ideal = true``).
 """
 
 from __future__ import annotations
@@ -58,6 +59,16 @@ def unicycle_to_wheels(speed_mps: float, turn_rate_radps: float) -> WheelCommand
     fields = (left, right, from_speed_units(left), from_speed_units(right),
               left_clamped or right_clamped)
     return _new(WheelCommand, fields)
+
+
+def exact_wheels(speed_mps: float, turn_rate_radps: float) -> WheelCommand:
+    """(V [m/s], Omega [rad/s]) -> the exact wheel command of ideal actuation (``ideal = true``):
+    rim speeds V -+ Omega d_w / 2 [m/s] unrounded and unclamped (the units fields are the
+    nearest integers, unclamped, for the record; ``saturated`` is False)."""
+    half = 0.5 * turn_rate_radps * WHEEL_BASE_M
+    left, right = speed_mps - half, speed_mps + half
+    return WheelCommand(round(left / SPEED_UNIT_MPS), round(right / SPEED_UNIT_MPS), left, right,
+                        False)
 
 
 STOP = WheelCommand(0, 0, 0.0, 0.0, False)

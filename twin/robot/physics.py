@@ -37,6 +37,17 @@ SOLREF_TIMESTEP_RATIO = 2.0
 """Contact time constant kept at >= this many physics steps (MuJoCo's stability rule)."""
 SETTLE_S = 0.2
 """Time the robot is left to settle on its contacts at construction [s] (contact tau <= 0.02 s)."""
+IDEAL_TYRE_FRICTION = 3.0
+"""Tyre friction coefficient of the ideal actuation (``ideal = true``), with elliptic friction
+cones and ``IDEAL_IMPRATIO``: the tyres keep the rolling constraint through a 3 rad/s step of the
+turn rate (measured in tests/test_ideal.py; pyramidal cones at friction >= 10 stop the robot
+turning, elliptic ones at 10-100 overshoot the heading by 0.01 rad)."""
+IDEAL_IMPRATIO = 100.0
+"""MuJoCo's frictional-to-normal impedance ratio of ideal actuation: hard friction, no creep."""
+IDEAL_SERVO_STEPS = 1.0
+"""The ideal wheel servo's time constant J / kv in physics steps (``ideal = true``): a step in
+the set-point is reached within a few physics steps (implicitfast integrates the velocity
+actuator implicitly, so kv this large is stable)."""
 
 __all__ = [
     "KheperaPhysics", "PhysicsInputError", "RawHandles", "SceneIndex",
@@ -210,6 +221,30 @@ def apply_robot_model(m: mujoco.MjModel, params: RobotModel) -> dict[str, Any]:
     return changed
 
 
+def make_ideal(m: mujoco.MjModel, servo_time_constant_s: float) -> None:
+    """Ideal actuation (``ideal = true``) written into ``m``: the wheel actuators lose their
+    set-point clamp (``ctrllimited``: no 0.814 m/s rim limit) and their torque limit
+    (``forcelimited``: no wheel acceleration limit), their velocity servo gets the time constant
+    ``servo_time_constant_s`` [s] (kv = J / tau, ``robot_model.velocity_gain``), and the tyres
+    the friction ``IDEAL_TYRE_FRICTION`` on elliptic cones of impedance ratio ``IDEAL_IMPRATIO``
+    (no slip). Recomputes MuJoCo's derived constants."""
+    ix = SceneIndex.of(m)
+    params = read_robot_model(m)
+    inertia = _wheel_inertia(m, ix, params.wheel_radius_m, params.mass_kg,
+                             params.wheel_armature_kgm2)
+    kv = velocity_gain(inertia, servo_time_constant_s)
+    for actuator in ix.actuators:
+        m.actuator_ctrllimited[actuator] = 0
+        m.actuator_forcelimited[actuator] = 0
+        m.actuator_gainprm[actuator][0] = kv
+        m.actuator_biasprm[actuator][2] = -kv
+    for tyre in ix.tyres:
+        m.geom_friction[tyre][0] = IDEAL_TYRE_FRICTION
+    m.opt.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+    m.opt.impratio = IDEAL_IMPRATIO
+    mujoco.mj_setConst(m, mujoco.MjData(m))
+
+
 @functools.cache
 def _compiled_scene(scene_xml: str) -> mujoco.MjModel:
     """The scene compiled once per process; every accessor works on its own copy
@@ -232,17 +267,22 @@ class KheperaPhysics:
     scene_xml: MJCF scene that includes ``khepera4.xml`` and defines the marker sites.
     robot_model: the robot's true parameters (scenario ``[robot_model]``), written into the
         compiled model where they differ from the MJCF (``robot_model.apply_robot_model``).
+    ideal: ideal actuation (``ideal = true``, ``make_ideal``): no set-point clamp, no torque
+        limit, a servo of one physics step's time constant, tyres that do not slip.
     """
 
     def __init__(self, timestep_s: float = 0.002, scene_xml: Path = paths.SCENE_XML,
-                 robot_model: RobotModel | None = None) -> None:
+                 robot_model: RobotModel | None = None, ideal: bool = False) -> None:
         timestep_s = _require_positive("physics.timestep_s", timestep_s)
         self.model = copy.copy(_compiled_scene(str(scene_xml)))
         self.model.opt.timestep = timestep_s
         self.robot_model_changes = apply_robot_model(self.model, robot_model or RobotModel())
+        self.ideal = bool(ideal)
+        if self.ideal:
+            make_ideal(self.model, IDEAL_SERVO_STEPS * timestep_s)
         self.data = mujoco.MjData(self.model)
         self._bind_names()
-        self._stiffen_contacts(SOLREF_TIMESTEP_RATIO * timestep_s)
+        self._stiffen_contacts(SOLREF_TIMESTEP_RATIO * timestep_s, exact=self.ideal)
         self._warnings_seen = self.data.warning.number.copy()
         self._warning_bytes = self._warnings_seen.tobytes()
         self._rest_height_m = self._settle()
@@ -270,17 +310,21 @@ class KheperaPhysics:
         self.wheel_base_m = float(np.linalg.norm(m.body_pos[left] - m.body_pos[right]))
         self.body_radius_m = float(m.geom_size[ix.shell][0])
         top_rate = float(m.actuator_ctrlrange[self._actuators[0]][1])
-        self.max_wheel_speed_mps = top_rate * self.wheel_radius_m
+        limited = bool(m.actuator_ctrllimited[self._actuators[0]])
+        self.max_wheel_speed_mps = top_rate * self.wheel_radius_m if limited else math.inf
 
-    def _stiffen_contacts(self, min_timeconst_s: float) -> None:
-        """Raise solref[0] of every colliding geom of the robot to ``min_timeconst_s`` [s]."""
+    def _stiffen_contacts(self, min_timeconst_s: float, exact: bool = False) -> None:
+        """Raise solref[0] of every colliding geom of the robot to ``min_timeconst_s`` [s]
+        (``exact``: set it to that, the stiffest stable contact; ideal actuation, where the
+        tyres' penetration, 1.5 um against 5.9 um, shortens the rolling radius 4 x less)."""
         m = self.model
         for geom in range(m.ngeom):
             body = m.geom_bodyid[geom]
             on_robot = body == self._body or m.body_parentid[body] == self._body
             collides = m.geom_contype[geom] or m.geom_conaffinity[geom]
             if on_robot and collides and m.geom_solref[geom][0] > 0.0:
-                m.geom_solref[geom][0] = max(m.geom_solref[geom][0], min_timeconst_s)
+                low = min_timeconst_s if exact else m.geom_solref[geom][0]
+                m.geom_solref[geom][0] = max(low, min_timeconst_s)
 
     def _settle(self, duration_s: float = SETTLE_S) -> float:
         """Height [m] of the body origin once the robot rests on its soft contacts at this step.

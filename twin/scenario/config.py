@@ -138,6 +138,8 @@ class Scenario:
     ranging: RangingConfig = field(default_factory=RangingConfig)
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
     robot_model: RobotModel = field(default_factory=RobotModel)
+    ideal: bool = False
+    """``ideal = true``: ideal sensing and ideal actuation (``twin.scenario.ideal``)."""
 
     @property
     def duration_ns(self) -> int:

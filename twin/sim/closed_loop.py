@@ -11,7 +11,8 @@ import math
 import numpy as np
 
 from twin.controller.controller import CircumnavigationController
-from twin.robot.drive import WheelCommand
+from twin.controller.controller import ControlStep
+from twin.robot.drive import WheelCommand, exact_wheels
 from twin.robot.mocap import MocapFrame
 from twin.sim.interrupts import DeferredInterrupt
 from twin.sim.plant import Plant
@@ -55,6 +56,7 @@ def run_closed_loop(
     step, pose, wheel_speeds = physics.step, physics.pose, physics.wheel_speeds
     start_steps, done = plant.steps, 0
     previous_s = math.nan
+    speed = plant.scenario.robot.speed_mps if plant.ideal else None
     try:
         for n, t_ns, kind, i in zip(nsteps, times, kinds, indices, strict=True):
             if n:
@@ -65,6 +67,8 @@ def run_closed_loop(
                     raise KeyboardInterrupt
                 f = frame_numbers[i]
                 tick = controller.tick(t_ns, frames.pop(f, None) if f >= 0 else None)
+                if speed is not None:
+                    tick = ideal_step(tick, speed)
                 commands[i] = tick.command
                 now_s = t_ns / NS_PER_S
                 writer.row(i, t_ns, now_s - previous_s, pose(), wheel_speeds(), tick)
@@ -80,3 +84,12 @@ def run_closed_loop(
     finally:
         plant.steps = start_steps + done
         plant.now_ns += done * step_ns
+
+
+def ideal_step(tick: ControlStep, speed_mps: float) -> ControlStep:
+    """The tick with ideal actuation (``ideal = true``): its command replaced by the exact wheel
+    speeds V -+ Omega d_w / 2 of its turn rate (``drive.exact_wheels``: no speed units, no
+    clamp); a watchdog stop stays a stop."""
+    if tick.watchdog:
+        return tick
+    return tick._replace(command=exact_wheels(speed_mps, tick.turn_rate_radps))

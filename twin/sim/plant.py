@@ -34,7 +34,10 @@ class Plant:
     ) -> None:
         self.scenario = scenario
         self.physics = physics or KheperaPhysics(
-            scenario.physics.timestep_s, robot_model=scenario.robot_model)
+            scenario.physics.timestep_s, robot_model=scenario.robot_model, ideal=scenario.ideal)
+        self.ideal = scenario.ideal
+        """Ideal actuation (``ideal = true``): the offline loop applies the exact wheel speeds
+        V -+ Omega d_w / 2 (``drive.exact_wheels``) on physics without clamp or torque limit."""
         self.step_ns = scenario.physics.timestep_ns
         c, r = scenario.circles, scenario.robot
         self.physics.place_markers(

@@ -124,6 +124,8 @@ def covered(controller: CircumnavigationController, plant: Plant) -> str | None:
         return f"the estimator is {type(controller.estimator).__name__}, not RangeRateEstimator"
     if controller.radio_stale_ns is not None or plant.ranging is not None:
         return "range comes from a ranging radio"
+    if plant.ideal:
+        return "ideal = true: the exact wheel speeds of ideal actuation are not mirrored in C"
     return None
 
 
