@@ -11,25 +11,18 @@ import pytest
 
 from twin.control.reference import simulate_reference
 from twin.scenario import load_scenario
+from twin.scenario.overrides import UNSET
 from twin.scenario.streams import tick_times_ns
 from twin.sim.loop import run_scenario
 from twin.trace.columns import COLUMN_NAMES
 
 from .conftest import ENGINES, PAPER_MULTI, PAPER_SINGLE, nan_in_physics_after
 
-IDEAL = {
-    "physics.timestep_s": 0.001,
-    "mocap.rate_hz": 500.0,
-    "controller.rate_hz": 200.0,
-    "mocap.latency_s": 0.0,
-    "link.latency_s": 0.0,
-    "controller.jitter_s": 0.0,
-    "mocap.position_noise_m": 0.0,
-    "mocap.yaw_noise_deg": 0.0,
-    # Frame stamps, not loop time: 500 Hz frames read at 200 Hz are 4 or 6 ms apart, and the
-    # paper's loop-time difference would alias that into a +-20 % range-rate error.
-    "controller.range_rate_clock": "frame",
-}
+IDEAL = {"ideal": True, "controller.rate_hz": UNSET}
+"""Ideal sensing and actuation (twin.scenario.ideal: 1 ms physics, MoCap frames at the 200 Hz
+ticks without latency or noise, frame-stamp range rate, no command latency, exact wheel speeds
+without clamp or acceleration limit). paper_multi_entry.toml gives controller.rate_hz = 50,
+which ideal = true refuses (it sets 200 Hz): the file's key is unset."""
 
 
 def _traces_equal(a, b) -> None:

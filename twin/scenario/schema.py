@@ -19,6 +19,7 @@ SCHEMA: dict[str, dict[str, tuple[type | tuple[type, ...], Any]]] = {
         "description": (str, ""),
         "duration_s": (float, REQUIRED),
         "seed": (int, 0),
+        "ideal": (bool, False),  # ideal sensing and actuation (twin.scenario.ideal)
     },
     "target": {"x_m": (float, 0.0), "y_m": (float, 0.0)},
     "robot": {

@@ -28,6 +28,7 @@ from twin.scenario.config import (
 )
 from twin.scenario.expectations import parse_expectations
 from twin.scenario.fields import folder_name, non_negative, positive, section
+from twin.scenario.ideal import IDEAL_KEY, IDEAL_KEYS, is_ideal_value, with_ideal
 from twin.scenario.overrides import UNSET, apply_overrides, parse_overrides
 from twin.scenario.schema import SCHEMA, SECTIONS
 from twin.scenario.sections import (
@@ -49,6 +50,8 @@ def validate(raw: Mapping[str, Any], source: str = "") -> Scenario:
             known = ", ".join([*SCHEMA[""], *SECTIONS, "expect"])
             raise ScenarioError(key, raw[key], f"unknown key; the top level has: {known}")
     top = section(raw, "")
+    if top["ideal"]:
+        raw = with_ideal(raw)
     folder_name("name", top["name"])
     positive("duration_s", top["duration_s"])
     if not 0 <= top["seed"] < 2**63:
@@ -110,6 +113,7 @@ def validate(raw: Mapping[str, Any], source: str = "") -> Scenario:
         ranging=ranging,
         estimator=estimator,
         robot_model=robot_model,
+        ideal=top["ideal"],
     )
     _try_law(scenario)
     return scenario
@@ -134,6 +138,8 @@ def _robot_model(table: dict[str, Any]) -> RobotModel:
 
 def _resolved(top: dict, sections: dict[str, dict], expect: Mapping[str, Any]) -> dict[str, Any]:
     out: dict[str, Any] = dict(top)
+    if not out["ideal"]:
+        del out["ideal"]  # absent as before the key existed
     for name, table in sections.items():
         out[name] = {k: v for k, v in table.items() if v is not None}
     if not out["controller"].get("params"):
@@ -175,5 +181,29 @@ def scenario_overrides(changes: Mapping[str, Any]) -> dict[str, Any]:
 
 def replace_scenario(scenario: Scenario, changes: Mapping[str, Any]) -> Scenario:
     """``Scenario.replace``: the resolved scenario with ``changes`` applied, validated again."""
-    raw = apply_overrides(copy.deepcopy(dict(scenario.resolved)), scenario_overrides(changes))
-    return validate(raw, source=scenario.source)
+    resolved = copy.deepcopy(dict(scenario.resolved))
+    overrides = scenario_overrides(changes)
+    ideal = overrides.get(IDEAL_KEY, scenario.ideal)
+    if ideal is not UNSET and bool(ideal) != scenario.ideal:
+        _drop_implied(resolved, overrides, scenario.ideal)
+    return validate(apply_overrides(resolved, overrides), source=scenario.source)
+
+
+RESOLVED_DEFAULTS = {"estimator.kind": "euler_loop"}
+"""Defaults as ``resolved`` holds them, where they differ from the schema's (``sensing``)."""
+
+
+def _drop_implied(resolved: dict[str, Any], overrides: Mapping[str, Any], was_ideal: bool) -> None:
+    """``replace(ideal=...)`` that turns ``ideal`` on or off: the resolved keys of
+    ``IDEAL_KEYS`` that the old state implied (the ideal values, or the schema's defaults) are
+    removed, unless ``overrides`` sets them, so the new state fills them in; a value the user
+    chose stays (and turning ``ideal`` on over it is the error ``with_ideal`` gives)."""
+    for dotted in IDEAL_KEYS:
+        section_name, _, key = dotted.rpartition(".")
+        table = resolved.get(section_name, {})
+        if dotted in overrides or key not in table:
+            continue
+        default = RESOLVED_DEFAULTS.get(dotted, SCHEMA[section_name][key][1])
+        implied = is_ideal_value(dotted, table[key]) if was_ideal else table[key] == default
+        if implied:
+            del table[key]
