@@ -24,6 +24,7 @@ through the law interface).
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -154,7 +155,7 @@ def integrate_unicycle(law: Callable[[TickState], float], pose: tuple[float, flo
     if not speed_mps > 0:
         raise ParameterError("speed_mps", speed_mps, "must be > 0")
     times = [float(t) for t in ticks_s]
-    if not times or any(b <= a for a, b in zip(times, times[1:], strict=False)):
+    if not times or any(b <= a for a, b in itertools.pairwise(times)):
         raise ParameterError("ticks_s", len(times), "must be non-empty and strictly increasing")
     if end_s < times[-1]:
         raise ParameterError("end_s", end_s, f"must not precede the last tick {times[-1]:g} s")

@@ -10,8 +10,7 @@ import math
 
 import numpy as np
 
-from twin.controller.controller import CircumnavigationController
-from twin.controller.controller import ControlStep
+from twin.controller.controller import CircumnavigationController, ControlStep
 from twin.robot.drive import WheelCommand, exact_wheels
 from twin.robot.mocap import MocapFrame
 from twin.sim.interrupts import DeferredInterrupt
