@@ -5,7 +5,8 @@ lives: ``circles`` (the three radii, Assumption 1), ``phi`` (phi, eta, W), ``bea
 bearing theta and its wrap to [0, 2 pi)), ``blf`` (the BLF law), ``cao`` (Cao et al.'s
 baseline), ``law_output`` (what a law returns), ``inputs`` (input checks), ``certificate`` and
 ``certificate_record`` (the design certificate), ``reference`` and ``reference_crossing`` (the
-ideal closed loop by RK4 with exact crossings of the auxiliary circle). The function ``phi``
+ideal closed loop by RK4 with exact crossings of the auxiliary circle), ``unicycle`` (the exact-arc
+unicycle under any sampled law, the reference of ``ideal = true``). The function ``phi``
 is imported from ``twin.control.phi`` (a package attribute of that name would hide the module).
 """
 
@@ -26,11 +27,19 @@ from twin.control.inputs import DIRECTIONS, ParameterError
 from twin.control.law_output import LawOutput
 from twin.control.phi import Geometry, barrier_W, eta, eta_from_parts, gain_k, geometry
 from twin.control.reference import ReferenceTrajectory, simulate_reference
+from twin.control.unicycle import (
+    TickState,
+    UnicycleRun,
+    arc_min_range,
+    arc_step,
+    integrate_unicycle,
+)
 
 __all__ = [
     "DEFAULT_BARRIER_FLOOR", "DIRECTIONS", "LAWS", "TWO_PI", "BLFParams", "Certificate", "Circles",
-    "Condition", "Geometry", "LawOutput", "ParameterError", "ReferenceTrajectory", "barrier_W",
-    "bearing_rad", "blf_core_scalar", "blf_range_only_scalar", "blf_turn_rate",
-    "blf_turn_rate_range_only", "cao_turn_rate", "cao_turn_rate_from_bearing", "certify", "eta",
-    "eta_from_parts", "gain_k", "geometry", "simulate_reference", "wrap_bearing",
+    "Condition", "Geometry", "LawOutput", "ParameterError", "ReferenceTrajectory", "TickState",
+    "UnicycleRun", "arc_min_range", "arc_step", "barrier_W", "bearing_rad", "blf_core_scalar",
+    "blf_range_only_scalar", "blf_turn_rate", "blf_turn_rate_range_only", "cao_turn_rate",
+    "cao_turn_rate_from_bearing", "certify", "eta", "eta_from_parts", "gain_k", "geometry",
+    "integrate_unicycle", "simulate_reference", "wrap_bearing",
 ]

@@ -91,4 +91,7 @@ def ideal_step(tick: ControlStep, speed_mps: float) -> ControlStep:
     clamp); a watchdog stop stays a stop."""
     if tick.watchdog:
         return tick
-    return tick._replace(command=exact_wheels(speed_mps, tick.turn_rate_radps))
+    command = exact_wheels(speed_mps, tick.turn_rate_radps)
+    return ControlStep(tick.range_meas_m, tick.range_rate_est_mps, tick.period_s,
+                       tick.turn_rate_radps, tick.eta, tick.inside_aux, tick.barrier_breach,
+                       tick.frame_lost, tick.watchdog, command, tick.diagnostics)
