@@ -139,6 +139,22 @@ def test_the_cli_refuses_a_contradiction_in_one_line_exit_2_before_any_work(tmp_
     assert "mocap.position_noise_m" in err[0] and "ideal = true" in err[0]
 
 
+def test_a_section_that_is_not_a_table_is_the_usual_error():
+    from twin.scenario import read_toml, validate
+
+    raw = {**read_toml(HEAD_ON_BLF), "ideal": True, "link": 5}
+    with pytest.raises(ScenarioError) as caught:
+        validate(raw)
+    assert caught.value.key == "link" and "table" in caught.value.rule
+
+
+def test_same_ideal_scenario_same_numbers():
+    s = load_scenario(HEAD_ON_CAO, {"ideal": True, "duration_s": 3.0})
+    a, b = run_scenario(s).trace.view(), run_scenario(s).trace.view()
+    for name in ("x_m", "y_m", "heading_rad", "turn_rate_cmd_radps", "wheel_left_mps"):
+        np.testing.assert_array_equal(a[name], b[name], err_msg=name)
+
+
 def test_replace_turns_ideal_on_and_off():
     plain = load_scenario(HEAD_ON_BLF)
     on = plain.replace(ideal=True)
@@ -146,6 +162,7 @@ def test_replace_turns_ideal_on_and_off():
     off = on.replace(ideal=False)
     assert not off.ideal and off.mocap == plain.mocap and off.physics == plain.physics
     assert off.estimator == plain.estimator
+    assert on.replace(ideal=None) == off  # --unset ideal: as ideal = false
 
 
 def test_the_resolved_ideal_scenario_loads_again(tmp_path):

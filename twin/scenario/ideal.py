@@ -96,9 +96,11 @@ def with_ideal(raw: Mapping[str, Any]) -> dict[str, Any]:
         section, _, key = dotted.rpartition(".")
         if dotted == "estimator.kind" and _get(raw, "controller.range_rate_clock")[0]:
             continue  # the old name gave it already ("frame", checked above)
-        table = dict(out.get(section, {}))
-        table.setdefault(key, list(value) if isinstance(value, list) else value)
-        out[section] = table
+        table = out.get(section, {})
+        if not isinstance(table, Mapping):
+            continue  # not a table: the section's own check says so
+        out[section] = {**table, key: table.get(key, list(value) if isinstance(value, list)
+                                                  else value)}
     return out
 
 

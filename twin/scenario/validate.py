@@ -184,7 +184,7 @@ def replace_scenario(scenario: Scenario, changes: Mapping[str, Any]) -> Scenario
     resolved = copy.deepcopy(dict(scenario.resolved))
     overrides = scenario_overrides(changes)
     ideal = overrides.get(IDEAL_KEY, scenario.ideal)
-    if ideal is not UNSET and bool(ideal) != scenario.ideal:
+    if (False if ideal is UNSET else ideal is True) != scenario.ideal:
         _drop_implied(resolved, overrides, scenario.ideal)
     return validate(apply_overrides(resolved, overrides), source=scenario.source)
 
