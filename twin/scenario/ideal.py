@@ -7,7 +7,9 @@ robot rolling at V from the start. Ideal actuation is the plant's (``KheperaPhys
 ``drive.exact_wheels``): the wheels get V -+ Omega d_w / 2 exactly, with no speed clamp, no
 acceleration limit, a one-step servo and tyres that do not slip; ``[robot_model]`` keys must
 keep their nominal values (the controller converts with the nominal robot, and ideal actuation
-replaces its acceleration limit, servo and tyre friction).
+replaces its acceleration limit, servo and tyre friction). The exact wheel speeds are the offline
+loop's (``sim.closed_loop``); ``twin serve``'s plant gets the ideal physics but applies the
+integer commands its robot endpoint receives, and the compiled loop refuses ``ideal = true``.
 
 A key of ``IDEAL_KEYS`` (or of ``[robot_model]``) given with ``ideal = true`` and another value
 is a ``ScenarioError`` naming both keys, before any work: nothing is silently overridden.
