@@ -35,6 +35,9 @@ class Plant:
         self.scenario = scenario
         self.physics = physics or KheperaPhysics(
             scenario.physics.timestep_s, robot_model=scenario.robot_model, ideal=scenario.ideal)
+        if self.physics.ideal != scenario.ideal:
+            raise ValueError(f"Plant: the physics given has ideal = {self.physics.ideal}, the "
+                             f"scenario ideal = {scenario.ideal}")
         self.ideal = scenario.ideal
         """Ideal actuation (``ideal = true``): the offline loop applies the exact wheel speeds
         V -+ Omega d_w / 2 (``drive.exact_wheels``) on physics without clamp or torque limit."""
