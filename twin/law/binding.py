@@ -1,8 +1,9 @@
 """A scenario's law: its params, its context, and the law built for it.
 
 ``scenario`` is a ``twin.scenario.Scenario`` (not imported: the scenario layer sits above this
-one). For the built-in laws the params come from ``controller.delta`` / ``controller.kappa``;
-for a user's law from ``[controller.params]``.
+one). For the built-in laws the params come from ``controller.delta`` / ``controller.kappa``
+(and, for "blf_robust", its optional keys in ``[controller.params]``); for a user's law from
+``[controller.params]``.
 """
 
 from __future__ import annotations
@@ -22,6 +23,8 @@ def law_params(scenario: Any) -> Mapping[str, Any]:
         return {"delta": c.delta, "kappa": c.kappa}
     if c.law == "cao":
         return {}
+    if c.law == "blf_robust":
+        return {"delta": c.delta, "kappa": c.kappa, **c.params}
     return c.params
 
 

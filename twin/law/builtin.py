@@ -1,4 +1,5 @@
-"""The paper's two laws written against the law interface: ``BLFLaw`` and ``CaoLaw``.
+"""The built-in laws written against the law interface: the paper's ``BLFLaw`` and ``CaoLaw``,
+and ``RobustBLFLaw`` (the BLF law with a chord guard, docs/robust-law.md).
 
 Both are classes ``Law(params, context)``; with ``bearing_source = "true"`` they use the measured
 bearing, else range and range-rate only. They return ``LawResult`` with the trace's own ``eta``,
@@ -13,6 +14,12 @@ from collections.abc import Mapping
 from typing import Any
 
 from twin.control.blf import BLFParams, blf_range_only_scalar, blf_turn_rate
+from twin.control.blf_robust import (
+    ARMED,
+    RobustBLFParams,
+    robust_range_only_scalar,
+    robust_true_bearing_scalar,
+)
 from twin.control.cao import cao_turn_rate, cao_turn_rate_from_bearing
 from twin.law.record import NO_DIAGNOSTICS, LawContext, LawResult, Measurement
 
@@ -69,4 +76,41 @@ class CaoLaw:
         return _result(out)
 
 
-BUILTIN_LAWS = {"blf": BLFLaw, "cao": CaoLaw}
+ROBUST_PARAM_KEYS = ("range_error_m", "rdot_error_mps", "guard_turn_rate_radps", "guard_margin_m")
+"""The optional ``[controller.params]`` of ``"blf_robust"`` (defaults in ``control.blf_robust``)."""
+
+
+class RobustBLFLaw:
+    """The BLF law with a chord guard inside C_a (``control.blf_robust``); params: delta [-],
+    kappa [rad/s] (``controller.delta``, ``controller.kappa``) and the optional
+    ``ROBUST_PARAM_KEYS`` of ``[controller.params]``. Diagnostics: ``guard`` (1 while the guard
+    turns, else 0) and ``chord_lo_m`` (p_lo [m])."""
+
+    diagnostics = ("guard", "chord_lo_m")
+
+    def __init__(self, params: Mapping[str, Any], context: LawContext) -> None:
+        extra = {key: params[key] for key in ROBUST_PARAM_KEYS if key in params}
+        blf = BLFParams(context.circles, context.speed_mps, params["delta"], params["kappa"],
+                        context.direction)
+        self.params = RobustBLFParams(blf, **extra)
+        self.use_bearing = context.bearing_source == "true"
+        self.state = ARMED
+
+    def reset(self) -> None:
+        """The guard starts armed."""
+        self.state = ARMED
+
+    def __call__(self, m: Measurement) -> LawResult:
+        if self.use_bearing:
+            out = robust_true_bearing_scalar(m.range_m, m.bearing_rad, m.t_s, self.state,
+                                             self.params)
+        else:
+            out = robust_range_only_scalar(m.range_m, m.range_rate_mps, m.t_s, self.state,
+                                           self.params)
+        self.state = out.state
+        diagnostics = {"guard": 1.0 if out.guard else 0.0, "chord_lo_m": out.chord_lo_m}
+        return _new(LawResult, (out.turn_rate_radps, diagnostics, out.eta, out.inside_aux,
+                                out.barrier_breach))
+
+
+BUILTIN_LAWS = {"blf": BLFLaw, "cao": CaoLaw, "blf_robust": RobustBLFLaw}

@@ -30,7 +30,7 @@ class LawSpec:
 
     reference: as written in ``controller.law``; target: the function or class; is_class: built
     as ``target(params, context)``; diagnostics: the declared diagnostic names, in order;
-    certify: the module's ``certify(scenario) -> dict`` or None; builtin: "blf" or "cao".
+    certify: the module's ``certify(scenario) -> dict`` or None; builtin: a ``BUILTIN_LAWS`` name.
     """
 
     reference: str
@@ -46,7 +46,8 @@ def resolve_law(reference: Any) -> LawSpec:
     if not isinstance(reference, str):
         raise ScenarioError(KEY, reference, "must be a string")
     if reference in BUILTIN_LAWS:
-        return LawSpec(reference, BUILTIN_LAWS[reference], True, (), None, True)
+        target = BUILTIN_LAWS[reference]
+        return LawSpec(reference, target, True, target.diagnostics, None, True)
     session_law = registered_law(reference)
     if session_law is not None:
         return _spec(reference, session_law, None)

@@ -32,7 +32,7 @@ def certificate_for(scenario: Scenario) -> Certificate:
         scenario.initial_range_m,
         scenario.initial_bearing_rad,
         direction=c.direction,
-        law=c.law,
+        law="blf" if c.law == "blf_robust" else c.law,
         wheel_base_m=WHEEL_BASE_M,
         wheel_limit_mps=MAX_WHEEL_SPEED_MPS,
     )

@@ -6,6 +6,7 @@ from __future__ import annotations
 from typing import Any
 
 from twin.errors import ScenarioError
+from twin.law.builtin import ROBUST_PARAM_KEYS
 from twin.law.reference import resolve_law
 
 
@@ -16,6 +17,9 @@ def check_law_keys(table: dict[str, Any]) -> None:
     resolve_law(law)
     if any(not isinstance(key, str) for key in params):
         raise ScenarioError("controller.params", params, "must be a table")
+    if law == "blf_robust":
+        check_robust_params(params)
+        return
     if law in ("blf", "cao"):
         if params:
             raise ScenarioError("controller.params", params, f'must be empty for law = "{law}" '
@@ -24,4 +28,16 @@ def check_law_keys(table: dict[str, Any]) -> None:
     for key in ("delta", "kappa"):
         if table[key] is not None:
             raise ScenarioError(f"controller.{key}", table[key], f"is read only by law = "
-                                f'"blf"; law {law!r} takes its parameters from [controller.params]')
+                                f'"blf" and "blf_robust"; law {law!r} takes its parameters from '
+                                "[controller.params]")
+
+
+def check_robust_params(params: dict[str, Any]) -> None:
+    """``[controller.params]`` of law "blf_robust": only its optional keys, each a real number
+    (the ranges are checked when the law is built, ``control.blf_robust.RobustBLFParams``)."""
+    for key, value in params.items():
+        if key not in ROBUST_PARAM_KEYS:
+            raise ScenarioError(f"controller.params.{key}", value, 'is not a key of law = '
+                                f'"blf_robust" (its keys: {", ".join(ROBUST_PARAM_KEYS)})')
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ScenarioError(f"controller.params.{key}", value, "must be a number")

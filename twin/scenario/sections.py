@@ -68,10 +68,11 @@ def controller_config(table: dict[str, Any]) -> ControllerConfig:
         raise ScenarioError(
             "controller.bearing_source", table["bearing_source"], 'must be "range_only" or "true"'
         )
-    if table["law"] == "blf":
+    if table["law"] in ("blf", "blf_robust"):
         for key in ("delta", "kappa"):
             if table[key] is None:
-                raise ScenarioError(f"controller.{key}", None, 'is required when law = "blf"')
+                raise ScenarioError(f"controller.{key}", None,
+                                    f'is required when law = "{table["law"]}"')
             positive(f"controller.{key}", table[key])
     positive("controller.rate_hz", table["rate_hz"])
     non_negative("controller.jitter_s", table["jitter_s"])
