@@ -1,6 +1,8 @@
 """``twin check``: the design certificate of a scenario's law, as text or one JSON object.
 
-For "blf" and "cao" it is the paper's certificate; for a user's law (``module:attribute``) it is
+For "blf" and "cao" it is the paper's certificate; for "blf_robust" the guard's certificate
+(``control.certificate_robust``: what is proven, what is assumed, what only a sweep measures)
+around the paper's; for a user's law (``module:attribute``) it is
 what the module's ``certify(scenario) -> dict`` returns (certified when its ``"certified"`` is
 true), and a law whose module offers none has no certificate.
 Exit status: 0 certified; 1 valid but not certified (reasons listed) or no certificate; 2 invalid
@@ -17,10 +19,11 @@ from twin.cli import EXIT_FAILED, EXIT_OK
 from twin.cli.common import add_scenario_arguments
 from twin.cli.run import refuse_wrong_file
 from twin.control.certificate import Certificate
+from twin.control.certificate_robust import RobustCertificate
 from twin.errors import LawError, ScenarioError
 from twin.law.reference import resolve_law
 from twin.scenario import Scenario, load_scenario
-from twin.scenario.design import certificate_for, law_certificate
+from twin.scenario.design import certificate_for, law_certificate, robust_certificate_for
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -47,6 +50,8 @@ def run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario, args.overrides)
     if not resolve_law(scenario.controller.law).builtin:
         return _user_law(scenario, args)
+    if scenario.controller.law == "blf_robust":
+        return _robust_law(scenario, args)
     cert = certificate_for(scenario)
     failed = [c for c in cert.assumption_1 if not c.holds]
     if failed:  # the loader refuses these; kept so `check` can never certify such radii
@@ -59,6 +64,62 @@ def run(args: argparse.Namespace) -> int:
     else:
         print(format_certificate(cert, scenario))
     return EXIT_OK if cert.certified else EXIT_FAILED
+
+
+def _robust_law(scenario: Scenario, args: argparse.Namespace) -> int:
+    """The certificate of law "blf_robust" (exit 0 only when ``certified``)."""
+    cert = robust_certificate_for(scenario)
+    if args.json:
+        out = {"scenario": scenario.name, "source": str(args.scenario), **cert.to_dict()}
+        print(json.dumps(out, indent=2, allow_nan=False))
+    else:
+        print(format_robust_certificate(cert, scenario))
+    return EXIT_OK if cert.certified else EXIT_FAILED
+
+
+def format_robust_certificate(cert: RobustCertificate, scenario: Scenario) -> str:
+    """The guarded law's certificate as a short report: the paper's part, the guard's bound, the
+    error bounds it assumes against the scenario's predicted errors, and what is measured."""
+    p, s, e = cert.paper, cert.sensor, cert.prediction
+    where = (f"radio {s.noise_std_m:g} m noise, {s.rate_hz:g} readings/s" if s.source == "radio"
+             else f"MoCap range, {s.noise_std_m:g} m noise, {s.rate_hz:g} readings/s")
+    lines = [
+        f"{scenario.name}: law blf_robust (delta = {p.delta:g}, kappa = {p.kappa:g}; guard "
+        f"Omega_g = {cert.guard_turn_rate_radps:g} rad/s, level r_s + m_g = "
+        f"{cert.guard_level_m:g} m), V = {p.speed_mps:g} m/s",
+        f"  range: {where}, latency {s.latency_s:g} s, estimator {s.kind}",
+        "The paper's law outside C_a",
+        f"  Assumption 1: {_yes(p.assumption_1_holds)}; delta <= Delta = {_num(p.Delta)}: "
+        f"{_yes(p.delta_within_Delta)}; start in Theta (eta(0) = {_num(p.eta0)}): "
+        f"{_yes(p.in_theta)}; {_wheel_bound(p)}: {_yes(p.wheel_bound_fits)}",
+        "The guard inside C_a (proven for the unicycle, given the assumed error bounds)",
+        f"  reaction {cert.reaction_s:.4f} s: turn from r_1 >= {cert.turn_start_range_m:.4f} m on "
+        f"a circle of radius {cert.turn_radius_m:.4f} m: r >= {cert.turn_min_range_m:.4f} m",
+        f"  near-tangent factor sqrt(1 - (eps_v/V)^2) = {cert.band_factor:.4f}; guaranteed "
+        f"minimum range {cert.guaranteed_min_range_m:.4f} m >= r_s = {p.safety_m:g} m: "
+        f"{_yes(cert.guard_bound_holds)}",
+        f"  a turn ends clear of the target: {_yes(cert.turn_ends_clear)}; guard wheels "
+        f"{cert.guard_wheel_speed_mps:.4f} m/s <= {p.wheel_limit_mps:.4f} m/s: "
+        f"{_yes(cert.guard_wheels_fit)}",
+        "Assumed error bounds (noise and lag together), against the scenario's prediction",
+        f"  range: eps_r = {cert.range_error_m:g} m; predicted "
+        f"{cert.predicted_range_error_m:.4f} m",
+        f"  range rate: eps_v = {cert.rdot_error_mps:g} m/s (the bound tolerates up to "
+        f"{cert.tolerated_rdot_error_mps:.4f} m/s); predicted "
+        f"{cert.predicted_rdot_error_mps:.4f} m/s",
+        f"  prediction: 3 x noise std ({e.range_std_m:.4g} m, {e.rdot_std_mps:.4g} m/s) + lag "
+        f"(delay {e.range_lag_s:.4g} s, biases {e.range_accel_bias_s2:.4g} s^2 and "
+        f"{e.rdot_lag_s:.4g} s per {cert.reference_accel_mps2:.4g} m/s^2 of range acceleration)",
+        f"  from: {e.derivation}",
+        f"  noise-free, the law tolerates a delay of {cert.tolerated_range_lag_s:.4g} s on r and "
+        f"{cert.tolerated_rdot_lag_s:.4g} s on rdot",
+        "Measured, not proven",
+        *(f"  - {m}" for m in cert.measured),
+        "CERTIFIED (given the assumed error bounds, which are predicted, not proven)"
+        if cert.certified else "NOT CERTIFIED",
+        *(f"  - {reason}" for reason in cert.reasons),
+    ]
+    return "\n".join(lines)
 
 
 def _user_law(scenario: Scenario, args: argparse.Namespace) -> int:

@@ -7,10 +7,16 @@ from typing import Any
 
 from twin.control.blf import BLFParams
 from twin.control.certificate import Certificate, certify
+from twin.control.certificate_robust import (
+    Plant,
+    RobustCertificate,
+    SensorModel,
+    certify_robust,
+)
 from twin.control.reference import ReferenceTrajectory, simulate_reference
 from twin.errors import LawError
 from twin.law.binding import bind_law
-from twin.law.builtin import BLFLaw
+from twin.law.builtin import BLFLaw, RobustBLFLaw
 from twin.law.reference import resolve_law
 from twin.robot.hardware import MAX_WHEEL_SPEED_MPS, WHEEL_BASE_M
 from twin.scenario.config import Scenario
@@ -32,10 +38,49 @@ def certificate_for(scenario: Scenario) -> Certificate:
         scenario.initial_range_m,
         scenario.initial_bearing_rad,
         direction=c.direction,
-        law="blf" if c.law == "blf_robust" else c.law,
+        law=c.law,
         wheel_base_m=WHEEL_BASE_M,
         wheel_limit_mps=MAX_WHEEL_SPEED_MPS,
     )
+
+
+def sensor_model(scenario: Scenario) -> SensorModel:
+    """The range the law gets, as ``certify_robust`` models it: the reading's noise, rate and
+    latency from ``[ranging]`` (radio) or ``[mocap]`` (MoCap range; the estimator sees
+    min(mocap.rate_hz, controller.rate_hz) readings per second), the estimator's tuning from
+    ``[estimator]``, the radio's bias bound |bias_m| + |scale_error| r_a, and its outliers and
+    losses named as what the model leaves out."""
+    rg, est = scenario.ranging, scenario.estimator
+    if rg.source == "radio":
+        sigma, rate, latency = rg.noise_std_m, rg.rate_hz, rg.latency_s
+        bias = abs(rg.bias_m) + abs(rg.scale_error) * scenario.circles.auxiliary_m
+        left_out = [f"{name} = {value:g}" for name, value in (
+            ("ranging.outlier_probability", rg.outlier_probability),
+            ("ranging.loss_probability", rg.loss_probability)) if value > 0]
+    else:
+        m = scenario.mocap
+        sigma, rate = m.position_noise_m, min(m.rate_hz, scenario.controller.rate_hz)
+        latency, bias, left_out = m.latency_s, 0.0, []
+        if m.dropout_rate > 0:
+            left_out.append(f"mocap.dropout_rate = {m.dropout_rate:g}")
+    return SensorModel(est.kind, sigma, rate, latency, accel_std_mps2=est.accel_std_mps2,
+                       filter_noise_std_m=est.noise_std_m, window_s=est.window_s, bias_m=bias,
+                       unmodelled=", ".join(left_out), source=rg.source)
+
+
+def robust_certificate_for(scenario: Scenario) -> RobustCertificate:
+    """The certificate of law "blf_robust" for a scenario (``control.certificate_robust``): its
+    params as the controller's law holds them, the Khepera IV's wheels, the scenario's loop,
+    link and range sensor."""
+    law = bind_law(scenario).law
+    if not isinstance(law, RobustBLFLaw):
+        raise ValueError(f"robust_certificate_for: the scenario's law is "
+                         f"{scenario.controller.law!r}")
+    model = scenario.robot_model
+    plant = Plant(1.0 / scenario.controller.rate_hz, scenario.link.latency_s, WHEEL_BASE_M,
+                  MAX_WHEEL_SPEED_MPS, model.wheel_accel_limit_radps2 * model.wheel_radius_m)
+    return certify_robust(law.params, scenario.initial_range_m, scenario.initial_bearing_rad,
+                          plant, sensor_model(scenario))
 
 
 def law_certificate(scenario: Scenario) -> dict[str, Any] | None:
@@ -43,6 +88,8 @@ def law_certificate(scenario: Scenario) -> dict[str, Any] | None:
     law module's ``certify(scenario)`` for a user's law, None when its module offers none.
     ``LawError`` when the module's ``certify`` raises or returns something other than a dict."""
     spec = resolve_law(scenario.controller.law)
+    if scenario.controller.law == "blf_robust":
+        return robust_certificate_for(scenario).to_dict()
     if spec.builtin:
         return certificate_for(scenario).to_dict()
     if spec.certify is None:
