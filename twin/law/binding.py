@@ -19,12 +19,10 @@ from twin.law.reference import resolve_law
 def law_params(scenario: Any) -> Mapping[str, Any]:
     """The params handed to the scenario's law."""
     c = scenario.controller
-    if c.law == "blf":
-        return {"delta": c.delta, "kappa": c.kappa}
+    if c.law in ("blf", "blf_robust"):  # [controller.params] is empty for "blf"
+        return {"delta": c.delta, "kappa": c.kappa, **c.params}
     if c.law == "cao":
         return {}
-    if c.law == "blf_robust":
-        return {"delta": c.delta, "kappa": c.kappa, **c.params}
     return c.params
 
 
