@@ -2,11 +2,13 @@
 
 Pure functions and small frozen dataclasses over numpy; no MuJoCo, no I/O. Where each concept
 lives: ``circles`` (the three radii, Assumption 1), ``phi`` (phi, eta, W), ``bearing`` (the
-bearing theta and its wrap to [0, 2 pi)), ``blf`` (the BLF law), ``cao`` (Cao et al.'s
-baseline), ``law_output`` (what a law returns), ``inputs`` (input checks), ``certificate`` and
-``certificate_record`` (the design certificate), ``reference`` and ``reference_crossing`` (the
-ideal closed loop by RK4 with exact crossings of the auxiliary circle). The function ``phi``
-is imported from ``twin.control.phi`` (a package attribute of that name would hide the module).
+bearing theta and its wrap to [0, 2 pi)), ``blf`` (the BLF law), ``blf_robust`` (the BLF law
+with a chord guard, docs/robust-law.md), ``cao`` (Cao et al.'s baseline), ``law_output`` (what a
+law returns), ``inputs`` (input checks), ``certificate`` and ``certificate_record`` (the design
+certificate), ``certificate_robust`` (blf_robust's certificate), ``reference`` and
+``reference_crossing`` (the ideal closed loop by RK4 with exact crossings of the auxiliary
+circle). The function ``phi`` is imported from ``twin.control.phi`` (a package attribute of that
+name would hide the module).
 """
 
 from twin.control.bearing import TWO_PI, bearing_rad, wrap_bearing
@@ -18,9 +20,23 @@ from twin.control.blf import (
     blf_turn_rate,
     blf_turn_rate_range_only,
 )
+from twin.control.blf_robust import (
+    GuardState,
+    RobustBLFParams,
+    RobustOutput,
+    robust_range_only_scalar,
+    robust_true_bearing_scalar,
+)
 from twin.control.cao import cao_turn_rate, cao_turn_rate_from_bearing
 from twin.control.certificate import LAWS, certify
 from twin.control.certificate_record import Certificate
+from twin.control.certificate_robust import (
+    ErrorPrediction,
+    RobustCertificate,
+    SensorModel,
+    certify_robust,
+    predict_errors,
+)
 from twin.control.circles import Circles, Condition
 from twin.control.inputs import DIRECTIONS, ParameterError
 from twin.control.law_output import LawOutput
@@ -29,8 +45,11 @@ from twin.control.reference import ReferenceTrajectory, simulate_reference
 
 __all__ = [
     "DEFAULT_BARRIER_FLOOR", "DIRECTIONS", "LAWS", "TWO_PI", "BLFParams", "Certificate", "Circles",
-    "Condition", "Geometry", "LawOutput", "ParameterError", "ReferenceTrajectory", "barrier_W",
-    "bearing_rad", "blf_core_scalar", "blf_range_only_scalar", "blf_turn_rate",
-    "blf_turn_rate_range_only", "cao_turn_rate", "cao_turn_rate_from_bearing", "certify", "eta",
-    "eta_from_parts", "gain_k", "geometry", "simulate_reference", "wrap_bearing",
+    "Condition", "ErrorPrediction", "Geometry", "GuardState", "LawOutput", "ParameterError",
+    "ReferenceTrajectory", "RobustBLFParams", "RobustCertificate", "RobustOutput", "SensorModel",
+    "barrier_W", "bearing_rad", "blf_core_scalar", "blf_range_only_scalar", "blf_turn_rate",
+    "blf_turn_rate_range_only", "cao_turn_rate", "cao_turn_rate_from_bearing", "certify",
+    "certify_robust", "eta", "eta_from_parts", "gain_k", "geometry", "predict_errors",
+    "robust_range_only_scalar", "robust_true_bearing_scalar", "simulate_reference",
+    "wrap_bearing",
 ]
