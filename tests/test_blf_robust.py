@@ -183,7 +183,7 @@ def test_scenario_keys_validate_with_clear_errors():
         _robust({"controller.params.gain": 1.0})
     with pytest.raises(ScenarioError, match=r"controller\.params\.guard_margin_m.*number"):
         _robust({"controller.params.guard_margin_m": "wide"})
-    with pytest.raises(ScenarioError, match=r"rdot_error_mps.*\[0, V\)"):
+    with pytest.raises(ScenarioError, match=r"rdot_error_mps = 0\.7 must be in \[0, V\)"):
         _robust({"controller.params.rdot_error_mps": 0.7})
     with pytest.raises(ScenarioError, match=r'controller\.kappa.*required when law = "blf_robust"'):
         load_scenario(PAPER_MULTI, ['controller.law="blf_robust"', "unset:controller.kappa"])
@@ -247,6 +247,11 @@ def test_certificate_states_what_is_proven_assumed_and_measured():
     assert any("outlier_probability" in reason for reason in outliers.reasons)
     tight = robust_certificate_for(_robust({"controller.params.rdot_error_mps": 0.4}))
     assert not tight.guard_bound_holds and not tight.certified
+    from twin.api.certificates import check
+
+    result = check(_robust())
+    assert result.certified and result.certificate.law == "blf_robust"
+    assert result.data["guard_bound_holds"] is True
 
 
 def test_check_prints_the_robust_certificate(capsys):

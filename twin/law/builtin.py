@@ -21,6 +21,7 @@ from twin.control.blf_robust import (
     robust_true_bearing_scalar,
 )
 from twin.control.cao import cao_turn_rate, cao_turn_rate_from_bearing
+from twin.control.inputs import ParameterError
 from twin.law.record import NO_DIAGNOSTICS, LawContext, LawResult, Measurement
 
 _new = tuple.__new__
@@ -92,7 +93,10 @@ class RobustBLFLaw:
         extra = {key: params[key] for key in ROBUST_PARAM_KEYS if key in params}
         blf = BLFParams(context.circles, context.speed_mps, params["delta"], params["kappa"],
                         context.direction)
-        self.params = RobustBLFParams(blf, **extra)
+        try:
+            self.params = RobustBLFParams(blf, **extra)
+        except ParameterError as error:  # name the key: the twin reports only a ValueError's text
+            raise ValueError(f"{error.key} = {error.value!r} {error.rule}") from None
         self.use_bearing = context.bearing_source == "true"
         self.state = ARMED
 
