@@ -67,11 +67,11 @@ from twin.control.blf import BLFParams, blf_core_scalar
 from twin.control.inputs import ParameterError, require_finite
 
 DEFAULT_RANGE_ERROR_M = 0.15
-"""Default eps_r [m]: about the filtered range error of a 15 cm radio with its lag
-(docs/robust-law.md)."""
+"""Default eps_r [m]: the guard acts below r_a + 0.15 m and charges 0.15 m off r_hat in p_lo; the
+guaranteed range does not depend on it, the proof's premise does (docs/robust-law.md)."""
 DEFAULT_RDOT_ERROR_MPS = 0.25
-"""Default eps_v [m/s]: the largest round value for which the paper's radii, V = 0.6 m/s and the
-other defaults keep the bound min(L, R) sqrt(1 - (eps_v / V)^2) above r_s (docs/robust-law.md)."""
+"""Default eps_v [m/s]: a round value under the 0.275 m/s up to which the paper's radii, V = 0.6 m/s
+and the other defaults keep the bound min(L, R) sqrt(1 - (eps_v / V)^2) above r_s."""
 DEFAULT_GUARD_TURN_RATE_RADPS = 3.0
 """Default Omega_g [rad/s]: rho = 0.2 m at V = 0.6 m/s; the wheels then need V + Omega_g d_w / 2 =
 0.758 m/s of the Khepera IV's 0.8137 m/s."""
@@ -125,8 +125,8 @@ def _require_number(name: str, value: object, low: float, high: float, rule: str
 
 class GuardState(NamedTuple):
     """The guard's state between ticks: ``mode`` is "armed" (may start a turn), "turning" (turns
-    at Omega_g until ``turn_end_s``) or "settling" (a turn is done; the paper's law runs until
-    r_hat >= r_a or rdot_hat >= 0, then "armed"). turn_end_s [s] (controller time)."""
+    at Omega_g until ``turn_end_s``) or "settling" (a turn is done; Omega = 0 until the estimate
+    says receding, rdot_hat >= 0, then "armed"). turn_end_s [s] (controller time)."""
 
     mode: str = "armed"
     turn_end_s: float = -math.inf
