@@ -1,8 +1,9 @@
 """A scenario's law: its params, its context, and the law built for it.
 
 ``scenario`` is a ``twin.scenario.Scenario`` (not imported: the scenario layer sits above this
-one). For the built-in laws the params come from ``controller.delta`` / ``controller.kappa``;
-for a user's law from ``[controller.params]``.
+one). For the built-in laws the params come from ``controller.delta`` / ``controller.kappa``
+(and, for "blf_robust", its optional keys in ``[controller.params]``); for a user's law from
+``[controller.params]``.
 """
 
 from __future__ import annotations
@@ -18,8 +19,8 @@ from twin.law.reference import resolve_law
 def law_params(scenario: Any) -> Mapping[str, Any]:
     """The params handed to the scenario's law."""
     c = scenario.controller
-    if c.law == "blf":
-        return {"delta": c.delta, "kappa": c.kappa}
+    if c.law in ("blf", "blf_robust"):  # [controller.params] is empty for "blf"
+        return {"delta": c.delta, "kappa": c.kappa, **c.params}
     if c.law == "cao":
         return {}
     return c.params
