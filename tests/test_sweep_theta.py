@@ -34,3 +34,17 @@ def test_paper_start_is_inside_and_clockwise_bearing_mirrors():
     assert theta_region(CIRCLES, 0.5, np.array([np.hypot(1.0, 0.8)]), np.array([theta0]))[0, 0] < 0
     assert clockwise_bearing(theta0, "cw") == theta0
     assert np.isclose(clockwise_bearing(theta0, "ccw"), 2 * np.pi - theta0)
+
+
+def test_theta_membership_of_another_law_is_decided_from_its_start_and_delta():
+    """A sweep row of ``blf_robust`` (or a user's law) is in Theta where its start is, not put
+    outside because its certificate is not the paper's."""
+    from twin.scenario import load_scenario
+    from twin.sweeps.runs import law_certificate_fields, theta_membership
+
+    base = "scenarios/paper_multi_entry.toml"
+    inside = load_scenario(base, {"controller.law": "blf_robust"})
+    assert theta_membership(inside) is True
+    assert law_certificate_fields(inside)["in_theta"] is True
+    behind = load_scenario(base, {"controller.law": "blf_robust", "robot.bearing_deg": -20.0})
+    assert theta_membership(behind) is False

@@ -95,7 +95,7 @@ def summarise(
     certified = [r for r in rows if r.get("certified") is True]
     uncertified = [r for r in rows if r.get("certified") is not True]
     in_theta = [r for r in rows if r.get("in_theta") is True]
-    outside = [r for r in rows if r.get("in_theta") is not True]
+    outside = [r for r in rows if r.get("in_theta") is False]
     breaches = sorted((r for r in rows if is_breach(r)), key=lambda r: r["min_range_m"])
     failures = [r for r in rows if is_failed(r)]
     summary: dict[str, Any] = {
@@ -114,6 +114,7 @@ def summarise(
         "uncertified": len(uncertified),
         "in_theta": len(in_theta),
         "outside_theta": len(outside),
+        "theta_undefined": sum(r.get("in_theta") is None for r in rows),
         "violations_certified": sum(is_breach(r) for r in certified),
         "violations_uncertified": sum(is_breach(r) for r in uncertified),
         "safety_m": safety_m,

@@ -63,7 +63,7 @@ def rates(rows: Sequence[Row], entries: Mapping[str, Any]) -> dict[str, Any]:
         "certified": [r for r in rows if r.get("certified") is True],
         "not certified": [r for r in rows if r.get("certified") is not True],
         "in Theta": [r for r in rows if r.get("in_theta") is True],
-        "outside Theta": [r for r in rows if r.get("in_theta") is not True],
+        "outside Theta": [r for r in rows if r.get("in_theta") is False],
     }
     out: dict[str, Any] = {
         "breach": {name: breach_rate(group).as_dict() for name, group in subsets.items()},

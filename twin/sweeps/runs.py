@@ -11,6 +11,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from twin.control import certify
 from twin.errors import TwinError
 from twin.scenario import load_scenario
 from twin.scenario.design import certificate_for, law_certificate
@@ -115,7 +116,21 @@ def law_certificate_fields(scenario: Any) -> Row:
                               "kappa_ratio"))
     return {**row, "certified": cert.get("certified") is True,
             "certificate_reasons": [str(r) for r in cert.get("reasons", ())],
-            "in_theta": False, "single_entry_proven": False}
+            "in_theta": theta_membership(scenario), "single_entry_proven": False}
+
+
+def theta_membership(scenario: Any) -> bool | None:
+    """Whether the start lies in the paper's Theta (r0 >= r_a, theta0 in (0, pi), eta(0) <
+    delta) for a law other than the paper's two: decided from the scenario's ``controller.delta``
+    as for the BLF law; None (not defined) when the scenario sets no delta."""
+    delta, kappa = scenario.controller.delta, scenario.controller.kappa
+    if delta is None or not math.isfinite(delta) or delta <= 0:
+        return None
+    kappa = kappa if kappa is not None and math.isfinite(kappa) else None
+    return bool(certify(scenario.circles, scenario.robot.speed_mps, delta,
+                        kappa, scenario.initial_range_m,
+                        scenario.initial_bearing_rad, direction=scenario.controller.direction,
+                        law="blf").in_theta)
 
 
 def summary_fields(summary: dict[str, Any]) -> Row:
