@@ -20,10 +20,18 @@ __all__ = ["MocapConfig", "RangingConfig", "RobotModel"]  # the sensors' and mod
 
 @dataclass(frozen=True)
 class TargetConfig:
-    """Hostile target position H in the world frame [m]."""
+    """Hostile target H: its position at t = 0 in the world frame [m] and how it moves
+    (``twin.scenario.target_motion``; the keys of the other motions are None)."""
 
     x_m: float
     y_m: float
+    motion: str = "still"
+    velocity_mps: tuple[float, float] | None = None
+    waypoints: tuple[tuple[float, float, float], ...] | None = None
+    speed_mps: float | None = None
+    heading_deg: float | None = None
+    turn_rate_max_radps: float | None = None
+    turn_interval_s: float | None = None
 
 
 @dataclass(frozen=True)

@@ -21,7 +21,19 @@ SCHEMA: dict[str, dict[str, tuple[type | tuple[type, ...], Any]]] = {
         "seed": (int, 0),
         "ideal": (bool, False),  # ideal sensing and actuation (twin.scenario.ideal)
     },
-    "target": {"x_m": (float, 0.0), "y_m": (float, 0.0)},
+    "target": {
+        "x_m": (float, 0.0),
+        "y_m": (float, 0.0),
+        # how H moves (twin.scenario.target_motion): still | constant_velocity | waypoints |
+        # random_walk, with that kind's keys only
+        "motion": (str, "still"),
+        "velocity_mps": (list, None),  # [vx, vy], constant_velocity
+        "waypoints": (list, None),  # [[t_s, x_m, y_m], ...], waypoints
+        "speed_mps": (float, None),  # random_walk
+        "heading_deg": (float, None),  # random_walk: initial heading, anticlockwise from +x
+        "turn_rate_max_radps": (float, None),  # random_walk
+        "turn_interval_s": (float, None),  # random_walk: how often the turn rate is redrawn
+    },
     "robot": {
         "x_m": (float, None),
         "y_m": (float, None),

@@ -40,6 +40,7 @@ from twin.scenario.sections import (
     robot_config,
 )
 from twin.scenario.sensing import ranging_and_estimator
+from twin.scenario.target_motion import check_motion
 from twin.scenario.toml_io import read_toml
 
 
@@ -59,7 +60,7 @@ def validate(raw: Mapping[str, Any], source: str = "") -> Scenario:
     sections = {s: section(raw, s) for s in SECTIONS}
     check_limits(top, sections)
     check_magnitudes(sections)
-    target = TargetConfig(**sections["target"])
+    target = TargetConfig(**check_motion(sections["target"], top["duration_s"], ScenarioError))
     robot = robot_config(sections["robot"], target)
     circles = circles_config(sections["circles"])
     controller = controller_config(sections["controller"])

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from twin.errors import SimulationDivergedError
+from twin.errors import ScenarioError, SimulationDivergedError
 from twin.robot.drive import CommandLink
 from twin.robot.mocap import MocapFrame, MocapSensor
 from twin.robot.physics import KheperaPhysics
@@ -33,6 +33,9 @@ class Plant:
         physics: KheperaPhysics | None = None,
     ) -> None:
         self.scenario = scenario
+        if scenario.target.motion != "still":
+            raise ScenarioError("target.motion", scenario.target.motion,
+                                'the simulated plant moves no target yet: only "still" runs')
         self.physics = physics or KheperaPhysics(
             scenario.physics.timestep_s, robot_model=scenario.robot_model, ideal=scenario.ideal)
         if self.physics.ideal != scenario.ideal:
