@@ -49,7 +49,11 @@ class MocapConfig:
 
 
 class MocapFrame(NamedTuple):
-    """One 6-DOF frame of the robot's rigid body (planar part): NaN pose when occluded."""
+    """One 6-DOF frame of the robot's rigid body (planar part): NaN pose when occluded.
+
+    target_x_m, target_y_m: the target's measured position in the same frame [m], where the
+    MoCap tracks the target as a body of its own (a moving ``[target]``); NaN where it does not
+    (a still target: the controller uses the scenario's H)."""
 
     frame_number: int
     capture_ns: int
@@ -58,6 +62,8 @@ class MocapFrame(NamedTuple):
     y_m: float
     yaw_rad: float
     valid: bool
+    target_x_m: float = math.nan
+    target_y_m: float = math.nan
 
 
 def gilbert_losses(
@@ -141,7 +147,9 @@ class MocapSensor:
         capture = n * self.period_ns
         arrival = capture + self.latency_ns
         if self._lost_list[n]:
-            return MocapFrame(n, capture, arrival, math.nan, math.nan, math.nan, False)
+            return _new(MocapFrame, (n, capture, arrival, math.nan, math.nan, math.nan, False,
+                                      math.nan, math.nan))
         dx, dy, dyaw = self._noise_rows[n]
         yaw = math.remainder(yaw_rad + dyaw, TWO_PI)
-        return _new(MocapFrame, (n, capture, arrival, x_m + dx, y_m + dy, yaw, True))
+        return _new(MocapFrame, (n, capture, arrival, x_m + dx, y_m + dy, yaw, True, math.nan,
+                                  math.nan))
