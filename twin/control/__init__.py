@@ -5,8 +5,10 @@ lives: ``circles`` (the three radii, Assumption 1), ``phi`` (phi, eta, W), ``bea
 bearing theta and its wrap to [0, 2 pi)), ``blf`` (the BLF law), ``cao`` (Cao et al.'s
 baseline), ``law_output`` (what a law returns), ``inputs`` (input checks), ``certificate`` and
 ``certificate_record`` (the design certificate), ``reference`` and ``reference_crossing`` (the
-ideal closed loop by RK4 with exact crossings of the auxiliary circle). The function ``phi``
-is imported from ``twin.control.phi`` (a package attribute of that name would hide the module).
+ideal closed loop by RK4 with exact crossings of the auxiliary circle), ``kappa_bisection``
+(the least kappa for at most one entry into C_a, by bisection on the reference model). The
+function ``phi`` is imported from ``twin.control.phi`` (a package attribute of that name would
+hide the module).
 """
 
 from twin.control.bearing import TWO_PI, bearing_rad, wrap_bearing
@@ -23,14 +25,25 @@ from twin.control.certificate import LAWS, certify
 from twin.control.certificate_record import Certificate
 from twin.control.circles import Circles, Condition
 from twin.control.inputs import DIRECTIONS, ParameterError
+from twin.control.kappa_bisection import (
+    EntryCount,
+    KappaBracket,
+    count_entries,
+    least_single_entry_kappa,
+    scan_entries,
+    single_entry_is_upward_closed,
+    theta_grid,
+)
 from twin.control.law_output import LawOutput
 from twin.control.phi import Geometry, barrier_W, eta, eta_from_parts, gain_k, geometry
 from twin.control.reference import ReferenceTrajectory, simulate_reference
 
 __all__ = [
     "DEFAULT_BARRIER_FLOOR", "DIRECTIONS", "LAWS", "TWO_PI", "BLFParams", "Certificate", "Circles",
-    "Condition", "Geometry", "LawOutput", "ParameterError", "ReferenceTrajectory", "barrier_W",
-    "bearing_rad", "blf_core_scalar", "blf_range_only_scalar", "blf_turn_rate",
-    "blf_turn_rate_range_only", "cao_turn_rate", "cao_turn_rate_from_bearing", "certify", "eta",
-    "eta_from_parts", "gain_k", "geometry", "simulate_reference", "wrap_bearing",
+    "Condition", "EntryCount", "Geometry", "KappaBracket", "LawOutput", "ParameterError",
+    "ReferenceTrajectory", "barrier_W", "bearing_rad", "blf_core_scalar", "blf_range_only_scalar",
+    "blf_turn_rate", "blf_turn_rate_range_only", "cao_turn_rate", "cao_turn_rate_from_bearing",
+    "certify", "count_entries", "eta", "eta_from_parts", "gain_k", "geometry",
+    "least_single_entry_kappa", "scan_entries", "simulate_reference",
+    "single_entry_is_upward_closed", "theta_grid", "wrap_bearing",
 ]
