@@ -117,9 +117,11 @@ class CircumnavigationController:
                 if self._watchdog:
                     self._watchdog = False
                     self.estimator.reset()
-                r, rdot, period, reading = self.estimator.update_frame(frame, now_ns)
+                est = self.estimator
+                r, rdot, period, reading = est.update_frame(frame, now_ns)
                 bearing = self.bearing(frame) if self.use_bearing else math.nan
-                m = _new(Measurement, (now_s, tick_period_s, r, rdot, bearing, *self._record))
+                m = _new(Measurement, (now_s, tick_period_s, r, rdot, bearing, *self._record,
+                                       est.reading_time_s, est.reading_arrival_s))
                 omega, eta, inside, breach, self._diagnostics = self.law.evaluate(m)
                 self._held = (reading, rdot, period, eta, inside, breach)
                 self._command = unicycle_to_wheels(self.speed_mps, omega)

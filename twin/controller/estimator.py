@@ -45,6 +45,10 @@ class RangeRateEstimator:
         self.frame_clock = frame_clock
         self.newest_arrival_ns = 0
         """Stays 0: range comes from MoCap, so there is no radio to fall silent."""
+        self.reading_time_s = math.nan
+        """Capture stamp of the frame the range came from [s] (NaN before the first)."""
+        self.reading_arrival_s = math.nan
+        """When that frame arrived [s, controller clock] (NaN before the first)."""
         self.reset()
 
     def reset(self) -> None:
@@ -66,8 +70,11 @@ class RangeRateEstimator:
 
     def update_frame(self, frame: MocapFrame, now_ns: int) -> tuple[float, float, float, float]:
         """A new valid frame at controller time ``now_ns`` [ns] -> (r, rdot, T, r): the range
-        the law uses and the range measured are the same here (``range_pipeline`` differs)."""
+        the law uses and the range measured are the same here (``range_pipeline`` differs).
+        The frame's capture and arrival stamps become ``reading_time_s``, ``reading_arrival_s``."""
         stamp_ns = frame.capture_ns if self.frame_clock else now_ns
+        self.reading_time_s = frame.capture_ns / NS_PER_S
+        self.reading_arrival_s = frame.arrival_ns / NS_PER_S
         r, rdot, period = self.update(frame.x_m, frame.y_m, stamp_ns / NS_PER_S)
         return r, rdot, period, r
 

@@ -52,9 +52,14 @@ class Estimator(Protocol):
     Attributes:
         newest_arrival_ns: when the newest range reading arrived [ns] (the radio-silence
             watchdog's clock; stays 0 with range from MoCap).
+        reading_time_s: capture stamp of the newest range reading the estimate is built from
+            [s] (a MoCap frame's capture stamp or a radio reading's; NaN before the first).
+        reading_arrival_s: when that reading arrived [s, controller clock] (NaN before).
     """
 
     newest_arrival_ns: int
+    reading_time_s: float
+    reading_arrival_s: float
 
     def attach(self, feed: RangeFeed) -> None:
         """Take range readings from ``feed`` (``ranging.source = "radio"``)."""

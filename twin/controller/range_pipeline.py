@@ -14,7 +14,10 @@ the tick, from a ``RangeFeed`` that the offline loop or the lab runner attaches.
   controller and is not made up for).
 
 When no reading is new the previous output is held (a filter's range predicted to the tick);
-``newest_arrival_ns`` tells the controller's watchdog how long the radio has been silent.
+``reading_time_s`` and ``reading_arrival_s`` are the capture and arrival stamps of the newest
+reading taken (one a filter gates out as an outlier included: its state is predicted to that
+stamp), so they too are held. ``newest_arrival_ns`` tells the controller's watchdog how long the
+radio has been silent.
 ``reset`` (after a watchdog stop) restarts the estimate: rdot = 0 at the next reading. With
 MoCap and an Euler kind, ``make_estimator`` returns the paper's ``RangeRateEstimator`` itself.
 """
@@ -78,6 +81,10 @@ class RangeRatePipeline:
         self.newest_arrival_ns = 0
         """When the newest radio reading arrived [ns] (the radio-silence watchdog's clock)."""
         self.reading_m = math.nan
+        self.reading_time_s = math.nan
+        """Capture stamp of the newest reading taken [s] (NaN before the first)."""
+        self.reading_arrival_s = math.nan
+        """When that reading arrived [s, controller clock] (NaN before the first)."""
         self.range_m, self.range_rate_mps, self.period_s = math.nan, 0.0, math.nan
         self._arrival_ns = 0
         self.reset()
@@ -126,7 +133,10 @@ class RangeRatePipeline:
             z = self._frame_range(frame)
             readings = [RangeReading(frame.frame_number, frame.capture_ns, frame.arrival_ns, z)]
         if readings:
-            self.reading_m = readings[-1].range_m
+            newest = readings[-1]
+            self.reading_m = newest.range_m
+            self.reading_time_s = newest.capture_ns / NS_PER_S
+            self.reading_arrival_s = newest.arrival_ns / NS_PER_S
             if self.filter is None:
                 self._difference(readings[-1], now_ns)
             else:

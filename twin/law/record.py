@@ -18,14 +18,23 @@ class Measurement(NamedTuple):
 
     t_s: controller time of the tick [s].
     period_s: time since the previous controller tick [s] (NaN at the first tick).
-    range_m: measured range r to the target [m] (NaN when no valid frame).
-    range_rate_mps: range-rate estimate (r(K) - r(K-1)) / T [m/s] (0 after a reset).
+    range_m: the range r the estimator gives the law [m]: the newest measured range with the
+        Euler kinds, a filter's estimate predicted to the tick with a filter (docs/laws.md).
+    range_rate_mps: the range-rate estimate [m/s]: (r(K) - r(K-1)) / T with the Euler kinds,
+        the filter's with a filter; 0 at the first reading after a reset.
     bearing_rad: measured bearing theta in [0, 2 pi) [rad]; NaN unless
         ``controller.bearing_source = "true"``.
     speed_mps: the robot's forward speed V [m/s].
     circles: desired_m, auxiliary_m, safety_m [m].
     direction: "cw" or "ccw".
     params: the scenario's ``[controller.params]`` table (read-only).
+    reading_time_s: capture stamp of the newest range reading that ``range_m`` and
+        ``range_rate_mps`` are built from [s]: the MoCap frame's or the radio reading's. On the
+        controller's clock offline and for radio readings; in the lab with range from MoCap it
+        is QTM's frame timestamp, on QTM's own clock. NaN when built without one.
+    reading_arrival_s: when that reading reached the controller [s, controller clock], so
+        t_s - reading_arrival_s is how long it has waited (NaN when built without one).
+    Both are last so that positional construction with the first nine fields keeps working.
     """
 
     t_s: float
@@ -37,6 +46,8 @@ class Measurement(NamedTuple):
     circles: Circles
     direction: str
     params: Mapping[str, Any]
+    reading_time_s: float = math.nan
+    reading_arrival_s: float = math.nan
 
 
 @dataclass(frozen=True)
