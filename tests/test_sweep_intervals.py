@@ -45,6 +45,7 @@ def test_no_run_has_no_rate_and_the_whole_interval():
 def test_text_and_json_carry_count_runs_and_interval():
     r = wilson(3, 12)
     assert r.text() == "3/12 = 25 % (95 % CI 8.9-53 %)"
+    assert r.short() == "25 %, 95 % CI 8.9-53 %" and wilson(0, 0).short() == "no run"
     d = r.as_dict()
     assert d["count"] == 3 and d["runs"] == 12 and d["ci95"] == [r.low, r.high]
 

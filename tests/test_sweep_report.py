@@ -11,6 +11,7 @@ from twin.control.certificate import certify
 from twin.paths import DEFAULT_SCENARIO
 from twin.scenario import load_scenario, parse_overrides, scenario_to_dict
 from twin.sweeps.execute import certificate_fields
+from twin.sweeps.intervals import wilson
 from twin.sweeps.report import (
     exit_status,
     finding,
@@ -105,6 +106,12 @@ def test_finding_is_one_sentence_with_the_numbers(spec):
     assert text.count(".") >= 1 and text.endswith(".") and "\n" not in text
     assert text.startswith(f"{summary['violations_certified']} of {summary['certified']} certified")
     assert "r_s = 0.4 m" in text and "1 run failed" in text
+    # each breach count carries its rate over the finished runs and the 95 % Wilson interval
+    for name in ("certified", "not certified"):
+        group = next(g for g in summary["groups"] if g["group"] == name)
+        finished = group["runs"] - group["failed"]
+        rate = wilson(group["breached"], finished)
+        assert f"{group['breached']}/{finished} finished: {rate.short()}" in text
 
 
 def test_exit_status():
@@ -143,6 +150,9 @@ def test_report_files(tmp_path, spec):
         assert f"]({name})" in text
     assert "twin run" in text and "RuntimeError: boom" in text
     assert "## Breaches of the safety circle" in text
+    entries = summary["aux_entries"]["proven"]
+    once = wilson(entries["at_most_once"], entries["runs"]).text()
+    assert f"| {entries['runs']} | {once} |" in text  # the at-most-once share with its interval
 
 
 def test_partial_sweep_is_reported_as_such(spec):

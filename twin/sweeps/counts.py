@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from twin.scenario.overrides import UNSET
+from twin.sweeps.intervals import wilson
 from twin.sweeps.spec import RunSpec, SweepSpec, toml_value
 from twin.sweeps.table import is_breach, is_failed, is_number
 
@@ -156,15 +157,26 @@ def format_m(value: float | None) -> str:
     return "n/a" if value is None else f"{value:.3f} m"
 
 
+def _breach_share(summary: Mapping[str, Any], group_name: str) -> str:
+    """``0/23 finished: 0 %, 95 % CI 0-14 %``: a group's breach rate over its finished runs."""
+    group = next(g for g in summary["groups"] if g["group"] == group_name)
+    finished = group["runs"] - group["failed"]
+    return f"{group['breached']}/{finished} finished: " \
+        f"{wilson(group['breached'], finished).short()}"
+
+
 def finding(summary: Mapping[str, Any]) -> str:
-    """One sentence: certified breaches, closest approach, uncertified breaches, failures."""
+    """One sentence: certified breaches (with the breach rate of the finished runs and its 95 %
+    Wilson interval), closest approach, uncertified breaches (the same), failures."""
     r_s = summary["safety_m"]
     circle = f"r_s = {r_s:g} m" if r_s is not None else "r_s"
     parts = [
         f"{summary['violations_certified']} of {summary['certified']} certified runs breached "
-        f"{circle} (closest approach {format_m(summary['worst_closest_approach_certified_m'])})",
+        f"{circle} ({_breach_share(summary, 'certified')}; closest approach "
+        f"{format_m(summary['worst_closest_approach_certified_m'])})",
         f"{summary['violations_uncertified']} of {summary['uncertified']} uncertified runs did "
-        f"(closest {format_m(summary['worst_closest_approach_uncertified_m'])})",
+        f"({_breach_share(summary, 'not certified')}; closest "
+        f"{format_m(summary['worst_closest_approach_uncertified_m'])})",
     ]
     failed = summary["failed_runs"]
     tail = f"{failed} run{'s' if failed != 1 else ''} failed"

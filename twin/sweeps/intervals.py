@@ -42,6 +42,14 @@ class Rate:
                 "rate": None if not self.runs else self.rate, "ci95": [self.low, self.high],
                 "interval": "Wilson score, 95 %"}
 
+    def short(self) -> str:
+        """``25 %, 95 % CI 9-53 %`` (the rate and its interval, for text that gives the count);
+        ``no run`` without runs."""
+        if not self.runs:
+            return "no run"
+        return f"{_percent(self.rate)}, 95 % CI {_percent(self.low, sign=False)}-" \
+            f"{_percent(self.high)}"
+
     def text(self) -> str:
         """``3/12 = 25 % (95 % CI 9-53 %)``; ``0/0 (no run)``."""
         if not self.runs:

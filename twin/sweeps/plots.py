@@ -1,11 +1,13 @@
 """The sweep report's figures (matplotlib, Agg): initial-condition plane, closest approach, entries.
 
 - ``plane.png``: initial range r0 [m] against initial bearing theta0 [deg], one panel per grid
-  point (every one; titles wrapped to the panel's width), coloured by closest approach (red
+  point (every one; titles wrapped to the panel's width, with the point's breach count and rate
+  and its 95 % Wilson interval), coloured by closest approach (red
   below r_s, green above, every marker outlined so it reads on the shaded Theta), with the
   boundary of Theta (eta = delta, and r = r_a) drawn; o safe, x breached, grey square failed.
 - ``closest_approach.png``: histogram of closest approach, certified and not, with r_s and r_a.
-- ``aux_entries.png``: entries into C_a against kappa / threshold, by regime (Theorem 6 / proven).
+- ``aux_entries.png``: entries into C_a against kappa / threshold, by regime (Theorem 6 / proven);
+  the runs with more than one entry at kappa >= threshold as a count, rate and 95 % interval.
 - ``by_grid.png``: per value of each grid key (numeric or not, e.g. ``estimator.kind``), the
   worst closest approach and the breach rate with its 95 % Wilson interval (error bars); the
   legend sits below the axes.
@@ -22,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from twin.sweeps.intervals import wilson
 from twin.sweeps.table import is_breach, is_failed, is_number
 from twin.sweeps.theta import clockwise_bearing, theta_region
 
@@ -125,7 +128,8 @@ def _plane_panel(ax: Any, panel: Panel, norm: Any) -> Any:
                    np.degrees([r["initial_bearing_rad"] for r in failed]), marker="s", s=20,
                    color="0.6", zorder=3)
     wrapped = "\n".join(textwrap.wrap(panel.title, TITLE_CHARS)) or panel.title
-    title = f"{wrapped}\n{counts['safe']} safe, {counts['breached']} breached"
+    breach = wilson(counts["breached"], counts["safe"] + counts["breached"])
+    title = f"{wrapped}\n{counts['safe']} safe, {counts['breached']} breached ({breach.short()})"
     title += f", {len(failed)} failed" if failed else ""
     ax.set(xlim=(r_lo, r_hi), ylim=(t_lo, t_hi), xlabel="initial range r0 [m]",
            ylabel="initial bearing theta0 [deg]")
@@ -194,9 +198,10 @@ def plot_entries(path: Path, rows: Sequence[Row]) -> Path:
                            label=f"{label} ({int(mask.sum())})", zorder=2)
         wrong = (ratio >= 1.0) & (entries > 1)
         if wrong.any():
+            share = wilson(int(wrong.sum()), int((ratio >= 1.0).sum()))
             ax.scatter(ratio[wrong], entries[wrong], s=70, facecolors="none", edgecolors="red",
-                       label=f"more than one entry at kappa >= kappa_thr ({int(wrong.sum())})",
-                       zorder=3)
+                       label=f"more than one entry at kappa >= kappa_thr ({share.count}/"
+                       f"{share.runs}: {share.short()})", zorder=3)
         if ratio.max() / max(ratio.min(), 1e-12) > 20:
             ax.set_xscale("log")
         ax.axhline(1, color="0.4", lw=0.8, ls=":")
@@ -220,8 +225,6 @@ def plot_by_grid(
     """For each grid key (numeric values in order, others by name): the worst closest approach
     (certified and not, lines) and the breach rate of the finished runs with its 95 % Wilson
     interval (bars with error bars, the count over each bar); the legend below the axes."""
-    from twin.sweeps.intervals import wilson
-
     plt = _pyplot()
     keys = [k for k in grid_keys if any(r.get(k) is not None for r in rows)]
     count = max(len(keys), 1)

@@ -125,8 +125,8 @@ def _entries_text(entries: Mapping[str, Any], all_rates: Mapping[str, Any] | Non
         more = group["more_than_once"]
         if all_rates:
             more = _rate_text(all_rates["more_than_one_entry"][name])
-        return (f"| {label} | {group['runs']} | {group['at_most_once']} | "
-                f"{more} | {most} |")
+        once = wilson(group["at_most_once"], group["runs"]).text()
+        return f"| {label} | {group['runs']} | {once} | {more} | {most} |"
 
     return [
         "## Auxiliary-circle entries against the kappa threshold",
@@ -134,8 +134,8 @@ def _entries_text(entries: Mapping[str, Any], all_rates: Mapping[str, Any] | Non
         f"{entries['rule']}. Runs started in Theta, by regime "
         f"({entries['threshold_undefined']} finished runs outside Theta have no threshold):",
         "",
-        "| kappa regime | runs | at most one entry | more than one (rate, 95 % CI) | most "
-        "entries |",
+        "| kappa regime | runs | at most one entry (rate, 95 % CI) | more than one (rate, 95 % "
+        "CI) | most entries |",
         "| --- | ---: | ---: | ---: | ---: |",
         side("proven", "kappa >= k V delta^2 (proven)"),
         side("theorem6_only", "kappa_thr <= kappa < k V delta^2 (Theorem 6 only)"),
