@@ -18,6 +18,7 @@ nav:
   - Robot protocol: robot-protocol.md
   - Sim to real: sim-to-real.md
   - Ranging finding: ranging-finding.md
+  - Theorem 6: theorem6.md
 plugins:
   - search
   - mkdocstrings:
