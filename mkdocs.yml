@@ -19,6 +19,7 @@ nav:
   - Sim to real: sim-to-real.md
   - Ranging finding: ranging-finding.md
   - Robust law: robust-law.md
+  - Theorem 6: theorem6.md
 plugins:
   - search
   - mkdocstrings:

@@ -8,8 +8,9 @@ law returns), ``inputs`` (input checks), ``certificate`` and ``certificate_recor
 certificate), ``certificate_robust`` (blf_robust's certificate), ``reference`` and
 ``reference_crossing`` (the ideal closed loop by RK4 with exact crossings of the auxiliary
 circle), ``unicycle`` (the exact-arc unicycle under any sampled law, the reference of ``ideal =
-true``). The function ``phi`` is imported from ``twin.control.phi`` (a package attribute of that
-name would hide the module).
+true``), ``kappa_bisection`` (the least kappa for at most one entry into C_a, by bisection on
+the reference model). The function ``phi`` is imported from ``twin.control.phi`` (a package
+attribute of that name would hide the module).
 """
 
 from twin.control.bearing import TWO_PI, bearing_rad, wrap_bearing
@@ -40,6 +41,15 @@ from twin.control.certificate_robust import (
 )
 from twin.control.circles import Circles, Condition
 from twin.control.inputs import DIRECTIONS, ParameterError
+from twin.control.kappa_bisection import (
+    EntryCount,
+    KappaBracket,
+    count_entries,
+    least_single_entry_kappa,
+    scan_entries,
+    single_entry_is_upward_closed,
+    theta_grid,
+)
 from twin.control.law_output import LawOutput
 from twin.control.phi import Geometry, barrier_W, eta, eta_from_parts, gain_k, geometry
 from twin.control.reference import ReferenceTrajectory, simulate_reference
@@ -53,11 +63,13 @@ from twin.control.unicycle import (
 
 __all__ = [
     "DEFAULT_BARRIER_FLOOR", "DIRECTIONS", "LAWS", "TWO_PI", "BLFParams", "Certificate", "Circles",
-    "Condition", "ErrorPrediction", "Geometry", "GuardState", "LawOutput", "ParameterError",
-    "ReferenceTrajectory", "RobustBLFParams", "RobustCertificate", "RobustOutput", "SensorModel",
-    "TickState", "UnicycleRun", "arc_min_range", "arc_step", "barrier_W", "bearing_rad",
-    "blf_core_scalar", "blf_range_only_scalar", "blf_turn_rate", "blf_turn_rate_range_only",
-    "cao_turn_rate", "cao_turn_rate_from_bearing", "certify", "certify_robust", "eta",
-    "eta_from_parts", "gain_k", "geometry", "integrate_unicycle", "predict_errors",
-    "robust_range_only_scalar", "robust_true_bearing_scalar", "simulate_reference", "wrap_bearing",
+    "Condition", "EntryCount", "ErrorPrediction", "Geometry", "GuardState", "KappaBracket",
+    "LawOutput", "ParameterError", "ReferenceTrajectory", "RobustBLFParams", "RobustCertificate",
+    "RobustOutput", "SensorModel", "TickState", "UnicycleRun", "arc_min_range", "arc_step",
+    "barrier_W", "bearing_rad", "blf_core_scalar", "blf_range_only_scalar", "blf_turn_rate",
+    "blf_turn_rate_range_only", "cao_turn_rate", "cao_turn_rate_from_bearing", "certify",
+    "certify_robust", "count_entries", "eta", "eta_from_parts", "gain_k", "geometry",
+    "integrate_unicycle", "least_single_entry_kappa", "predict_errors", "robust_range_only_scalar",
+    "robust_true_bearing_scalar", "scan_entries", "simulate_reference",
+    "single_entry_is_upward_closed", "theta_grid", "wrap_bearing",
 ]
