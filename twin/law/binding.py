@@ -1,7 +1,8 @@
 """A scenario's law: its params, its context, and the law built for it.
 
 ``scenario`` is a ``twin.scenario.Scenario`` (not imported: the scenario layer sits above this
-one). For the built-in laws the params come from ``controller.delta`` / ``controller.kappa``;
+one). For the built-in laws the params come from ``controller.delta`` / ``controller.kappa`` (and
+``controller.barrier_floor`` for "blf", when given);
 for a user's law from ``[controller.params]``.
 """
 
@@ -19,7 +20,8 @@ def law_params(scenario: Any) -> Mapping[str, Any]:
     """The params handed to the scenario's law."""
     c = scenario.controller
     if c.law == "blf":
-        return {"delta": c.delta, "kappa": c.kappa}
+        floor = {} if c.barrier_floor is None else {"barrier_floor": c.barrier_floor}
+        return {"delta": c.delta, "kappa": c.kappa, **floor}
     if c.law == "cao":
         return {}
     return c.params

@@ -12,7 +12,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from twin.control.blf import BLFParams, blf_range_only_scalar, blf_turn_rate
+from twin.control.blf import DEFAULT_BARRIER_FLOOR, BLFParams, blf_range_only_scalar, blf_turn_rate
 from twin.control.cao import cao_turn_rate, cao_turn_rate_from_bearing
 from twin.law.record import NO_DIAGNOSTICS, LawContext, LawResult, Measurement
 
@@ -27,13 +27,15 @@ def _result(out: Any) -> LawResult:
 
 class BLFLaw:
     """The BLF law (eq. control_new); params: delta [-], kappa [rad/s] (``controller.delta``,
-    ``controller.kappa``)."""
+    ``controller.kappa``) and, optionally, barrier_floor [-] (``controller.barrier_floor``;
+    absent: ``DEFAULT_BARRIER_FLOOR``)."""
 
     diagnostics = ()
 
     def __init__(self, params: Mapping[str, Any], context: LawContext) -> None:
         self.params = BLFParams(context.circles, context.speed_mps, params["delta"],
-                                params["kappa"], context.direction)
+                                params["kappa"], context.direction,
+                                params.get("barrier_floor", DEFAULT_BARRIER_FLOOR))
         self.use_bearing = context.bearing_source == "true"
 
     def reset(self) -> None:

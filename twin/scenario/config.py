@@ -12,6 +12,7 @@ from twin.control.circles import Circles
 from twin.robot.mocap import MocapConfig
 from twin.robot.ranging import RangingConfig
 from twin.robot.robot_params import RobotModel
+from twin.scenario.ablation import AblationConfig
 from twin.scenario.expectations import Expectation
 from twin.units import NS_PER_S
 
@@ -55,6 +56,9 @@ class ControllerConfig:
     bearing_source: str
     range_rate_clock: str
     params: Mapping[str, Any] = field(default_factory=dict, hash=False)
+    barrier_floor: float | None = None
+    """The BLF law's floor of (delta^2 - eta^2) as a fraction of delta^2 (``BLFParams``); None:
+    the law's default."""
 
     @property
     def period_ns(self) -> int:
@@ -138,6 +142,7 @@ class Scenario:
     ranging: RangingConfig = field(default_factory=RangingConfig)
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
     robot_model: RobotModel = field(default_factory=RobotModel)
+    ablation: AblationConfig = field(default_factory=AblationConfig)
 
     @property
     def duration_ns(self) -> int:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from twin.control.blf import BLFParams
+from twin.control.blf import DEFAULT_BARRIER_FLOOR, BLFParams
 from twin.control.certificate import Certificate, certify
 from twin.control.reference import ReferenceTrajectory, simulate_reference
 from twin.errors import LawError
@@ -33,6 +33,7 @@ def certificate_for(scenario: Scenario) -> Certificate:
         scenario.initial_bearing_rad,
         direction=c.direction,
         law=c.law,
+        barrier_floor=DEFAULT_BARRIER_FLOOR if c.barrier_floor is None else c.barrier_floor,
         wheel_base_m=WHEEL_BASE_M,
         wheel_limit_mps=MAX_WHEEL_SPEED_MPS,
     )

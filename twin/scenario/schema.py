@@ -47,6 +47,7 @@ SCHEMA: dict[str, dict[str, tuple[type | tuple[type, ...], Any]]] = {
         "stale_after_s": (float, 0.1),
         "bearing_source": (str, "range_only"),
         "range_rate_clock": (str, None),  # the old name of estimator.kind (sensing.py)
+        "barrier_floor": (float, None),  # BLFParams.barrier_floor; absent: the law's default
     },
     "mocap": {
         "rate_hz": (float, 100.0),
@@ -95,6 +96,8 @@ SCHEMA: dict[str, dict[str, tuple[type | tuple[type, ...], Any]]] = {
             ("noise_std_m", "accel_std_mps2", "window_s", "gate_sigma"), (float, None)
         ),
     },
+    # Offline ablations of the law's (r, rdot) (twin.scenario.ablation); off when absent.
+    "ablation": {"mode": (str, None), "delay_s": (float, None)},
 }
 SECTIONS = tuple(s for s in SCHEMA if s)
 POSITION_FORMS = (("x_m", "y_m"), ("range_m", "angle_deg"))

@@ -73,6 +73,7 @@ def controller_config(table: dict[str, Any]) -> ControllerConfig:
             if table[key] is None:
                 raise ScenarioError(f"controller.{key}", None, 'is required when law = "blf"')
             positive(f"controller.{key}", table[key])
+    _check_barrier_floor(table["law"], table["barrier_floor"])
     positive("controller.rate_hz", table["rate_hz"])
     non_negative("controller.jitter_s", table["jitter_s"])
     period = 1.0 / table["rate_hz"]
@@ -94,7 +95,19 @@ def controller_config(table: dict[str, Any]) -> ControllerConfig:
         bearing_source=table["bearing_source"],
         range_rate_clock=table["range_rate_clock"],
         params=table["params"],
+        barrier_floor=table["barrier_floor"],
     )
+
+
+def _check_barrier_floor(law: str, floor: float | None) -> None:
+    """``controller.barrier_floor``: only for law = "blf", in (0, 1) (``BLFParams``)."""
+    if floor is None:
+        return
+    if law != "blf":
+        raise ScenarioError("controller.barrier_floor", floor,
+                            f'is read only by law = "blf" (law is {law!r})')
+    if not 0.0 < floor < 1.0:
+        raise ScenarioError("controller.barrier_floor", floor, "must be in (0, 1)")
 
 
 def _blackouts(value: list[Any], duration_s: float) -> tuple[tuple[float, float], ...]:

@@ -17,6 +17,7 @@ from twin.law.binding import bind_law
 from twin.law.session import law_reference
 from twin.robot.robot_params import RANGES as ROBOT_MODEL_RANGES
 from twin.robot.robot_params import RobotModel
+from twin.scenario.ablation import ablation_config
 from twin.scenario.bounds import check_cost, check_limits, check_magnitudes
 from twin.scenario.config import (
     LabConfig,
@@ -88,6 +89,7 @@ def validate(raw: Mapping[str, Any], source: str = "") -> Scenario:
         summary_table["converged_range_tol_m"],
         math.radians(summary_table["converged_bearing_tol_deg"]),
     )
+    ablation = ablation_config(sections["ablation"], top["duration_s"])
     expect = parse_expectations(raw.get("expect", {}))
     resolved = _resolved(top, sections, raw.get("expect", {}))
     scenario = Scenario(
@@ -110,6 +112,7 @@ def validate(raw: Mapping[str, Any], source: str = "") -> Scenario:
         ranging=ranging,
         estimator=estimator,
         robot_model=robot_model,
+        ablation=ablation,
     )
     _try_law(scenario)
     return scenario
@@ -138,6 +141,8 @@ def _resolved(top: dict, sections: dict[str, dict], expect: Mapping[str, Any]) -
         out[name] = {k: v for k, v in table.items() if v is not None}
     if not out["controller"].get("params"):
         out["controller"].pop("params", None)  # the built-in laws: as before the interface
+    if not out["ablation"]:
+        out.pop("ablation")  # off: as before the section existed
     if expect:
         out["expect"] = copy.deepcopy(dict(expect))
     return out

@@ -28,6 +28,7 @@ from twin.law.binding import law_columns
 from twin.law.bound import BoundLaw
 from twin.scenario import Scenario
 from twin.scenario.streams import RunGenerators, tick_times_ns
+from twin.sim.ablation import ablate
 from twin.sim.closed_loop import run_closed_loop
 from twin.sim.compiled import glue as compiled_loop
 from twin.sim.engine import EngineChoice, engine_choice
@@ -85,6 +86,7 @@ def _run(
         frame_for_tick = np.where(ticks >= lat, (ticks - lat) // per, -1)
         plant = Plant(scenario, generators, capture=np.unique(frame_for_tick[frame_for_tick >= 0]))
         controller = CircumnavigationController(scenario)  # one construction for both engines
+        controller.estimator = ablate(scenario, controller.estimator, plant.physics)
         law = controller.law
         choice = choice.confirmed(compiled_loop.covered(controller, plant))
         if choice.engine == "compiled":
@@ -147,6 +149,8 @@ def _finish(
             mocap_lost=_frames_lost(plant, scenario),
             law=law,
         )
+        if scenario.ablation.active:  # the law did not see the estimator's (r, rdot)
+            summary["ablation"] = scenario.ablation.to_dict()
     finally:
         close_errors = _close_all(writer.sinks, summary)
     if close_errors:

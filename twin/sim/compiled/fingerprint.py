@@ -113,6 +113,8 @@ SHARED: dict[str, str] = {
     "loop does not run (covered() checks)",
     "control/blf.py:blf_turn_rate": "the true-bearing form: covered() refuses BLFLaw with "
     "use_bearing",
+    "scenario/ablation.py:AblationConfig": "scenario data ([ablation]): supports() refuses the "
+    "compiled loop for an ablated scenario, covered() for the wrapped estimator",
     "scenario/config.py:Scenario": "the validated scenario: data both loops read through the "
     "same objects (its values reach the C code through them, live)",
     "errors.py:ScenarioError": "an error raised before a run: never a number of one",

@@ -111,6 +111,7 @@ def supports(scenario: Scenario) -> bool:
         and c.bearing_source == "range_only"
         and scenario.ranging.source == "mocap"
         and scenario.estimator.kind in ("euler_loop", "euler_stamp")
+        and not scenario.ablation.active
     )
 
 
