@@ -10,7 +10,10 @@ run:
   that minimises the RMS of rdot_est(t) - rdot_true(t - L) over the ticks after the first 2 s;
 - the true entry into C_a (the true r falls below r_a) that precedes the first breach of r_s,
   or, in a safe run, the first: at the last tick outside, the true bearing theta, the true eta
-  and the law's eta (from the filter's r and rdot) at that same tick;
+  and the law's eta (from the filter's r and rdot; NaN where the filter's r is already below
+  r_a) at that same tick, and the law's error eta_law - eta_true split into its part from rdot,
+  -(sin theta_est - sin theta) with sin theta_est = sqrt(V^2 - rdot_est^2)/V, and the rest,
+  phi(r_est) - phi(r), from r;
 - the law's entry (its own r falls below r_a, from where it holds Omega = 0: a straight chord)
   that precedes the breach (or the first): the true r and theta there. A chord from (r, theta)
   passes the target at r sin(theta), so it breaches r_s when sin(theta) < r_s / r.
@@ -24,6 +27,7 @@ from __future__ import annotations
 
 import math
 import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -78,8 +82,13 @@ def one_run(scenario) -> dict:
         out["law"] = (float(np.degrees(trace["bearing_rad"][e])), float(r[e]))
     if true_entries.size:
         e = int(true_entries[-1] if breach.size else true_entries[0]) - 1  # last tick outside
+        speed = scenario.robot.speed_mps
+        rdot = float(np.clip(trace["range_rate_est_mps"][e], -speed, speed))
+        from_rate = -(math.sqrt(speed * speed - rdot * rdot) / speed
+                      - math.sin(trace["bearing_rad"][e]))
+        gap = float(trace["eta"][e] - trace["eta_true"][e])
         out["true"] = (float(np.degrees(trace["bearing_rad"][e])), float(trace["eta_true"][e]),
-                       float(trace["eta"][e]))
+                       float(trace["eta"][e]), from_rate, gap - from_rate)
     return out
 
 
@@ -87,18 +96,24 @@ def _entries(results: list[dict], delta: float) -> str:
     law = np.array([x["law"] for x in results if x["law"] is not None])
     true = np.array([x["true"] for x in results if x["true"] is not None])
     if not law.size or not true.size:
-        return "no entry | | | | | | "
-    m_law, m_true = np.median(law, axis=0), np.median(true, axis=0)
+        return "no entry | | | | | | | | "
+    m_law = np.median(law, axis=0)
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all NaN: the law's r already < r_a
+        m_true = np.nanmedian(true, axis=0)
     fooled = int(np.sum((true[:, 1] >= delta) & (true[:, 2] < delta)))
-    return (f"{m_true[0]:.0f} | {m_true[1]:.2f} | {m_true[2]:.2f} | {fooled}/{len(true)} | "
+    inside = int(np.sum(np.isnan(true[:, 2])))
+    return (f"{m_true[0]:.0f} | {m_true[1]:.2f} | {m_true[2]:.2f} ({inside} NaN) | "
+            f"{m_true[3]:+.2f} | {m_true[4]:+.2f} | {fooled}/{len(true)} | "
             f"{m_law[1]:.3f} | {m_law[0]:.0f} ({law[:, 0].min():.0f}-{law[:, 0].max():.0f})")
 
 
 def main(pairs: list[tuple[str, float]]) -> None:
     print("| estimator | noise [m] | breached (95 % CI) | rdot lag [s] | RMS at lag [m/s] "
-          "| runs | true entry: theta [deg] | true eta | law's eta | true eta >= delta > law's "
-          "| law's entry: true r [m] | true theta [deg] |")
-    print("| --- | --- | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: |")
+          "| runs | true entry: theta [deg] | true eta | law's eta | of it from rdot | from r "
+          "| true eta >= delta > law's | law's entry: true r [m] | true theta [deg] |")
+    print("| --- | --- | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: "
+          "| ---: | ---: |")
     for kind, noise in pairs:
         results, delta = [], math.nan
         for run in runs_for(kind, noise):
