@@ -123,52 +123,59 @@ def noise_figure(out: Path, folders: Sequence[Path]) -> None:
     fig.savefig(out, dpi=120)
 
 
-def ablation_cells(ablation: Path, delay: Path, floor: Path) -> dict[str, dict[tuple, Rate]]:
-    """Condition -> (filter, noise) -> breach rate, for the ablation figure; the delay
-    conditions, which feed no estimate at all, under every (filter, noise)."""
+def ablation_cells(ablation: Path, floor: Path) -> dict[str, dict[tuple, Rate]]:
+    """Condition -> (filter, noise) -> breach rate, for the ablation figure."""
     out: dict[str, dict[tuple, Rate]] = defaultdict(dict)
+    names = {"none": "filter (r, rdot)", "range_noise_only": "filter r, true rdot",
+             "rate_noise_only": "true r, filter rdot"}
     for (mode, kind, noise), rows in groups(rows_in_theta(ablation), (
             "ablation.mode", "estimator.kind", "ranging.noise_std_m")).items():
-        out[{"none": "filter (r, rdot)", "range_noise_only": "filter r, true rdot",
-             "rate_noise_only": "true r, filter rdot"}[mode]][(kind, noise)] = breach_rate(rows)
+        out[names[mode]][(kind, noise)] = breach_rate(rows)
     for (floor_value, kind, noise), rows in groups(rows_in_theta(floor), (
             "controller.barrier_floor", "estimator.kind", "ranging.noise_std_m")).items():
         out[f"floor {floor_value:g}"][(kind, noise)] = breach_rate(rows)
-    cells = {k for c in out.values() for k in c}
-    for (d,), rows in groups(rows_in_theta(delay), ("ablation.delay_s",)).items():
-        for cell in cells:
-            out[f"true pair {d:g} s late"][cell] = breach_rate(rows)
     return dict(out)
 
 
 def ablation_figure(out: Path, ablation: Path, delay: Path, floor: Path) -> None:
-    """One panel per noise level: per condition a bar per filter, error bars the intervals."""
-    data = ablation_cells(ablation, delay, floor)
+    """Left: per noise level, a bar per filter for each ablation; right: the true pair fed late
+    (no estimate reaches the law, so one bar per delay). Error bars: the 95 % intervals."""
+    data = ablation_cells(ablation, floor)
     order = ["filter (r, rdot)", "filter r, true rdot", "true r, filter rdot",
-             *sorted((c for c in data if c.startswith("floor")), key=lambda c: float(c.split()[1])),
-             *sorted((c for c in data if c.startswith("true pair")),
-                     key=lambda c: float(c.split()[2]))]
+             *sorted((c for c in data if c.startswith("floor")), key=lambda c: float(c.split()[1]))]
     noises = sorted({n for c in data.values() for _, n in c})
     kinds = [k for k in FILTERS if any(k == kk for c in data.values() for kk, _ in c)]
-    fig, axes = plt.subplots(len(noises), 1, figsize=(10, 3.6 * len(noises)), squeeze=False,
-                             constrained_layout=True)
+    fig, axes = plt.subplots(1, len(noises) + 1, figsize=(5.2 * (len(noises) + 1), 4.6),
+                             squeeze=False, constrained_layout=True, sharey=True)
     width = 0.8 / len(kinds)
-    for ax, noise in zip(axes[:, 0], noises, strict=True):
+    runs = set()
+    for ax, noise in zip(axes[0, :-1], noises, strict=True):
         for j, kind in enumerate(kinds):
             rates = [data[c].get((kind, noise)) for c in order]
+            runs.update(r.runs for r in rates if r)
             y, lo, hi = np.array([_bars(r) if r else (np.nan,) * 3 for r in rates]).T
             x = np.arange(len(order)) + (j - (len(kinds) - 1) / 2) * width
             ax.bar(x, 100 * y, width, yerr=100 * np.vstack([lo, hi]), capsize=2, label=kind)
-        ax.set_xticks(range(len(order)), order, rotation=20, ha="right", fontsize=8)
-        ax.set_ylabel("runs that breached r_s [%]")
-        ax.set_ylim(0, 105)
-        ax.set_title(f"radio noise {100 * noise:g} cm (the delay bars feed no estimate: the same "
-                     "runs in every group)", fontsize=9)
-        ax.grid(axis="y", alpha=0.3)
+        ax.set_xticks(range(len(order)), order, rotation=25, ha="right", fontsize=8)
+        ax.set_title(f"radio noise {100 * noise:g} cm, 50 Hz", fontsize=9)
         ax.legend(fontsize=8)
-    runs = sorted({r.runs for c in data.values() for r in c.values()})
-    fig.suptitle(f"What breaks the paper's law at 15-20 cm: {'/'.join(map(str, runs))} starts in "
-                 "Theta per bar, 95 % Wilson intervals", fontsize=10)
+    delays = groups(rows_in_theta(delay), ("ablation.delay_s",))
+    keys = sorted(delays)
+    rates = [breach_rate(delays[k]) for k in keys]
+    runs.update(r.runs for r in rates)
+    y, lo, hi = np.array([_bars(r) for r in rates]).T
+    ax = axes[0, -1]
+    ax.bar(range(len(keys)), 100 * y, 0.7, yerr=100 * np.vstack([lo, hi]), capsize=2,
+           color="grey")
+    ax.set_xticks(range(len(keys)), [f"{k[0]:g}" for k in keys], fontsize=8)
+    ax.set_xlabel("delay of the true (r, rdot) [s] (no noise reaches the law)")
+    ax.set_title("true pair fed late", fontsize=9)
+    for a in axes[0]:
+        a.set_ylim(0, 105)
+        a.grid(axis="y", alpha=0.3)
+    axes[0, 0].set_ylabel("runs that breached r_s [%]")
+    fig.suptitle(f"What breaks the paper's law: {'/'.join(map(str, sorted(runs)))} starts in "
+                 "Theta per bar, 30 s runs, 95 % Wilson intervals", fontsize=10)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=120)
 
