@@ -126,7 +126,7 @@ def noise_figure(out: Path, folders: Sequence[Path]) -> None:
 def ablation_cells(ablation: Path, floor: Path) -> dict[str, dict[tuple, Rate]]:
     """Condition -> (filter, noise) -> breach rate, for the ablation figure."""
     out: dict[str, dict[tuple, Rate]] = defaultdict(dict)
-    names = {"none": "filter (r, rdot)", "range_noise_only": "filter r, true rdot",
+    names = {"none": "filter (r, rdot), floor 0.05", "range_noise_only": "filter r, true rdot",
              "rate_noise_only": "true r, filter rdot"}
     for (mode, kind, noise), rows in groups(rows_in_theta(ablation), (
             "ablation.mode", "estimator.kind", "ranging.noise_std_m")).items():
@@ -141,7 +141,7 @@ def ablation_figure(out: Path, ablation: Path, delay: Path, floor: Path) -> None
     """Left: per noise level, a bar per filter for each ablation; right: the true pair fed late
     (no estimate reaches the law, so one bar per delay). Error bars: the 95 % intervals."""
     data = ablation_cells(ablation, floor)
-    order = ["filter (r, rdot)", "filter r, true rdot", "true r, filter rdot",
+    order = ["filter (r, rdot), floor 0.05", "filter r, true rdot", "true r, filter rdot",
              *sorted((c for c in data if c.startswith("floor")), key=lambda c: float(c.split()[1]))]
     noises = sorted({n for c in data.values() for _, n in c})
     kinds = [k for k in FILTERS if any(k == kk for c in data.values() for kk, _ in c)]
