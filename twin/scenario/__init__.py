@@ -5,6 +5,7 @@ The public names a caller needs are re-exported here: ``load_scenario``, ``Scena
 config dataclasses, ``parse_overrides``, ``scenario_to_dict``, ``read_toml``.
 """
 
+from twin.scenario.ablation import AblationConfig
 from twin.scenario.config import (
     ControllerConfig,
     EstimatorConfig,
@@ -23,6 +24,7 @@ from twin.scenario.toml_io import read_toml, scenario_to_dict
 from twin.scenario.validate import load_scenario, validate
 
 __all__ = [
+    "AblationConfig",
     "ControllerConfig",
     "EstimatorConfig",
     "LabConfig",

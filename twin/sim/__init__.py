@@ -5,7 +5,8 @@ runs: compiled or Python, and why), ``closed_loop`` (the Python loop, the refere
 one must match), ``compiled`` (the same loop in C, its drift guard), ``plant`` (``Plant``: physics,
 command link and simulated MoCap on the simulation clock; ``twin serve`` drives it too),
 ``schedule`` and ``range_events`` (every event of a run, known before it starts), ``interrupts``
-(Ctrl-C held to the next tick).
+(Ctrl-C held to the next tick), ``ablation`` (``[ablation]``: the law fed part of the plant's
+truth).
 
 Every name loads on first use (PEP 562): the plant and the loop load MuJoCo.
 """
@@ -22,6 +23,9 @@ _LAZY = {
     "Plant": "plant",
     "loop_schedule": "schedule",
     "DeferredInterrupt": "interrupts",
+    "AblatedEstimator": "ablation",
+    "TruthHistory": "ablation",
+    "ablate": "ablation",
 }
 """Public name -> its module, imported on first use (PEP 562)."""
 
