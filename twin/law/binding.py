@@ -1,9 +1,9 @@
 """A scenario's law: its params, its context, and the law built for it.
 
 ``scenario`` is a ``twin.scenario.Scenario`` (not imported: the scenario layer sits above this
-one). For the built-in laws the params come from ``controller.delta`` / ``controller.kappa``
-(and, for "blf_robust", its optional keys in ``[controller.params]``); for a user's law from
-``[controller.params]``.
+one). For the built-in laws the params come from ``controller.delta`` / ``controller.kappa`` (and
+``controller.barrier_floor``, when given; for "blf_robust" also its optional keys in
+``[controller.params]``); for a user's law from ``[controller.params]``.
 """
 
 from __future__ import annotations
@@ -20,7 +20,8 @@ def law_params(scenario: Any) -> Mapping[str, Any]:
     """The params handed to the scenario's law."""
     c = scenario.controller
     if c.law in ("blf", "blf_robust"):  # [controller.params] is empty for "blf"
-        return {"delta": c.delta, "kappa": c.kappa, **c.params}
+        floor = {} if c.barrier_floor is None else {"barrier_floor": c.barrier_floor}
+        return {"delta": c.delta, "kappa": c.kappa, **floor, **c.params}
     if c.law == "cao":
         return {}
     return c.params

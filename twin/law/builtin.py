@@ -13,7 +13,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from twin.control.blf import BLFParams, blf_range_only_scalar, blf_turn_rate
+from twin.control.blf import DEFAULT_BARRIER_FLOOR, BLFParams, blf_range_only_scalar, blf_turn_rate
 from twin.control.blf_robust import (
     ARMED,
     RobustBLFParams,
@@ -35,13 +35,15 @@ def _result(out: Any) -> LawResult:
 
 class BLFLaw:
     """The BLF law (eq. control_new); params: delta [-], kappa [rad/s] (``controller.delta``,
-    ``controller.kappa``)."""
+    ``controller.kappa``) and, optionally, barrier_floor [-] (``controller.barrier_floor``;
+    absent: ``DEFAULT_BARRIER_FLOOR``)."""
 
     diagnostics = ()
 
     def __init__(self, params: Mapping[str, Any], context: LawContext) -> None:
         self.params = BLFParams(context.circles, context.speed_mps, params["delta"],
-                                params["kappa"], context.direction)
+                                params["kappa"], context.direction,
+                                params.get("barrier_floor", DEFAULT_BARRIER_FLOOR))
         self.use_bearing = context.bearing_source == "true"
 
     def reset(self) -> None:
@@ -83,16 +85,18 @@ ROBUST_PARAM_KEYS = ("range_error_m", "rdot_error_mps", "guard_turn_rate_radps",
 
 class RobustBLFLaw:
     """The BLF law with a chord guard inside C_a (``control.blf_robust``); params: delta [-],
-    kappa [rad/s] (``controller.delta``, ``controller.kappa``) and the optional
-    ``ROBUST_PARAM_KEYS`` of ``[controller.params]``. Diagnostics: ``guard`` (1 while the guard
-    turns, else 0) and ``chord_lo_m`` (p_lo [m])."""
+    kappa [rad/s] (``controller.delta``, ``controller.kappa``), barrier_floor [-]
+    (``controller.barrier_floor``, optional) and the optional ``ROBUST_PARAM_KEYS`` of
+    ``[controller.params]``. Diagnostics: ``guard`` (1 while the guard turns, else 0) and
+    ``chord_lo_m`` (p_lo [m])."""
 
     diagnostics = ("guard", "chord_lo_m")
 
     def __init__(self, params: Mapping[str, Any], context: LawContext) -> None:
         extra = {key: params[key] for key in ROBUST_PARAM_KEYS if key in params}
         blf = BLFParams(context.circles, context.speed_mps, params["delta"], params["kappa"],
-                        context.direction)
+                        context.direction,
+                        params.get("barrier_floor", DEFAULT_BARRIER_FLOOR))
         try:
             self.params = RobustBLFParams(blf, **extra)
         except ParameterError as error:  # name the key: the twin reports only a ValueError's text

@@ -6,6 +6,7 @@ The public names a caller needs are re-exported here: ``load_scenario``, ``Scena
 config dataclasses, ``parse_overrides``, ``scenario_to_dict``, ``read_toml``.
 """
 
+from twin.scenario.ablation import AblationConfig
 from twin.scenario.config import (
     ControllerConfig,
     EstimatorConfig,
@@ -26,6 +27,7 @@ from twin.scenario.validate import load_scenario, validate
 
 __all__ = [
     "IDEAL_KEYS",
+    "AblationConfig",
     "ControllerConfig",
     "EstimatorConfig",
     "LabConfig",
