@@ -82,11 +82,27 @@ class AblatedEstimator:
         if mode not in ("range_noise_only", "rate_noise_only", "delay_only"):
             raise ValueError(f"ablation mode {mode!r} substitutes nothing")
         self.inner, self.mode, self.delay_s, self.truth = inner, mode, delay_s, truth
+        self._truth_time_s = self._tick_s = math.nan
 
     @property
     def newest_arrival_ns(self) -> int:
         """The inner estimator's (the radio-silence watchdog's clock)."""
         return self.inner.newest_arrival_ns
+
+    @property
+    def reading_time_s(self) -> float:
+        """The capture stamp the law's values stand for: the inner estimator's newest reading,
+        or, with ``"delay_only"``, the instant of the delayed truth [s]."""
+        if self.mode == "delay_only":
+            return self._truth_time_s
+        return self.inner.reading_time_s
+
+    @property
+    def reading_arrival_s(self) -> float:
+        """The inner estimator's newest reading's arrival [s] (the tick, for ``"delay_only"``)."""
+        if self.mode == "delay_only":
+            return self._tick_s
+        return self.inner.reading_arrival_s
 
     def attach(self, feed: RangeFeed) -> None:
         self.inner.attach(feed)
@@ -107,7 +123,8 @@ class AblatedEstimator:
             return r_est, rdot_true, period, reading
         if self.mode == "rate_noise_only":
             return r_true, rdot_est, period, reading
-        r_old, rdot_old = self.truth.at(now_s - self.delay_s)
+        self._truth_time_s, self._tick_s = now_s - self.delay_s, now_s
+        r_old, rdot_old = self.truth.at(self._truth_time_s)
         return r_old, rdot_old, period, reading
 
 
