@@ -91,9 +91,10 @@ def test_the_compiled_loop_refuses_ideal_and_the_summary_says_why():
     scenario = load_scenario(HEAD_ON_BLF, {"ideal": True, "duration_s": 1.0})
     timing = run_scenario(scenario).summary["timing"]
     assert timing["engine"] == "python"
-    assert "ideal = true" in timing["engine_reason"]
-    requested = run_scenario(scenario, engine="compiled").summary  # refused once it is built
-    assert requested["status"] == "error" and "ideal = true" in requested["error"]
+    assert "ideal = false; this run has" in timing["engine_reason"]
+    assert timing["engine_reason"].endswith("ideal true")
+    with pytest.raises(ScenarioError, match="ideal true"):  # refused before any work
+        run_scenario(scenario, engine="compiled")
 
 
 # --- the key ---------------------------------------------------------------------------------

@@ -112,6 +112,7 @@ def supports(scenario: Scenario) -> bool:
         and scenario.ranging.source == "mocap"
         and scenario.estimator.kind in ("euler_loop", "euler_stamp")
         and not scenario.ablation.active
+        and not scenario.ideal
     )
 
 
