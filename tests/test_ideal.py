@@ -287,3 +287,25 @@ def test_bad_integrator_input_names_the_field(ticks, end, law, key):
     with pytest.raises(ParameterError) as caught:
         integrate_unicycle(law, (0.0, 0.0, 0.0), 0.5, ticks, end, (1.0, 1.0))
     assert caught.value.key == key
+
+
+def test_set_ideal_on_a_scenario_file_replaces_its_sensing_keys_and_says_so(tmp_path, capsys):
+    """``--set ideal=true`` works on the paper's scenario, whose file sets a 50 Hz loop: the
+    file's key is replaced by the ideal value, named on stderr and in summary.json; the same key
+    given on the command line beside ideal = true is still a contradiction."""
+    paper = SCENARIOS / "paper_multi_entry.toml"
+    s = load_scenario(paper, ["ideal=true"])
+    assert s.ideal and s.controller.rate_hz == 200.0
+    assert s.ideal_replaced == (("controller.rate_hz", 50.0, 200.0),)
+    out = tmp_path / "run"
+    code = main(["run", str(paper), "--set", "ideal=true", "--set", "duration_s=1", "--out",
+                 str(out), "--no-record", "--no-expect"])
+    assert code == 0
+    assert "ideal = true replaces the scenario file's controller.rate_hz = 50.0 -> 200.0" in \
+        capsys.readouterr().err
+    import json
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["ideal_replaced"] == {"controller.rate_hz": {"file": 50.0, "ran": 200.0}}
+    with pytest.raises(ScenarioError) as caught:
+        load_scenario(paper, ["ideal=true", "controller.rate_hz=50"])
+    assert caught.value.key == "controller.rate_hz"

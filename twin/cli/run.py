@@ -14,6 +14,7 @@ from twin.errors import ScenarioError
 from twin.recording.execute import execute
 from twin.recording.run_folder import RECORDERS, prepare_run_dir
 from twin.scenario import load_scenario
+from twin.scenario.ideal import replaced_note
 from twin.sim.compiled.glue import ENGINES
 from twin.sim.engine import engine_choice
 
@@ -145,6 +146,9 @@ def run(args: argparse.Namespace) -> int:
     refuse_wrong_file(args.scenario, "scenario")
     scenario = load_scenario(args.scenario, args.overrides)
     choice = engine_choice(scenario, args.engine)  # a refusal comes before the run folder exists
+    note = replaced_note(scenario)
+    if note:
+        print(note, file=sys.stderr)
     if choice.stale:
         print(f"twin: note: running the Python loop: {choice.reason}", file=sys.stderr)
     out_dir = prepare_run_dir(scenario, args.out, overwrite=args.overwrite)

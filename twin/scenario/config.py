@@ -152,6 +152,9 @@ class Scenario:
     robot_model: RobotModel = field(default_factory=RobotModel)
     ideal: bool = False
     """``ideal = true``: ideal sensing and ideal actuation (``twin.scenario.ideal``)."""
+    ideal_replaced: tuple[tuple[str, Any, Any], ...] = ()
+    """The scenario file's keys ``ideal = true`` replaced: (dotted key, the file's value, the
+    ideal value) (``twin.scenario.ideal.file_keys_ideal_replaces``)."""
     ablation: AblationConfig = field(default_factory=AblationConfig)
 
     @property

@@ -12,7 +12,10 @@ loop's (``sim.closed_loop``); ``twin serve``'s plant gets the ideal physics but 
 integer commands its robot endpoint receives, and the compiled loop refuses ``ideal = true``.
 
 A key of ``IDEAL_KEYS`` (or of ``[robot_model]``) given with ``ideal = true`` and another value
-is a ``ScenarioError`` naming both keys, before any work: nothing is silently overridden.
+is a ``ScenarioError`` naming both keys, before any work: nothing is silently overridden. The one
+exception is ``--set ideal=true`` on a scenario file that does not say ``ideal`` itself: the
+file's own ``IDEAL_KEYS`` are its setting, which the ideal limit replaces, and the replaced keys
+are named (``Scenario.ideal_replaced``, ``replaced_note``, ``summary.json``'s ``ideal_replaced``).
 
 ``exact_unicycle(scenario)`` is the reference these runs are measured against: the exact-arc
 unicycle of ``twin.control.unicycle`` under the scenario's own law, through the law interface
@@ -135,3 +138,37 @@ def exact_unicycle(scenario: Scenario, ticks_s: Any = None) -> UnicycleRun:
 
     return integrate_unicycle(turn_rate, (r.x_m, r.y_m, r.heading_rad), r.speed_mps, ticks_s,
                               scenario.duration_s, (scenario.target.x_m, scenario.target.y_m))
+
+
+def file_keys_ideal_replaces(file_raw: Mapping[str, Any],
+                             overrides: Mapping[str, Any]) -> list[tuple[str, Any, Any]]:
+    """The keys of a scenario *file* that ``ideal = true`` replaces: (dotted, the file's value,
+    the ideal value) for every ``IDEAL_KEYS`` / ``ALSO_SAME`` key the file gives with another
+    value and the overrides (``--set``/``--unset``) leave alone. A scenario file describes a
+    setting; asking for its ideal limit replaces that setting's sensing keys (and says so), while
+    a key given with ``ideal = true`` on the command line still contradicts it."""
+    replaced = []
+    for dotted, value in {**IDEAL_KEYS, **ALSO_SAME}.items():
+        given, current = _get(file_raw, dotted)
+        if given and dotted not in overrides and not _same(current, value):
+            replaced.append((dotted, current, value))
+    return replaced
+
+
+def drop_keys(raw: dict[str, Any], dotted_keys: list[str]) -> dict[str, Any]:
+    """``raw`` without ``dotted_keys`` (copies of the touched tables)."""
+    out = dict(raw)
+    for dotted in dotted_keys:
+        section, _, key = dotted.rpartition(".")
+        table = out.get(section)
+        if isinstance(table, Mapping) and key in table:
+            out[section] = {k: v for k, v in table.items() if k != key}
+    return out
+
+
+def replaced_note(scenario: Scenario) -> str | None:
+    """One line naming the file's keys ``ideal = true`` replaced (None when it replaced none)."""
+    if not scenario.ideal_replaced:
+        return None
+    items = ", ".join(f"{key} = {was!r} -> {now!r}" for key, was, now in scenario.ideal_replaced)
+    return f"twin: note: ideal = true replaces the scenario file's {items}"

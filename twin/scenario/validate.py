@@ -7,6 +7,7 @@ the typed fields in ``fields``, the limits on time, memory and work in ``bounds`
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -29,7 +30,14 @@ from twin.scenario.config import (
 )
 from twin.scenario.expectations import parse_expectations
 from twin.scenario.fields import folder_name, non_negative, positive, section
-from twin.scenario.ideal import IDEAL_KEY, IDEAL_KEYS, is_ideal_value, with_ideal
+from twin.scenario.ideal import (
+    IDEAL_KEY,
+    IDEAL_KEYS,
+    drop_keys,
+    file_keys_ideal_replaces,
+    is_ideal_value,
+    with_ideal,
+)
 from twin.scenario.overrides import UNSET, apply_overrides, parse_overrides
 from twin.scenario.schema import SCHEMA, SECTIONS
 from twin.scenario.sections import (
@@ -164,8 +172,16 @@ def load_scenario(path: str | Path, overrides: Mapping[str, Any] | Sequence[str]
     """
     if not isinstance(overrides, Mapping):
         overrides = parse_overrides(list(overrides))
-    raw = apply_overrides(read_toml(path), overrides)
-    return validate(raw, source=str(path))
+    file_raw = read_toml(path)
+    raw = apply_overrides(file_raw, overrides)
+    replaced: list[tuple[str, Any, Any]] = []
+    if overrides.get(IDEAL_KEY) is True and file_raw.get(IDEAL_KEY) is not True:
+        replaced = file_keys_ideal_replaces(file_raw, overrides)
+        raw = drop_keys(raw, [dotted for dotted, _, _ in replaced])
+    scenario = validate(raw, source=str(path))
+    if replaced:
+        scenario = dataclasses.replace(scenario, ideal_replaced=tuple(replaced))
+    return scenario
 
 
 def scenario_overrides(changes: Mapping[str, Any]) -> dict[str, Any]:

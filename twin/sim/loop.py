@@ -151,6 +151,9 @@ def _finish(
         )
         if scenario.ablation.active:  # the law did not see the estimator's (r, rdot)
             summary["ablation"] = scenario.ablation.to_dict()
+        if scenario.ideal_replaced:  # what the scenario file said, and what ran instead
+            summary["ideal_replaced"] = {key: {"file": was, "ran": now}
+                                         for key, was, now in scenario.ideal_replaced}
     finally:
         close_errors = _close_all(writer.sinks, summary)
     if close_errors:
