@@ -234,3 +234,32 @@ def test_a_refused_resume_writes_no_identity_into_the_other_folder(tmp_path):
     other = write(tmp_path, BODY.replace("seed = 3", "seed = 9"), name="b.toml")
     assert main(["sweep", str(other), "--out", str(out), "--resume", "--quiet"]) == 2
     assert snapshot(out) == before
+
+
+def _report_sigint_handler(queue) -> None:
+    queue.put(repr(signal.getsignal(signal.SIGINT)))
+
+
+@pytest.mark.parametrize("inside", [False, True])
+def test_workers_are_born_ignoring_ctrl_c(inside):
+    """A worker spawned by the sweep pool ignores SIGINT before it has imported anything (a
+    Ctrl-C while it was still importing printed a traceback); outside the block a spawned child
+    gets Python's KeyboardInterrupt handler, and the parent's own handler is restored."""
+    import multiprocessing
+
+    from twin.sweeps.executors import children_ignore_sigint
+
+    context = multiprocessing.get_context("spawn")
+    queue = context.Queue()
+    child = context.Process(target=_report_sigint_handler, args=(queue,))
+    before = signal.getsignal(signal.SIGINT)
+    if inside:
+        with children_ignore_sigint():
+            child.start()
+    else:
+        child.start()
+    seen = queue.get(timeout=60)
+    child.join(timeout=60)
+    assert seen == (repr(signal.SIG_IGN) if inside else repr(signal.default_int_handler))
+    assert signal.getsignal(signal.SIGINT) is before
+    assert signal.SIGINT not in signal.pthread_sigmask(signal.SIG_BLOCK, set())

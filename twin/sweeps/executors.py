@@ -10,6 +10,7 @@ parent: ``PR_SET_PDEATHSIG``, and a watchdog thread where that is not available)
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
 import ctypes
 import multiprocessing
 import os
@@ -72,6 +73,29 @@ def worker_init(parent: int | None = None) -> None:
         os._exit(1)
 
 
+@contextlib.contextmanager
+def children_ignore_sigint() -> Iterator[None]:
+    """Processes started inside this block ignore SIGINT from their first instruction.
+
+    ``worker_init`` ignores Ctrl-C in a worker, but only once the worker has imported what it
+    needs: a Ctrl-C before that raised ``KeyboardInterrupt`` in its imports and printed a
+    traceback. An ignored signal stays ignored across ``exec``, and Python leaves an ignored
+    SIGINT alone at start-up, so the children are started with SIGINT ignored; this process
+    blocks SIGINT meanwhile, so a Ctrl-C in the block is delivered when it ends, not lost. Off
+    the main thread (where signal handlers cannot be set) the block changes nothing.
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous_mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous_mask)
+
+
 def _watch_parent(parent: int, period_s: float = 0.5) -> None:
     while os.getppid() == parent:
         time.sleep(period_s)
@@ -91,7 +115,8 @@ class ProcessExecutor:
         context = multiprocessing.get_context("spawn")
         pool = cf.ProcessPoolExecutor(self.workers, mp_context=context, initializer=worker_init,
                                    initargs=(os.getpid(),))
-        futures = {pool.submit(guarded, fn, run): run for run in runs}
+        with children_ignore_sigint():  # the workers are spawned by the first submits
+            futures = {pool.submit(guarded, fn, run): run for run in runs}
         clean = False
         try:
             for future in cf.as_completed(futures):
