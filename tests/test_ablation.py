@@ -171,3 +171,25 @@ def test_a_non_default_barrier_floor_reaches_both_loops_alike():
     assert [n for n in vc if not np.array_equal(vc[n], vp[n], equal_nan=True)] == []
     default = run_scenario(load_scenario(PAPER_MULTI, base), engine="compiled").trace.view()
     assert not np.array_equal(default["range_m"], vc["range_m"])  # the floor acted here
+
+
+@pytest.mark.parametrize("command", ["lab", "dryrun"])
+@pytest.mark.parametrize(("setting", "key"), [
+    (["ablation.mode=rate_noise_only"], "ablation.mode"),
+    (["ideal=true"], "ideal"),
+])
+def test_the_lab_path_refuses_what_only_the_offline_twin_runs(command, setting, key, tmp_path,
+                                                              capsys):
+    """``twin lab`` / ``twin dryrun`` would run an ablated or ideal scenario without it (the lab
+    has no truth, its robot takes integer speeds): one line naming the key, exit 2, no folder,
+    before any connection."""
+    out = tmp_path / "out"
+    args = [command, str(PAPER_MULTI), "--out", str(out)]
+    for item in setting:
+        args += ["--set", item]
+    if command == "lab":
+        args += ["--qtm", "127.0.0.1:9", "--robot", "127.0.0.1:9"]
+    code = main(args)
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and not out.exists()
+    assert err.count("\n") == 0 and key in err and "offline only" in err

@@ -11,6 +11,7 @@ from twin.cli.common import add_scenario_arguments
 from twin.cli.lab import add_lab_arguments, format_lab
 from twin.cli.run import add_overwrite_argument, format_summary, prepare_run_dir, verdict
 from twin.errors import ScenarioError
+from twin.lab.runner import refuse_offline_only
 from twin.scenario import load_scenario
 from twin.standin.dryrun import DryRunOptions, format_report, run_dryrun
 from twin.standin.robot_server import ROBOT_SERVERS
@@ -41,6 +42,7 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario, args.overrides)
+    refuse_offline_only(scenario)  # before any connection or folder
     if not args.tolerance_m > 0:
         raise ScenarioError("--tolerance-m", args.tolerance_m, "must be a positive length [m]")
     options = DryRunOptions(

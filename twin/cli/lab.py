@@ -12,7 +12,7 @@ from twin.cli.common import add_scenario_arguments
 from twin.cli.run import add_overwrite_argument, format_summary, verdict
 from twin.endpoints import parse_endpoint
 from twin.lab.robot_protocol import DEFAULT_ROBOT_PORT
-from twin.lab.runner import LabConnectError, RunnerConfig
+from twin.lab.runner import LabConnectError, RunnerConfig, refuse_offline_only
 from twin.lab.session import execute_lab
 from twin.qtm.server import DEFAULT_QTM_PORT
 from twin.recording.run_folder import prepare_run_dir
@@ -77,6 +77,7 @@ def refused_at_once(out: Path | None, overwrite: bool) -> bool:
 
 def run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario, args.overrides)
+    refuse_offline_only(scenario)  # before any connection or folder
     qtm_host, qtm_port = parse_endpoint(args.qtm, DEFAULT_QTM_PORT, "--qtm")
     robot_host, robot_port = parse_endpoint(args.robot, DEFAULT_ROBOT_PORT, "--robot")
     config = RunnerConfig(qtm_host=qtm_host, qtm_port=qtm_port, robot_host=robot_host,

@@ -37,7 +37,7 @@ import qtm_rt
 
 from twin.clock import WALL, Clock, require_loop_clock
 from twin.controller.controller import CircumnavigationController, ControlStep
-from twin.errors import TwinError
+from twin.errors import ScenarioError, TwinError
 from twin.lab.frames import FrameReceiver, LabError, body_index
 from twin.lab.interlocks import Geofence, LoopTiming, clamp_command
 from twin.lab.lab_log import LabLog, RecordingStream
@@ -62,7 +62,20 @@ class LabConnectError(LabError):
     """The connect phase of a lab run failed (a peer refused, timed out or is not what it should
     be): the run never started, nothing was written; ``twin lab`` says so in one line, exit 2."""
 
-__all__ = ["LabConnectError", "LabRunner", "RunnerConfig", "run_lab"]
+__all__ = ["LabConnectError", "LabRunner", "RunnerConfig", "refuse_offline_only", "run_lab"]
+
+
+def refuse_offline_only(scenario: Scenario) -> None:
+    """``ScenarioError`` for what only the offline twin can run: an ``[ablation]`` (it feeds the
+    law the ground truth, which a lab does not have) and ``ideal = true`` (ideal actuation is the
+    simulated plant's; a robot takes integer wheel speeds)."""
+    if scenario.ablation.active:
+        raise ScenarioError("ablation.mode", scenario.ablation.mode,
+                            "is offline only: a lab run has no ground truth to feed the law "
+                            '(set ablation.mode = "none" or use twin run)')
+    if scenario.ideal:
+        raise ScenarioError("ideal", True, "is offline only: a lab robot is not ideal (its wheel "
+                            "speeds are integer units with a clamp); use twin run")
 
 
 class LabRunner:
@@ -78,6 +91,7 @@ class LabRunner:
     def __init__(self, scenario: Scenario, config: RunnerConfig,
                  sinks: Sequence[TraceSink] = (), log: LabLog | None = None,
                  clock: Clock = WALL) -> None:
+        refuse_offline_only(scenario)
         self.scenario = scenario
         self.clock = clock
         self.log = log
