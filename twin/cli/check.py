@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+from collections.abc import Callable
 
 from twin.cli import EXIT_FAILED, EXIT_OK
 from twin.cli.common import add_scenario_arguments
@@ -58,22 +59,23 @@ def run(args: argparse.Namespace) -> int:
         radii = {"desired_m": cert.desired_m, "auxiliary_m": cert.auxiliary_m,
                  "safety_m": cert.safety_m}
         raise ScenarioError("circles", radii, f"Assumption 1 requires {failed[0].text}")
-    if args.json:
-        out = {"scenario": scenario.name, "source": str(args.scenario), **cert.to_dict()}
-        print(json.dumps(out, indent=2, allow_nan=False))
-    else:
-        print(format_certificate(cert, scenario))
-    return EXIT_OK if cert.certified else EXIT_FAILED
+    return _report(cert, format_certificate, scenario, args)
 
 
 def _robust_law(scenario: Scenario, args: argparse.Namespace) -> int:
     """The certificate of law "blf_robust" (exit 0 only when ``certified``)."""
-    cert = robust_certificate_for(scenario)
+    return _report(robust_certificate_for(scenario), format_robust_certificate, scenario, args)
+
+
+def _report(cert: Certificate | RobustCertificate, text: Callable[..., str], scenario: Scenario,
+            args: argparse.Namespace) -> int:
+    """Print a certificate as JSON (``--json``) or as ``text(cert, scenario)``; exit 0 only
+    when it is ``certified``."""
     if args.json:
         out = {"scenario": scenario.name, "source": str(args.scenario), **cert.to_dict()}
         print(json.dumps(out, indent=2, allow_nan=False))
     else:
-        print(format_robust_certificate(cert, scenario))
+        print(text(cert, scenario))
     return EXIT_OK if cert.certified else EXIT_FAILED
 
 
