@@ -85,7 +85,11 @@ class CircumnavigationController:
         self._omega = 0.0
 
     def bearing(self, frame: MocapFrame) -> float:
-        """Measured bearing theta = (yaw - LoS angle) mod 2 pi [rad] of a frame."""
+        """Measured bearing theta = (yaw - LoS angle) mod 2 pi [rad] of a frame, to the frame's
+        measured target where finite (a target the MoCap tracks), else to the scenario's H."""
+        if frame.target_x_m == frame.target_x_m:
+            return bearing_rad(frame.yaw_rad, frame.x_m, frame.y_m, frame.target_x_m,
+                               frame.target_y_m)
         return bearing_rad(frame.yaw_rad, frame.x_m, frame.y_m, *self.target_xy)
 
     def _radio_silent(self, now_ns: int) -> bool:

@@ -1,6 +1,7 @@
 """Range and range-rate from MoCap positions, exactly as the paper's lab loop computes them.
 
-r(K) = |p(K) - H|; rdot(K) = (r(K) - r(K-1)) / T with T the measured time between the two
+r(K) = |p(K) - H|, H the target's position in the frame where the MoCap measures it (a
+moving target), else the scenario's; rdot(K) = (r(K) - r(K-1)) / T with T the measured time between the two
 ticks whose ranges are differenced (the loop period when no frame was lost), and rdot(0) = 0;
 with ``frame_clock`` (``estimator.kind = "euler_stamp"``) T is the time between the two frames'
 capture stamps instead. ``euler_rate`` is the difference, the one place it is written (the
@@ -59,9 +60,16 @@ class RangeRateEstimator:
         self.range_rate_mps = 0.0
         self.period_s = math.nan
 
-    def update(self, x_m: float, y_m: float, now_s: float) -> tuple[float, float, float]:
-        """New measurement at controller time ``now_s`` [s] -> (r [m], rdot [m/s], T [s])."""
-        r = math.hypot(x_m - self.target_x, y_m - self.target_y)
+    def update(self, x_m: float, y_m: float, now_s: float, target_x_m: float = math.nan,
+               target_y_m: float = math.nan) -> tuple[float, float, float]:
+        """New measurement at controller time ``now_s`` [s] -> (r [m], rdot [m/s], T [s]).
+
+        r = |p - H| with H the measured target (target_x_m, target_y_m) [m] where it is finite
+        (a target the MoCap tracks), else the known H of the scenario."""
+        if target_x_m == target_x_m:
+            r = math.hypot(x_m - target_x_m, y_m - target_y_m)
+        else:
+            r = math.hypot(x_m - self.target_x, y_m - self.target_y)
         rdot, period = euler_rate(r, now_s, self._last_range, self._last_time_s,
                                   self.range_rate_mps)
         self._last_range, self._last_time_s = r, now_s
@@ -75,7 +83,8 @@ class RangeRateEstimator:
         stamp_ns = frame.capture_ns if self.frame_clock else now_ns
         self.reading_time_s = frame.capture_ns / NS_PER_S
         self.reading_arrival_s = frame.arrival_ns / NS_PER_S
-        r, rdot, period = self.update(frame.x_m, frame.y_m, stamp_ns / NS_PER_S)
+        r, rdot, period = self.update(frame.x_m, frame.y_m, stamp_ns / NS_PER_S,
+                                      frame.target_x_m, frame.target_y_m)
         return r, rdot, period, r
 
     def has_range(self, frame: MocapFrame | None, now_ns: int) -> bool:

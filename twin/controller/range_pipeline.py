@@ -1,6 +1,7 @@
 """Range and range-rate for every estimator kind and range source: readings in, (r, rdot) out.
 
-Readings: with ``ranging.source = "mocap"`` one per new valid MoCap frame, z = |p - H| stamped
+Readings: with ``ranging.source = "mocap"`` one per new valid MoCap frame, z = |p - H| (H the
+frame's measured target where the MoCap tracks it, else the scenario's) stamped
 with the frame's capture and arrival times; with "radio" the radio readings that have arrived by
 the tick, from a ``RangeFeed`` that the offline loop or the lab runner attaches.
 
@@ -101,6 +102,9 @@ class RangeRatePipeline:
             self.filter.reset()
 
     def _frame_range(self, frame: MocapFrame) -> float:
+        """|p - H| [m], H the frame's measured target where finite, else the known one."""
+        if frame.target_x_m == frame.target_x_m:
+            return math.hypot(frame.x_m - frame.target_x_m, frame.y_m - frame.target_y_m)
         return math.hypot(frame.x_m - self.target_x, frame.y_m - self.target_y)
 
     def _take(self, frame: MocapFrame | None, now_ns: int) -> None:

@@ -99,7 +99,11 @@ def gilbert_losses(
 
 
 class MocapSensor:
-    """Noisy, delayed, occluded frames of the robot's planar pose."""
+    """Noisy, delayed, occluded frames of the robot's planar pose, and of the target's position
+    where it tracks the target as a body of its own (``target_noise_rng`` given, a moving
+    ``[target]``): the same capture instant, latency and occlusion as the robot's body, its own
+    Gaussian position noise of ``position_noise_m`` per axis, drawn up front (frame n's noise
+    does not depend on which frames are read, and the robot's draws are those without it)."""
 
     def __init__(
         self,
@@ -107,6 +111,7 @@ class MocapSensor:
         duration_ns: int,
         noise_rng: np.random.Generator,
         dropout_rng: np.random.Generator,
+        target_noise_rng: np.random.Generator | None = None,
     ) -> None:
         self.config = config
         self.period_ns = config.period_ns
@@ -121,6 +126,15 @@ class MocapSensor:
             self._lost |= (captures >= start) & (captures < end)
         self._lost_list: list[bool] = self._lost.tolist()  # per-frame reads without numpy
         self._noise_rows: list[list[float]] = self._noise.tolist()
+        self._target_rows: list[list[float]] | None = None
+        if target_noise_rng is not None:
+            target_noise = target_noise_rng.standard_normal((self.frame_count, 2))
+            self._target_rows = (target_noise * config.position_noise_m).tolist()
+
+    @property
+    def tracks_target(self) -> bool:
+        """Whether frames carry the target's measured position (a target body of its own)."""
+        return self._target_rows is not None
 
     @property
     def lost_mask(self) -> np.ndarray:
@@ -153,3 +167,13 @@ class MocapSensor:
         yaw = math.remainder(yaw_rad + dyaw, TWO_PI)
         return _new(MocapFrame, (n, capture, arrival, x_m + dx, y_m + dy, yaw, True, math.nan,
                                   math.nan))
+
+    def measure_with_target(self, n: int, x_m: float, y_m: float, yaw_rad: float,
+                            target_x_m: float, target_y_m: float) -> MocapFrame:
+        """Frame n of the robot's true pose and the target's true position (target_x_m,
+        target_y_m) [m], both at its capture time (``tracks_target`` must hold)."""
+        frame = self.measure(n, x_m, y_m, yaw_rad)
+        if not frame.valid:
+            return frame
+        tx, ty = self._target_rows[n]
+        return frame._replace(target_x_m=target_x_m + tx, target_y_m=target_y_m + ty)

@@ -8,7 +8,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, Protocol
 
 import mujoco
 import numpy as np
@@ -24,6 +24,12 @@ from twin.robot.robot_model import (
     wheel_inertia_kgm2,
 )
 
+class TargetMotion(Protocol):
+    """What ``follow_target`` needs of a path (``twin.scenario.target_motion.TargetPath``)."""
+
+    def position(self, t_s: float) -> tuple[float, float]: ...
+
+
 ROBOT_BODY = "khepera4"
 WHEEL_JOINTS = ("left_wheel", "right_wheel")
 """Hinge joints and, by the Menagerie convention, their velocity actuators and wheel bodies."""
@@ -31,6 +37,8 @@ TYRE_GEOMS = ("left_tyre", "right_tyre")
 WHEEL_VISUAL_GEOMS = ("left_wheel_visual", "right_wheel_visual")
 SHELL_GEOM = "shell"
 HOME_KEY = "home"
+TARGET_BODY = "target"
+"""The target H: a mocap body (kinematic, no contacts) holding the marker and circle sites."""
 TARGET_SITE = "target"
 CIRCLE_SITES = ("circle_desired", "circle_auxiliary", "circle_safety")
 SOLREF_TIMESTEP_RATIO = 2.0
@@ -123,6 +131,8 @@ class SceneIndex:
     shell: int
     home: int
     target: int
+    target_body: int
+    target_mocap: int
     circles: tuple[int, int, int]
     free_qpos: int
     free_dof: int
@@ -136,6 +146,9 @@ class SceneIndex:
         free = m.body_jntadr[body]
         if free < 0 or m.jnt_type[free] != mujoco.mjtJoint.mjJNT_FREE:
             raise ValueError(f"body {ROBOT_BODY!r} must carry a free joint")
+        target_body = _id(m, obj.mjOBJ_BODY, TARGET_BODY)
+        if m.body_mocapid[target_body] < 0:
+            raise ValueError(f"body {TARGET_BODY!r} must be a mocap body (mocap=\"true\")")
         return cls(
             robot_body=body,
             wheel_bodies=tuple(int(m.jnt_bodyid[j]) for j in joints),
@@ -146,6 +159,8 @@ class SceneIndex:
             shell=_id(m, obj.mjOBJ_GEOM, SHELL_GEOM),
             home=_id(m, obj.mjOBJ_KEY, HOME_KEY),
             target=_id(m, obj.mjOBJ_SITE, TARGET_SITE),
+            target_body=target_body,
+            target_mocap=int(m.body_mocapid[target_body]),
             circles=pair(obj.mjOBJ_SITE, CIRCLE_SITES),
             free_qpos=int(m.jnt_qposadr[free]),
             free_dof=int(m.jnt_dofadr[free]),
@@ -301,6 +316,9 @@ class KheperaPhysics:
         self._vfree = d.qvel[ix.free_dof : ix.free_dof + 6]
         self._home = ix.home
         self._target = ix.target
+        self._target_pos = d.mocap_pos[ix.target_mocap]
+        self._target_xy = (0.0, 0.0)
+        self._target_path: TargetMotion | None = None
         self._circles = list(ix.circles)
         left, right = ix.wheel_bodies
         self.true_wheel_radius_m = float(m.geom_size[ix.tyres[0]][0])
@@ -343,10 +361,12 @@ class KheperaPhysics:
         auxiliary_m: float,
         safety_m: float,
     ) -> None:
-        """Move the target post to ``target_xy`` [m] and centre the three circle discs on it.
+        """Move the target body to ``target_xy`` [m] (the circle discs are its children, centred
+        on it) and size the discs.
 
         desired_m, auxiliary_m, safety_m: circle radii r_d, r_a, r_s [m], each > 0 (Assumption 1
-        is the scenario's business, not checked here). Visual only: sites make no contacts.
+        is the scenario's business, not checked here). Visual only: the target body is kinematic and
+        its sites make no contacts.
         """
         x = _require_finite("target.x_m", target_xy[0])
         y = _require_finite("target.y_m", target_xy[1])
@@ -356,11 +376,30 @@ class KheperaPhysics:
             _require_positive("circles.safety_m", safety_m),
         )
         m = self.model
-        m.site_pos[self._target][:2] = (x, y)
+        self._target_xy = (x, y)
+        self._target_pos[:2] = (x, y)
         for site, radius in zip(self._circles, radii, strict=True):
-            m.site_pos[site][:2] = (x, y)
             m.site_size[site][0] = radius
         mujoco.mj_kinematics(m, self.data)
+
+    def follow_target(self, path: TargetMotion | None) -> None:
+        """Move the target body along ``path`` on the simulation clock: after every ``step``
+        its mocap position is ``path.position(time_s)`` [m] (held between steps; the body is
+        kinematic and touches nothing, so where it is between two steps changes no dynamics).
+        ``None`` stops following (the target stays where it is). Sets it to H(time_s) now."""
+        self._target_path = path
+        if path is not None:
+            self._move_target()
+
+    def _move_target(self) -> None:
+        x, y = self._target_path.position(self.data.time)
+        self._target_xy = (x, y)
+        self._target_pos[0] = x
+        self._target_pos[1] = y
+
+    def target_position(self) -> tuple[float, float]:
+        """Where the target body is now: (x, y) [m] (its mocap position)."""
+        return self._target_xy
 
     def reset(self, x_m: float, y_m: float, heading_rad: float, speed_mps: float = 0.0) -> None:
         """Home keyframe, then the pose (x_m, y_m) [m], yaw heading_rad [rad] about world z.
@@ -374,6 +413,9 @@ class KheperaPhysics:
         speed = _require_finite("reset.speed_mps", speed_mps)
         m, d = self.model, self.data
         mujoco.mj_resetDataKeyframe(m, d, self._home)
+        if self._target_path is not None:
+            self._move_target()
+        self._target_pos[:2] = self._target_xy  # the keyframe does not know where H is
         self._qfree[:3] = (x, y, self._rest_height_m)
         self._qfree[3:] = (math.cos(heading / 2.0), 0.0, 0.0, math.sin(heading / 2.0))
         ground = speed * self._ground_per_rim
@@ -425,6 +467,8 @@ class KheperaPhysics:
         d = self.data
         start_s = d.time
         mujoco.mj_step(self.model, d, nstep)
+        if self._target_path is not None:
+            self._move_target()
         if self._warning_counts.tobytes() == self._warning_bytes and d.time > start_s:
             return
         self.diverged(start_s, nstep)

@@ -29,7 +29,7 @@ SCHEMA: dict[str, dict[str, tuple[type | tuple[type, ...], Any]]] = {
         "motion": (str, "still"),
         "velocity_mps": (list, None),  # [vx, vy], constant_velocity
         "waypoints": (list, None),  # [[t_s, x_m, y_m], ...], waypoints
-        "speed_mps": (float, None),  # random_walk
+        "speed_mps": (float, None),  # random_walk, or constant_velocity with heading_deg
         "heading_deg": (float, None),  # random_walk: initial heading, anticlockwise from +x
         "turn_rate_max_radps": (float, None),  # random_walk
         "turn_interval_s": (float, None),  # random_walk: how often the turn rate is redrawn

@@ -3,7 +3,9 @@
 ``[target] motion`` is one of:
 
 - ``"still"`` (the paper's case): H = (x_m, y_m) throughout.
-- ``"constant_velocity"``: H(t) = H0 + v t, v = ``velocity_mps`` = [vx, vy] [m/s].
+- ``"constant_velocity"``: H(t) = H0 + v t, v = ``velocity_mps`` = [vx, vy] [m/s], or given as
+  ``speed_mps`` [m/s] and ``heading_deg`` (v = speed (cos psi, sin psi), psi anticlockwise from
+  +x): scalars, so a sweep can grid the speed and draw the heading per run.
 - ``"waypoints"``: piecewise linear through ``waypoints`` = [[t_s, x_m, y_m], ...] (times strictly
   increasing, the first at t = 0 and at (x_m, y_m)); H holds the last waypoint after its time.
 - ``"random_walk"``: a bounded random walk, seeded from the run's seed: speed ``speed_mps`` [m/s]
@@ -33,6 +35,9 @@ interpolated linearly (error <= speed * step^2 * turn_rate / 8, under 1e-6 m for
 
 TARGET_STREAM = 4
 """The child of ``SeedSequence(seed)`` that draws a random walk (``RunGenerators`` uses 0-3)."""
+
+TARGET_NOISE_STREAM = 5
+"""The child of ``SeedSequence(seed)`` that draws the MoCap noise on the target body."""
 
 
 @dataclass(frozen=True)
@@ -69,6 +74,30 @@ class TargetPath:
         dt = times[i + 1] - times[i]
         dx, dy = self.xy_m[i + 1] - self.xy_m[i]
         return float(dx / dt), float(dy / dt)
+
+
+    def velocities(self, t_s: np.ndarray) -> np.ndarray:
+        """dH/dt at each of ``t_s`` [s] -> (n, 2) [m/s] (as ``velocity``, vectorised)."""
+        t = np.asarray(t_s, dtype=float)
+        times = self.times_s
+        if times.size < 2:
+            return np.zeros((t.size, 2))
+        i = np.clip(np.searchsorted(times, t, side="right") - 1, 0, times.size - 2)
+        rate = np.diff(self.xy_m, axis=0) / np.diff(times)[:, None]
+        return np.where((t >= times[-1])[:, None], 0.0, rate[i])
+
+
+def tracked(scenario) -> bool:
+    """Whether the MoCap tracks the target as a body of its own: any ``[target] motion`` but
+    "still" (also one that happens not to move, so that a speed sweep's zero point is measured
+    the same way as the others). A still target's H is the scenario's, known to the controller."""
+    return getattr(scenario.target, "motion", "still") != "still"
+
+
+def target_noise_rng(seed: int) -> np.random.Generator:
+    """The generator of the MoCap's noise on the target body (child ``TARGET_NOISE_STREAM``)."""
+    return np.random.default_rng(
+        np.random.SeedSequence(seed).spawn(TARGET_NOISE_STREAM + 1)[-1])
 
 
 def still_path(x_m: float, y_m: float) -> TargetPath:
@@ -126,7 +155,7 @@ def target_path(scenario) -> TargetPath:
     if motion == "still":
         return still_path(t.x_m, t.y_m)
     if motion == "constant_velocity":
-        vx, vy = t.velocity_mps
+        vx, vy = constant_velocity(t)
         return constant_velocity_path(t.x_m, t.y_m, vx, vy, scenario.duration_s)
     if motion == "waypoints":
         return waypoint_path(t.waypoints)
@@ -135,13 +164,33 @@ def target_path(scenario) -> TargetPath:
                             t.turn_rate_max_radps, t.turn_interval_s, scenario.duration_s, rng)
 
 
+def constant_velocity(target) -> tuple[float, float]:
+    """v [m/s] of a constant-velocity ``[target]``: ``velocity_mps``, or speed and heading."""
+    if target.velocity_mps is not None:
+        return float(target.velocity_mps[0]), float(target.velocity_mps[1])
+    psi = math.radians(target.heading_deg)
+    return target.speed_mps * math.cos(psi), target.speed_mps * math.sin(psi)
+
+
+def path_stats(path: TargetPath) -> tuple[float, float]:
+    """(max speed [m/s], path length [m]) of H over the path's segments."""
+    if path.times_s.size < 2:
+        return 0.0, 0.0
+    steps = np.hypot(*np.diff(path.xy_m, axis=0).T)
+    return float(np.max(steps / np.diff(path.times_s))), float(steps.sum())
+
+
 MOTION_KEYS = {
     "still": (),
     "constant_velocity": ("velocity_mps",),
     "waypoints": ("waypoints",),
     "random_walk": ("speed_mps", "heading_deg", "turn_rate_max_radps", "turn_interval_s"),
 }
-"""The ``[target]`` keys each motion takes (all required for it, refused for the others)."""
+"""The ``[target]`` keys each motion takes (all required for it, refused for the others;
+``constant_velocity`` takes ``velocity_mps`` or ``CONSTANT_VELOCITY_POLAR`` instead)."""
+
+CONSTANT_VELOCITY_POLAR = ("speed_mps", "heading_deg")
+"""The scalar form of a constant velocity: speed [m/s] and heading [deg]."""
 
 MAX_TARGET_SPEED_MPS = 10.0
 """A target speed above this is a typo here (the robot drives at well under 1 m/s)."""
@@ -159,6 +208,8 @@ def check_motion(table: dict, duration_s: float, error: type[Exception]) -> dict
     if motion not in MOTIONS:
         raise error("target.motion", motion, f"must be one of {', '.join(MOTIONS)}")
     wanted = MOTION_KEYS[motion]
+    if motion == "constant_velocity":
+        wanted = _constant_velocity_keys(table, error)
     for kind, keys in MOTION_KEYS.items():
         for key in keys:
             if key in wanted and table[key] is None:
@@ -167,13 +218,34 @@ def check_motion(table: dict, duration_s: float, error: type[Exception]) -> dict
                 raise error(f"target.{key}", table[key],
                             f'applies only with target.motion = "{kind}" (this one is "{motion}")')
     out = dict(table)
-    if motion == "constant_velocity":
+    if motion == "constant_velocity" and table["velocity_mps"] is not None:
         out["velocity_mps"] = _velocity(table["velocity_mps"], error)
+    elif motion == "constant_velocity":
+        _speed_heading(table, error)
     elif motion == "waypoints":
         out["waypoints"] = _waypoints(table["waypoints"], table["x_m"], table["y_m"], error)
     elif motion == "random_walk":
         _random_walk(table, error)
     return out
+
+
+def _constant_velocity_keys(table: dict, error) -> tuple[str, ...]:
+    """The keys a constant-velocity target takes: ``velocity_mps``, or ``speed_mps`` and
+    ``heading_deg`` (not both forms)."""
+    polar = [k for k in CONSTANT_VELOCITY_POLAR if table[k] is not None]
+    if table["velocity_mps"] is not None and polar:
+        raise error(f"target.{polar[0]}", table[polar[0]],
+                    "applies only without target.velocity_mps (give one form of the velocity)")
+    return ("velocity_mps",) if table["velocity_mps"] is not None or not polar \
+        else CONSTANT_VELOCITY_POLAR
+
+
+def _speed_heading(table: dict, error) -> None:
+    speed, heading = table["speed_mps"], table["heading_deg"]
+    if not 0.0 <= speed <= MAX_TARGET_SPEED_MPS:
+        raise error("target.speed_mps", speed, f"must be in [0, {MAX_TARGET_SPEED_MPS:g}] m/s")
+    if not math.isfinite(heading):
+        raise error("target.heading_deg", heading, "must be finite")
 
 
 def _velocity(value: list, error) -> tuple[float, float]:

@@ -9,7 +9,8 @@ the estimator runs as usual, and what it returns to the law is then replaced, by
 - ``"delay_only"``: (r_true(t - D), rdot_true(t - D)), D = ``ablation.delay_s`` [s].
 
 The truth at tick time t is the trace's own: r_true = |p - H| [m] of the physics' pose and
-rdot_true = -v cos(theta) [m/s], v = (v_left + v_right) / 2 the actual rim speeds [m/s] and
+target body (H moves with a moving ``[target]``) and rdot_true = -v cos(theta)
+(- dH/dt . (p - H) / r for a moving target) [m/s], v = (v_left + v_right) / 2 the actual rim speeds [m/s] and
 theta the true bearing (``range_m`` and ``range_rate_true_mps`` of the trace). The delayed truth
 is interpolated linearly between the ticks the wrapper saw (one per new frame, every tick of a
 loop slower than MoCap); before the first of them plus D it is the first tick's truth (the run
@@ -29,27 +30,34 @@ from twin.robot.mocap import MocapFrame
 from twin.robot.physics import KheperaPhysics
 from twin.robot.ranging import RangeFeed
 from twin.scenario import Scenario
+from twin.scenario.target_motion import TargetPath, target_path
 from twin.units import NS_PER_S
 
 
 class TruthHistory:
     """The plant's true (r [m], rdot [m/s]) at the instants it was asked for, in time order."""
 
-    def __init__(self, physics: KheperaPhysics, target_xy: tuple[float, float]) -> None:
+    def __init__(self, physics: KheperaPhysics, target: TargetPath) -> None:
         self.physics = physics
-        self.target_x, self.target_y = float(target_xy[0]), float(target_xy[1])
+        self.target = target
+        """H(t): the physics' target body follows it; its velocity enters rdot when it moves."""
         self.times_s: list[float] = []
         self.ranges_m: list[float] = []
         self.rates_mps: list[float] = []
 
     def now(self, t_s: float) -> tuple[float, float]:
         """The truth of the physics' present state, recorded as the truth at ``t_s`` [s]:
-        r = |p - H| [m], rdot = -(v_l + v_r)/2 cos(theta) [m/s]."""
+        r = |p - H| [m] with H the physics' target body, rdot = -(v_l + v_r)/2 cos(theta)
+        - dH/dt . (p - H) / r [m/s] (the second term only for a moving target)."""
         x, y, yaw = self.physics.pose()
         left, right = self.physics.wheel_speeds()
-        r = math.hypot(x - self.target_x, y - self.target_y)
-        theta = bearing_rad(yaw, x, y, self.target_x, self.target_y)
+        hx, hy = self.physics.target_position()
+        r = math.hypot(x - hx, y - hy)
+        theta = bearing_rad(yaw, x, y, hx, hy)
         rdot = -(0.5 * (left + right)) * math.cos(theta)
+        if self.target.moving:
+            vx, vy = self.target.velocity(self.physics.time_s)
+            rdot -= (vx * (x - hx) + vy * (y - hy)) / r
         self.times_s.append(t_s)
         self.ranges_m.append(r)
         self.rates_mps.append(rdot)
@@ -134,5 +142,5 @@ def ablate(scenario: Scenario, estimator: Estimator,
     a = scenario.ablation
     if not a.active:
         return estimator
-    truth = TruthHistory(physics, (scenario.target.x_m, scenario.target.y_m))
+    truth = TruthHistory(physics, target_path(scenario))
     return AblatedEstimator(estimator, a.mode, a.delay_s, truth)

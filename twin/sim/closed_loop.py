@@ -2,7 +2,9 @@
 
 It also runs what the compiled loop does not cover, among them range from a ranging radio: the
 radio's readings are taken at their own instants from the true range (``range_events``) and
-reach the controller's estimator through the plant's ``RangeFeed``."""
+reach the controller's estimator through the plant's ``RangeFeed``. A moving target is the
+physics' target body: a radio reading is |p - H| at its instant, a MoCap frame measures both
+bodies (``Plant.measure``)."""
 
 from __future__ import annotations
 
@@ -42,7 +44,7 @@ def run_closed_loop(
     """
     physics, mocap, step_ns = plant.physics, plant.mocap, plant.step_ns
     schedule = loop_schedule(ticks, frame_for_tick, plant)
-    feed, hx, hy = plant.ranging, plant.scenario.target.x_m, plant.scenario.target.y_m
+    feed, target = plant.ranging, physics.target_position
     if feed is not None:
         last = int(ticks[-1]) + 1 if ticks.size else 0
         captures = feed.sensor.capture_times_ns(last)
@@ -56,6 +58,7 @@ def run_closed_loop(
     start_steps, done = plant.steps, 0
     previous_s = math.nan
     speed = plant.scenario.robot.speed_mps if plant.ideal else None
+    tracks_target = plant.tracks_target
     try:
         for n, t_ns, kind, i in zip(nsteps, times, kinds, indices, strict=True):
             if n:
@@ -77,7 +80,10 @@ def run_closed_loop(
                 physics.set_wheel_speeds(command.left_mps, command.right_mps)
             elif kind == RANGE:
                 x, y, _ = pose()
+                hx, hy = target()
                 feed.capture(i, math.hypot(x - hx, y - hy))
+            elif tracks_target:
+                frames[i] = mocap.measure_with_target(i, *pose(), *target())
             else:
                 frames[i] = mocap.measure(i, *pose())
     finally:

@@ -20,8 +20,8 @@ from twin.sim.compiled import glue as compiled_loop
 
 NOT_BUILT = "the extension twin.sim.compiled._loop was not built"
 NOT_COVERED = ('the compiled loop covers only controller.law = "blf" with bearing_source = '
-               '"range_only", on ranging.source = "mocap" with an Euler estimator and no '
-               '[ablation]')
+               '"range_only", on ranging.source = "mocap" with an Euler estimator, no '
+               '[ablation] and a still target (target.motion = "still")')
 
 
 @dataclass(frozen=True)
@@ -82,7 +82,8 @@ def engine_choice(scenario: Scenario, engine: str) -> EngineChoice:
         c = scenario.controller
         why = (f"{NOT_COVERED}; this run has law {c.law!r}, bearing_source "
                f"{c.bearing_source!r}, ranging {scenario.ranging.source!r}, estimator "
-               f"{scenario.estimator.kind!r}, ablation.mode {scenario.ablation.mode!r}")
+               f"{scenario.estimator.kind!r}, ablation.mode {scenario.ablation.mode!r}, "
+               f"target.motion {scenario.target.motion!r}")
         return _refuse_or_python(engine, why, sources, built)
     changed = tuple(compiled_loop.drift())
     if changed:

@@ -5,18 +5,22 @@ from __future__ import annotations
 
 import numpy as np
 
-from twin.errors import ScenarioError, SimulationDivergedError
+from twin.errors import SimulationDivergedError
 from twin.robot.drive import CommandLink
 from twin.robot.mocap import MocapFrame, MocapSensor
 from twin.robot.physics import KheperaPhysics
 from twin.robot.ranging import RadioRanging, RangeFeed
 from twin.scenario import Scenario
 from twin.scenario.streams import RunGenerators
+from twin.scenario.target_motion import target_noise_rng, target_path, tracked
 from twin.units import NS_PER_S
 
 
 class Plant:
     """The robot side of the loop: MuJoCo physics, the command link and the simulated MoCap.
+
+    A moving ``[target]`` is the MuJoCo target body moved along ``target_path(scenario)`` on
+    the simulation clock (``KheperaPhysics.follow_target``), and the MoCap measures it.
 
     Args:
         scenario: the validated scenario.
@@ -33,9 +37,10 @@ class Plant:
         physics: KheperaPhysics | None = None,
     ) -> None:
         self.scenario = scenario
-        if scenario.target.motion != "still":
-            raise ScenarioError("target.motion", scenario.target.motion,
-                                'the simulated plant moves no target yet: only "still" runs')
+        self.target = target_path(scenario)
+        """H(t), the one path every reader uses (``target_motion.target_path``)."""
+        self.tracks_target = tracked(scenario)
+        """Whether MoCap frames carry the target's measured position (a moving ``[target]``)."""
         self.physics = physics or KheperaPhysics(
             scenario.physics.timestep_s, robot_model=scenario.robot_model, ideal=scenario.ideal)
         if self.physics.ideal != scenario.ideal:
@@ -46,12 +51,14 @@ class Plant:
         V -+ Omega d_w / 2 (``drive.exact_wheels``) on physics without clamp or torque limit."""
         self.step_ns = scenario.physics.timestep_ns
         c, r = scenario.circles, scenario.robot
+        self.physics.follow_target(self.target if self.target.moving else None)
         self.physics.place_markers(
-            (scenario.target.x_m, scenario.target.y_m), c.desired_m, c.auxiliary_m, c.safety_m
+            self.target.position(0.0), c.desired_m, c.auxiliary_m, c.safety_m
         )
         self.physics.reset(r.x_m, r.y_m, r.heading_rad, 0.0 if r.start_from_rest else r.speed_mps)
         self.mocap = MocapSensor(
-            scenario.mocap, scenario.duration_ns, generators.mocap_noise, generators.mocap_dropout
+            scenario.mocap, scenario.duration_ns, generators.mocap_noise, generators.mocap_dropout,
+            target_noise_rng(scenario.seed) if self.tracks_target else None,
         )
         self.ranging: RangeFeed | None = None
         """The radio's readings on their way to the controller (``ranging.source = "radio"``);
@@ -108,8 +115,16 @@ class Plant:
             if cap == event:
                 n = self._capture_frames[self._next_capture]
                 self._next_capture += 1
-                self.frames[n] = self.mocap.measure(n, *self.physics.pose())
+                self.frames[n] = self.measure(n)
         self._step_to(t_ns)
+
+    def measure(self, n: int) -> MocapFrame:
+        """MoCap frame n of the physics' state now: the robot's pose and, where the MoCap tracks
+        the target, the target body's position."""
+        physics = self.physics
+        if self.tracks_target:
+            return self.mocap.measure_with_target(n, *physics.pose(), *physics.target_position())
+        return self.mocap.measure(n, *physics.pose())
 
     def advance_near(self, t_ns: int) -> None:
         """``advance_to`` the physics step nearest ``t_ns``, but never past the next frame's

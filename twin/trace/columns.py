@@ -50,8 +50,11 @@ COLUMNS: tuple[Column, ...] = (
     Column(
         "range_rate_true_mps",
         "float64",
-        "true range-rate -v cos(theta), v the mean of the actual rim speeds [m/s]",
+        "true range-rate d|p - H|/dt = -v cos(theta) - (dH/dt . (p - H)) / r, v the mean of the "
+        "actual rim speeds [m/s]",
     ),
+    Column("target_x_m", "float64", "true target H x at the pose's physics step [m]"),
+    Column("target_y_m", "float64", "true target H y at the pose's physics step [m]"),
 )
 COLUMN_NAMES: tuple[str, ...] = tuple(c.name for c in COLUMNS)
 

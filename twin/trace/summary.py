@@ -3,6 +3,10 @@
 Closest approach and circle entries are taken over the straight segments between consecutive
 controller ticks (the robot moves 1.2 cm per tick at 0.6 m/s and straight inside C_a), so a
 graze of the auxiliary or safety circle between two ticks is not missed.
+
+Everything is relative to H as it moves (the trace's ``target_x_m``, ``target_y_m``):
+``min_range_m`` is the closest approach to the moving H, ``final_range_m`` the mean range about
+it over the final window; ``target`` describes the target's own motion.
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ from twin.robot.hardware import BODY_RADIUS_M
 from twin.scenario import Scenario
 from twin.scenario.design import law_certificate
 from twin.scenario.expectations import evaluate
+from twin.scenario.target_motion import path_stats, target_path
 from twin.trace.columns import Trace
 
 
@@ -64,11 +69,11 @@ def trace_metrics(scenario: Scenario, columns: dict[str, np.ndarray]) -> dict[st
     """Closest approach, entries, convergence and wheel figures of a trace (rows of one run)."""
     t, x, y = columns["t_s"], columns["x_m"], columns["y_m"]
     r, bearing = columns["range_m"], columns["bearing_rad"]
-    c, hx, hy = scenario.circles, scenario.target.x_m, scenario.target.y_m
+    c = scenario.circles
     n = t.size
     if n == 0:
         return {"min_range_m": None, "aux_entries": 0, "safety_breaches": 0}
-    seg = segment_distances(x, y, hx, hy) if n > 1 else np.empty(0)
+    seg = _relative_segments(scenario, columns) if n > 1 else np.empty(0)
     min_range = float(min(r.min(), seg.min())) if seg.size else float(r.min())
     goal = math.pi / 2 if scenario.controller.direction == "cw" else 3 * math.pi / 2
     ok = (np.abs(r - c.desired_m) <= scenario.summary.converged_range_tol_m) & (
@@ -94,6 +99,26 @@ def trace_metrics(scenario: Scenario, columns: dict[str, np.ndarray]) -> dict[st
         "barrier_breaches": rising_edges(columns["barrier_breach"]),
         "watchdog_stops": rising_edges(columns["stale"]),
     }
+
+
+def _relative_segments(scenario: Scenario, columns: dict[str, np.ndarray]) -> np.ndarray:
+    """Closest approach over each inter-tick segment of the robot's path relative to H [m]:
+    p_i - H_i -> p_{i+1} - H_{i+1} about the origin (H linear between ticks too); for a still
+    target the segments of p about the scenario's H, float for float as before."""
+    x, y = columns["x_m"], columns["y_m"]
+    if not target_path(scenario).moving:
+        return segment_distances(x, y, scenario.target.x_m, scenario.target.y_m)
+    return segment_distances(x - columns["target_x_m"], y - columns["target_y_m"], 0.0, 0.0)
+
+
+def target_metrics(scenario: Scenario) -> dict[str, Any]:
+    """The target's own motion over the run: kind, largest speed [m/s], path length [m]
+    (of ``target_path``, whatever the trace covered)."""
+    path = target_path(scenario)
+    speed, length = path_stats(path)
+    return {"motion": scenario.target.motion, "moving": path.moving, "max_speed_mps": speed,
+            "path_length_m": length, "max_speed_fraction_of_v": speed / scenario.robot.speed_mps,
+            "final_xy_m": list(path.position(scenario.duration_s))}
 
 
 def loop_timing(columns: dict[str, np.ndarray]) -> dict[str, float | None]:
@@ -161,6 +186,7 @@ def summarize(
         "status": status,
         "error": error,
         "events": _event_counts(trace),
+        "target": target_metrics(scenario),
         "timing": timing,
     }
     for key in ("final_range_m", "final_bearing_deg", "final_turn_rate_radps"):

@@ -3,10 +3,12 @@
 Per tick the loop hands over only what it measured (true pose, wheel speeds, the controller's
 ``ControlStep``); everything derived is computed per block, vectorised:
 
+    target_x_m, target_y_m  H at the physics step of the pose (``target_path``; moving or not)
     range_m      r = |p - H| (element-wise ``math.hypot``, as the estimator computes it)
     bearing_rad  theta = (psi - atan2(H_y - y, H_x - x)) mod 2 pi
     eta_true     eta(r, theta) in the controller's frame (NaN inside C_a)
-    range_rate_true_mps  rdot = -v cos(theta), v = (v_left + v_right) / 2 the rim speeds
+    range_rate_true_mps  rdot = -v cos(theta) - dH/dt . (p - H) / r, v = (v_left + v_right) / 2
+                 the rim speeds (the second term zero for a still target)
 
 and the rows where one of the six flags (inside C_a, inside C_s, saturated, barrier breach,
 frame lost, watchdog) changes become events, in row order and, within a row, in that flag order.
@@ -24,6 +26,7 @@ from twin.control.phi import eta
 from twin.controller.controller import ControlStep
 from twin.robot.drive import WheelCommand
 from twin.scenario import Scenario
+from twin.scenario.target_motion import target_path
 from twin.trace.columns import LAW_PREFIX, Event, Trace, TraceBlock, TraceSink, law_column
 from twin.trace.geometry import frame_bearing, hypot
 from twin.units import NS_PER_S
@@ -110,6 +113,8 @@ class TraceWriter:
         self.scenario, self.trace, self.sinks = scenario, trace, list(sinks)
         self.r_a, self.r_s = scenario.circles.auxiliary_m, scenario.circles.safety_m
         self.hx, self.hy = scenario.target.x_m, scenario.target.y_m
+        self.target = target_path(scenario)
+        self.step_ns = scenario.physics.timestep_ns
         self.block_ns = round(block_s * NS_PER_S)
         self.next_flush_ns = self.block_ns
         self._flushed_rows = 0
@@ -181,13 +186,19 @@ class TraceWriter:
         cols, s = self._cols, slice(start, stop)
         cols["t_s"][s] = cols["t_ns"][s] / NS_PER_S
         x, y = cols["x_m"][s], cols["y_m"][s]
-        r = hypot(x - self.hx, y - self.hy)
-        bearing = frame_bearing(x, y, cols["heading_rad"][s], self.hx, self.hy)
+        hx, hy, hv = self._target_at(cols["t_ns"][s])
+        cols["target_x_m"][s] = hx
+        cols["target_y_m"][s] = hy
+        r = hypot(x - hx, y - hy)
+        bearing = frame_bearing(x, y, cols["heading_rad"][s], hx, hy)
         cols["range_m"][s] = r
         cols["bearing_rad"][s] = bearing
         cols["eta_true"][s] = eta(r, bearing * self.mirror, self.scenario.circles)
         speed = 0.5 * (cols["wheel_left_mps"][s] + cols["wheel_right_mps"][s])
-        cols["range_rate_true_mps"][s] = -speed * np.cos(bearing)
+        rate = -speed * np.cos(bearing)
+        if hv is not None:  # the target's own motion: - dH/dt . (p - H) / r
+            rate = rate - (hv[:, 0] * (x - hx) + hv[:, 1] * (y - hy)) / r
+        cols["range_rate_true_mps"][s] = rate
         flags = np.empty((stop - start + 1, 6), dtype=bool)
         flags[0] = self._last_flags
         np.less(r, self.r_a, out=flags[1:, 0])
@@ -201,6 +212,16 @@ class TraceWriter:
             for k in changed.tolist():
                 self._events(int(t_ns[k]), float(r[k]), step_at(start + k))
         self._settled_rows = stop
+
+    def _target_at(self, t_ns: np.ndarray):
+        """H at the physics step each row's pose is from, (t_ns // step) step [ns]: (x, y) [m]
+        and dH/dt (n, 2) [m/s], or the scenario's scalars and None for a target that does not
+        move (the numbers of a still target exactly as before)."""
+        if not self.target.moving:
+            return self.hx, self.hy, None
+        t_s = (t_ns // self.step_ns * self.step_ns) / NS_PER_S
+        h = self.target.positions(t_s)
+        return h[:, 0], h[:, 1], self.target.velocities(t_s)
 
     def _edge(
         self,

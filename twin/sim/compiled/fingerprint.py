@@ -117,6 +117,10 @@ SHARED: dict[str, str] = {
     "compiled loop for an ablated scenario, covered() for the wrapped estimator",
     "scenario/config.py:Scenario": "the validated scenario: data both loops read through the "
     "same objects (its values reach the C code through them, live)",
+    "scenario/config.py:TargetConfig": "scenario data ([target]) both loops read through the "
+    "same objects; supports() refuses the compiled loop for a target that is not still",
+    "scenario/config.py:PhysicsConfig": "scenario data ([physics]) both loops read through the "
+    "same objects (the C loop steps the same MjModel, whose timestep they set)",
     "errors.py:ScenarioError": "an error raised before a run: never a number of one",
     "errors.py:SimulationDivergedError": "raised in Python by both engines (diverged())",
     "errors.py:PhysicsInputError": "raised in Python, for input both engines check alike",
@@ -135,6 +139,7 @@ EXTERNAL_ATTRIBUTES: dict[str, str] = {
         "opt", "timestep", "time", "warning", "number", "qpos", "qvel", "ctrl", "type", "name",
         "startswith", "removeprefix", "removesuffix", "join", "split", "partition",
         "encode", "hexdigest", "parents", "resolve", "_fields", "__name__", "code",
+        "astype", "spawn", "uniform",
     )},
     **{name: _LOOP for name in (
         "run_block", "rows", "done", "last_t_ns", "fail_nstep", "fail_r", "fail_rdot",

@@ -103,8 +103,8 @@ def drift() -> list[str]:
 
 def supports(scenario: Scenario) -> bool:
     """Whether the compiled loop covers this scenario's controller: the BLF range-only law on
-    range from MoCap, with the Euler difference over loop time or frame stamps (checked before
-    the run; ``covered`` checks the objects built for it)."""
+    range from MoCap, with the Euler difference over loop time or frame stamps, a still target
+    (checked before the run; ``covered`` checks the objects built for it)."""
     c = scenario.controller
     return (
         c.law == "blf"
@@ -112,6 +112,7 @@ def supports(scenario: Scenario) -> bool:
         and scenario.ranging.source == "mocap"
         and scenario.estimator.kind in ("euler_loop", "euler_stamp")
         and not scenario.ablation.active
+        and scenario.target.motion == "still"
     )
 
 
@@ -125,6 +126,8 @@ def covered(controller: CircumnavigationController, plant: Plant) -> str | None:
         return f"the estimator is {type(controller.estimator).__name__}, not RangeRateEstimator"
     if controller.radio_stale_ns is not None or plant.ranging is not None:
         return "range comes from a ranging radio"
+    if plant.tracks_target:
+        return "the MoCap tracks a moving target: the C loop knows only a fixed H"
     if plant.ideal:
         return "ideal = true: the exact wheel speeds of ideal actuation are not mirrored in C"
     return None
