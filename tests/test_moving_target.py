@@ -121,7 +121,7 @@ def test_the_summary_measures_the_relative_geometry_and_the_targets_motion():
     assert s["min_range_m"] > cols["range_m"].min() - 0.01
     window = cols["t_s"] >= cols["t_s"][-1] - scenario.summary.final_window_s
     assert s["final_range_m"] == pytest.approx(float(np.mean(cols["range_m"][window])))
-    assert "python" == s["timing"]["engine"] and "target.motion" in s["timing"]["engine_reason"]
+    assert s["timing"]["engine"] == "python" and "target.motion" in s["timing"]["engine_reason"]
 
 
 def test_a_still_target_runs_compiled_with_a_constant_target_column():

@@ -1,8 +1,8 @@
 """Range and range-rate from MoCap positions, exactly as the paper's lab loop computes them.
 
-r(K) = |p(K) - H|, H the target's position in the frame where the MoCap measures it (a
-moving target), else the scenario's; rdot(K) = (r(K) - r(K-1)) / T with T the measured time between the two
-ticks whose ranges are differenced (the loop period when no frame was lost), and rdot(0) = 0;
+r(K) = |p(K) - H|, H the target's position in the frame where the MoCap measures it (a moving
+target), else the scenario's; rdot(K) = (r(K) - r(K-1)) / T with T the measured time between the
+two ticks whose ranges are differenced (the loop period when no frame was lost), and rdot(0) = 0;
 with ``frame_clock`` (``estimator.kind = "euler_stamp"``) T is the time between the two frames'
 capture stamps instead. ``euler_rate`` is the difference, the one place it is written (the
 pipeline's Euler kinds call it too). The compiled loop (``twin/sim/compiled``) mirrors this

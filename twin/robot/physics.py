@@ -24,6 +24,7 @@ from twin.robot.robot_model import (
     wheel_inertia_kgm2,
 )
 
+
 class TargetMotion(Protocol):
     """What ``follow_target`` needs of a path (``twin.scenario.target_motion.TargetPath``)."""
 

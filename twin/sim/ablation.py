@@ -8,15 +8,15 @@ the estimator runs as usual, and what it returns to the law is then replaced, by
 - ``"rate_noise_only"``: (r_true, rdot_est);
 - ``"delay_only"``: (r_true(t - D), rdot_true(t - D)), D = ``ablation.delay_s`` [s].
 
-The truth at tick time t is the trace's own: r_true = |p - H| [m] of the physics' pose and
-target body (H moves with a moving ``[target]``) and rdot_true = -v cos(theta)
-(- dH/dt . (p - H) / r for a moving target) [m/s], v = (v_left + v_right) / 2 the actual rim speeds [m/s] and
-theta the true bearing (``range_m`` and ``range_rate_true_mps`` of the trace). The delayed truth
-is interpolated linearly between the ticks the wrapper saw (one per new frame, every tick of a
-loop slower than MoCap); before the first of them plus D it is the first tick's truth (the run
-has no earlier truth). The radio's reading, the filter's T and its state are the estimator's,
-untouched: only the pair the law sees changes. The lab has no truth, so this lives here and the
-compiled loop refuses an ablated scenario (``glue.supports``).
+The truth at tick time t is the trace's own: r_true = |p - H| [m] of the physics' pose and target
+body (H moves with a moving ``[target]``) and rdot_true = -v cos(theta) (- dH/dt . (p - H) / r for
+a moving target) [m/s], v = (v_left + v_right) / 2 the actual rim speeds [m/s] and theta the true
+bearing (``range_m`` and ``range_rate_true_mps`` of the trace). The delayed truth is interpolated
+linearly between the ticks the wrapper saw (one per new frame, every tick of a loop slower than
+MoCap); before the first of them plus D it is the first tick's truth (the run has no earlier
+truth). The radio's reading, the filter's T and its state are the estimator's, untouched: only the
+pair the law sees changes. The lab has no truth, so this lives here and the compiled loop refuses
+an ablated scenario (``glue.supports``).
 """
 
 from __future__ import annotations

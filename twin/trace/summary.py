@@ -67,7 +67,7 @@ def _finite(value: float | None) -> float | None:
 
 def trace_metrics(scenario: Scenario, columns: dict[str, np.ndarray]) -> dict[str, Any]:
     """Closest approach, entries, convergence and wheel figures of a trace (rows of one run)."""
-    t, x, y = columns["t_s"], columns["x_m"], columns["y_m"]
+    t = columns["t_s"]
     r, bearing = columns["range_m"], columns["bearing_rad"]
     c = scenario.circles
     n = t.size
