@@ -20,6 +20,7 @@ nav:
   - Ranging finding: ranging-finding.md
   - Robust law: robust-law.md
   - Theorem 6: theorem6.md
+  - Moving target: moving-target.md
 plugins:
   - search
   - mkdocstrings:
