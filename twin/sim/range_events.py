@@ -16,8 +16,8 @@ def with_range_captures(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """``loop_schedule``'s arrays with a RANGE event for reading n at ``capture_ns[n]`` [ns].
 
-    A reading is taken from the pose of the physics step at or before its instant, as a MoCap
-    frame is; at one instant it comes before every other event (a tick there can use it). The
+    A reading is taken from the pose (and the target body's position, ``closed_loop``) of the
+    physics step at or before its instant, as a MoCap frame is; at one instant it comes before every other event (a tick there can use it). The
     physics steps before each event are recomputed from ``start_ns`` on the ``step_ns`` grid.
     """
     times, kinds, indices, _ = schedule
