@@ -399,7 +399,8 @@ class KheperaPhysics:
         self._target_pos[1] = y
 
     def target_position(self) -> tuple[float, float]:
-        """Where the target body is now: (x, y) [m] (its mocap position)."""
+        """Where the target body is now: (x, y) [m], its mocap position as ``place_markers``,
+        ``follow_target``, ``reset`` and ``step`` last set it."""
         return self._target_xy
 
     def reset(self, x_m: float, y_m: float, heading_rad: float, speed_mps: float = 0.0) -> None:
