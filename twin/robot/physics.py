@@ -280,7 +280,8 @@ class KheperaPhysics:
 
     timestep_s: physics time step [s], > 0. Every robot contact's solref time constant is raised
         to max(model value, 2 x timestep_s) so the soft contacts stay stable at long steps.
-    scene_xml: MJCF scene that includes ``khepera4.xml`` and defines the marker sites.
+    scene_xml: MJCF scene that includes ``khepera4.xml`` and defines the mocap body ``target``
+        with the marker sites.
     robot_model: the robot's true parameters (scenario ``[robot_model]``), written into the
         compiled model where they differ from the MJCF (``robot_model.apply_robot_model``).
     ideal: ideal actuation (``ideal = true``, ``make_ideal``): no set-point clamp, no torque

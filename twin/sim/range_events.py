@@ -17,8 +17,9 @@ def with_range_captures(
     """``loop_schedule``'s arrays with a RANGE event for reading n at ``capture_ns[n]`` [ns].
 
     A reading is taken from the pose (and the target body's position, ``closed_loop``) of the
-    physics step at or before its instant, as a MoCap frame is; at one instant it comes before every other event (a tick there can use it). The
-    physics steps before each event are recomputed from ``start_ns`` on the ``step_ns`` grid.
+    physics step at or before its instant, as a MoCap frame is; at one instant it comes before
+    every other event (a tick there can use it). The physics steps before each event are
+    recomputed from ``start_ns`` on the ``step_ns`` grid.
     """
     times, kinds, indices, _ = schedule
     capture_ns = np.asarray(capture_ns, dtype=np.int64)
