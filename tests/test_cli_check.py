@@ -169,3 +169,16 @@ def test_negative_delta_exits_2_naming_the_key(capsys):
     code = main(["check", "--set", "controller.delta=-0.5"])
     err = capsys.readouterr().err
     assert code == EXIT_INVALID and "controller.delta" in err and "-0.5" in err and "> 0" in err
+
+
+@pytest.mark.parametrize("law", ["blf", "blf_robust"])
+def test_no_certificate_holds_for_a_moving_target(law, capsys):
+    """The paper's analysis (and blf_robust's) assume a still target: a moving one is never
+    certified, and the reason says why (exit 1)."""
+    code = main(["check", str(PAPER_MULTI), "--set", f"controller.law={law}", "--set",
+                 "target.motion=constant_velocity", "--set", "target.velocity_mps=[0.1, 0.0]"])
+    out = capsys.readouterr().out
+    assert code == EXIT_FAILED and "NOT CERTIFIED" in out
+    assert "assume a still target" in out
+    assert main(["check", str(PAPER_MULTI), "--set", f"controller.law={law}"]) in (
+        EXIT_OK, EXIT_FAILED)

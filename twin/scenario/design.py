@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Any
 
@@ -27,8 +28,28 @@ def _optional(value: float) -> float | None:
     return None if value is None or math.isnan(value) else float(value)
 
 
+MOVING_TARGET_REASON = ("the target moves (target.motion = {motion!r}): the paper's analysis, "
+                        "and this certificate, assume a still target; safety is measured only")
+"""Why no certificate holds for a moving target (``docs/moving-target.md``)."""
+
+
+def _still_target_only(cert, scenario: Scenario):
+    """``cert`` as it stands for a still target; for a moving one, not certified with the reason
+    added (every quantity stays the still-target analysis's, for reference)."""
+    motion = scenario.target.motion
+    if motion == "still":
+        return cert
+    return dataclasses.replace(cert, certified=False, reasons=(
+        *cert.reasons, MOVING_TARGET_REASON.format(motion=motion)))
+
+
 def certificate_for(scenario: Scenario) -> Certificate:
-    """The design certificate of a scenario on a Khepera IV (d_w, wheel limit from hardware.py)."""
+    """The design certificate of a scenario on a Khepera IV (d_w, wheel limit from hardware.py);
+    never certified for a moving target (``MOVING_TARGET_REASON``)."""
+    return _still_target_only(_paper_certificate(scenario), scenario)
+
+
+def _paper_certificate(scenario: Scenario) -> Certificate:
     c = scenario.controller
     return certify(
         scenario.circles,
@@ -80,8 +101,9 @@ def robust_certificate_for(scenario: Scenario) -> RobustCertificate:
     model = scenario.robot_model
     plant = Plant(1.0 / scenario.controller.rate_hz, scenario.link.latency_s, WHEEL_BASE_M,
                   MAX_WHEEL_SPEED_MPS, model.wheel_accel_limit_radps2 * model.wheel_radius_m)
-    return certify_robust(law.params, scenario.initial_range_m, scenario.initial_bearing_rad,
-                          plant, sensor_model(scenario))
+    return _still_target_only(
+        certify_robust(law.params, scenario.initial_range_m, scenario.initial_bearing_rad,
+                       plant, sensor_model(scenario)), scenario)
 
 
 def law_certificate(scenario: Scenario) -> dict[str, Any] | None:
