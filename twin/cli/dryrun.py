@@ -47,7 +47,7 @@ def run(args: argparse.Namespace) -> int:
         scenario_path=str(args.scenario), overrides=tuple(args.overrides),
         tolerance_m=args.tolerance_m, record=not args.no_record, body=args.body,
         max_wheel_units=args.max_wheel_units, schedule=args.schedule or "scenario",
-        robot_server=args.robot_server,
+        robot_server=args.robot_server, target_body=args.target_body,
     )
     out_dir = prepare_run_dir(scenario, args.out, overwrite=args.overwrite,
                               command="twin dryrun")

@@ -44,6 +44,10 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 def add_lab_arguments(parser: argparse.ArgumentParser) -> None:
     """Options shared by ``twin lab`` and ``twin dryrun``."""
     parser.add_argument("--body", default="khepera", help="rigid-body name of the robot in QTM")
+    parser.add_argument("--target-body", default=None, metavar="NAME",
+                        help="rigid-body name of the target in QTM: the controller ranges to "
+                        "its measured position (lab.target_body; default: the scenario's fixed "
+                        "H; twin dryrun names it 'target' when the target moves)")
     parser.add_argument("--max-wheel-units", type=int, default=MAX_SPEED_UNITS,
                         help=f"wheel clamp [speed units] (default {MAX_SPEED_UNITS})")
     parser.add_argument("--schedule", choices=("grid", "scenario"), default=None,
@@ -81,7 +85,7 @@ def run(args: argparse.Namespace) -> int:
     robot_host, robot_port = parse_endpoint(args.robot, DEFAULT_ROBOT_PORT, "--robot")
     config = RunnerConfig(qtm_host=qtm_host, qtm_port=qtm_port, robot_host=robot_host,
                           robot_port=robot_port, body=args.body,
-                          max_wheel_units=args.max_wheel_units,
+                          target_body=args.target_body, max_wheel_units=args.max_wheel_units,
                           schedule=args.schedule or "grid")
     claimed: list[Path] = []
 

@@ -1,4 +1,5 @@
-"""Frames of one rigid body from the stock ``qtm-rt`` client, for the lab runner."""
+"""Frames of one rigid body (and optionally the target's body) from the stock ``qtm-rt`` client,
+for the lab runner."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ from twin.errors import LabError
 from twin.robot.mocap import MocapFrame
 from twin.units import MM_PER_M, NS_PER_S
 
-__all__ = ["FrameReceiver", "LabError", "body_index"]
+__all__ = ["FrameReceiver", "LabError", "body_index", "body_xy"]
 
 
 def body6d_to_pose(position_mm: tuple[float, ...], rotation: tuple[float, ...]
@@ -35,15 +36,33 @@ def body_index(xml_text: str | bytes, name: str) -> int:
     return names.index(name)
 
 
+def body_xy(bodies: Any, index: int | None) -> tuple[float, float]:
+    """(x, y) [m] of body ``index`` of a packet's 6D bodies; NaN when not tracked (no index, no
+    such body in the packet, or QTM lost it this frame)."""
+    if index is None or index >= len(bodies):
+        return math.nan, math.nan
+    position, rotation = bodies[index]
+    x, y, _z, yaw = body6d_to_pose(tuple(position), tuple(rotation.matrix))
+    if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(yaw)):
+        return math.nan, math.nan
+    return x, y
+
+
 class FrameReceiver:
     """The ``on_packet`` callback: keeps the newest frame of one body, with its arrival time.
 
     ``arrival_ns`` of the frames it returns is on the runner's clock (monotonic ns since ``t0``);
     ``capture_ns`` is QTM's timestamp [ns] on QTM's own clock. Arrivals are read on ``clock``.
+    ``target_index``: the index of the target's body in the 6D data (``lab.target_body``);
+    each frame then carries the target's position of the same packet in ``target_x_m``,
+    ``target_y_m`` [m] (NaN when QTM lost the target that frame); None: NaN always (the
+    controller uses the scenario's fixed H).
     """
 
-    def __init__(self, body_index: int, clock: Clock = WALL) -> None:
+    def __init__(self, body_index: int, clock: Clock = WALL,
+                 target_index: int | None = None) -> None:
         self.body_index = body_index
+        self.target_index = target_index
         self.clock = clock
         self.t0_ns: int | None = None
         self.newest: MocapFrame | None = None  # arrival_ns absolute (monotonic)
@@ -61,8 +80,9 @@ class FrameReceiver:
         position, rotation = got[1][self.body_index]
         x, y, _, yaw = body6d_to_pose(tuple(position), tuple(rotation.matrix))
         valid = math.isfinite(x) and math.isfinite(y) and math.isfinite(yaw)
+        tx, ty = body_xy(got[1], self.target_index)
         frame = MocapFrame(int(packet.framenumber), int(packet.timestamp) * 1000, now,
-                           x, y, yaw, valid)
+                           x, y, yaw, valid, tx, ty)
         if self.newest is not None and self.t0_ns is not None:
             self.max_gap_s = max(self.max_gap_s, (now - self.newest.arrival_ns) / NS_PER_S)
         self.newest = frame

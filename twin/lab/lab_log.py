@@ -31,7 +31,9 @@ TICKS_CSV = "ticks.csv"
 WHEELS_CSV = "wheels.csv"
 FRAMES_CSV = "frames.csv"
 TICK_COLUMNS = ("k", "t_s", "frame_number", "frame_stamp_s", "frame_arrival_s", "send_s",
-                "left_units", "right_units")
+                "left_units", "right_units", "target_x_m", "target_y_m")
+"""Per tick; ``target_x_m``, ``target_y_m``: the target's position in the frame the controller
+used [m], empty where the target is not tracked (no ``lab.target_body``) or was lost."""
 WHEEL_COLUMNS = ("send_s", "recv_s", "left_units", "right_units")
 FRAME_COLUMNS = ("recv_s", "frame_number", "stamp_s", "x_m", "y_m", "z_m", "roll_rad",
                  "pitch_rad", "yaw_rad", "valid")
@@ -108,9 +110,13 @@ class LabLog:
         ``arrival_ns`` since t0, or None) and the command sent at ``send_ns`` (since t0)."""
         if frame is None:
             used: tuple[Any, ...] = (-1, math.nan, math.nan)
+            target: tuple[float, float] = (math.nan, math.nan)
         else:
             used = (frame.frame_number, frame.capture_ns / NS_PER_S, frame.arrival_ns / NS_PER_S)
-        self._write(TICKS_CSV, (k, t_ns / NS_PER_S, *used, send_ns / NS_PER_S, left, right))
+            target = (float(getattr(frame, "target_x_m", math.nan)),
+                      float(getattr(frame, "target_y_m", math.nan)))
+        self._write(TICKS_CSV, (k, t_ns / NS_PER_S, *used, send_ns / NS_PER_S, left, right,
+                                *target))
 
     def reading(self, send_s: float, recv_s: float, left: int, right: int) -> None:
         """An ``E`` reply: send and receive times on the monotonic clock [s]."""

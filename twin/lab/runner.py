@@ -105,6 +105,7 @@ class LabRunner:
         self._disconnected = False
         self._connected = False
         self.body = -1  # index of the body in QTM's 6D data, known after connect
+        self.target_body: int | None = None  # index of lab.target_body, when it is set
         self.interrupted_by: str | None = None  # set by a signal handler before it cancels
 
     def attach(self, sinks: Sequence[TraceSink], log: LabLog | None) -> None:
@@ -139,6 +140,8 @@ class LabRunner:
                             "GetParameters 6D")
         try:
             self.body = body_index(xml, cfg.body)
+            if cfg.target_body is not None:
+                self.target_body = body_index(xml, cfg.target_body)
         except (LabError, ET.ParseError) as error:
             raise LabConnectError(f"{qtm_at}: {error}") from None
         robot_at = f"the robot at {cfg.robot_host}:{cfg.robot_port}"
@@ -163,7 +166,7 @@ class LabRunner:
         self.link = (RecordingStream(self.robot, cfg.reply_timeout_s, self.log, self.clock)
                      if self.log else RobotStream(self.robot, cfg.reply_timeout_s, self.clock))
         self.link.start()
-        self.receiver = FrameReceiver(self.body, self.clock)
+        self.receiver = FrameReceiver(self.body, self.clock, self.target_body)
         await _within(self.qtm.stream_frames(frames=cfg.stream, components=["6d"],
                                              on_packet=self._on_packet),
                       cfg.connect_timeout_s, f"QTM at {cfg.qtm_host}:{cfg.qtm_port}",

@@ -16,6 +16,9 @@ class RunnerConfig:
     qtm_host, qtm_port: QTM RT server (little-endian port, 22223 by default).
     robot_host, robot_port: the robot's command server (docs/robot-protocol.md).
     body: rigid-body name of the robot in QTM's 6D settings.
+    target_body: rigid-body name of the target in QTM's 6D settings (``lab.target_body``): each
+      frame then carries the target's measured position, which the controller ranges to; None
+      (the default): the scenario's fixed H.
     max_wheel_units: wheel clamp [speed units], at most 1200.
     robot_timeout_s: on-robot command timeout set at connect [s]; None: max(0.25, 5 T_c).
     preflight_timeout_s: how long to wait for the first valid frame of the body [s].
@@ -31,6 +34,7 @@ class RunnerConfig:
     robot_host: str = "127.0.0.1"
     robot_port: int = rp.DEFAULT_ROBOT_PORT
     body: str = "khepera"
+    target_body: str | None = None
     max_wheel_units: int = MAX_SPEED_UNITS
     robot_timeout_s: float | None = None
     preflight_timeout_s: float = 5.0
@@ -43,5 +47,10 @@ class RunnerConfig:
         if not 0 < self.max_wheel_units <= MAX_SPEED_UNITS:
             raise ScenarioError("lab.max_wheel_units", self.max_wheel_units,
                                 f"must be in (0, {MAX_SPEED_UNITS}] speed units")
+        if self.target_body is not None and (not self.target_body.strip()
+                                             or self.target_body == self.body):
+            raise ScenarioError("lab.target_body", self.target_body,
+                                f"must be a non-empty body name other than lab.body "
+                                f"({self.body!r})")
         if self.schedule not in ("grid", "scenario"):
             raise ScenarioError("lab.schedule", self.schedule, "must be 'grid' or 'scenario'")

@@ -35,7 +35,8 @@ from functools import lru_cache
 
 import numpy as np
 
-from twin.qtm.protocol import Body6D
+from twin.qtm.protocol import Body6D, pose_to_body6d
+from twin.scenario.target_motion import TargetPath
 from twin.units import MM_PER_M
 
 NOISE_STREAM = 0x6D
@@ -44,6 +45,8 @@ BLOCK = 1024
 """Frames whose unit normals are drawn together: frame n's are row n % BLOCK of the block
 seeded with (seed, NOISE_STREAM, n // BLOCK), so they depend on (seed, n) alone and cost a
 generator only once per BLOCK frames (a generator per frame took 70 us on the server's loop)."""
+TARGET_NOISE_STREAM = 0x7D
+"""Third seed word of the target body's pose noise: independent of the robot's."""
 
 
 @dataclass(frozen=True)
@@ -51,7 +54,8 @@ class PoseNoise:
     """Standard deviations of the 6D pose noise and the seed.
 
     position_m: x and y [m]; yaw_rad: heading [rad]; z_m: height [m]; tilt_rad: roll and pitch
-    [rad]; seed: the scenario's seed.
+    [rad]; seed: the scenario's seed; stream: third seed word (``NOISE_STREAM`` for the robot,
+    ``TARGET_NOISE_STREAM`` for the target's body).
     """
 
     position_m: float = 0.0003
@@ -59,6 +63,7 @@ class PoseNoise:
     z_m: float = 0.0003
     tilt_rad: float = math.radians(0.2)
     seed: int = 0
+    stream: int = NOISE_STREAM
 
 
 def rotation_rpy(roll: float, pitch: float, yaw: float) -> tuple[float, ...]:
@@ -79,7 +84,8 @@ def noisy_body(x_m: float, y_m: float, z_m: float, yaw_rad: float, noise: PoseNo
     planar: also add the x, y, yaw noise (True before the clock starts; after it, the scenario's
     MoCap model has already added it).
     """
-    e = _unit_normals(int(noise.seed) & 0xFFFFFFFF, int(frame) // BLOCK)[int(frame) % BLOCK]
+    e = _unit_normals(int(noise.seed) & 0xFFFFFFFF, int(frame) // BLOCK,
+                      int(noise.stream))[int(frame) % BLOCK]
     if planar:
         x_m += noise.position_m * e[0]
         y_m += noise.position_m * e[1]
@@ -89,8 +95,19 @@ def noisy_body(x_m: float, y_m: float, z_m: float, yaw_rad: float, noise: PoseNo
     return Body6D((x_m * MM_PER_M, y_m * MM_PER_M, z * MM_PER_M), rotation)
 
 
-@lru_cache(maxsize=4)
-def _unit_normals(seed: int, block: int) -> tuple[tuple[float, ...], ...]:
+def target_body(path: TargetPath, noise: PoseNoise, capture_ns: int, frame: int) -> Body6D:
+    """The target's 6D body in frame ``frame`` captured at ``capture_ns`` [ns]: exactly at H
+    (z = 0, yaw = 0) for a still target; at H(t) = ``path.position(capture_ns / 1e9)`` with
+    ``noise`` (x, y, yaw, z, tilt; give it ``stream=TARGET_NOISE_STREAM``) for a moving one."""
+    x, y = path.position(capture_ns / 1e9)
+    if not path.moving:
+        return pose_to_body6d(x, y, 0.0, 0.0)
+    return noisy_body(x, y, 0.0, 0.0, noise, frame, planar=True)
+
+
+@lru_cache(maxsize=8)
+def _unit_normals(seed: int, block: int,
+                  stream: int = NOISE_STREAM) -> tuple[tuple[float, ...], ...]:
     """BLOCK rows of 6 standard normals: frames block * BLOCK ... (block + 1) * BLOCK - 1."""
-    rng = np.random.default_rng((seed, NOISE_STREAM, block))
+    rng = np.random.default_rng((seed, stream, block))
     return tuple(tuple(row) for row in rng.standard_normal((BLOCK, 6)).tolist())

@@ -21,6 +21,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import csv
+import dataclasses
 import itertools
 import json
 import math
@@ -51,7 +52,9 @@ SERVE_LINGER_S = 0.5
 @dataclass(frozen=True)
 class DryRunOptions:
     """What ``twin dryrun`` was asked: scenario file and overrides (passed on to ``twin
-    serve`` verbatim), closest-approach tolerance [m], whether to write run.rrd / run.mcap."""
+    serve`` verbatim), closest-approach tolerance [m], whether to write run.rrd / run.mcap;
+    ``target_body``: the target's body name, streamed by the stand-in and read by the lab runner
+    (``lab.target_body``; None: not tracked, unless the target moves, ``with_target_body``)."""
 
     scenario_path: str
     overrides: tuple[str, ...]
@@ -61,6 +64,18 @@ class DryRunOptions:
     max_wheel_units: int = 1200
     schedule: str = "scenario"
     robot_server: str = "python"
+    target_body: str | None = None
+
+
+def with_target_body(options: DryRunOptions, scenario: Scenario) -> DryRunOptions:
+    """``options`` with the target's body named when the scenario's target moves (the lab can
+    range to a moving H only through the MoCap; ``DEFAULT_TARGET_BODY``)."""
+    from twin.scenario.target_motion import target_path
+    from twin.standin.serve import DEFAULT_TARGET_BODY
+
+    if options.target_body is None and target_path(scenario).moving:
+        return dataclasses.replace(options, target_body=DEFAULT_TARGET_BODY)
+    return options
 
 
 def offline_run(scenario: Scenario, out_dir: Path) -> dict[str, Any]:
@@ -97,6 +112,8 @@ class ServeProcess:
         argv += ["--host", "127.0.0.1", "--qtm-port", "0", "--robot-port", "0", "--body", body,
                  "--linger-s", str(SERVE_LINGER_S), "--truth", str(twin_dir / "truth.csv"),
                  "--robot-server", options.robot_server]
+        if options.target_body:
+            argv += ["--target-body", options.target_body]
         self.log_path = twin_dir / "serve.log"
         self._log = self.log_path.open("w", encoding="utf-8")
         self.process = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=self._log,
@@ -248,7 +265,7 @@ def lab_config(options: DryRunOptions, qtm: tuple[str, int], robot: tuple[str, i
     """The lab runner's settings of a dry-run against the stand-in at ``qtm`` and ``robot``."""
     return RunnerConfig(qtm_host=qtm[0], qtm_port=qtm[1], robot_host=robot[0],
                         robot_port=robot[1], body=options.body,
-                        max_wheel_units=options.max_wheel_units, schedule=options.schedule)
+                        target_body=options.target_body, max_wheel_units=options.max_wheel_units, schedule=options.schedule)
 
 
 def lab_in_process(served: Scenario, lab: Scenario, options: DryRunOptions, out_dir: Path,
@@ -263,6 +280,7 @@ def lab_in_process(served: Scenario, lab: Scenario, options: DryRunOptions, out_
 
     async def both() -> LabRunner:
         server = TwinServer(served, ServeConfig(qtm_port=0, robot_port=0, body=options.body,
+                                                target_body=options.target_body,
                                                 linger_s=SERVE_LINGER_S), clock)
         await server.start()
         try:
@@ -288,6 +306,7 @@ def run_dryrun(scenario: Scenario, options: DryRunOptions, out_dir: Path,
     ``clock`` both in this process on it; returns (lab summary, dry-run report)."""
     from twin.lab.session import execute_lab
 
+    options = with_target_body(options, scenario)
     offline = offline_run(scenario, out_dir / "offline")
     if clock is not None:
         lab = lab_in_process(scenario, scenario, options, out_dir, clock)

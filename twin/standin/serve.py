@@ -8,6 +8,10 @@ start on, MoCap frame n is captured at n T_m and published to
 the QTM clients at its arrival time n T_m + latency, with the scenario's noise and occlusion (an
 occluded frame goes out as NaN body). A wheel command received at wall time t enters the Plant's
 command link at t, so it takes effect ``link.latency_s`` later, exactly as in offline runs.
+The target is streamed as a second 6D body (``target_body``; always for a moving ``[target]``,
+named ``"target"`` unless told otherwise): a still one exactly at H, a moving one at
+``target_path(scenario)`` at each frame's capture instant with the 6D pose noise of its own
+stream (``TARGET_NOISE_STREAM``; x, y, yaw, z, tilt; yaw 0 = the post's +x along the world's).
 The true pose at every frame's capture instant is kept as ground truth (``truth.csv``, one row
 per published frame, on request). "Wall time" is the injected clock's (the monotonic wall
 clock in ``twin serve``; a ``VirtualClock`` when a test or an in-process dry-run drives it).
@@ -33,13 +37,14 @@ from twin.qtm import protocol as qp
 from twin.qtm.config import DEFAULT_SAVE_DIR
 from twin.qtm.discovery import DISCOVERY_PORT, DiscoveryResponder, default_info
 from twin.qtm.params import CAMERA_COUNT
-from twin.qtm.pose_noise import PoseNoise, noisy_body
+from twin.qtm.pose_noise import TARGET_NOISE_STREAM, PoseNoise, noisy_body, target_body
 from twin.qtm.server import DEFAULT_QTM_PORT, MarkerNoise, QtmServer, QtmServerConfig
 from twin.robot.drive import from_speed_units
 from twin.robot.dspic import PERIOD_S, DsPicSpeedCounter
 from twin.robot.mocap import MocapFrame
 from twin.scenario import Scenario
 from twin.scenario.streams import RunGenerators
+from twin.scenario.target_motion import target_path
 from twin.sim.plant import Plant
 from twin.standin.robot_server import RobotServerConfig, make_robot_server
 from twin.standin.truth import write_truth
@@ -49,6 +54,8 @@ LOG = logging.getLogger("twin.standin.serve")
 
 BODY_HEIGHT_M = 0.058
 """z of the robot's rigid-body origin reported to QTM clients [m] (top of the 58 mm shell)."""
+DEFAULT_TARGET_BODY = "target"
+"""Name of the target's body when the target moves and no ``target_body`` is given."""
 
 
 
@@ -59,7 +66,8 @@ class ServeConfig:
     host: bind address of both servers (loopback unless told otherwise).
     qtm_port, robot_port: TCP ports; 0 picks free ones.
     body: rigid-body name of the robot; target_body: name of a tracked target body (None: the
-      target is not tracked and only the robot is streamed).
+      target is not tracked and only the robot is streamed, unless it moves: then it is
+      streamed as ``"target"``, ``DEFAULT_TARGET_BODY``).
     start: ``"command"`` (the clock starts at the first non-zero wheel command) or ``"now"``.
     linger_s: how long both servers stay up after the scenario ended [s].
     robot_timeout_ms: initial on-robot command timeout [ms] (clients set theirs with ``T``).
@@ -101,8 +109,10 @@ class TwinServer:
         if self.config.start not in ("command", "now"):
             raise ScenarioError("serve.start", self.config.start, "must be 'command' or 'now'")
         self.plant = Plant(scenario, RunGenerators.from_seed(scenario.seed))
-        names = (self.config.body,) + ((self.config.target_body,) if self.config.target_body
-                                       else ())
+        self.target = target_path(scenario)
+        self.target_body = self.config.target_body or (
+            DEFAULT_TARGET_BODY if self.target.moving else None)
+        names = (self.config.body,) + ((self.target_body,) if self.target_body else ())
         self.qtm = QtmServer(QtmServerConfig(
             host=self.config.host, port=self.config.qtm_port, body_names=names,
             frequency_hz=scenario.mocap.rate_hz, capture_time_s=scenario.duration_s,
@@ -118,6 +128,9 @@ class TwinServer:
         mocap = scenario.mocap
         self.pose_noise = PoseNoise(mocap.position_noise_m, mocap.yaw_noise_rad, mocap.z_noise_m,
                                     mocap.tilt_noise_rad, scenario.seed)
+        self.target_noise = PoseNoise(mocap.position_noise_m, mocap.yaw_noise_rad,
+                                      mocap.z_noise_m, mocap.tilt_noise_rad, scenario.seed,
+                                      TARGET_NOISE_STREAM)
         self.discovery: DiscoveryResponder | None = None
         self.truth: list[tuple[float, ...]] = []
         self.commanded_units = (0, 0)
@@ -202,7 +215,7 @@ class TwinServer:
         while not self._started.is_set():
             self._pre_frames += 1
             bodies = self._bodies(noisy_body(x, y, BODY_HEIGHT_M, yaw, self.pose_noise,
-                                             self._pre_frames, planar=True))
+                                             self._pre_frames, planar=True), 0, self._pre_frames)
             stamp_us = round((self._pre_frames - 1) * period_s * 1e6)
             self.qtm.publish(qp.QtmFrame(stamp_us, self._pre_frames, bodies))
             delay = self._origin + self._pre_frames * period_s - self.clock.now()
@@ -249,11 +262,15 @@ class TwinServer:
             self.qtm.publish(self._qtm_frame(frame))
             self.truth.append((*captured.pop(n), float(not frame.valid), late_s))
 
-    def _bodies(self, robot: qp.Body6D) -> tuple[qp.Body6D, ...]:
-        if not self.config.target_body:
+    def _bodies(self, robot: qp.Body6D, capture_ns: int, number: int) -> tuple[qp.Body6D, ...]:
+        """The robot's body, then the target's (when streamed) at the capture instant."""
+        if not self.target_body:
             return (robot,)
-        target = self.scenario.target
-        return robot, qp.pose_to_body6d(target.x_m, target.y_m, 0.0, 0.0)
+        return robot, self.target_body6d(capture_ns, number)
+
+    def target_body6d(self, capture_ns: int, number: int) -> qp.Body6D:
+        """The target's 6D body of frame ``number`` captured at ``capture_ns`` [ns]."""
+        return target_body(self.target, self.target_noise, capture_ns, number)
 
     def _qtm_frame(self, frame: MocapFrame) -> qp.QtmFrame:
         """Frame n as QTM sends it: numbers continue after the pre-start frames; timestamps
@@ -265,15 +282,15 @@ class TwinServer:
         else:
             robot = qp.occluded_body()
         stamp_us = round((self._t0 - self._origin) * 1e6) + frame.capture_ns // 1000
-        return qp.QtmFrame(stamp_us, number, self._bodies(robot))
+        return qp.QtmFrame(stamp_us, number, self._bodies(robot, frame.capture_ns, number))
 
     def _truth_row(self, t_ns: int) -> tuple[float, ...]:
         """True state at a capture instant: t, pose, range, rim speeds, commanded units."""
         x, y, yaw = self.plant.physics.pose()
         left, right = self.plant.physics.wheel_speeds()
         self.dspic.observe(t_ns / NS_PER_S, left, right)
-        target = self.scenario.target
-        return (t_ns / NS_PER_S, x, y, yaw, math.hypot(x - target.x_m, y - target.y_m), left,
+        hx, hy = self.target.position(t_ns / NS_PER_S)
+        return (t_ns / NS_PER_S, x, y, yaw, math.hypot(x - hx, y - hy), left,
                 right, *self.commanded_units)
 
     # -- robot endpoint callbacks (on the loop thread) ---------------------------------------
