@@ -218,11 +218,13 @@ def leader_end(label: Label, centre: tuple[float, float], radius: float) -> tupl
     return cx + radius * math.cos(angle), cy + radius * math.sin(angle)
 
 
-def send_labels(rec: rr.RecordingStream, info: RunInfo, path_xy: np.ndarray | None) -> None:
-    """The circles' labels and their leader lines, static, placed off ``path_xy``."""
+def send_labels(rec: rr.RecordingStream, info: RunInfo, path_xy: np.ndarray | None,
+                px_per_m: float | None = None) -> None:
+    """The circles' labels and their leader lines, static, placed off ``path_xy`` (at the view
+    scale ``px_per_m``, None: the one ``info`` and ``path_xy`` give)."""
     g = info.geometry
     centre = tuple(float(v) for v in g["target_xy"])
-    labels = place_labels(info, path_xy)
+    labels = place_labels(info, path_xy, px_per_m)
     rec.log("world/circles/labels", rr.Points3D(
         [[lb.x_m, lb.y_m, 0.0] for lb in labels], radii=[0.012] * len(labels),
         colors=[list(lb.color) for lb in labels], labels=[lb.text for lb in labels],

@@ -9,6 +9,12 @@ where the robot does not drive, see ``rerun_labels.place_labels``) and
 tick), ``world/trail`` (its strips come per tick, see ``RerunSink``). Colours are
 mid-luminance so they read on the viewer's dark and light themes.
 
+A moving target (``target_track``): ``world/target`` and ``world/circles`` are frames whose
+Transform3D (translation H(t)) comes per tick, holding H and the circles drawn about the origin,
+so the circles stay centred on the moving H; their labels are placed in H's frame, off the
+robot's path relative to H, and move with them; ``world/target_trail`` is H's trail, drawn as
+the robot's. A still target is drawn as described above, with no per-tick rows.
+
 The labels are stored at open, away from the disc the robot starts in (a guess), and again at
 close away from the whole trail (the viewer shows the last), so at every instant of the run no
 part of the trail, the robot or a circle runs through a label. The 3D view draws no grid
@@ -35,8 +41,11 @@ from twin.recording import (
 from twin.recording.rerun_columns import EVENTS_SO_FAR, circle_points, time_column
 from twin.recording.rerun_labels import CIRCLES, send_labels
 from twin.recording.rerun_panels import AGGREGATION, Panel
+from twin.recording.target_track import relative_info, run_target_path
 from twin.trace.columns import Event, RunInfo
 
+TARGET_TRAIL = "world/target_trail"
+"""H's trail when the target moves (two-point strips per tick, as ``world/trail``)."""
 BODY_HEIGHT_M = 0.05
 HEADING_ARROW_M = 0.15
 def _rgb(color: RGB) -> list[int]:
@@ -47,7 +56,8 @@ def log_static_scene(rec: rr.RecordingStream, info: RunInfo, panels: Sequence[Pa
     """The fixed things: axes, target, the circles and their labels, the robot body and heading,
     the trail's style, the series' names and colours, the run info document."""
     g = info.geometry
-    hx, hy = (float(v) for v in g["target_xy"])
+    moving = run_target_path(info).moving
+    hx, hy = (0.0, 0.0) if moving else (float(v) for v in g["target_xy"])
     rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
     rec.log("world/target", rr.Points3D(
         [[hx, hy, 0.0]], radii=[0.03], colors=[_rgb(ARENA_TARGET_RGB)], labels=["H"]),
@@ -56,7 +66,10 @@ def log_static_scene(rec: rr.RecordingStream, info: RunInfo, panels: Sequence[Pa
         rec.log(f"world/circles/{name}", rr.LineStrips3D(
             [circle_points((hx, hy), float(g[key]))], radii=[0.004], colors=[_rgb(color)]),
             static=True)
-    send_labels(rec, info, None)
+    send_labels(rec, relative_info(info) if moving else info, None)
+    if moving:
+        rec.log(TARGET_TRAIL, rr.LineStrips3D.from_fields(
+            colors=[_rgb(ARENA_TARGET_RGB)], radii=[0.004]), static=True)
     rec.log("world/trail", rr.LineStrips3D.from_fields(
         colors=[_rgb(TRAIL_RGB)], radii=[0.004]), static=True)  # the strips come per tick
     body = float(g.get("body_radius_m", 0.07))

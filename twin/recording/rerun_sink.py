@@ -46,6 +46,7 @@ from twin.recording.rerun_columns import (
     time_column,
     vector_column,
 )
+from twin.recording.rerun_labels import arena_px_per_m
 from twin.recording.rerun_panels import (
     PANELS,
     Columns,
@@ -57,11 +58,20 @@ from twin.recording.rerun_panels import (
     run_panels,
 )
 from twin.recording.rerun_scene import (
+    TARGET_TRAIL,
     EventsSoFar,
     json_default,
     log_static_scene,
     send_events,
     send_labels,
+)
+from twin.recording.target_track import (
+    disc_points,
+    framing_info,
+    path_samples,
+    relative_info,
+    run_target_path,
+    target_xy_at,
 )
 from twin.trace.columns import RunInfo, TraceBlock
 
@@ -127,6 +137,9 @@ class RerunSink:
         self._info: RunInfo | None = None
         self._extents: dict[str, tuple[float, float]] = {}
         self._trail_points: list[np.ndarray] = []
+        self._target = run_target_path_or_none(None)
+        self._target_points: list[np.ndarray] = []
+        self._target_last: np.ndarray | None = None
         self._events = EventsSoFar()
         self._closed = False
         self._broken = False
@@ -135,8 +148,9 @@ class RerunSink:
     def open(self, info: RunInfo) -> None:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._panels = run_panels(info)
+        self._target = run_target_path_or_none(info)
         rec = rr.RecordingStream(APPLICATION_ID, recording_id=info.recording_id)
-        rec.save(self.path, default_blueprint=build_blueprint(info, self._panels))
+        rec.save(self.path, default_blueprint=self._blueprint(info, None))
         rec.send_recording_name(info.name)
         self._rec = rec
         self._info = info
@@ -214,10 +228,39 @@ class RerunSink:
         if self._info is None:
             return
         trail = np.concatenate(self._trail_points) if self._trail_points else None
-        send_labels(rec, self._info, trail)
+        if self._target is None:
+            send_labels(rec, self._info, trail)
+        else:  # labels in H's frame, off the robot's path relative to H, at the view's scale
+            relative = None if trail is None else trail - np.concatenate(self._target_points)
+            framed, points = self._framing(self._info, trail)
+            send_labels(rec, relative_info(self._info), relative,
+                        arena_px_per_m(framed, points))
         ranges = panel_ranges(self._panels, self._extents)
-        blueprint = build_blueprint(self._info, self._panels, y_ranges=ranges, path_xy=trail)
-        rec.send_blueprint(blueprint, make_active=True, make_default=True)
+        rec.send_blueprint(self._blueprint(self._info, trail, ranges), make_active=True,
+                           make_default=True)
+
+    def _blueprint(self, info: RunInfo, trail: np.ndarray | None,
+                   ranges: Mapping[str, tuple[float, float]] | None = None) -> Any:
+        """``build_blueprint``; with a moving target the top view frames H's whole path with
+        its desired circle, the robot's start and the robot's path (``trail``) when known."""
+        if self._target is None:
+            return build_blueprint(info, self._panels, y_ranges=ranges, path_xy=trail)
+        framed, points = self._framing(info, trail)
+        return build_blueprint(framed, self._panels, y_ranges=ranges, path_xy=points)
+
+    def _framing(self, info: RunInfo, trail: np.ndarray | None) -> tuple[RunInfo, np.ndarray]:
+        """A moving target's top view: ``info`` centred on, and the points [m] framing, H's
+        path with its desired circle, the robot's start and ``trail``."""
+        assert self._target is not None
+        g = info.geometry
+        seen = [disc_points(path_samples(self._target, info.duration_s), float(g["desired_m"]))]
+        robot = info.scenario.get("robot", {}) or {}
+        if "x_m" in robot and "y_m" in robot:
+            seen.append(np.array([[float(robot["x_m"]), float(robot["y_m"])]]))
+        if trail is not None:
+            seen.append(trail)
+        points = np.concatenate(seen)
+        return framing_info(info, points), points
 
     def _track(self, panel: Panel, values: np.ndarray) -> None:
         """Widen the panel's running extent by these rows'."""
@@ -275,4 +318,30 @@ class RerunSink:
         start = xy[0] if self._trail_last is None else self._trail_last
         self._trail_last = xy[-1].copy()
         chunks.append(Chunk.from_columns("world/trail", [times], [segment_column(start, xy)]))
+        if self._target is not None:
+            chunks += self._target_chunks(times, columns)
         rec.send_chunks(chunks)
+
+    def _target_chunks(self, times: rr.TimeColumn, columns: Columns) -> list[Chunk]:
+        """A moving H: the translation of ``world/target`` and ``world/circles`` per row, and
+        H's trail, one two-point strip per row (as the robot's)."""
+        assert self._target is not None
+        hxy = target_xy_at(columns, self._target)
+        self._target_points.append(hxy[::5].copy())  # beside the robot's trail points
+        h3 = np.column_stack([hxy, np.zeros(len(hxy))])
+        start = h3[0] if self._target_last is None else self._target_last
+        self._target_last = h3[-1].copy()
+        translation = rr.Transform3D.descriptor_translation()
+        return [
+            Chunk.from_columns("world/target", [times], [vector_column(translation, h3)]),
+            Chunk.from_columns("world/circles", [times], [vector_column(translation, h3)]),
+            Chunk.from_columns(TARGET_TRAIL, [times], [segment_column(start, h3)]),
+        ]
+
+
+def run_target_path_or_none(info: RunInfo | None) -> Any:
+    """The run's ``TargetPath`` when its target moves, else None (drawn static, as before)."""
+    if info is None:
+        return None
+    path = run_target_path(info)
+    return path if path.moving else None

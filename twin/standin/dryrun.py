@@ -265,7 +265,8 @@ def lab_config(options: DryRunOptions, qtm: tuple[str, int], robot: tuple[str, i
     """The lab runner's settings of a dry-run against the stand-in at ``qtm`` and ``robot``."""
     return RunnerConfig(qtm_host=qtm[0], qtm_port=qtm[1], robot_host=robot[0],
                         robot_port=robot[1], body=options.body,
-                        target_body=options.target_body, max_wheel_units=options.max_wheel_units, schedule=options.schedule)
+                        target_body=options.target_body,
+                        max_wheel_units=options.max_wheel_units, schedule=options.schedule)
 
 
 def lab_in_process(served: Scenario, lab: Scenario, options: DryRunOptions, out_dir: Path,

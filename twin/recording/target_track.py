@@ -1,0 +1,81 @@
+"""Where H is in a recording: the run's ``TargetPath`` from its RunInfo, and H at trace rows.
+
+Every recorder draws the target from ``twin.scenario.target_motion.target_path`` of the run's
+resolved scenario (the one path the plant, the QTM stand-in and the summary use), rebuilt here
+from ``RunInfo.scenario`` (a plain dict) and the run's seed and duration. Trace blocks that carry
+H themselves (columns ``target_x_m``, ``target_y_m``) are drawn from those instead. A still
+target (``moving`` False) is drawn exactly as before: static, at ``geometry["target_xy"]``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+
+from twin.scenario.target_motion import MOTION_KEYS, TargetPath, still_path, target_path
+from twin.trace.columns import RunInfo
+
+TARGET_COLUMNS = ("target_x_m", "target_y_m")
+"""Trace columns holding H [m], where the loop records it (used before the path when present)."""
+TARGET_FRAME = "target"
+"""The target's frame in run.mcap (``world`` -> ``target``) and its entity in run.rrd."""
+
+
+def run_target_path(info: RunInfo) -> TargetPath:
+    """H(t) of the run described by ``info`` (``target_path`` of its resolved scenario)."""
+    table = dict(info.scenario.get("target", {}) or {})
+    motion = table.get("motion", "still") or "still"
+    if motion == "still":
+        hx, hy = (float(v) for v in info.geometry["target_xy"])
+        return still_path(hx, hy)
+    fields: dict[str, Any] = {key: None for keys in MOTION_KEYS.values() for key in keys}
+    fields.update(table)
+    scenario = SimpleNamespace(target=SimpleNamespace(**fields), seed=int(info.seed),
+                               duration_s=float(info.duration_s))
+    return target_path(scenario)
+
+
+def target_xy_at(columns: Mapping[str, np.ndarray], path: TargetPath) -> np.ndarray:
+    """H at each row of a block (n, 2) [m]: the block's ``TARGET_COLUMNS`` when it has them,
+    else ``path`` at the rows' times ``t_ns`` [ns]."""
+    if all(name in columns for name in TARGET_COLUMNS):
+        return np.column_stack([np.asarray(columns[n], dtype=float) for n in TARGET_COLUMNS])
+    return path.positions(np.asarray(columns["t_ns"], dtype=np.int64) / 1e9)
+
+
+def path_samples(path: TargetPath, duration_s: float, step_s: float = 0.1) -> np.ndarray:
+    """H every ``step_s`` [s] over [0, duration_s], and at the end (m, 2) [m]."""
+    t = np.append(np.arange(0.0, max(duration_s, 0.0), step_s), max(duration_s, 0.0))
+    return path.positions(t)
+
+
+def disc_points(centres: np.ndarray, radius_m: float) -> np.ndarray:
+    """Four points on each circle of ``radius_m`` about the (m, 2) ``centres`` (its extreme
+    x and y): a cloud whose bounding box holds every circle [m]."""
+    offsets = np.array([[radius_m, 0.0], [-radius_m, 0.0], [0.0, radius_m], [0.0, -radius_m]])
+    return (centres[:, None, :] + offsets[None, :, :]).reshape(-1, 2)
+
+
+def framing_info(info: RunInfo, points_xy: np.ndarray) -> RunInfo:
+    """``info`` with ``geometry["target_xy"]`` moved to the centre of the bounding box of
+    ``points_xy`` (m, 2) [m]: the top view centred on all a moving-target run shows."""
+    lo, hi = points_xy.min(axis=0), points_xy.max(axis=0)
+    centre = [float(v) for v in 0.5 * (lo + hi)]
+    return dataclasses.replace(info, geometry={**dict(info.geometry), "target_xy": centre})
+
+
+def relative_info(info: RunInfo) -> RunInfo:
+    """``info`` in H's frame: target at the origin, the robot's start relative to H(0); the
+    circle labels of a moving target are placed in it (they move with the circles)."""
+    hx, hy = (float(v) for v in info.geometry["target_xy"])
+    scenario = dict(info.scenario)
+    robot = dict(scenario.get("robot", {}) or {})
+    if "x_m" in robot and "y_m" in robot:
+        robot["x_m"], robot["y_m"] = float(robot["x_m"]) - hx, float(robot["y_m"]) - hy
+    scenario["robot"] = robot
+    return dataclasses.replace(info, scenario=scenario,
+                               geometry={**dict(info.geometry), "target_xy": [0.0, 0.0]})
