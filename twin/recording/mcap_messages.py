@@ -67,11 +67,13 @@ def _set_time(message: Any, t_ns: int) -> None:
     message.timestamp.seconds, message.timestamp.nanos = divmod(int(t_ns), NS_PER_S)
 
 
-def arena_update(info: RunInfo) -> SceneUpdate:
-    """Target sphere, the three circles as line loops, labels on the tops of their rims."""
+def arena_update(info: RunInfo, frame_id: str = WORLD_FRAME) -> SceneUpdate:
+    """Target sphere, the three circles as line loops, labels on the tops of their rims: in
+    ``world`` about H, or (a moving target) locked to the frame ``frame_id`` about its origin."""
     g = info.geometry
-    hx, hy = (float(v) for v in g["target_xy"])
-    entity = SceneEntity(frame_id=WORLD_FRAME, id="arena")
+    moving = frame_id != WORLD_FRAME
+    hx, hy = (0.0, 0.0) if moving else (float(v) for v in g["target_xy"])
+    entity = SceneEntity(frame_id=frame_id, id="arena", frame_locked=moving)
     entity.spheres.append(SpherePrimitive(
         pose=_pose(hx, hy), size=Vector3(x=0.05, y=0.05, z=0.05), color=_color(ARENA_TARGET_RGB)))
     entity.texts.append(TextPrimitive(pose=_pose(hx, hy, 0.05), billboard=True, font_size=14,
@@ -102,13 +104,15 @@ def robot_update(info: RunInfo) -> SceneUpdate:
     return SceneUpdate(entities=[entity])
 
 
-def trail_update(index: int, t_ns: int, xy: np.ndarray) -> SceneUpdate:
-    """Trail segment ``index``: a LINE_STRIP in ``world`` that stays (lifetime 0 = forever)."""
-    entity = SceneEntity(frame_id=WORLD_FRAME, id=f"trail/{index:06d}")
+def trail_update(index: int, t_ns: int, xy: np.ndarray, prefix: str = "trail",
+                 rgb: RGB = TRAIL_RGB) -> SceneUpdate:
+    """Trail segment ``index``: a LINE_STRIP in ``world`` that stays (lifetime 0 = forever);
+    ``prefix`` names the trail (``target_trail`` for a moving H's)."""
+    entity = SceneEntity(frame_id=WORLD_FRAME, id=f"{prefix}/{index:06d}")
     _set_time(entity, t_ns)
     entity.lines.append(LinePrimitive(
         type=LinePrimitive.LINE_STRIP, pose=_pose(), thickness=0.005,
-        points=[Point3(x=x, y=y) for x, y in xy.tolist()], color=_color(TRAIL_RGB)))
+        points=[Point3(x=x, y=y) for x, y in xy.tolist()], color=_color(rgb)))
     return SceneUpdate(entities=[entity])
 
 
@@ -133,11 +137,13 @@ def point_cloud(frame_id: str, xyz: np.ndarray, rgb: Sequence[RGB]) -> PointClou
     return cloud
 
 
-def arena_cloud(info: RunInfo, spacing_m: float = 0.01) -> PointCloud:
-    """The target and the three circles as points about ``spacing_m`` apart, in ``world``:
-    the arena in a form rerun displays (it does not convert ``SceneUpdate``)."""
+def arena_cloud(info: RunInfo, spacing_m: float = 0.01,
+                frame_id: str = WORLD_FRAME) -> PointCloud:
+    """The target and the three circles as points about ``spacing_m`` apart, in ``world``
+    (or about the origin of ``frame_id``, a moving target's frame): the arena in a form rerun
+    displays (it does not convert ``SceneUpdate``)."""
     g = info.geometry
-    hx, hy = (float(v) for v in g["target_xy"])
+    hx, hy = (0.0, 0.0) if frame_id != WORLD_FRAME else (float(v) for v in g["target_xy"])
     xyz, rgb = [np.array([[hx, hy, 0.0]])], [ARENA_TARGET_RGB]
     for key, _symbol, color in CIRCLES:
         radius = float(g[key])
@@ -146,7 +152,7 @@ def arena_cloud(info: RunInfo, spacing_m: float = 0.01) -> PointCloud:
         xyz.append(np.column_stack([hx + radius * np.cos(a), hy + radius * np.sin(a),
                                     np.zeros(count)]))
         rgb += [color] * count
-    return point_cloud(WORLD_FRAME, np.vstack(xyz), rgb)
+    return point_cloud(frame_id, np.vstack(xyz), rgb)
 
 
 def robot_cloud(info: RunInfo, count: int = 24) -> PointCloud:
@@ -172,6 +178,22 @@ def frame_transforms(columns: Mapping[str, np.ndarray]) -> FrameTransforms:
         tf.translation.x, tf.translation.y = x, y
         tf.rotation.z, tf.rotation.w = qz, qw
     return message
+
+
+def target_transform_messages(t_ns: Sequence[int], hxy: np.ndarray,
+                              frame_id: str) -> list[bytes]:
+    """One serialised ``foxglove.FrameTransforms`` per row: ``world`` -> ``frame_id`` (a
+    moving target's frame), translation (H_x, H_y, 0) [m] of ``hxy`` (n, 2), no rotation."""
+    message = FrameTransforms()
+    tf = message.transforms.add(parent_frame_id=WORLD_FRAME, child_frame_id=frame_id)
+    tf.rotation.w = 1.0
+    stamp, translation = tf.timestamp, tf.translation
+    out = []
+    for t, (x, y) in zip(t_ns, hxy.tolist(), strict=True):
+        stamp.seconds, stamp.nanos = divmod(int(t), NS_PER_S)
+        translation.x, translation.y = x, y
+        out.append(message.SerializeToString())
+    return out
 
 
 def frame_transform_messages(columns: Mapping[str, np.ndarray]) -> list[bytes]:

@@ -14,6 +14,12 @@ Channels (log and publish times are simulation times in integer nanoseconds):
   clouds (and ``/tf``) but not ``SceneUpdate``.
 - ``/events`` (``foxglove.Log``): the run's events (``name`` = kind, message ``kind: text``).
 
+A moving target (``target_track``) adds the frame ``target``: ``/tf`` carries, beside each
+tick's ``world`` -> ``robot``, a message ``world`` -> ``target`` (translation H(t)); the arena
+(``/scene/arena``, ``/points/arena``) is drawn about the origin of ``target`` (frame-locked), so
+H and its circles move; ``/scene/target_trail`` holds H's trail as ``/scene/trail`` holds the
+robot's. A still target gives exactly the channels and messages above.
+
 File metadata records ``run_info`` (at open) and ``summary`` (at close) hold JSON under ``json``.
 
 Protobuf, not JSON: rerun converts Foxglove *protobuf* messages into its own types (JSON channels
@@ -39,7 +45,7 @@ from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 from mcap_protobuf.schema import build_file_descriptor_set
 
-from twin.recording import BlockOutlet
+from twin.recording import ARENA_TARGET_RGB, BlockOutlet
 from twin.recording.mcap_messages import (
     LOG_LEVELS,
     ROBOT_FRAME,
@@ -51,6 +57,7 @@ from twin.recording.mcap_messages import (
     frame_transforms,
     robot_cloud,
     robot_update,
+    target_transform_messages,
     trail_update,
 )
 from twin.recording.mcap_metrics import (
@@ -60,6 +67,7 @@ from twin.recording.mcap_metrics import (
     encode_metrics,
     metrics_fields,
 )
+from twin.recording.target_track import TARGET_FRAME, run_target_path, target_xy_at
 from twin.trace.columns import RunInfo, TraceBlock, law_column
 
 TOPIC_TF = "/tf"
@@ -70,6 +78,7 @@ TOPIC_TRAIL = "/scene/trail"
 TOPIC_ARENA_POINTS = "/points/arena"
 TOPIC_ROBOT_POINTS = "/points/robot"
 TOPIC_EVENTS = "/events"
+TOPIC_TARGET_TRAIL = "/scene/target_trail"
 
 __all__ = [
     "LOG_LEVELS", "METRICS_FIELDS", "ROBOT_FRAME", "TOPIC_TF", "WORLD_FRAME", "McapSink",
@@ -103,6 +112,8 @@ class McapSink:
         self._codec = MetricsCodec()
         self._trail_last: np.ndarray | None = None
         self._trail_count = 0
+        self._target: Any = None
+        self._target_last: np.ndarray | None = None
 
     def open(self, info: RunInfo) -> None:
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -112,17 +123,24 @@ class McapSink:
         self._writer = writer
         self._delta = float(dict(info.scenario.get("controller", {})).get("delta", math.nan))
         self._codec = MetricsCodec(tuple(law_column(name) for name in info.law_columns))
-        for topic, message_class in (
+        path = run_target_path(info)
+        self._target = path if path.moving else None
+        arena_frame = WORLD_FRAME if self._target is None else TARGET_FRAME
+        topics = [
             (TOPIC_TF, FrameTransforms), (TOPIC_METRICS, self._codec.message_class),
             (TOPIC_ARENA, SceneUpdate), (TOPIC_ROBOT, SceneUpdate), (TOPIC_TRAIL, SceneUpdate),
             (TOPIC_ARENA_POINTS, PointCloud), (TOPIC_ROBOT_POINTS, PointCloud),
             (TOPIC_EVENTS, Log),
-        ):
+        ]
+        if self._target is not None:
+            topics.append((TOPIC_TARGET_TRAIL, SceneUpdate))
+        for topic, message_class in topics:
             self._channels[topic] = self._register(topic, message_class)
         writer.add_metadata("run_info", {"name": info.name, "json": json.dumps(_info_doc(info))})
-        self._send(TOPIC_ARENA, 0, arena_update(info).SerializeToString())
+        self._send(TOPIC_ARENA, 0, arena_update(info, arena_frame).SerializeToString())
         self._send(TOPIC_ROBOT, 0, robot_update(info).SerializeToString())
-        self._send(TOPIC_ARENA_POINTS, 0, arena_cloud(info).SerializeToString())
+        self._send(TOPIC_ARENA_POINTS, 0,
+                   arena_cloud(info, frame_id=arena_frame).SerializeToString())
         self._send(TOPIC_ROBOT_POINTS, 0, robot_cloud(info).SerializeToString())
         writer.flush()
         self._outlet = BlockOutlet(self._write_block, self.background, f"mcap-{self.path.name}")
@@ -195,10 +213,26 @@ class McapSink:
         xy = np.column_stack([columns["x_m"], columns["y_m"]])
         segment = xy if self._trail_last is None else np.vstack([self._trail_last, xy])
         self._trail_last = xy[-1:].copy()
+        if self._target is not None:
+            self._write_target(columns, t_ns)
         if len(segment) >= 2:
             update = trail_update(self._trail_count, t_ns[-1], segment)
             self._send(TOPIC_TRAIL, t_ns[-1], update.SerializeToString())
             self._trail_count += 1
+
+    def _write_target(self, columns: Mapping[str, np.ndarray], t_ns: list[int]) -> None:
+        """A moving H: ``world`` -> ``target`` per row on ``/tf``, and the block's H trail."""
+        add, tf = self._writer.add_message, self._channels[TOPIC_TF]
+        hxy = target_xy_at(columns, self._target)
+        for t, pose in zip(t_ns, target_transform_messages(t_ns, hxy, TARGET_FRAME),
+                           strict=True):
+            add(tf, t, pose, t)
+        segment = hxy if self._target_last is None else np.vstack([self._target_last, hxy])
+        self._target_last = hxy[-1:].copy()
+        if len(segment) >= 2:
+            update = trail_update(self._trail_count, t_ns[-1], segment, "target_trail",
+                                  ARENA_TARGET_RGB)
+            self._send(TOPIC_TARGET_TRAIL, t_ns[-1], update.SerializeToString())
 
 
 def _info_doc(info: RunInfo) -> dict[str, Any]:
