@@ -61,6 +61,9 @@ def plot_trajectory(columns: Mapping[str, np.ndarray], g: RunGeometry,
     fig = Figure(figsize=(8.6, 5.6), layout="constrained")
     ax = fig.add_subplot()
     hx, hy = g.target_xy
+    h_path = None if g.target_path is None else g.target_path.positions(columns["t_s"])
+    if h_path is not None:  # a moving H: its path, the circles about where it ends
+        hx, hy = (float(v) for v in h_path[-1])
     angle = np.linspace(0, 2 * math.pi, 361)
     circles = ((g.desired_m, "C_d", "r_d", DESIRED_RGB, "--"),
                (g.auxiliary_m, "C_a", "r_a", AUXILIARY_RGB, "-."),
@@ -78,8 +81,11 @@ def plot_trajectory(columns: Mapping[str, np.ndarray], g: RunGeometry,
                     bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.85})
     x, y = columns["x_m"], columns["y_m"]
     ax.plot(x, y, color=rgb01(ROBOT_RGB), lw=0.9, alpha=0.9, label="robot path")
-    ax.plot(hx, hy, marker="*", ms=13, color=rgb01(TARGET_RGB), ls="none", label="target H")
-    ax.annotate("H", (hx, hy), xytext=(6, -12), textcoords="offset points", fontsize=11)
+    if h_path is None:
+        ax.plot(hx, hy, marker="*", ms=13, color=rgb01(TARGET_RGB), ls="none", label="target H")
+        ax.annotate("H", (hx, hy), xytext=(6, -12), textcoords="offset points", fontsize=11)
+    else:
+        _target_path(ax, h_path)
     ax.plot(x[0], y[0], "o", ms=7, mfc="white", mec=rgb01(ROBOT_RGB), mew=1.5, label="start")
     _heading_arrow(ax, x[0], y[0], float(columns["heading_rad"][0]), g.desired_m)
     ax.plot(x[-1], y[-1], "s", ms=6, color=rgb01(ROBOT_RGB), label="end")
@@ -88,11 +94,14 @@ def plot_trajectory(columns: Mapping[str, np.ndarray], g: RunGeometry,
         ax.plot(x[entries], y[entries], "v", ms=6, color=rgb01(AUXILIARY_RGB),
                 label=f"entries into $C_a$ ({entries.size})")
     closest = int(np.argmin(columns["range_m"]))
-    ax.plot([hx, x[closest]], [hy, y[closest]], ":", color=rgb01(SAFETY_RGB), lw=1.0)
+    cx, cy = (hx, hy) if h_path is None else (float(v) for v in h_path[closest])
+    ax.plot([cx, x[closest]], [cy, y[closest]], ":", color=rgb01(SAFETY_RGB), lw=1.0)
     ax.plot(x[closest], y[closest], "x", ms=7, color=rgb01(SAFETY_RGB),
             label=f"closest approach {columns['range_m'][closest]:.3f} m")
     reach = max(g.desired_m, float(np.max(np.hypot(x - hx, y - hy))))
     pad = 0.08 * reach
+    if h_path is not None:  # the whole of H's path in view too
+        x, y = np.concatenate([x, h_path[:, 0]]), np.concatenate([y, h_path[:, 1]])
     ax.set_xlim(min(hx - g.desired_m, float(x.min())) - pad,
                 max(hx + g.desired_m, float(x.max())) + pad)
     ax.set_ylim(min(hy - g.desired_m, float(y.min())) - pad,
@@ -104,6 +113,17 @@ def plot_trajectory(columns: Mapping[str, np.ndarray], g: RunGeometry,
     ax.set_title(figure_title(g, summary), fontsize=10)
     ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=8, frameon=False)
     return fig if path is None else save_figure(fig, path)
+
+
+def _target_path(ax: Axes, h_path: np.ndarray) -> None:
+    """A moving H: its path (n, 2) [m] at the trace's rows, hollow at the start, filled at
+    the end (where the circles are drawn)."""
+    color = rgb01(TARGET_RGB)
+    ax.plot(h_path[:, 0], h_path[:, 1], "--", color=color, lw=1.1, label="target path H(t)")
+    ax.plot(*h_path[0], marker="*", ms=13, mfc="white", mec=color, ls="none", label="H at start")
+    ax.plot(*h_path[-1], marker="*", ms=13, color=color, ls="none", label="H at end")
+    ax.annotate("H", tuple(h_path[-1]), xytext=(6, -12), textcoords="offset points",
+                fontsize=11)
 
 
 def _heading_arrow(ax: Axes, x: float, y: float, heading: float, scale: float) -> None:

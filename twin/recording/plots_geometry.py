@@ -45,6 +45,8 @@ class RunGeometry:
     direction: str
     name: str
     kappa: float
+    target_path: Any = None
+    """H(t) (``TargetPath``) when the target moves, else None (H fixed at ``target_xy``)."""
 
     @property
     def goal_bearing_rad(self) -> float:
@@ -58,12 +60,16 @@ class RunGeometry:
 
     @classmethod
     def from_scenario(cls, scenario: Mapping[str, Any]) -> RunGeometry:
+        from twin.recording.target_track import scenario_target_path
         from twin.robot.hardware import MAX_WHEEL_SPEED_MPS
 
         target, circles = scenario.get("target", {}), scenario["circles"]
         controller, robot = scenario.get("controller", {}), scenario.get("robot", {})
+        target_xy = (float(target.get("x_m", 0.0)), float(target.get("y_m", 0.0)))
+        path = scenario_target_path(scenario, int(scenario.get("seed", 0)),
+                                    float(scenario.get("duration_s", 0.0)), target_xy)
         return cls(
-            target_xy=(float(target.get("x_m", 0.0)), float(target.get("y_m", 0.0))),
+            target_xy=target_xy, target_path=path if path.moving else None,
             desired_m=float(circles["desired_m"]),
             auxiliary_m=float(circles["auxiliary_m"]),
             safety_m=float(circles["safety_m"]),

@@ -27,16 +27,24 @@ TARGET_FRAME = "target"
 
 def run_target_path(info: RunInfo) -> TargetPath:
     """H(t) of the run described by ``info`` (``target_path`` of its resolved scenario)."""
-    table = dict(info.scenario.get("target", {}) or {})
+    hx, hy = (float(v) for v in info.geometry["target_xy"])
+    return scenario_target_path(info.scenario, int(info.seed), float(info.duration_s), (hx, hy))
+
+
+def scenario_target_path(scenario: Mapping[str, Any], seed: int, duration_s: float,
+                         still_xy: tuple[float, float]) -> TargetPath:
+    """H(t) of a resolved scenario as a plain dict (RunInfo.scenario, scenario.toml), with the
+    run's seed and duration [s]; a still target (no ``motion``, or ``"still"``) at
+    ``still_xy`` [m]."""
+    table = dict(scenario.get("target", {}) or {})
     motion = table.get("motion", "still") or "still"
     if motion == "still":
-        hx, hy = (float(v) for v in info.geometry["target_xy"])
-        return still_path(hx, hy)
+        return still_path(*still_xy)
     fields: dict[str, Any] = {key: None for keys in MOTION_KEYS.values() for key in keys}
     fields.update(table)
-    scenario = SimpleNamespace(target=SimpleNamespace(**fields), seed=int(info.seed),
-                               duration_s=float(info.duration_s))
-    return target_path(scenario)
+    view = SimpleNamespace(target=SimpleNamespace(**fields), seed=int(seed),
+                           duration_s=float(duration_s))
+    return target_path(view)
 
 
 def target_xy_at(columns: Mapping[str, np.ndarray], path: TargetPath) -> np.ndarray:
