@@ -84,6 +84,14 @@ def eye_height(info: RunInfo, path_xy: np.ndarray | None = None) -> float:
     return height
 
 
+def view_window(info: RunInfo, px_per_m: float) -> tuple[float, float, float, float]:
+    """The ground the top view shows (x0, y0, x1, y1) [m]: centred on ``target_xy``, at the
+    scale ``px_per_m`` [px/m] of a 1280x720 window."""
+    hx, hy = (float(v) for v in info.geometry["target_xy"])
+    half_w, half_h = 0.5 * ARENA_VIEW_PX[0] / px_per_m, 0.5 * ARENA_VIEW_PX[1] / px_per_m
+    return hx - half_w, hy - half_h, hx + half_w, hy + half_h
+
+
 def label_box(label: Label, px_per_m: float) -> tuple[float, float, float, float]:
     """The label's text box (x0, y0, x1, y1) [m] as the viewer draws it under its anchor point
     (``CHAR_PX``, ``LABEL_HEIGHT_PX``, ``LABEL_GAP_PX``), at a view scale ``px_per_m``."""
@@ -161,29 +169,30 @@ def _predicted_path(info: RunInfo) -> np.ndarray:
 
 
 def place_labels(info: RunInfo, path_xy: np.ndarray | None = None,
-                 px_per_m: float | None = None) -> tuple[Label, ...]:
+                 px_per_m: float | None = None,
+                 window: tuple[float, float, float, float] | None = None) -> tuple[Label, ...]:
     """The circles' labels, each anchored where its text box keeps the most clearance (up to
     ``CLEARANCE_M``) from the robot's path ``path_xy`` (m, 2) [m] (None: the disc it starts
     in, ``_predicted_path``), from every circle's rim, from H and from the labels placed
-    before it, inside the top view at 1280x720; among equally clear places the one nearest its
-    own circle (the shortest leader line)."""
+    before it, inside the top view at 1280x720 (or inside ``window`` (x0, y0, x1, y1) [m]);
+    among equally clear places the one nearest its own circle (the shortest leader line)."""
     g = info.geometry
     hx, hy = (float(v) for v in g["target_xy"])
     scale = px_per_m or arena_px_per_m(info, path_xy)
     half_h = 0.5 * ARENA_VIEW_PX[1] / scale
     half_w = 0.5 * ARENA_VIEW_PX[0] / scale
+    x0, y0, x1, y1 = window or (hx - half_w, hy - half_h, hx + half_w, hy + half_h)
     path = _predicted_path(info) if path_xy is None else np.asarray(path_xy, float)[:, :2]
     path = _visited_cells(path[np.isfinite(path).all(axis=1)])
-    gx, gy = np.meshgrid(np.linspace(hx - half_w, hx + half_w, 64),
-                         np.linspace(hy - half_h, hy + half_h, 40))
+    gx, gy = np.meshgrid(np.linspace(x0, x1, 64), np.linspace(y0, y1, 40))
     anchors = np.column_stack([gx.ravel(), gy.ravel()])
     taken: list[np.ndarray] = []
     out = []
     for text, radius, color in label_texts(info):
         boxes = np.array([label_box(Label(x, y, text, color), scale) for x, y in anchors])
         margin = 4.0 / scale  # keep the whole box 4 px inside the view
-        inside = ((boxes[:, 0] > hx - half_w + margin) & (boxes[:, 2] < hx + half_w - margin)
-                  & (boxes[:, 1] > hy - half_h + margin) & (boxes[:, 3] < hy + half_h - margin))
+        inside = ((boxes[:, 0] > x0 + margin) & (boxes[:, 2] < x1 - margin)
+                  & (boxes[:, 1] > y0 + margin) & (boxes[:, 3] < y1 - margin))
         clear = _box_point_distance(boxes, path, CLEARANCE_M)
         for _t, other_radius, _c in label_texts(info):
             clear = np.minimum(clear, _box_circle_distance(boxes, (hx, hy), other_radius) * 3)
@@ -219,12 +228,14 @@ def leader_end(label: Label, centre: tuple[float, float], radius: float) -> tupl
 
 
 def send_labels(rec: rr.RecordingStream, info: RunInfo, path_xy: np.ndarray | None,
-                px_per_m: float | None = None) -> None:
+                px_per_m: float | None = None,
+                window: tuple[float, float, float, float] | None = None) -> None:
     """The circles' labels and their leader lines, static, placed off ``path_xy`` (at the view
-    scale ``px_per_m``, None: the one ``info`` and ``path_xy`` give)."""
+    scale ``px_per_m`` and inside ``window``, None: the view ``info`` and ``path_xy`` give;
+    ``place_labels``)."""
     g = info.geometry
     centre = tuple(float(v) for v in g["target_xy"])
-    labels = place_labels(info, path_xy, px_per_m)
+    labels = place_labels(info, path_xy, px_per_m, window)
     rec.log("world/circles/labels", rr.Points3D(
         [[lb.x_m, lb.y_m, 0.0] for lb in labels], radii=[0.012] * len(labels),
         colors=[list(lb.color) for lb in labels], labels=[lb.text for lb in labels],

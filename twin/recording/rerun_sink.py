@@ -46,7 +46,7 @@ from twin.recording.rerun_columns import (
     time_column,
     vector_column,
 )
-from twin.recording.rerun_labels import arena_px_per_m
+from twin.recording.rerun_labels import arena_px_per_m, view_window
 from twin.recording.rerun_panels import (
     PANELS,
     Columns,
@@ -68,6 +68,7 @@ from twin.recording.rerun_scene import (
 from twin.recording.target_track import (
     disc_points,
     framing_info,
+    label_window,
     path_samples,
     relative_info,
     run_target_path,
@@ -233,8 +234,10 @@ class RerunSink:
         else:  # labels in H's frame, off the robot's path relative to H, at the view's scale
             relative = None if trail is None else trail - np.concatenate(self._target_points)
             framed, points = self._framing(self._info, trail)
-            send_labels(rec, relative_info(self._info), relative,
-                        arena_px_per_m(framed, points))
+            scale = arena_px_per_m(framed, points)
+            send_labels(rec, relative_info(self._info), relative, scale,
+                        label_window(view_window(framed, scale), np.concatenate(
+                            self._target_points)))
         ranges = panel_ranges(self._panels, self._extents)
         rec.send_blueprint(self._blueprint(self._info, trail, ranges), make_active=True,
                            make_default=True)

@@ -87,3 +87,14 @@ def relative_info(info: RunInfo) -> RunInfo:
     scenario["robot"] = robot
     return dataclasses.replace(info, scenario=scenario,
                                geometry={**dict(info.geometry), "target_xy": [0.0, 0.0]})
+
+
+def label_window(view: tuple[float, float, float, float],
+                 h_xy: np.ndarray) -> tuple[float, float, float, float] | None:
+    """Where a label fixed in H's frame stays inside the ``view`` (x0, y0, x1, y1) [m] for every
+    H of ``h_xy`` (m, 2) [m]: the view shifted by H's least and greatest position (offsets
+    from H [m]); None when H travels further than the view is wide or high."""
+    x0, y0, x1, y1 = view
+    lo, hi = h_xy.min(axis=0), h_xy.max(axis=0)
+    window = (x0 - lo[0], y0 - lo[1], x1 - hi[0], y1 - hi[1])
+    return window if window[0] < window[2] and window[1] < window[3] else None
