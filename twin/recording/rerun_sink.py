@@ -66,10 +66,8 @@ from twin.recording.rerun_scene import (
     send_labels,
 )
 from twin.recording.target_track import (
-    disc_points,
-    framing_info,
     label_window,
-    path_samples,
+    moving_framing,
     relative_info,
     run_target_path,
     target_xy_at,
@@ -252,18 +250,9 @@ class RerunSink:
         return build_blueprint(framed, self._panels, y_ranges=ranges, path_xy=points)
 
     def _framing(self, info: RunInfo, trail: np.ndarray | None) -> tuple[RunInfo, np.ndarray]:
-        """A moving target's top view: ``info`` centred on, and the points [m] framing, H's
-        path with its desired circle, the robot's start and ``trail``."""
+        """A moving target's top view (``target_track.moving_framing``)."""
         assert self._target is not None
-        g = info.geometry
-        seen = [disc_points(path_samples(self._target, info.duration_s), float(g["desired_m"]))]
-        robot = info.scenario.get("robot", {}) or {}
-        if "x_m" in robot and "y_m" in robot:
-            seen.append(np.array([[float(robot["x_m"]), float(robot["y_m"])]]))
-        if trail is not None:
-            seen.append(trail)
-        points = np.concatenate(seen)
-        return framing_info(info, points), points
+        return moving_framing(info, self._target, trail)
 
     def _track(self, panel: Panel, values: np.ndarray) -> None:
         """Widen the panel's running extent by these rows'."""

@@ -24,6 +24,7 @@ from pathlib import Path
 
 from twin.errors import RecordingError
 from twin.recording.rerun_columns import TIMELINE
+from twin.recording.target_track import moving_framing, run_target_path
 from twin.recording.viewer_process import start_viewer, stop_viewer, viewer_problem, wait_loaded
 from twin.units import NS_PER_S
 
@@ -77,6 +78,9 @@ def view_blueprint(rrd: str | Path, tab: str, out: str | Path) -> Path:
             extents[panel.name] = extent
     _, xy = rrd_columns(rrd, "/world/robot", "Transform3D:translation")
     path = np.array([row[0][:2] for row in xy if row], dtype=float)[::5] if xy else None
+    target = run_target_path(info)
+    if target.moving:  # framed as the recorder framed it (``RerunSink``)
+        info, path = moving_framing(info, target, path)
     blueprint = build_blueprint(info, panels, active_tab=TABS.index(tab),
                                 y_ranges=panel_ranges(panels, extents), path_xy=path)
     blueprint.save(APPLICATION_ID, str(out))
@@ -99,6 +103,9 @@ def mcap_layout(mcap: str | Path) -> dict:
 
     meta = read_mcap(mcap).metadata.get("run_info", {})
     info = recording_info(mcap, json.loads(meta["json"]) if "json" in meta else None)
+    target, seen = run_target_path(info), None
+    if target.moving:  # H's whole path and its circles in view
+        info, seen = moving_framing(info, target, None)
     hx, hy = (float(v) for v in info.geometry["target_xy"])
     root, arena, events = (str(uuid.uuid4()) for _ in range(3))
     contents = {"ViewContents": {"query": ["+ $origin/**", "- /__properties/**"]}}
@@ -112,7 +119,7 @@ def mcap_layout(mcap: str | Path) -> dict:
             "space_origin": "/", "visible": True}},
         f"/view/{arena}/ViewContents": contents,
         f"/view/{arena}/EyeControls3D": {"EyeControls3D": {
-            "kind": "Orbital", "position": [hx, hy, eye_height(info)],
+            "kind": "Orbital", "position": [hx, hy, eye_height(info, seen)],
             "look_target": [hx, hy, 0.0], "eye_up": [0.0, 1.0, 0.0]}},
         f"/view/{arena}/LineGrid3D": {"LineGrid3D": {"visible": False}},
         f"/view/{events}": {"ViewBlueprint": {

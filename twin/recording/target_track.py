@@ -98,3 +98,18 @@ def label_window(view: tuple[float, float, float, float],
     lo, hi = h_xy.min(axis=0), h_xy.max(axis=0)
     window = (x0 - lo[0], y0 - lo[1], x1 - hi[0], y1 - hi[1])
     return window if window[0] < window[2] and window[1] < window[3] else None
+
+
+def moving_framing(info: RunInfo, path: TargetPath,
+                   trail: np.ndarray | None) -> tuple[RunInfo, np.ndarray]:
+    """A moving target's top view: ``info`` centred on (``framing_info``), and the points [m]
+    framing, H's path with its desired circle, the robot's start and the robot's path
+    ``trail`` (m, 2) when known."""
+    seen = [disc_points(path_samples(path, info.duration_s), float(info.geometry["desired_m"]))]
+    robot = info.scenario.get("robot", {}) or {}
+    if "x_m" in robot and "y_m" in robot:
+        seen.append(np.array([[float(robot["x_m"]), float(robot["y_m"])]]))
+    if trail is not None and len(trail):
+        seen.append(np.asarray(trail, dtype=float)[:, :2])
+    points = np.concatenate(seen)
+    return framing_info(info, points), points
