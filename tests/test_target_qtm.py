@@ -165,18 +165,47 @@ def test_lab_target_body_is_checked_and_found_by_name():
         body_index(xml, "post")
 
 
-def test_the_dry_run_lab_frames_carry_the_target_body_and_the_log_records_it(tmp_path):
-    """A still target, tracked as a body: the lab's frames carry H, ticks.csv records it."""
+def read_csv(path) -> list[dict[str, str]]:
+    with path.open(encoding="utf-8") as handle:
+        return list(csv.DictReader(handle))
+
+
+def test_the_dry_run_lab_frames_carry_the_target_body_and_the_log_records_it(tmp_path,
+                                                                             monkeypatch):
+    """A still target, tracked as a body: every frame the controller gets carries H, and
+    target_frames.csv records it beside frames.csv, frame for frame."""
+    from twin.controller import CircumnavigationController
+
+    seen = []
+    tick = CircumnavigationController.tick
+
+    def spy(self, now_ns, frame):
+        if frame is not None:
+            seen.append((frame.target_x_m, frame.target_y_m))
+        return tick(self, now_ns, frame)
+
+    monkeypatch.setattr(CircumnavigationController, "tick", spy)
     multi = SCENARIOS_DIR / "paper_multi_entry.toml"
     overrides = ("duration_s=3",)
     scenario = load_scenario(multi, list(overrides))
     options = DryRunOptions(str(multi), overrides, record=False, schedule="scenario",
                             target_body="target")
     lab, report = run_dryrun(scenario, options, tmp_path / "dry", clock=VirtualClock())
-    with (tmp_path / "dry" / "ticks.csv").open(encoding="utf-8") as handle:
-        rows = list(csv.DictReader(handle))
-    assert len(rows) == lab["ticks"] > 100
-    used = [r for r in rows if r["frame_number"] != "-1"]
-    assert used and all(float(r["target_x_m"]) == scenario.target.x_m
-                        and float(r["target_y_m"]) == scenario.target.y_m for r in used)
+    assert lab["status"] == "ok"
+    h = (scenario.target.x_m, scenario.target.y_m)
+    assert len(seen) > 100 and set(seen) == {h}
+    targets = read_csv(tmp_path / "dry" / "target_frames.csv")
+    frames = read_csv(tmp_path / "dry" / "frames.csv")
+    assert [r["frame_number"] for r in targets] == [r["frame_number"] for r in frames]
+    assert all((float(r["x_m"]), float(r["y_m"]), r["valid"]) == (*h, "1") for r in targets)
     assert report["pass"], report["checks"]
+
+
+def test_an_untracked_target_writes_no_target_log(tmp_path):
+    multi = SCENARIOS_DIR / "paper_multi_entry.toml"
+    overrides = ("duration_s=1",)
+    options = DryRunOptions(str(multi), overrides, record=False, schedule="scenario")
+    run_dryrun(load_scenario(multi, list(overrides)), options, tmp_path / "dry",
+               clock=VirtualClock())
+    assert (tmp_path / "dry" / "frames.csv").is_file()
+    assert not (tmp_path / "dry" / "target_frames.csv").exists()

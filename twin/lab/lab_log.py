@@ -11,7 +11,10 @@ t0; frames before the start have negative times), written as the run goes (flush
   (``send_s``, ``recv_s``) and the wheel speeds [speed units];
 - ``frames.csv``: every QTM frame received (not only those a tick used): ``recv_s``, frame
   number, QTM timestamp ``stamp_s`` [s], the body's 6D pose (position [m], roll/pitch/yaw [rad],
-  Z-Y-X from QTM's rotation matrix), ``valid``.
+  Z-Y-X from QTM's rotation matrix), ``valid``;
+- ``target_frames.csv``, only when the runner tracks the target's body (``lab.target_body``):
+  every QTM frame's target position as the controller got it: ``recv_s``, frame number,
+  ``stamp_s`` [s], ``x_m``, ``y_m`` [m] (empty when QTM lost the target), ``valid``.
 
 ``twin replay`` and ``twin calibrate`` (``twin.fit``) read them back.
 """
@@ -31,12 +34,12 @@ TICKS_CSV = "ticks.csv"
 WHEELS_CSV = "wheels.csv"
 FRAMES_CSV = "frames.csv"
 TICK_COLUMNS = ("k", "t_s", "frame_number", "frame_stamp_s", "frame_arrival_s", "send_s",
-                "left_units", "right_units", "target_x_m", "target_y_m")
-"""Per tick; ``target_x_m``, ``target_y_m``: the target's position in the frame the controller
-used [m], empty where the target is not tracked (no ``lab.target_body``) or was lost."""
+                "left_units", "right_units")
 WHEEL_COLUMNS = ("send_s", "recv_s", "left_units", "right_units")
 FRAME_COLUMNS = ("recv_s", "frame_number", "stamp_s", "x_m", "y_m", "z_m", "roll_rad",
                  "pitch_rad", "yaw_rad", "valid")
+TARGETS_CSV = "target_frames.csv"
+TARGET_COLUMNS = ("recv_s", "frame_number", "stamp_s", "x_m", "y_m", "valid")
 FLUSH_S = 0.5
 """Longest time a row waits in memory before it is on disk [s]."""
 
@@ -63,16 +66,21 @@ class LabLog:
     def __init__(self, out_dir: Path) -> None:
         out_dir.mkdir(parents=True, exist_ok=True)
         self.t0_ns: int | None = None
+        self._out_dir = out_dir
+        self._closed = False
         self._files: dict[str, TextIO] = {}
         for name, columns in ((TICKS_CSV, TICK_COLUMNS), (WHEELS_CSV, WHEEL_COLUMNS),
                               (FRAMES_CSV, FRAME_COLUMNS)):
-            handle = (out_dir / name).open("w", encoding="utf-8", newline="\n")
-            handle.write(",".join(columns) + "\n")
-            handle.flush()
-            self._files[name] = handle
-        self._early_frames: list[tuple[int, tuple[Any, ...]]] = []
+            self._open(name, columns)
+        self._early_frames: list[tuple[str, int, tuple[Any, ...]]] = []
         self._last_flush = time.monotonic()
         self.frames = 0
+
+    def _open(self, name: str, columns: tuple[str, ...]) -> None:
+        handle = (self._out_dir / name).open("w", encoding="utf-8", newline="\n")
+        handle.write(",".join(columns) + "\n")
+        handle.flush()
+        self._files[name] = handle
 
     def _since_t0(self, monotonic_ns: int) -> float:
         return (monotonic_ns - (self.t0_ns or 0)) / NS_PER_S
@@ -88,9 +96,16 @@ class LabLog:
     def start(self, t0_ns: int) -> None:
         """The loop's t0 [monotonic ns]: earlier frames are written with negative times."""
         self.t0_ns = t0_ns
-        for arrival_ns, rest in self._early_frames:
-            self._write(FRAMES_CSV, (self._since_t0(arrival_ns), *rest))
+        for name, arrival_ns, rest in self._early_frames:
+            self._write(name, (self._since_t0(arrival_ns), *rest))
         self._early_frames.clear()
+
+    def _frame_row(self, name: str, arrival_ns: int, rest: tuple[Any, ...]) -> None:
+        """A frame row now, or (before the start) kept until ``start`` gives its time."""
+        if self.t0_ns is None:
+            self._early_frames.append((name, arrival_ns, rest))
+        else:
+            self._write(name, (self._since_t0(arrival_ns), *rest))
 
     def frame(self, arrival_ns: int, frame_number: int, stamp_us: int,
               position_mm: tuple[float, ...], rotation: tuple[float, ...]) -> None:
@@ -100,23 +115,28 @@ class LabLog:
         valid = int(math.isfinite(x) and math.isfinite(y) and math.isfinite(yaw))
         rest = (int(frame_number), int(stamp_us) / 1e6, x, y, z, roll, pitch, yaw, valid)
         self.frames += 1
-        if self.t0_ns is None:
-            self._early_frames.append((arrival_ns, rest))
-        else:
-            self._write(FRAMES_CSV, (self._since_t0(arrival_ns), *rest))
+        self._frame_row(FRAMES_CSV, arrival_ns, rest)
+
+    def target_frame(self, arrival_ns: int, frame_number: int, stamp_us: int,
+                     x_m: float, y_m: float) -> None:
+        """The target's position [m] in a received QTM frame (NaN: lost); the first call
+        creates ``target_frames.csv``."""
+        if self._closed:
+            return
+        if TARGETS_CSV not in self._files:
+            self._open(TARGETS_CSV, TARGET_COLUMNS)
+        valid = int(math.isfinite(x_m) and math.isfinite(y_m))
+        self._frame_row(TARGETS_CSV, arrival_ns,
+                        (int(frame_number), int(stamp_us) / 1e6, float(x_m), float(y_m), valid))
 
     def tick(self, k: int, t_ns: int, frame: Any, send_ns: int, left: int, right: int) -> None:
         """Tick k at ``t_ns`` (since t0): the frame the controller used (a MocapFrame with
         ``arrival_ns`` since t0, or None) and the command sent at ``send_ns`` (since t0)."""
         if frame is None:
             used: tuple[Any, ...] = (-1, math.nan, math.nan)
-            target: tuple[float, float] = (math.nan, math.nan)
         else:
             used = (frame.frame_number, frame.capture_ns / NS_PER_S, frame.arrival_ns / NS_PER_S)
-            target = (float(getattr(frame, "target_x_m", math.nan)),
-                      float(getattr(frame, "target_y_m", math.nan)))
-        self._write(TICKS_CSV, (k, t_ns / NS_PER_S, *used, send_ns / NS_PER_S, left, right,
-                                *target))
+        self._write(TICKS_CSV, (k, t_ns / NS_PER_S, *used, send_ns / NS_PER_S, left, right))
 
     def reading(self, send_s: float, recv_s: float, left: int, right: int) -> None:
         """An ``E`` reply: send and receive times on the monotonic clock [s]."""
@@ -130,7 +150,8 @@ class LabLog:
 
     def close(self) -> None:
         if self.t0_ns is None and self._early_frames:
-            self.start(self._early_frames[-1][0])  # never started: times relative to the last
+            self.start(self._early_frames[-1][1])  # never started: times relative to the last
+        self._closed = True
         for handle in self._files.values():
             handle.close()
         self._files.clear()

@@ -187,6 +187,9 @@ class LabRunner:
         position, rotation = packet.get_6d()[1][receiver.body_index]
         self.log.frame(newest.arrival_ns, packet.framenumber, packet.timestamp,
                        tuple(position), tuple(rotation.matrix))
+        if receiver.target_index is not None:
+            self.log.target_frame(newest.arrival_ns, packet.framenumber, packet.timestamp,
+                                  newest.target_x_m, newest.target_y_m)
 
     def _on_qtm_disconnect(self, exc: object) -> None:
         self._qtm_lost = f"QTM connection lost ({exc})"
