@@ -21,7 +21,13 @@ from tests.recording_fixtures import (
     synthetic_events,
 )
 from twin.recording.mcap_sink import McapSink
-from twin.recording.readback import iter_mcap_messages, read_rrd, rerun_executable, rrd_columns
+from twin.recording.readback import (
+    iter_mcap_messages,
+    read_rrd,
+    read_run,
+    rerun_executable,
+    rrd_columns,
+)
 from twin.recording.rerun_sink import RerunSink
 from twin.recording.target_track import run_target_path
 from twin.trace.columns import RunInfo
@@ -92,10 +98,13 @@ def test_rrd_draws_the_targets_trail_ending_at_h(recorded):
     assert report.entities["/world/target_trail"].rows == len(cols["t_ns"])
 
 
-def test_rrd_of_a_moving_target_verifies(recorded):
+def test_rrd_of_a_moving_target_verifies_and_both_files_read_back(recorded):
     done = subprocess.run([rerun_executable(), "rrd", "verify", str(recorded[0] / "run.rrd")],
                           capture_output=True, text=True, check=False)
     assert done.returncode == 0, done.stderr
+    (recorded[0] / "summary.json").write_text('{"status": "ok"}', encoding="utf-8")
+    report = read_run(recorded[0])
+    assert report.problems == () and not report.mcap.truncated and not report.rrd.truncated
 
 
 def test_a_still_target_has_no_target_rows(tmp_path):

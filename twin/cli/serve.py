@@ -43,7 +43,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                         help=f"robot command port (default {DEFAULT_ROBOT_PORT}; 0: any)")
     parser.add_argument("--body", default="khepera", help="rigid-body name of the robot")
     parser.add_argument("--target-body", default=None,
-                        help="also stream the target as a rigid body of this name")
+                        help="also stream the target as a rigid body of this name (a moving "
+                        "target is always streamed, as 'target' unless named here)")
     parser.add_argument("--start", choices=("command", "now"), default="command",
                         help="start the clock at the first wheel command (default) or now")
     parser.add_argument("--linger-s", type=float, default=2.0,
