@@ -161,3 +161,14 @@ def test_the_trajectory_figure_draws_hs_path(tmp_path):
     assert still.target_path is None
     labels = [line.get_label() for line in plot_trajectory(cols, still, {}).axes[0].get_lines()]
     assert "target H" in labels and "target path H(t)" not in labels
+
+
+def test_a_moving_target_run_without_rows_still_closes_both_files(tmp_path):
+    info = moving_info()
+    for sink in (RerunSink(tmp_path / "run.rrd", background=False),
+                 McapSink(tmp_path / "run.mcap", background=False)):
+        sink.open(info)
+        sink.close({"status": "error"})
+    report = read_rrd(tmp_path / "run.rrd")
+    assert not report.truncated and report.summary == {"status": "error"}
+    assert [t for t, _, _ in iter_mcap_messages(tmp_path / "run.mcap", ("/tf",))] == []

@@ -15,6 +15,10 @@ Layout of the recording (timeline ``sim_time``, integer nanoseconds, never the w
   ``run/info`` and ``run/summary``: static JSON text documents (the summary is written by
   ``close``; its absence means the run never closed).
 
+A moving target (``[target] motion``) adds per tick the translation H(t) of the frames
+``world/target`` and ``world/circles`` and H's trail ``world/target_trail`` (``rerun_scene``);
+a still target's recording has none of these rows.
+
 Everything temporal goes in as columns: one chunk per entity per send, all the chunks of a send
 handed over in one ``send_chunks`` call (a per-row ``log`` would cost about 200 times more).
 The blueprint is ``rerun_blueprint.build_blueprint``: stored at open with y ranges rerun fits
@@ -72,6 +76,7 @@ from twin.recording.target_track import (
     run_target_path,
     target_xy_at,
 )
+from twin.scenario.target_motion import TargetPath
 from twin.trace.columns import RunInfo, TraceBlock
 
 APPLICATION_ID = "khepera_twin"
@@ -136,7 +141,7 @@ class RerunSink:
         self._info: RunInfo | None = None
         self._extents: dict[str, tuple[float, float]] = {}
         self._trail_points: list[np.ndarray] = []
-        self._target = run_target_path_or_none(None)
+        self._target: TargetPath | None = None
         self._target_points: list[np.ndarray] = []
         self._target_last: np.ndarray | None = None
         self._events = EventsSoFar()
@@ -230,12 +235,12 @@ class RerunSink:
         if self._target is None:
             send_labels(rec, self._info, trail)
         else:  # labels in H's frame, off the robot's path relative to H, at the view's scale
-            relative = None if trail is None else trail - np.concatenate(self._target_points)
+            h_xy = np.concatenate(self._target_points) if self._target_points else None
+            relative = None if trail is None or h_xy is None else trail - h_xy
             framed, points = self._framing(self._info, trail)
             scale = arena_px_per_m(framed, points)
-            send_labels(rec, relative_info(self._info), relative, scale,
-                        label_window(view_window(framed, scale), np.concatenate(
-                            self._target_points)))
+            window = None if h_xy is None else label_window(view_window(framed, scale), h_xy)
+            send_labels(rec, relative_info(self._info), relative, scale, window)
         ranges = panel_ranges(self._panels, self._extents)
         rec.send_blueprint(self._blueprint(self._info, trail, ranges), make_active=True,
                            make_default=True)
@@ -331,9 +336,7 @@ class RerunSink:
         ]
 
 
-def run_target_path_or_none(info: RunInfo | None) -> Any:
+def run_target_path_or_none(info: RunInfo) -> TargetPath | None:
     """The run's ``TargetPath`` when its target moves, else None (drawn static, as before)."""
-    if info is None:
-        return None
     path = run_target_path(info)
     return path if path.moving else None
