@@ -137,7 +137,9 @@ def run(args: argparse.Namespace) -> int:
         gc.freeze()
         print(ready_line(server), flush=True)
         print(f"twin serve: {scenario.name}, {scenario.duration_s:g} s, MoCap "
-              f"{scenario.mocap.rate_hz:g} Hz, body {args.body!r}; clock starts "
+              f"{scenario.mocap.rate_hz:g} Hz, body {args.body!r}"
+              f"{f', target body {server.target_body!r}' if server.target_body else ''}"
+              f"; clock starts "
               f"{'now' if args.start == 'now' else 'at the first wheel command'}", flush=True)
 
     try:
