@@ -43,7 +43,8 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
                         help=f"robot command port (default {DEFAULT_ROBOT_PORT}; 0: any)")
     parser.add_argument("--body", default="khepera", help="rigid-body name of the robot")
     parser.add_argument("--target-body", default=None,
-                        help="also stream the target as a rigid body of this name")
+                        help="also stream the target as a rigid body of this name (a moving "
+                        "target is always streamed, as 'target' unless named here)")
     parser.add_argument("--start", choices=("command", "now"), default="command",
                         help="start the clock at the first wheel command (default) or now")
     parser.add_argument("--linger-s", type=float, default=2.0,
@@ -136,7 +137,9 @@ def run(args: argparse.Namespace) -> int:
         gc.freeze()
         print(ready_line(server), flush=True)
         print(f"twin serve: {scenario.name}, {scenario.duration_s:g} s, MoCap "
-              f"{scenario.mocap.rate_hz:g} Hz, body {args.body!r}; clock starts "
+              f"{scenario.mocap.rate_hz:g} Hz, body {args.body!r}"
+              f"{f', target body {server.target_body!r}' if server.target_body else ''}"
+              f"; clock starts "
               f"{'now' if args.start == 'now' else 'at the first wheel command'}", flush=True)
 
     try:

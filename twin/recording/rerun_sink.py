@@ -15,6 +15,10 @@ Layout of the recording (timeline ``sim_time``, integer nanoseconds, never the w
   ``run/info`` and ``run/summary``: static JSON text documents (the summary is written by
   ``close``; its absence means the run never closed).
 
+A moving target (``[target] motion``) adds per tick the translation H(t) of the frames
+``world/target`` and ``world/circles`` and H's trail ``world/target_trail`` (``rerun_scene``);
+a still target's recording has none of these rows.
+
 Everything temporal goes in as columns: one chunk per entity per send, all the chunks of a send
 handed over in one ``send_chunks`` call (a per-row ``log`` would cost about 200 times more).
 The blueprint is ``rerun_blueprint.build_blueprint``: stored at open with y ranges rerun fits
@@ -46,6 +50,7 @@ from twin.recording.rerun_columns import (
     time_column,
     vector_column,
 )
+from twin.recording.rerun_labels import arena_px_per_m, view_window
 from twin.recording.rerun_panels import (
     PANELS,
     Columns,
@@ -57,12 +62,21 @@ from twin.recording.rerun_panels import (
     run_panels,
 )
 from twin.recording.rerun_scene import (
+    TARGET_TRAIL,
     EventsSoFar,
     json_default,
     log_static_scene,
     send_events,
     send_labels,
 )
+from twin.recording.target_track import (
+    label_window,
+    moving_framing,
+    relative_info,
+    run_target_path,
+    target_xy_at,
+)
+from twin.scenario.target_motion import TargetPath
 from twin.trace.columns import RunInfo, TraceBlock
 
 APPLICATION_ID = "khepera_twin"
@@ -127,6 +141,9 @@ class RerunSink:
         self._info: RunInfo | None = None
         self._extents: dict[str, tuple[float, float]] = {}
         self._trail_points: list[np.ndarray] = []
+        self._target: TargetPath | None = None
+        self._target_points: list[np.ndarray] = []
+        self._target_last: np.ndarray | None = None
         self._events = EventsSoFar()
         self._closed = False
         self._broken = False
@@ -135,8 +152,9 @@ class RerunSink:
     def open(self, info: RunInfo) -> None:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._panels = run_panels(info)
+        self._target = run_target_path_or_none(info)
         rec = rr.RecordingStream(APPLICATION_ID, recording_id=info.recording_id)
-        rec.save(self.path, default_blueprint=build_blueprint(info, self._panels))
+        rec.save(self.path, default_blueprint=self._blueprint(info, None))
         rec.send_recording_name(info.name)
         self._rec = rec
         self._info = info
@@ -214,10 +232,32 @@ class RerunSink:
         if self._info is None:
             return
         trail = np.concatenate(self._trail_points) if self._trail_points else None
-        send_labels(rec, self._info, trail)
+        if self._target is None:
+            send_labels(rec, self._info, trail)
+        else:  # labels in H's frame, off the robot's path relative to H, at the view's scale
+            h_xy = np.concatenate(self._target_points) if self._target_points else None
+            relative = None if trail is None or h_xy is None else trail - h_xy
+            framed, points = self._framing(self._info, trail)
+            scale = arena_px_per_m(framed, points)
+            window = None if h_xy is None else label_window(view_window(framed, scale), h_xy)
+            send_labels(rec, relative_info(self._info), relative, scale, window)
         ranges = panel_ranges(self._panels, self._extents)
-        blueprint = build_blueprint(self._info, self._panels, y_ranges=ranges, path_xy=trail)
-        rec.send_blueprint(blueprint, make_active=True, make_default=True)
+        rec.send_blueprint(self._blueprint(self._info, trail, ranges), make_active=True,
+                           make_default=True)
+
+    def _blueprint(self, info: RunInfo, trail: np.ndarray | None,
+                   ranges: Mapping[str, tuple[float, float]] | None = None) -> Any:
+        """``build_blueprint``; with a moving target the top view frames H's whole path with
+        its desired circle, the robot's start and the robot's path (``trail``) when known."""
+        if self._target is None:
+            return build_blueprint(info, self._panels, y_ranges=ranges, path_xy=trail)
+        framed, points = self._framing(info, trail)
+        return build_blueprint(framed, self._panels, y_ranges=ranges, path_xy=points)
+
+    def _framing(self, info: RunInfo, trail: np.ndarray | None) -> tuple[RunInfo, np.ndarray]:
+        """A moving target's top view (``target_track.moving_framing``)."""
+        assert self._target is not None
+        return moving_framing(info, self._target, trail)
 
     def _track(self, panel: Panel, values: np.ndarray) -> None:
         """Widen the panel's running extent by these rows'."""
@@ -275,4 +315,28 @@ class RerunSink:
         start = xy[0] if self._trail_last is None else self._trail_last
         self._trail_last = xy[-1].copy()
         chunks.append(Chunk.from_columns("world/trail", [times], [segment_column(start, xy)]))
+        if self._target is not None:
+            chunks += self._target_chunks(times, columns)
         rec.send_chunks(chunks)
+
+    def _target_chunks(self, times: rr.TimeColumn, columns: Columns) -> list[Chunk]:
+        """A moving H: the translation of ``world/target`` and ``world/circles`` per row, and
+        H's trail, one two-point strip per row (as the robot's)."""
+        assert self._target is not None
+        hxy = target_xy_at(columns, self._target)
+        self._target_points.append(hxy[::5].copy())  # beside the robot's trail points
+        h3 = np.column_stack([hxy, np.zeros(len(hxy))])
+        start = h3[0] if self._target_last is None else self._target_last
+        self._target_last = h3[-1].copy()
+        translation = rr.Transform3D.descriptor_translation()
+        return [
+            Chunk.from_columns("world/target", [times], [vector_column(translation, h3)]),
+            Chunk.from_columns("world/circles", [times], [vector_column(translation, h3)]),
+            Chunk.from_columns(TARGET_TRAIL, [times], [segment_column(start, h3)]),
+        ]
+
+
+def run_target_path_or_none(info: RunInfo) -> TargetPath | None:
+    """The run's ``TargetPath`` when its target moves, else None (drawn static, as before)."""
+    path = run_target_path(info)
+    return path if path.moving else None
