@@ -1,8 +1,8 @@
 """A moving target in the recordings: run.rrd, run.mcap and the trajectory figure draw H(t).
 
-The synthetic trace (``recording_fixtures``) is fed to the real sinks with a RunInfo whose
-scenario moves the target (the loop does not move it yet); every expected position comes from
-``target_path`` of the same scenario, the path the plant and the QTM stand-in use.
+The synthetic trace (``recording_fixtures``), its H columns filled as the loop fills them, is fed
+to the real sinks with a RunInfo whose scenario moves the target; every expected position comes
+from ``target_path`` of the same scenario, the path the plant and the QTM stand-in use.
 """
 
 from __future__ import annotations
@@ -45,7 +45,11 @@ def moving_info(duration_s: float = DURATION_S, motion: dict | None = None) -> R
 
 
 def feed(sinks, info: RunInfo) -> dict[str, np.ndarray]:
+    """The synthetic trace with H's columns filled from the scenario's path, as the loop fills
+    them, through ``sinks``."""
     cols = synthetic_columns(info.duration_s)
+    where = run_target_path(info).positions(cols["t_s"])
+    cols["target_x_m"], cols["target_y_m"] = where[:, 0].copy(), where[:, 1].copy()
     events = synthetic_events(cols)
     for sink in sinks:
         sink.open(info)
