@@ -33,12 +33,18 @@ def _site_xy(physics: KheperaPhysics, site: int) -> tuple[float, float]:
     return tuple(physics.data.site_xpos[site][:2])
 
 
-def test_the_mujoco_target_body_and_its_circles_follow_the_path():
-    scenario = load_scenario(PAPER_MULTI, WALK)
-    path = target_path(scenario)
+def _physics_following(path) -> KheperaPhysics:
+    """A MuJoCo Khepera whose target body follows ``path``, the paper's circles about it."""
     physics = KheperaPhysics()
     physics.follow_target(path)
     physics.place_markers(path.position(0.0), 1.0, 0.7, 0.4)
+    return physics
+
+
+def test_the_mujoco_target_body_and_its_circles_follow_the_path():
+    scenario = load_scenario(PAPER_MULTI, WALK)
+    path = target_path(scenario)
+    physics = _physics_following(path)
     physics.reset(1.0, 0.8, 0.0)
     assert physics.target_position() == pytest.approx(path.position(0.0))
     for _ in range(4):
@@ -160,9 +166,7 @@ def test_a_moving_target_run_is_deterministic():
 def test_the_ablations_truth_is_relative_to_the_moving_target():
     scenario = load_scenario(PAPER_MULTI, STRAIGHT)
     path = target_path(scenario)
-    physics = KheperaPhysics()
-    physics.follow_target(path)
-    physics.place_markers(path.position(0.0), 1.0, 0.7, 0.4)
+    physics = _physics_following(path)
     physics.reset(1.0, 0.0, math.pi / 2, speed_mps=0.3)
     physics.set_wheel_speeds(0.3, 0.3)
     physics.step(1000)

@@ -30,9 +30,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from twin.control import Circles, certify
-from twin.control.kappa_bisection import (
+from twin.control import (
+    Circles,
     KappaBracket,
+    certify,
     count_entries,
     least_single_entry_kappa,
     scan_entries,
