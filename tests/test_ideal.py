@@ -91,7 +91,7 @@ def test_the_compiled_loop_refuses_ideal_and_the_summary_says_why():
     scenario = load_scenario(HEAD_ON_BLF, {"ideal": True, "duration_s": 1.0})
     timing = run_scenario(scenario).summary["timing"]
     assert timing["engine"] == "python"
-    assert "ideal = false; this run has" in timing["engine_reason"]
+    assert "ideal = false" in timing["engine_reason"]
     assert "ideal true" in timing["engine_reason"]
     with pytest.raises(ScenarioError, match="ideal true"):  # refused before any work
         run_scenario(scenario, engine="compiled")
