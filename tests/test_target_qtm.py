@@ -1,9 +1,9 @@
 """The target as QTM sees it: its own 6D body in the stand-in, read by the lab runner by name.
 
-Real sockets on 127.0.0.1, the stock ``qtm_rt`` client, virtual time (``VirtualClock``). The
-offline plant refuses a moving target for now, so ``twin serve`` is exercised with a still target
-(streamed as the body "target"), and a moving target's body through the stand-in's encoder
-(``target_body``) behind the real QTM server.
+Real sockets on 127.0.0.1, the stock ``qtm_rt`` client, virtual time (``VirtualClock``):
+``twin serve`` with a still target streamed as the body "target", and a moving target's body
+through the stand-in's encoder (``target_body``) behind the real QTM server. (A wall-clock
+``twin dryrun`` with a moving target passed by hand: see docs/moving-target.md.)
 """
 
 from __future__ import annotations
