@@ -32,7 +32,7 @@ COLUMNS: tuple[Column, ...] = (
     Column("range_m", "float64", "true range r to the target [m]"),
     Column("bearing_rad", "float64", "true bearing theta = psi - LoS angle, in [0, 2 pi) [rad]"),
     Column("range_meas_m", "float64", "newest range reading, MoCap or radio (NaN if none) [m]"),
-    Column("range_rate_est_mps", "float64", "range-rate estimate (r(K) - r(K-1)) / T [m/s]"),
+    Column("range_rate_est_mps", "float64", "range rate the law got [m/s] (docs/laws.md)"),
     Column("loop_period_s", "float64", "measured controller period T [s]"),
     Column("turn_rate_cmd_radps", "float64", "turn-rate command Omega [rad/s]"),
     Column("wheel_left_cmd_mps", "float64", "left wheel command after units and clamp [m/s]"),
