@@ -10,6 +10,8 @@ from twin.scenario.ablation import AblationConfig
 from twin.scenario.config import (
     ControllerConfig,
     EstimatorConfig,
+    FleetConfig,
+    FleetMember,
     LabConfig,
     LinkConfig,
     MocapConfig,
@@ -30,6 +32,8 @@ __all__ = [
     "AblationConfig",
     "ControllerConfig",
     "EstimatorConfig",
+    "FleetConfig",
+    "FleetMember",
     "LabConfig",
     "LinkConfig",
     "MocapConfig",

@@ -128,6 +128,35 @@ class EstimatorConfig:
 
 
 @dataclass(frozen=True)
+class FleetMember:
+    """One robot of ``[[robots]]``: its name (MJCF prefix, QTM body, endpoint and entity name) and
+    its own complete single-robot view of the run (``scenario``: the shared target, circles,
+    duration, MoCap and physics, with this robot's start, law, estimator, robot_model, link,
+    ranging and seed)."""
+
+    name: str
+    scenario: Scenario
+
+
+@dataclass(frozen=True)
+class FleetConfig:
+    """Several robots circling one target (``[[robots]]`` and ``[fleet]``, docs/fleet.md).
+
+    members: the robots in file order (>= 2). neighbour_ranges: a law's ``m.neighbours`` is
+    filled (the shared measurement of docs/fleet.md); off, it is empty. contact_distance_m: the
+    centre distance below which two robots count as touching [m] (two body radii by default).
+    """
+
+    members: tuple[FleetMember, ...]
+    neighbour_ranges: bool = False
+    contact_distance_m: float = 0.14
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(m.name for m in self.members)
+
+
+@dataclass(frozen=True)
 class Scenario:
     """A validated scenario. ``resolved`` is the TOML-ready dict with every default filled in."""
 
@@ -156,6 +185,9 @@ class Scenario:
     """The scenario file's keys ``ideal = true`` replaced: (dotted key, the file's value, the
     ideal value) (``twin.scenario.ideal.file_keys_ideal_replaces``)."""
     ablation: AblationConfig = field(default_factory=AblationConfig)
+    fleet: FleetConfig | None = None
+    """Several robots (``[[robots]]``): each member's own view; None for one robot. With a fleet,
+    ``robot``, ``controller``, ``estimator`` ... are the first member's (docs/fleet.md)."""
 
     @property
     def duration_ns(self) -> int:

@@ -150,6 +150,11 @@ class RunInfo:
     geometry: Mapping[str, Any]
     recording_id: str
     law_columns: tuple[str, ...] = ()
+    robots: tuple[str, ...] = ()
+    """A fleet's robot names in order (docs/fleet.md); empty for one robot. A fleet's blocks say
+    whose rows they carry (``TraceBlock.robot``)."""
+    robot_law_columns: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
+    """A fleet: each robot's law diagnostic names (its blocks carry those columns)."""
 
 
 @dataclass(frozen=True)
@@ -160,6 +165,20 @@ class TraceBlock:
     stop: int
     columns: Mapping[str, np.ndarray]
     events: tuple[Event, ...]
+    robot: str = ""
+    """A fleet: the robot whose rows these are, or ``PAIRS`` for the robot-to-robot distances
+    (columns ``PAIR_COLUMNS`` and one ``distance_<a>__<b>_m`` per pair); "" for one robot."""
+
+
+PAIRS = "__pairs__"
+"""``TraceBlock.robot`` of a fleet's robot-to-robot distance rows (docs/fleet.md)."""
+PAIR_COLUMNS = ("t_ns", "t_s", "min_distance_m")
+"""The pair block's first columns; then ``pair_column(a, b)`` for every pair a < b in file order."""
+
+
+def pair_column(a: str, b: str) -> str:
+    """The pair block's column of the centre distance between robots ``a`` and ``b`` [m]."""
+    return f"distance_{a}__{b}_m"
 
 
 class TraceSink(Protocol):
