@@ -27,6 +27,7 @@ from twin.recording.readback import (
     RecordedEvent,
     RrdReport,
     RunReport,
+    TraceReport,
     read_run,
 )
 
@@ -78,6 +79,36 @@ def format_summary(summary: Mapping[str, Any] | None) -> list[str]:
     return lines
 
 
+def _trace_line(name: str, trace: TraceReport | None) -> str:
+    if trace is None:
+        return f"{name}: missing"
+    extent = "" if trace.first_s is None else f", t = {trace.first_s:.3f} .. {trace.last_s:.3f} s"
+    return f"{name}: {trace.rows} rows{extent}"
+
+
+def format_fleet(report: RunReport) -> list[str]:
+    """A fleet's summary table and files: each robot's trace.csv, fleet.csv."""
+    summary = report.summary if isinstance(report.summary, Mapping) else {}
+    fleet = summary.get("fleet") if isinstance(summary.get("fleet"), Mapping) else {}
+    robots = summary.get("robots") if isinstance(summary.get("robots"), Mapping) else {}
+    lines = []
+    if fleet:
+        keys = ("min_robot_distance_m", "closest_pair", "closest_time_s", "contact_distance_m",
+                "touched", "contact_time_s")
+        lines.append("  fleet: " + ", ".join(
+            f"{k} = {fleet[k]:.4g}" if isinstance(fleet.get(k), float) else f"{k} = {fleet.get(k)}"
+            for k in keys if k in fleet))
+    for name, trace in report.robots.items():
+        own = robots.get(name) if isinstance(robots.get(name), Mapping) else {}
+        shown = ", ".join(f"{k} = {own[k]:.4g}" if isinstance(own.get(k), float)
+                          else f"{k} = {own.get(k)}"
+                          for k in ("status", "ticks", "min_range_m", "safe") if k in own)
+        lines.append(_trace_line(f"robots/{name}/trace.csv", trace)
+                     + (f"  (summary: {shown})" if shown else ""))
+    lines.append(_trace_line("fleet.csv", report.fleet))
+    return lines
+
+
 def format_rrd(report: RrdReport) -> list[str]:
     span = report.span_ns
     temporal = {k: v for k, v in report.entities.items() if v.rows}
@@ -124,7 +155,9 @@ def format_events(events: Sequence[RecordedEvent], source: str, limit: int) -> l
 def format_report(report: RunReport, event_limit: int = 20) -> str:
     lines = [f"run folder: {report.run_dir}"]
     lines += format_summary(report.summary)
-    if report.trace is not None:
+    if report.robots:
+        lines += format_fleet(report)
+    elif report.trace is not None:
         t = report.trace
         extent = "" if t.first_s is None else f", t = {t.first_s:.3f} .. {t.last_s:.3f} s"
         lines.append(f"trace.csv: {t.rows} rows{extent}")

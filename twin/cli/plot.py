@@ -2,7 +2,10 @@
 
 trajectory.png (the path with H and the circles C_d, C_a, C_s), range_bearing_control.png (the
 paper's three panels against time) and diagnostics.png (wheels, eta, barrier margin, range
-rate), all from the folder's trace.csv, scenario.toml and summary.json.
+rate), all from the folder's trace.csv, scenario.toml and summary.json. A fleet's folder
+(docs/fleet.md) gets fleet_trajectory.png (every robot's path) and fleet_range_distance.png (range
+per robot, the least robot distance), from robots/<name>/trace.csv and fleet.csv
+(``plots_fleet``).
 """
 
 from __future__ import annotations
@@ -26,13 +29,16 @@ def run(args: argparse.Namespace) -> int:
               file=sys.stderr)
         return EXIT_INVALID
     from twin.recording.damage import find_damage
+    from twin.recording.damage_fleet import is_fleet_folder
     from twin.recording.plots import plot_run
+    from twin.recording.plots_fleet import plot_fleet_run
 
     damage = [d for d in find_damage(args.run_dir) if "run.rrd" not in d and "run.mcap" not in d]
     if damage:  # the figures come from trace.csv, scenario.toml and summary.json
         more = f" (and {len(damage) - 1} more: twin inspect)" if len(damage) > 1 else ""
         print(f"twin: error: cannot plot: {damage[0]}{more}", file=sys.stderr)
         return EXIT_INVALID
-    for path in plot_run(args.run_dir):  # RecordingError -> exit 1 in cli.main
+    plot = plot_fleet_run if is_fleet_folder(args.run_dir) else plot_run
+    for path in plot(args.run_dir):  # RecordingError -> exit 1 in cli.main
         print(path)
     return EXIT_OK

@@ -50,11 +50,18 @@ MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 
 def is_run_folder(run_dir: Path) -> bool:
-    return any((run_dir / name).exists() for name in RUN_MARKERS)
+    from twin.recording.damage_fleet import is_fleet_folder
+
+    return any((run_dir / name).exists() for name in RUN_MARKERS) or is_fleet_folder(run_dir)
 
 
 def find_damage(run_dir: Path) -> list[str]:
-    """Every problem found in ``run_dir`` (empty: nothing is wrong)."""
+    """Every problem found in ``run_dir`` (empty: nothing is wrong); a fleet's folder is
+    checked by ``damage_fleet.fleet_damage``."""
+    from twin.recording.damage_fleet import fleet_damage, is_fleet_folder
+
+    if is_fleet_folder(run_dir):
+        return fleet_damage(run_dir)
     if not is_run_folder(run_dir):
         return [f"{run_dir}: not a run folder (none of {', '.join(RUN_MARKERS)})"]
     problems = [f"{run_dir / name}: missing" for name in RUN_MARKERS
@@ -64,6 +71,13 @@ def find_damage(run_dir: Path) -> list[str]:
     if (run_dir / "trace.csv").exists():
         problems += trace_damage(run_dir / "trace.csv", ticks,
                                  summary_min_range(run_dir / "summary.json"))
+    problems += recording_damage(run_dir)
+    return problems + checksum_damage(run_dir, problems)
+
+
+def recording_damage(run_dir: Path) -> list[str]:
+    """run.rrd and run.mcap: one without the other, their framing, payloads and decoding."""
+    problems: list[str] = []
     rrd, mcap = run_dir / "run.rrd", run_dir / "run.mcap"
     if rrd.exists() != mcap.exists():
         problems.append(f"{mcap if rrd.exists() else rrd}: missing (its twin recording exists)")
@@ -71,7 +85,7 @@ def find_damage(run_dir: Path) -> list[str]:
         problems += rrd_damage(rrd) or rrd_payload_damage(rrd)
     if mcap.exists():
         problems += mcap_damage(mcap)
-    return problems + checksum_damage(run_dir, problems)
+    return problems
 
 
 def checksum_damage(run_dir: Path, found: list[str]) -> list[str]:
@@ -122,9 +136,10 @@ def summary_min_range(path: Path) -> float | None:
 
 
 def trace_damage(path: Path, ticks: int | None = None,
-                 min_range_m: float | None = None) -> list[str]:
+                 min_range_m: float | None = None, *, law_columns: bool = False) -> list[str]:
     """Header, field counts, numbers, a cut last row, time increasing, and the row count
-    against ``ticks`` and the smallest range against ``min_range_m`` (the summary's)."""
+    against ``ticks`` and the smallest range against ``min_range_m`` (the summary's).
+    law_columns: the header may go on with a law's columns ``law_<name>`` (a fleet's robot)."""
     try:
         data = path.read_bytes()
     except OSError as error:
@@ -136,15 +151,19 @@ def trace_damage(path: Path, ticks: int | None = None,
     lines = text.split("\n")
     if not lines[0]:
         return [f"{path}: empty (no header)"]
-    if lines[0].split(",") != list(COLUMN_NAMES):
-        return [f"{path}: the header is not the trace's {len(COLUMN_NAMES)} columns"]
+    header = lines[0].split(",")
+    extra = header[len(COLUMN_NAMES):] if law_columns else []
+    if header[:len(COLUMN_NAMES)] != list(COLUMN_NAMES) or len(header) != len(
+            COLUMN_NAMES) + len(extra) or not all(n.startswith("law_") and n[4:] for n in extra):
+        return [f"{path}: the header is not the trace's {len(COLUMN_NAMES)} columns"
+                + (" and law_ columns" if law_columns else "")]
     problems = []
     if text.endswith("\n"):
         lines = lines[1:-1]
     else:
         problems.append(f"{path}: the last row is cut off (no newline after line {len(lines)})")
         lines = lines[1:-1]
-    width = len(COLUMN_NAMES)
+    width = len(header)
     time_at, range_at = COLUMN_NAMES.index("t_ns"), COLUMN_NAMES.index("range_m")
     previous, closest, whole = None, math.inf, True
     for number, line in enumerate(lines, start=2):

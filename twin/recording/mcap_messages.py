@@ -91,13 +91,15 @@ def arena_update(info: RunInfo, frame_id: str = WORLD_FRAME) -> SceneUpdate:
     return SceneUpdate(entities=[entity])
 
 
-def robot_update(info: RunInfo) -> SceneUpdate:
-    """The body (cylinder) and heading (arrow along +x), locked to the ``robot`` frame."""
+def robot_update(info: RunInfo, frame_id: str = ROBOT_FRAME,
+                 rgb: RGB = ROBOT_BODY_RGB) -> SceneUpdate:
+    """The body (cylinder, colour ``rgb``) and heading (arrow along +x), locked to the robot's
+    frame ``frame_id`` (a fleet's robot: its name)."""
     radius = float(info.geometry.get("body_radius_m", 0.07))
-    entity = SceneEntity(frame_id=ROBOT_FRAME, id="robot", frame_locked=True)
+    entity = SceneEntity(frame_id=frame_id, id=frame_id, frame_locked=True)
     entity.cylinders.append(CylinderPrimitive(
         pose=_pose(z=BODY_HEIGHT_M / 2), size=Vector3(x=2 * radius, y=2 * radius, z=BODY_HEIGHT_M),
-        bottom_scale=1.0, top_scale=1.0, color=_color(ROBOT_BODY_RGB, 0.9)))
+        bottom_scale=1.0, top_scale=1.0, color=_color(rgb, 0.9)))
     entity.arrows.append(ArrowPrimitive(
         pose=_pose(z=BODY_HEIGHT_M), shaft_length=radius + 0.08, shaft_diameter=0.014,
         head_length=0.05, head_diameter=0.035, color=_color(HEADING_RGB)))
@@ -155,15 +157,17 @@ def arena_cloud(info: RunInfo, spacing_m: float = 0.01,
     return point_cloud(frame_id, np.vstack(xyz), rgb)
 
 
-def robot_cloud(info: RunInfo, count: int = 24) -> PointCloud:
-    """The body's rim and a heading line as points in ``robot`` (moves with ``/tf`` in rerun)."""
+def robot_cloud(info: RunInfo, count: int = 24, frame_id: str = ROBOT_FRAME,
+                rgb: RGB = ROBOT_BODY_RGB) -> PointCloud:
+    """The body's rim (colour ``rgb``) and a heading line as points in the robot's frame
+    ``frame_id`` (moves with ``/tf`` in rerun)."""
     radius = float(info.geometry.get("body_radius_m", 0.07))
     a = np.linspace(0.0, 2 * math.pi, count, endpoint=False)
     rim = np.column_stack([radius * np.cos(a), radius * np.sin(a), np.full(count, BODY_HEIGHT_M)])
     reach = np.linspace(0.0, radius + 0.12, 12)
     heading = np.column_stack([reach, np.zeros(12), np.full(12, BODY_HEIGHT_M)])
-    return point_cloud(ROBOT_FRAME, np.vstack([rim, heading]),
-                       [ROBOT_BODY_RGB] * count + [HEADING_RGB] * 12)
+    return point_cloud(frame_id, np.vstack([rim, heading]),
+                       [rgb] * count + [HEADING_RGB] * 12)
 
 
 def frame_transforms(columns: Mapping[str, np.ndarray]) -> FrameTransforms:
@@ -196,15 +200,17 @@ def target_transform_messages(t_ns: Sequence[int], hxy: np.ndarray,
     return out
 
 
-def frame_transform_messages(columns: Mapping[str, np.ndarray]) -> list[bytes]:
+def frame_transform_messages(columns: Mapping[str, np.ndarray],
+                             frame_id: str = ROBOT_FRAME) -> list[bytes]:
     """One serialised ``foxglove.FrameTransforms`` per row, holding that row's transform
-    ``world`` -> ``robot`` stamped with its tick (translation (x, y, 0), rotation about +z).
+    ``world`` -> ``frame_id`` (``robot``; a fleet's robot: its name) stamped with its tick
+    (translation (x, y, 0), rotation about +z).
 
     One message object is refilled and serialised per row (1.7 us a row, against 4 us for a
     new object each time)."""
     half = 0.5 * np.asarray(columns["heading_rad"], dtype=np.float64)
     message = FrameTransforms()
-    tf = message.transforms.add(parent_frame_id=WORLD_FRAME, child_frame_id=ROBOT_FRAME)
+    tf = message.transforms.add(parent_frame_id=WORLD_FRAME, child_frame_id=frame_id)
     stamp, translation, rotation = tf.timestamp, tf.translation, tf.rotation
     serialise = message.SerializeToString
     out = []

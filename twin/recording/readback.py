@@ -91,6 +91,9 @@ def read_run(run_dir: str | Path) -> RunReport:
             problems.append(f"{path}: {type(error).__name__}: {error}")
         return None
 
+    from twin.recording.readback_fleet import fleet_parts
+
+    robots, fleet = fleet_parts(run_dir, attempt)
     report = RunReport(
         run_dir=run_dir,
         summary=attempt(SUMMARY_NAME, _read_json),
@@ -99,7 +102,14 @@ def read_run(run_dir: str | Path) -> RunReport:
         rrd=attempt(RRD_NAME, read_rrd),
         mcap=attempt(MCAP_NAME, read_mcap),
         problems=tuple(problems),
+        robots=robots,
+        fleet=fleet,
     )
+    if robots:
+        from twin.recording.readback_fleet import fleet_recording_problems
+
+        report = dataclasses.replace(
+            report, problems=(*report.problems, *fleet_recording_problems(report)))
     return _unfinished(report)
 
 

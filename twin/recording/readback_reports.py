@@ -121,3 +121,8 @@ class RunReport:
     rrd: RrdReport | None
     mcap: McapReport | None
     problems: tuple[str, ...] = field(default=())
+    robots: Mapping[str, TraceReport | None] = field(default_factory=dict)
+    """A fleet's folder: each robot's ``robots/<name>/trace.csv`` (None: absent); {} for one
+    robot."""
+    fleet: TraceReport | None = None
+    """A fleet's folder: fleet.csv (rows, time span)."""

@@ -20,7 +20,10 @@ from twin.errors import SinkSpecError
 if TYPE_CHECKING:
     from twin.trace.columns import TraceBlock, TraceSink
 
-SINK_KINDS = ("csv", "rerun", "mcap")
+SINK_KINDS = ("csv", "rerun", "mcap", "fleet_csv", "fleet_rerun", "fleet_mcap")
+"""The fleet kinds (docs/fleet.md) write a fleet's files: ``fleet_csv`` a folder's
+``robots/<name>/trace.csv`` and ``fleet.csv`` (``path`` is the run folder), ``fleet_rerun`` and
+``fleet_mcap`` the one run.rrd and run.mcap of the whole fleet."""
 ABANDONED = "the run process ended without closing the recording (killed?)"
 PIPE_BYTES = 1 << 20
 """Requested capacity of the pipe to the child [bytes] (Linux caps it at pipe-max-size)."""
@@ -50,6 +53,10 @@ class SinkSpec:
             from twin.recording.rerun_sink import RerunSink
 
             return RerunSink(self.path, background=False)
+        if self.kind.startswith("fleet_"):
+            from twin.recording.fleet_sinks import fleet_sink
+
+            return fleet_sink(self.kind, self.path)
         from twin.recording.mcap_sink import McapSink
 
         return McapSink(self.path, background=False)
@@ -64,27 +71,29 @@ def block_layout(block: TraceBlock) -> Layout:
 
 
 def pack_block(block: TraceBlock, layout: Layout | None) -> tuple:
-    """A ``TraceBlock`` as (start, stop, layout, column bytes, events). ``layout`` is sent
-    only when it changes (``None`` otherwise): working out dtype strings costs more than the
-    bytes themselves."""
+    """A ``TraceBlock`` as (start, stop, layout, column bytes, events, robot). ``layout`` is
+    sent only when it changes (``None`` otherwise): working out dtype strings costs more than
+    the bytes themselves. ``robot``: ``TraceBlock.robot`` (a fleet's; "" for one robot)."""
     data = b"".join([a.tobytes() for a in block.columns.values()])
-    return block.start, block.stop, layout, data, block.events
+    return block.start, block.stop, layout, data, block.events, block.robot
 
 
 def unpack_block(packed: tuple, layout: Layout) -> TraceBlock:
-    """The ``TraceBlock`` of ``pack_block``: read-only columns over the received bytes."""
+    """The ``TraceBlock`` of ``pack_block``: read-only columns over the received bytes (a
+    5-tuple without the robot, as the child's own last block, is one robot's: "")."""
     import numpy as np
 
     from twin.trace.columns import TraceBlock
 
-    start, stop, sent, data, events = packed
+    start, stop, sent, data, events = packed[:5]
+    robot = packed[5] if len(packed) > 5 else ""
     names, dtypes = sent or layout
     n, offset, columns = stop - start, 0, {}
     for name, dtype in zip(names, dtypes, strict=True):
         array = np.frombuffer(data, dtype=dtype, count=n, offset=offset)
         columns[name] = array
         offset += array.nbytes
-    return TraceBlock(start, stop, columns, tuple(events))
+    return TraceBlock(start, stop, columns, tuple(events), robot)
 
 
 def frame(message: tuple) -> bytes:

@@ -24,6 +24,8 @@ import tomli_w
 from twin.errors import RecordingError, RunFolderError
 from twin.paths import LOGS_DIR
 from twin.recording.csv_sink import CsvSink
+from twin.recording.fleet_csv import robot_trace_name
+from twin.recording.fleet_sinks import fleet_sink
 from twin.recording.folder_claim import claim_folder, release_folder
 from twin.recording.recorder_process import RecorderProcess, SinkSpec
 from twin.scenario import Scenario, scenario_to_dict
@@ -42,16 +44,27 @@ def default_run_dir(name: str, root: Path = LOGS_DIR) -> Path:
 
 RECORDERS = ("process", "inline")
 FIGURES = ("trajectory.png", "range_bearing_control.png", "diagnostics.png")
+FLEET_FIGURES = ("fleet_trajectory.png", "fleet_range_distance.png")
+"""``twin plot`` of a fleet folder (``plots_fleet``)."""
 RUN_OUTPUTS = (
     "scenario.toml", "summary.json", "trace.csv", "run.rrd", "run.mcap", *FIGURES,
     "dryrun.json", "offline", "twin", "error.log", "scenario.toml.tmp", "summary.json.tmp",
+    "robots", "fleet.csv", *FLEET_FIGURES,
 )
 """Every entry a run (``twin run``, ``twin lab``, ``twin dryrun``) may write into its folder; what
 ``--overwrite`` removes is the part of it the folder's marker says the command wrote."""
 
 
-RECORDINGS = ("trace.csv", "run.rrd", "run.mcap")
-"""The files whose size and sha256 the folder's marker records when the command ends."""
+RECORDINGS = ("trace.csv", "run.rrd", "run.mcap", "fleet.csv")
+"""The files whose size and sha256 the folder's marker records when the command ends (a
+fleet's ``robots/<name>/trace.csv`` too: ``recordings``)."""
+
+
+def recordings(scenario: Scenario) -> tuple[str, ...]:
+    """``RECORDINGS`` and, for a fleet, each robot's ``robots/<name>/trace.csv``."""
+    fleet = getattr(scenario, "fleet", None)
+    names = tuple(fleet.names) if fleet is not None else ()
+    return RECORDINGS + tuple(robot_trace_name(n) for n in names)
 
 
 def recording_sinks(out_dir: Path, *, background: bool = False) -> list[TraceSink]:
@@ -90,6 +103,29 @@ def run_sinks(out_dir: Path, record: bool, recorder: str = "process") -> list[Tr
         sinks.extend(recording_sinks(out_dir))
     return [NamedSink(sink, name) for sink, name in
             zip(sinks, ("trace.csv", "run.rrd", "run.mcap"), strict=False)]
+
+
+def fleet_sinks(out_dir: Path, record: bool, names: Sequence[str],
+                recorder: str = "process") -> list[TraceSink]:
+    """The sinks of a fleet's run (docs/fleet.md): ``robots/<name>/trace.csv`` per robot and
+    ``fleet.csv``, and with ``record`` one run.rrd and one run.mcap for the whole fleet.
+
+    names: the robots, in the fleet's order (the blocks' ``TraceBlock.robot``; ``open`` takes
+        them from ``RunInfo.robots``, which must name the same robots).
+    recorder: as ``run_sinks``: ``"process"`` behind one ``RecorderProcess``, ``"inline"`` in
+        the loop's thread.
+    """
+    if len(tuple(names)) < 2:
+        raise ValueError(f"names = {tuple(names)!r}: a fleet has at least 2 robots")
+    kinds = [("fleet_csv", out_dir, "robots/*/trace.csv and fleet.csv")]
+    if record:
+        kinds += [("fleet_rerun", out_dir / "run.rrd", "run.rrd"),
+                  ("fleet_mcap", out_dir / "run.mcap", "run.mcap")]
+    if recorder == "process":
+        return [RecorderProcess([SinkSpec(kind, path) for kind, path, _ in kinds])]
+    if recorder != "inline":
+        raise ValueError(f"recorder = {recorder!r}: must be one of {', '.join(RECORDERS)}")
+    return [NamedSink(fleet_sink(kind, path), label) for kind, path, label in kinds]
 
 
 class NamedSink:
@@ -132,7 +168,7 @@ def prepare_run_dir(scenario: Scenario, out: Path | None, *, overwrite: bool = F
     out_dir = out if out is not None else default_run_dir(scenario.name)
     sources = [scenario.source] if scenario.source else []
     claim_folder(out_dir, RUN_OUTPUTS, overwrite=overwrite, command=command,
-                 inputs=[*sources, *inputs], checksums=RECORDINGS)
+                 inputs=[*sources, *inputs], checksums=recordings(scenario))
     try:
         write_whole(out_dir / "scenario.toml", tomli_w.dumps(scenario_to_dict(scenario)))
     except OSError as error:
