@@ -9,7 +9,6 @@ blocks (``block.robot == PAIRS``) at the MoCap capture instants.
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 from pathlib import Path
 from typing import Any
@@ -26,7 +25,7 @@ from tests.recording_fixtures import (
     synthetic_events,
 )
 from twin.recording import run_folder
-from twin.trace.columns import PAIR_COLUMNS, PAIRS, Event, RunInfo, TraceBlock, pair_column
+from twin.trace.columns import PAIR_COLUMNS, PAIRS, RunInfo, TraceBlock, pair_column
 
 NAMES = ("khepera_a", "khepera_b")
 LAW = {"khepera_a": (), "khepera_b": ("h",)}
@@ -46,6 +45,9 @@ def robot_columns(duration_s: float, index: int, names: tuple[str, ...]) -> dict
     """Robot ``index``: the synthetic unicycle turned by 2 pi index / N about H, its ticks 3 ms
     later per index (its own clock), and its law columns."""
     cols = synthetic_columns(duration_s, seed=3 + index)
+    for name in cols:  # robot i is 0.8 s i behind robot 0 in its motion (distinct curves)
+        if name not in ("t_ns", "t_s"):
+            cols[name] = np.roll(cols[name], 40 * index)
     angle = 2 * math.pi * index / len(names)
     c, s = math.cos(angle), math.sin(angle)
     x, y = cols["x_m"].copy(), cols["y_m"].copy()
@@ -179,3 +181,280 @@ def test_a_block_of_an_unknown_robot_is_refused(tmp_path: Path) -> None:
 def test_fleet_sinks_refuse_one_robot(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="at least 2"):
         run_folder.fleet_sinks(tmp_path, False, ("solo",))
+
+
+# ------------------------------------------------------------------------------ run.rrd
+def test_run_rrd_has_a_tree_per_robot_and_series_equal_to_the_traces(fleet_dir) -> None:
+    from twin.recording.readback import read_rrd, rrd_columns, rrd_series
+
+    out, parts, summary = fleet_dir
+    report = read_rrd(out / "run.rrd")
+    assert not report.truncated and report.has_blueprint and report.summary == summary
+    assert report.info["robots"] == list(NAMES)
+    for name in NAMES:
+        cols = parts["columns"][name]
+        n = len(cols["t_ns"])
+        for leaf in ("pose", "trail"):
+            assert report.entities[f"/world/robots/{name}/{leaf}"].rows == n
+        for static in ("pose/body", "pose/heading"):
+            assert report.entities[f"/world/robots/{name}/{static}"].static_rows >= 1
+        t, values = rrd_series(out / "run.rrd", f"/plots/range/{name}")
+        assert np.array_equal(t, cols["t_ns"]) and np.array_equal(values[:, 0], cols["range_m"])
+        _, xy = rrd_columns(out / "run.rrd", f"/world/robots/{name}/pose",
+                            "Transform3D:translation")
+        assert np.allclose([row[0][0] for row in xy], cols["x_m"])
+    t, values = rrd_series(out / "run.rrd", "/plots/robot_distance/min")
+    assert np.array_equal(t, parts["pairs"]["t_ns"])
+    assert np.array_equal(values[:, 0], parts["pairs"]["min_distance_m"])
+    _, contact = rrd_series(out / "run.rrd", "/plots/robot_distance/contact")
+    assert np.all(contact == 0.14)
+    _, refs = rrd_series(out / "run.rrd", "/plots/range/refs")
+    assert refs.shape[1] == 3 and np.allclose(refs[0], [1.0, 0.7, 0.4])
+    assert "/world/robot" not in report.entities and "/plots/range" not in report.entities
+
+
+def test_run_rrd_events_name_their_robot(fleet_dir) -> None:
+    from twin.recording.readback import read_mcap, read_rrd
+
+    out, parts, _ = fleet_dir
+    expected = sorted((e.t_ns, name) for name, bs in parts["blocks"].items()
+                      for b in bs for e in b.events)
+    for report in (read_rrd(out / "run.rrd"), read_mcap(out / "run.mcap")):
+        got = sorted((e.t_ns, e.message.split(":")[0]) for e in report.events)
+        assert got == expected and len(got) > 0
+
+
+def test_robot_colours_are_distinct_and_apart_from_the_circles() -> None:
+    from twin.recording import AUXILIARY_RGB, DESIRED_RGB, ROBOT_PALETTE, SAFETY_RGB
+
+    colours = [rgb for _, rgb in ROBOT_PALETTE]
+    assert len(set(colours)) == len(colours)
+    for rgb in colours:
+        for circle in (DESIRED_RGB, AUXILIARY_RGB, SAFETY_RGB):
+            assert sum(abs(a - b) for a, b in zip(rgb, circle, strict=True)) > 90
+
+
+# ------------------------------------------------------------------------------ run.mcap
+def test_run_mcap_has_topics_per_robot_tf_per_robot_and_the_distances(fleet_dir) -> None:
+    from twin.recording.readback import iter_mcap_messages, read_mcap
+
+    out, parts, _ = fleet_dir
+    report = read_mcap(out / "run.mcap")
+    assert not report.truncated and "summary" in report.metadata
+    for name in NAMES:
+        n = len(parts["columns"][name]["t_ns"])
+        assert report.channels[f"/robots/{name}/metrics"].messages == n
+        assert {f"/robots/{name}/{leaf}" for leaf in ("scene", "trail", "points")} <= set(
+            report.channels)
+    children: dict[str, list[float]] = {}
+    for _topic, _t, message in iter_mcap_messages(out / "run.mcap", ("/tf",)):
+        for tf in message.transforms:
+            assert tf.parent_frame_id == "world"
+            children.setdefault(tf.child_frame_id, []).append(tf.translation.x)
+    assert set(children) == set(NAMES)
+    for name in NAMES:
+        assert np.allclose(children[name], parts["columns"][name]["x_m"])
+    topic = "/robots/khepera_b/metrics"
+    metrics = [m for _, _, m in iter_mcap_messages(out / "run.mcap", (topic,))]
+    assert np.allclose([m.law_h for m in metrics], parts["columns"]["khepera_b"]["law_h"])
+    distances = [m for _, _, m in iter_mcap_messages(out / "run.mcap", ("/fleet/distances",))]
+    assert np.allclose([m.min_distance_m for m in distances], parts["pairs"]["min_distance_m"])
+    column = pair_column(*NAMES)
+    assert np.allclose([getattr(m, column) for m in distances], parts["pairs"][column])
+
+
+# ------------------------------------------------------------------------------ recorder child
+def test_the_recorder_process_writes_the_same_files_as_inline(tmp_path: Path) -> None:
+    from twin.recording.csv_sink import read_trace_csv
+    from twin.recording.readback import read_mcap, read_rrd
+
+    inline, proc = tmp_path / "inline", tmp_path / "proc"
+    write_folder(inline, 6.0, "inline")
+    write_folder(proc, 6.0, "process")
+    for name in ("fleet.csv", *(f"robots/{n}/trace.csv" for n in NAMES)):
+        assert (proc / name).read_bytes() == (inline / name).read_bytes(), name
+    assert read_trace_csv(proc / "robots/khepera_b/trace.csv")["law_h"].size > 0
+    a, b = read_rrd(inline / "run.rrd"), read_rrd(proc / "run.rrd")
+    assert {k: v.rows for k, v in a.entities.items()} == {k: v.rows for k, v in b.entities.items()}
+    m, p = read_mcap(inline / "run.mcap"), read_mcap(proc / "run.mcap")
+    assert {k: c.messages for k, c in m.channels.items()} == {
+        k: c.messages for k, c in p.channels.items()}
+
+
+def test_the_wire_carries_block_robot() -> None:
+    from twin.recording.recorder_wire import block_layout, pack_block, unpack_block
+
+    bs, _ = fleet_blocks(2.0)
+    for block in bs[:3]:
+        back = unpack_block(pack_block(block, block_layout(block)), block_layout(block))
+        assert back.robot == block.robot and back.robot in (*NAMES, PAIRS)
+        assert tuple(back.columns) == tuple(block.columns)
+        for k in block.columns:  # NaN equal to NaN
+            np.testing.assert_array_equal(back.columns[k], block.columns[k])
+    old = pack_block(bs[0], block_layout(bs[0]))[:5]  # the child's own last block: no robot
+    assert unpack_block(old, block_layout(bs[0])).robot == ""
+
+
+# ------------------------------------------------------------------------------ inspect, damage
+def test_a_whole_fleet_folder_is_whole(fleet_dir, capsys) -> None:
+    from twin.cli import main
+    from twin.recording.damage import find_damage
+    from twin.recording.readback import read_run
+
+    out, parts, _ = fleet_dir
+    assert find_damage(out) == []
+    report = read_run(out)
+    assert report.problems == ()
+    assert {n: t.rows for n, t in report.robots.items()} == {
+        n: len(parts["columns"][n]["t_ns"]) for n in NAMES}
+    assert report.fleet.rows == len(parts["pairs"]["t_ns"])
+    assert main(["inspect", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "robots/khepera_a/trace.csv: 600 rows" in text and "fleet.csv: 1200 rows" in text
+    assert "damage" not in text and "missing" not in text
+
+
+def copy_folder(src: Path, dst: Path) -> Path:
+    import shutil
+
+    shutil.copytree(src, dst)
+    return dst
+
+
+def test_a_robot_trace_cut_short_is_damage(fleet_dir, tmp_path: Path, capsys) -> None:
+    from twin.cli import main
+
+    out = copy_folder(fleet_dir[0], tmp_path / "cut")
+    trace = out / "robots" / "khepera_b" / "trace.csv"
+    lines = trace.read_text().splitlines(keepends=True)
+    trace.write_text("".join(lines[:-100]))
+    assert main(["inspect", str(out)]) == 1
+    text = capsys.readouterr().out
+    assert (f"damage: {trace}: 500 rows, but summary.json reports 600 ticks (the file was cut)"
+            in text)
+    assert "500 rows" in text and "600 messages on /robots/khepera_b/metrics" in text
+
+
+def test_a_missing_fleet_file_is_damage(fleet_dir, tmp_path: Path) -> None:
+    from twin.recording.damage import find_damage
+
+    out = copy_folder(fleet_dir[0], tmp_path / "missing")
+    (out / "fleet.csv").unlink()
+    (out / "robots" / "khepera_a" / "trace.csv").unlink()
+    damage = find_damage(out)
+    assert f"{out / 'fleet.csv'}: missing" in damage
+    assert f"{out / 'robots/khepera_a/trace.csv'}: missing" in damage
+
+
+def test_a_fleet_csv_cut_or_shuffled_is_damage(fleet_dir, tmp_path: Path) -> None:
+    from twin.recording.damage_fleet import fleet_csv_damage
+
+    out = copy_folder(fleet_dir[0], tmp_path / "pairs")
+    path = out / "fleet.csv"
+    text = path.read_text()
+    path.write_text(text[:-7])
+    assert any("the last row is cut off" in d for d in fleet_csv_damage(path, NAMES))
+    lines = text.splitlines(keepends=True)
+    path.write_text("".join([lines[0], lines[2], lines[1], *lines[3:]]))
+    assert any("must strictly increase" in d for d in fleet_csv_damage(path, NAMES))
+    path.write_text(text)
+    assert fleet_csv_damage(path, NAMES) == []
+    assert "the header is not" in fleet_csv_damage(path, ("khepera_a", "khepera_c"))[0]
+    low = float(parts_min(text)) + 0.01
+    assert "they disagree" in fleet_csv_damage(path, NAMES, low)[0]
+
+
+def parts_min(text: str) -> float:
+    return min(float(line.split(",")[2]) for line in text.splitlines()[1:])
+
+
+def test_a_truncated_fleet_recording_is_damage(fleet_dir, tmp_path: Path) -> None:
+    from twin.recording.damage import find_damage
+
+    out = copy_folder(fleet_dir[0], tmp_path / "trunc")
+    data = (out / "run.mcap").read_bytes()
+    (out / "run.mcap").write_bytes(data[: len(data) // 2])
+    assert any(d.startswith(f"{out / 'run.mcap'}: truncated") for d in find_damage(out))
+
+
+# ------------------------------------------------------------------------------ plot, view
+def test_twin_plot_on_a_fleet_folder_writes_the_fleet_figures(fleet_dir, tmp_path: Path,
+                                                              capsys) -> None:
+    from matplotlib.image import imread
+
+    from twin.cli import main
+    from twin.recording.plots_fleet import FLEET_FIGURE_NAMES
+
+    out = copy_folder(fleet_dir[0], tmp_path / "plot")
+    assert main(["plot", str(out)]) == 0
+    printed = capsys.readouterr().out.split()
+    assert printed == [str(out / n) for n in FLEET_FIGURE_NAMES]
+    for name in FLEET_FIGURE_NAMES:
+        image = imread(out / name)
+        assert image.shape[0] > 400 and image.std() > 0.05  # drawn, not blank
+    assert not (out / "trajectory.png").exists()
+
+
+def test_the_fleet_trajectory_draws_every_robot_in_its_colour(fleet_dir) -> None:
+    from twin.recording import robot_colour
+    from twin.recording.plots_fleet import load_fleet, plot_fleet_trajectory
+    from twin.recording.plots_geometry import rgb01
+
+    robots, _pairs, geometry, summary = load_fleet(fleet_dir[0])
+    fig = plot_fleet_trajectory(robots, geometry, summary)
+    lines = fig.axes[0].get_lines()
+    for i, name in enumerate(NAMES):
+        path = [ln for ln in lines if ln.get_label().startswith(name)]
+        assert len(path) == 1 and path[0].get_color() == rgb01(robot_colour(i)[1])
+        assert np.array_equal(path[0].get_xdata(), robots[name]["x_m"])
+
+
+def test_the_view_blueprint_of_a_fleet_opens_on_either_tab(fleet_dir, tmp_path: Path) -> None:
+    from twin.recording.screenshot import view_blueprint
+
+    for tab in ("paper", "diagnostics"):
+        path = view_blueprint(fleet_dir[0] / "run.rrd", tab, tmp_path / f"{tab}.rbl")
+        assert path.stat().st_size > 1000
+
+
+# ------------------------------------------------------------------------------ the folder
+def test_the_folder_marker_lists_the_fleet_files(tmp_path: Path) -> None:
+    from types import SimpleNamespace
+
+    from twin.recording.folder_claim import claim_folder, read_marker, release_folder
+
+    scenario = SimpleNamespace(fleet=SimpleNamespace(names=NAMES))
+    sums = run_folder.recordings(scenario)
+    assert set(sums) >= {"fleet.csv", "run.rrd", "run.mcap", "robots/khepera_a/trace.csv",
+                         "robots/khepera_b/trace.csv"}
+    assert run_folder.recordings(SimpleNamespace(fleet=None)) == run_folder.RECORDINGS
+    out = tmp_path / "claimed"
+    claim_folder(out, run_folder.RUN_OUTPUTS, command="twin run", checksums=sums)
+    write_folder(out, 2.0)
+    release_folder(out)
+    marker = read_marker(out)
+    assert {"fleet.csv", "robots/khepera_a/trace.csv"} <= set(marker["files"])
+    assert set(marker["checksums"]) >= {"fleet.csv", "robots/khepera_b/trace.csv", "run.rrd"}
+    (out / "robots" / "notes.txt").write_text("mine")
+    claim_folder(out, run_folder.RUN_OUTPUTS, overwrite=True, command="twin run")
+    release_folder(out)
+    assert not (out / "fleet.csv").exists() and not (out / "robots/khepera_a").exists()
+    assert (out / "robots" / "notes.txt").read_text() == "mine"
+
+
+def test_a_flipped_byte_in_a_robot_trace_is_caught_by_the_checksum(tmp_path: Path) -> None:
+    from types import SimpleNamespace
+
+    from twin.recording.damage import find_damage
+    from twin.recording.folder_claim import claim_folder, release_folder
+
+    out = tmp_path / "sums"
+    sums = run_folder.recordings(SimpleNamespace(fleet=SimpleNamespace(names=NAMES)))
+    claim_folder(out, run_folder.RUN_OUTPUTS, command="twin run", checksums=sums)
+    write_folder(out, 2.0)
+    release_folder(out)
+    assert find_damage(out) == []
+    trace = out / "robots" / "khepera_a" / "trace.csv"
+    text = trace.read_text()
+    trace.write_text(text.replace("0.", "1.", 1) if "0." in text else text + " ")
+    assert any(d.startswith(f"{trace}: corrupt") for d in find_damage(out))

@@ -30,6 +30,20 @@ ROBOT_BODY_RGB: RGB = (200, 30, 160)
 HEADING_RGB: RGB = (0, 150, 150)
 ARENA_TARGET_RGB: RGB = (130, 130, 130)
 
+ROBOT_PALETTE: tuple[tuple[str, RGB], ...] = (
+    ("blue", (31, 119, 180)), ("magenta", (200, 30, 160)), ("cyan", (20, 165, 185)),
+    ("purple", (130, 80, 200)), ("brown", (150, 95, 60)), ("olive", (110, 140, 40)),
+    ("navy", (50, 70, 170)), ("pink", (235, 110, 180)),
+)
+"""A fleet's robot i is drawn in entry i mod 8 (run.rrd, run.mcap, the figures): hues apart from
+the circles' green, orange and red."""
+
+
+def robot_colour(index: int) -> tuple[str, RGB]:
+    """(word, RGB) of a fleet's robot ``index`` (0-based)."""
+    return ROBOT_PALETTE[index % len(ROBOT_PALETTE)]
+
+
 _SEVERITY = {
     "aux_entry": "INFO",
     "aux_exit": "INFO",
@@ -129,9 +143,14 @@ _LAZY = {
     "read_run": "readback",
     "read_rrd": "readback",
     "read_mcap": "readback",
+    "FleetCsvSink": "fleet_csv",
+    "FleetRerunSink": "rerun_fleet",
+    "FleetMcapSink": "mcap_fleet",
+    "plot_fleet_run": "plots_fleet",
 }
 
-__all__ = [*_LAZY, "BlockOutlet", "BlockWorker", "event_severity"]
+__all__ = [*_LAZY, "ROBOT_PALETTE", "BlockOutlet", "BlockWorker", "event_severity",
+           "robot_colour"]
 
 
 __getattr__ = lazy_attributes(__name__, _LAZY)

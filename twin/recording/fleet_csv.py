@@ -19,7 +19,7 @@ import numpy as np
 
 from twin.errors import RecordingError
 from twin.recording.csv_sink import CsvSink
-from twin.trace.columns import PAIR_COLUMNS, PAIRS, RunInfo, TraceBlock, pair_column
+from twin.trace.columns import PAIR_COLUMNS, PAIRS, Event, RunInfo, TraceBlock, pair_column
 
 FLEET_CSV = "fleet.csv"
 ROBOTS_DIR = "robots"
@@ -45,6 +45,13 @@ def robot_info(info: RunInfo, name: str) -> RunInfo:
     """The RunInfo one robot's sinks get: its own law columns, no fleet."""
     return dataclasses.replace(info, law_columns=tuple(info.robot_law_columns.get(name, ())),
                                robots=(), robot_law_columns={})
+
+
+def fleet_event(event: Event, robot: str) -> Event:
+    """The event with its robot's name leading the message (``khepera_a: entered C_a ...``)."""
+    if not robot or robot == PAIRS:
+        return event
+    return dataclasses.replace(event, message=f"{robot}: {event.message}")
 
 
 class UnknownRobotError(RecordingError):

@@ -8,7 +8,7 @@ Channels (log and publish times: simulation time [ns]):
 - ``/robots/<name>/metrics`` (``khepera_twin.Metrics``): the robot's trace columns,
   ``barrier_margin`` and its own law columns (its own schema when its law columns differ).
 - ``/robots/<name>/scene`` (``foxglove.SceneUpdate``): its body and heading in ``<name>``, in its
-  colour (``rerun_fleet_layout.robot_colour``); ``/robots/<name>/trail``: one LINE_STRIP per
+  colour (``recording.robot_colour``); ``/robots/<name>/trail``: one LINE_STRIP per
   block; ``/robots/<name>/points`` (``foxglove.PointCloud``): its outline for rerun.
 - ``/scene/arena``, ``/points/arena``: H and the circles once (``/scene/target_trail`` when H
   moves).
@@ -38,8 +38,8 @@ from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 from mcap_protobuf.schema import build_file_descriptor_set
 
-from twin.recording import ARENA_TARGET_RGB, BlockOutlet
-from twin.recording.fleet_csv import fleet_columns
+from twin.recording import ARENA_TARGET_RGB, BlockOutlet, robot_colour
+from twin.recording.fleet_csv import fleet_columns, fleet_event
 from twin.recording.mcap_messages import (
     WORLD_FRAME,
     arena_cloud,
@@ -52,8 +52,6 @@ from twin.recording.mcap_messages import (
     trail_update,
 )
 from twin.recording.mcap_metrics import MetricsCodec
-from twin.recording.rerun_fleet import fleet_event
-from twin.recording.rerun_fleet_layout import robot_colour
 from twin.recording.target_track import TARGET_FRAME, run_target_path, target_xy_at
 from twin.trace.columns import PAIRS, RunInfo, TraceBlock, law_column
 

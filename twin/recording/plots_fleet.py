@@ -13,20 +13,19 @@ from __future__ import annotations
 
 import json
 import math
-import tomllib
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import tomllib
 from matplotlib.figure import Figure
 
 from twin.errors import RecordingError
-from twin.recording import AUXILIARY_RGB, DESIRED_RGB, SAFETY_RGB, TARGET_RGB
+from twin.recording import AUXILIARY_RGB, DESIRED_RGB, SAFETY_RGB, TARGET_RGB, robot_colour
 from twin.recording.damage_fleet import fleet_names
 from twin.recording.fleet_csv import FLEET_CSV, read_fleet_csv, robot_trace_name
 from twin.recording.plots_geometry import RunGeometry, figure_title, hline, rgb01, save_figure
-from twin.recording.rerun_fleet_layout import robot_colour
 
 FLEET_FIGURE_NAMES = ("fleet_trajectory.png", "fleet_range_distance.png")
 Columns = Mapping[str, np.ndarray]

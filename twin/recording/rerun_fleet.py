@@ -1,4 +1,4 @@
-"""``run.rrd`` of a fleet: one recording, one entity tree per robot (layout: ``rerun_fleet_layout``).
+"""``run.rrd`` of a fleet: one recording, one entity tree per robot (``rerun_fleet_layout``).
 
 Blocks arrive per robot (``TraceBlock.robot``), interleaved, each robot's in time order, and the
 pair blocks (``PAIRS``). They are buffered and sent, as one robot's (``RerunSink``), once they
@@ -10,7 +10,6 @@ labels likewise placed off every path.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import time
 from collections.abc import Mapping, Sequence
@@ -21,7 +20,8 @@ import numpy as np
 import rerun as rr
 from rerun.chunk import Chunk
 
-from twin.recording import ARENA_TARGET_RGB, HEADING_RGB, BlockOutlet
+from twin.recording import ARENA_TARGET_RGB, HEADING_RGB, BlockOutlet, robot_colour
+from twin.recording.fleet_csv import fleet_event
 from twin.recording.rerun_columns import (
     EVENTS_SO_FAR,
     circle_points,
@@ -39,7 +39,6 @@ from twin.recording.rerun_fleet_layout import (
     fleet_blueprint,
     fleet_panels,
     fleet_ranges,
-    robot_colour,
 )
 from twin.recording.rerun_labels import CIRCLES, send_labels
 from twin.recording.rerun_panels import AGGREGATION, Constants
@@ -53,7 +52,7 @@ from twin.recording.rerun_scene import (
     send_events,
 )
 from twin.recording.target_track import relative_info, run_target_path, target_xy_at
-from twin.trace.columns import PAIRS, Event, RunInfo, TraceBlock
+from twin.trace.columns import PAIRS, RunInfo, TraceBlock
 
 APPLICATION_ID = "khepera_twin"
 CLOSE_FLUSH_TIMEOUT_S = 10.0
@@ -70,13 +69,6 @@ def contact_distance(info: RunInfo) -> float:
     fleet = dict(info.scenario.get("fleet", {}) or {})
     default = 2.0 * float(info.geometry.get("body_radius_m", 0.07))
     return float(fleet.get("contact_distance_m", default))
-
-
-def fleet_event(event: Event, robot: str) -> Event:
-    """The event with its robot's name leading the message (``khepera_a: entered C_a ...``)."""
-    if not robot or robot == PAIRS:
-        return event
-    return dataclasses.replace(event, message=f"{robot}: {event.message}")
 
 
 class FleetRerunSink:
@@ -216,7 +208,7 @@ class FleetRerunSink:
                     names=[r.label for r in panel.refs], colors=[list(r.color) for r in panel.refs],
                     widths=[1.0] * len(panel.refs), aggregation_policy=AGGREGATION), static=True)
         rec.log(f"plots/{DISTANCE_PANEL}/min", rr.SeriesLines(
-            names=["least distance"], colors=[list(DISTANCE_RGB)], widths=[1.5],
+            names=["least distance"], colors=[list(DISTANCE_RGB)], widths=[2.0],
             aggregation_policy=AGGREGATION), static=True)
         rec.log(f"plots/{DISTANCE_PANEL}/contact", rr.SeriesLines(
             names=["contact"], colors=[list(CONTACT_RGB)], widths=[1.0],

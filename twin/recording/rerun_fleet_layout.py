@@ -29,7 +29,14 @@ from dataclasses import dataclass
 import numpy as np
 import rerun.blueprint as rrb
 
-from twin.recording import AUXILIARY_RGB, DESIRED_RGB, REFERENCE_RGB, RGB, SAFETY_RGB
+from twin.recording import (
+    AUXILIARY_RGB,
+    DESIRED_RGB,
+    REFERENCE_RGB,
+    RGB,
+    SAFETY_RGB,
+    robot_colour,
+)
 from twin.recording.rerun_blueprint import (
     events_view,
     plot_height_px,
@@ -41,22 +48,12 @@ from twin.recording.rerun_columns import EVENTS_SO_FAR
 from twin.recording.rerun_panels import Constants, Panel
 from twin.trace.columns import RunInfo
 
-ROBOT_PALETTE: tuple[tuple[str, RGB], ...] = (
-    ("blue", (31, 119, 180)), ("magenta", (200, 30, 160)), ("cyan", (20, 165, 185)),
-    ("purple", (130, 80, 200)), ("brown", (150, 95, 60)), ("olive", (150, 150, 30)),
-    ("navy", (50, 70, 170)), ("pink", (235, 110, 180)),
-)
-"""Robot i's colour is entry i mod 8: hues apart from the circles' green, orange and red."""
 CONTACT_RGB: RGB = SAFETY_RGB
-DISTANCE_RGB: RGB = (40, 40, 40)
+DISTANCE_RGB: RGB = (128, 128, 128)
+"""Mid grey: reads on the viewer's dark and light themes."""
 DISTANCE_PANEL = "robot_distance"
 FIRST_TAB = "Fleet: r, θ, Ω  (time: +1m = 60 s)"
 SECOND_TAB = "Distances, η, ṙ"
-
-
-def robot_colour(index: int) -> tuple[str, RGB]:
-    """(word, RGB) of robot ``index`` (0-based)."""
-    return ROBOT_PALETTE[index % len(ROBOT_PALETTE)]
 
 
 @dataclass(frozen=True)
@@ -124,7 +121,7 @@ def robots_key(robots: Sequence[str]) -> str:
 def distance_view_panel(contact_m: float) -> Panel:
     """The minimum robot distance panel as a view (``plots/robot_distance``)."""
     return Panel(DISTANCE_PANEL, "Least robot centre distance [m]", (),
-                 f"min black, contact {contact_m:.3g} m red")
+                 f"least grey, contact {contact_m:.3g} m red")
 
 
 def view_panels(info: RunInfo, panels: Sequence[FleetPanel],
@@ -144,9 +141,10 @@ def fleet_ranges(extents: Mapping[str, tuple[float, float]]) -> dict[str, tuple[
 
 def fleet_blueprint(info: RunInfo, panels: Sequence[FleetPanel], contact_m: float,
                     y_ranges: Mapping[str, tuple[float, float]] | None = None,
-                    path_xy: np.ndarray | None = None) -> rrb.Blueprint:
+                    path_xy: np.ndarray | None = None, active_tab: int = 0) -> rrb.Blueprint:
     """The layout of the module docstring; ``path_xy``: every robot's path [m] (the arena
-    frames it whole); ``y_ranges`` by panel name (absent: rerun fits it)."""
+    frames it whole); ``y_ranges`` by panel name (absent: rerun fits it); ``active_tab`` 0
+    opens on range, bearing and turn rate, 1 on distances, eta and range rate."""
     ranges = dict(y_ranges or {})
     views = view_panels(info, panels, contact_m)
     first = [n for n in FIRST_TAB_PANELS if n in views]
@@ -171,9 +169,18 @@ def fleet_blueprint(info: RunInfo, panels: Sequence[FleetPanel], contact_m: floa
 
     return rrb.Blueprint(
         rrb.Horizontal(rrb.Vertical(arena, docs, row_shares=[2, 1]),
-                       rrb.Tabs(tab(first, FIRST_TAB), tab(second, SECOND_TAB)),
+                       rrb.Tabs(tab(first, FIRST_TAB), tab(second, SECOND_TAB),
+                                active_tab=active_tab),
                        column_shares=[9, 11]),
         rrb.TimePanel(state="collapsed", timeline="sim_time"),
         rrb.BlueprintPanel(state="hidden"),
         rrb.SelectionPanel(state="hidden"),
     )
+
+
+def panel_entities(panels: Sequence[FleetPanel], robots: Sequence[str]) -> dict[str, list[str]]:
+    """Every Scalars entity of each panel (its robots' series, its reference lines), by name."""
+    out = {p.name: [p.robot_entity(n) for n in robots] + ([p.refs_entity] if p.refs else [])
+           for p in panels}
+    out[DISTANCE_PANEL] = [f"plots/{DISTANCE_PANEL}/min", f"plots/{DISTANCE_PANEL}/contact"]
+    return out

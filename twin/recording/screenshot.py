@@ -69,6 +69,8 @@ def view_blueprint(rrd: str | Path, tab: str, out: str | Path) -> Path:
     if tab not in TABS:
         raise ValueError(f"--tab {tab!r}: must be one of {', '.join(TABS)}")
     info = recording_info(rrd, read_rrd(rrd).info)
+    if info.robots:
+        return fleet_view_blueprint(rrd, info, TABS.index(tab), out)
     panels = run_panels(info)
     extents = {}
     for panel in panels:
@@ -132,6 +134,40 @@ def mcap_layout(mcap: str | Path) -> dict:
     }
 
 
+def fleet_view_blueprint(rrd: str | Path, info, active_tab: int, out: str | Path) -> Path:
+    """``view_blueprint`` of a fleet's run.rrd (``rerun_fleet_layout``): y ranges of the data of
+    every robot, the arena framing every robot's path, opened on tab ``active_tab``."""
+    import numpy as np
+
+    from twin.recording.readback import rrd_columns, rrd_series
+    from twin.recording.rerun_fleet import contact_distance, robot_root
+    from twin.recording.rerun_fleet_layout import (
+        fleet_blueprint,
+        fleet_panels,
+        fleet_ranges,
+        panel_entities,
+    )
+    from twin.recording.rerun_sink import APPLICATION_ID
+
+    panels = fleet_panels(info)
+    extents = {}
+    for name, entities in panel_entities(panels, info.robots).items():
+        values = [rrd_series(rrd, "/" + e)[1].ravel() for e in entities]
+        finite = np.concatenate(values) if values else np.zeros(0)
+        finite = finite[np.isfinite(finite)]
+        if finite.size:
+            extents[name] = (float(finite.min()), float(finite.max()))
+    points = []
+    for robot in info.robots:
+        _, xy = rrd_columns(rrd, f"/{robot_root(robot)}/pose", "Transform3D:translation")
+        points += [row[0][:2] for row in xy if row][::5]
+    path = np.array(points, dtype=float) if points else None
+    blueprint = fleet_blueprint(info, panels, contact_distance(info), fleet_ranges(extents), path,
+                                active_tab=active_tab)
+    blueprint.save(APPLICATION_ID, str(out))
+    return Path(out)
+
+
 def recording_info(rrd: str | Path, document: dict | None):
     """The ``RunInfo`` a recording was written with, from its ``run/info`` document."""
     from twin.trace.columns import RunInfo
@@ -140,7 +176,10 @@ def recording_info(rrd: str | Path, document: dict | None):
         raise RecordingError(f"{rrd}: no run/info document (not a run.rrd written by twin)")
     fields = {k: document[k] for k in ("name", "seed", "duration_s", "scenario", "geometry",
                                        "recording_id") if k in document}
-    return RunInfo(**fields, law_columns=tuple(document.get("law_columns") or ()))
+    robots = tuple(document.get("robots") or ())
+    law = {k: tuple(v) for k, v in (document.get("robot_law_columns") or {}).items()}
+    return RunInfo(**fields, law_columns=tuple(document.get("law_columns") or ()),
+                   robots=robots, robot_law_columns=law)
 
 
 def cursor_time(at_s: float | None, end_s: float, nominal_end_s: float | None) -> float:
