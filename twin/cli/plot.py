@@ -29,16 +29,13 @@ def run(args: argparse.Namespace) -> int:
               file=sys.stderr)
         return EXIT_INVALID
     from twin.recording.damage import find_damage
-    from twin.recording.damage_fleet import is_fleet_folder
     from twin.recording.plots import plot_run
-    from twin.recording.plots_fleet import plot_fleet_run
 
     damage = [d for d in find_damage(args.run_dir) if "run.rrd" not in d and "run.mcap" not in d]
     if damage:  # the figures come from trace.csv, scenario.toml and summary.json
         more = f" (and {len(damage) - 1} more: twin inspect)" if len(damage) > 1 else ""
         print(f"twin: error: cannot plot: {damage[0]}{more}", file=sys.stderr)
         return EXIT_INVALID
-    plot = plot_fleet_run if is_fleet_folder(args.run_dir) else plot_run
-    for path in plot(args.run_dir):  # RecordingError -> exit 1 in cli.main
+    for path in plot_run(args.run_dir):  # RecordingError -> exit 1 in cli.main (fleet: plots_fleet)
         print(path)
     return EXIT_OK

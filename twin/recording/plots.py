@@ -269,8 +269,15 @@ def run_figures(columns: Mapping[str, np.ndarray], g: RunGeometry,
 
 
 def plot_run(run_dir: str | Path) -> list[Path]:
-    """Write the run's PNG figures into its folder; returns their paths (``FIGURE_NAMES``)."""
+    """Write the run's PNG figures into its folder; returns their paths (``FIGURE_NAMES``; a
+    fleet's folder: ``plots_fleet.FLEET_FIGURE_NAMES``)."""
     run_dir = Path(run_dir)
+    from twin.recording.damage_fleet import is_fleet_folder
+
+    if is_fleet_folder(run_dir):
+        from twin.recording.plots_fleet import plot_fleet_run
+
+        return plot_fleet_run(run_dir)
     columns, geometry, summary = load_run(run_dir)
     trajectory, panels, diagnostics = (run_dir / name for name in FIGURE_NAMES)
     return [
