@@ -458,3 +458,57 @@ def test_a_flipped_byte_in_a_robot_trace_is_caught_by_the_checksum(tmp_path: Pat
     text = trace.read_text()
     trace.write_text(text.replace("0.", "1.", 1) if "0." in text else text + " ")
     assert any(d.startswith(f"{trace}: corrupt") for d in find_damage(out))
+
+
+# ------------------------------------------------------------------------------ N robots, moving H
+def test_three_robots_get_three_trees_and_a_series_each(tmp_path: Path) -> None:
+    from twin.recording.readback import read_mcap, read_rrd
+    from twin.recording.rerun_fleet_layout import fleet_blueprint, fleet_panels, robots_key
+
+    names = ("khepera1", "khepera2", "khepera3")
+    out = tmp_path / "three"
+    parts, _ = write_folder(out, 3.0, names=names)
+    rrd, mcap = read_rrd(out / "run.rrd"), read_mcap(out / "run.mcap")
+    for name in names:
+        n = len(parts["columns"][name]["t_ns"])
+        assert rrd.entities[f"/world/robots/{name}/pose"].rows == n
+        assert rrd.entities[f"/plots/turn_rate/{name}"].rows == n
+        assert mcap.channels[f"/robots/{name}/metrics"].messages == n
+    header = (out / "fleet.csv").read_text().splitlines()[0]
+    assert header.split(",")[3:] == ["distance_khepera1__khepera2_m",
+                                     "distance_khepera1__khepera3_m",
+                                     "distance_khepera2__khepera3_m"]
+    info = fleet_info(3.0, names)
+    assert robots_key(names) == "khepera1 blue, khepera2 magenta, khepera3 cyan"
+    blueprint = fleet_blueprint(info, fleet_panels(info), 0.14)
+    assert blueprint is not None
+
+
+def test_a_moving_target_is_drawn_once_from_the_first_robot(tmp_path: Path) -> None:
+    from twin.recording.readback import iter_mcap_messages, read_mcap, read_rrd, rrd_columns
+
+    names = NAMES
+    info = fleet_info(3.0, names)
+    scenario = dict(info.scenario, target={"x_m": 0.0, "y_m": 0.0, "motion": "constant_velocity",
+                                           "velocity_mps": [0.05, 0.0]})
+    info = dataclasses.replace(info, scenario=scenario)
+    bs, parts = fleet_blocks(3.0, names)
+    for cols in parts["columns"].values():  # H moves along +x at 0.05 m/s (the trace says so)
+        cols["target_x_m"][:] = 0.05 * cols["t_s"]
+    sinks = run_folder.fleet_sinks(tmp_path, True, names, recorder="inline")
+    for sink in sinks:
+        sink.open(info)
+    for block in bs:
+        for sink in sinks:
+            sink.write(block)
+    for sink in sinks:
+        sink.close(fleet_summary(parts))
+    first = parts["columns"][names[0]]
+    t, h = rrd_columns(tmp_path / "run.rrd", "/world/target", "Transform3D:translation")
+    assert np.array_equal(t, first["t_ns"])
+    assert np.allclose([row[0][0] for row in h], 0.05 * first["t_s"])
+    assert read_rrd(tmp_path / "run.rrd").entities["/world/target_trail"].rows == len(t)
+    frames = [tf.child_frame_id for _, _, m in iter_mcap_messages(tmp_path / "run.mcap", ("/tf",))
+              for tf in m.transforms]
+    assert frames.count("target") == len(first["t_ns"])
+    assert "/scene/target_trail" in read_mcap(tmp_path / "run.mcap").channels
