@@ -512,3 +512,48 @@ def test_a_moving_target_is_drawn_once_from_the_first_robot(tmp_path: Path) -> N
               for tf in m.transforms]
     assert frames.count("target") == len(first["t_ns"])
     assert "/scene/target_trail" in read_mcap(tmp_path / "run.mcap").channels
+
+
+# ------------------------------------------------------------------------------ a killed parent
+ORPHAN = """
+import os, signal, sys
+from pathlib import Path
+sys.path.insert(0, sys.argv[2])
+from tests.test_fleet_recording import NAMES, fleet_blocks, fleet_info
+from twin.recording import run_folder
+out = Path(sys.argv[1])
+(recorder,) = run_folder.fleet_sinks(out, True, NAMES, recorder="process")
+recorder.open(fleet_info(6.0))
+for block in fleet_blocks(6.0)[0]:
+    recorder.write(block)
+print(recorder.pid, flush=True)
+os.kill(os.getpid(), signal.SIGKILL)
+"""
+
+
+def test_a_killed_parent_leaves_closed_fleet_recordings_ending_in_an_error_event(
+        tmp_path: Path) -> None:
+    import signal
+    import subprocess
+    import sys
+
+    from tests.test_recorder_process import wait_gone
+    from twin.paths import REPO_ROOT
+    from twin.recording.csv_sink import read_trace_csv
+    from twin.recording.readback import read_mcap, read_rrd
+    from twin.recording.recorder_wire import ABANDONED
+
+    done = subprocess.run([sys.executable, "-c", ORPHAN, str(tmp_path), str(REPO_ROOT)],
+                          capture_output=True, text=True, timeout=120, check=False)
+    assert done.returncode == -signal.SIGKILL, done.stderr
+    wait_gone(int(done.stdout.split()[0]))
+    _, parts = fleet_blocks(6.0)
+    rrd, mcap = read_rrd(tmp_path / "run.rrd"), read_mcap(tmp_path / "run.mcap")
+    assert not rrd.truncated and not mcap.truncated and rrd.summary is None
+    for name in NAMES:
+        n = len(parts["columns"][name]["t_ns"])
+        assert read_trace_csv(tmp_path / "robots" / name / "trace.csv")["t_ns"].size == n
+        assert rrd.entities[f"/world/robots/{name}/pose"].rows == n
+        assert mcap.channels[f"/robots/{name}/metrics"].messages == n
+    for events in (rrd.events, mcap.events):
+        assert events[-1].kind == "error" and ABANDONED in events[-1].message

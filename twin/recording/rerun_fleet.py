@@ -51,12 +51,9 @@ from twin.recording.rerun_scene import (
     json_default,
     send_events,
 )
+from twin.recording.rerun_sink import ABANDONED, APPLICATION_ID, CLOSE_FLUSH_TIMEOUT_S
 from twin.recording.target_track import relative_info, run_target_path, target_xy_at
 from twin.trace.columns import PAIRS, RunInfo, TraceBlock
-
-APPLICATION_ID = "khepera_twin"
-CLOSE_FLUSH_TIMEOUT_S = 10.0
-"""Longest wait for the file writer at close [s]."""
 
 
 def robot_root(name: str) -> str:
@@ -103,6 +100,7 @@ class FleetRerunSink:
         self._target_last: np.ndarray | None = None
         self._events = EventsSoFar()
         self._closed = False
+        self._broken = False
 
     # ------------------------------------------------------------------ TraceSink
     def open(self, info: RunInfo) -> None:
@@ -144,16 +142,33 @@ class FleetRerunSink:
             except Exception as error:
                 failure = error
         try:
-            self._send_buffered()
-            self._send_final_view(rec)
-            if summary is not None:
+            if not self._broken:
+                self._send_buffered()
+                self._send_final_view(rec)
+            if summary is not None and not self._broken:  # last: its presence means closed
                 text = json.dumps(summary, indent=2, default=json_default, allow_nan=True)
                 rec.log("run/summary", rr.TextDocument(text, media_type="text/plain"), static=True)
         finally:
-            rec.flush(timeout_sec=CLOSE_FLUSH_TIMEOUT_S)
-            rec.disconnect()
+            self._finish_stream(rec)
         if failure is not None:
             raise failure
+
+    def _finish_stream(self, rec: rr.RecordingStream) -> None:
+        """Flush (bounded) and disconnect; a stream whose file writer stopped (a full disk) is
+        kept in ``rerun_sink.ABANDONED`` instead (rerun would wait forever to disconnect it)."""
+        if self._broken:
+            return
+        try:
+            rec.flush(timeout_sec=CLOSE_FLUSH_TIMEOUT_S)
+        except RuntimeError:
+            self._abandon(rec)
+            raise
+        rec.disconnect()
+
+    def _abandon(self, rec: rr.RecordingStream) -> None:
+        self._broken = True
+        if not any(kept is rec for kept in ABANDONED):
+            ABANDONED.append(rec)
 
     # ------------------------------------------------------------------ static
     def _log_static(self, rec: rr.RecordingStream, info: RunInfo) -> None:
@@ -233,6 +248,16 @@ class FleetRerunSink:
         return last - self._sent_until_ns >= 0.9 * self.flush_every_ns
 
     def _send_buffered(self, *, flush: bool = False) -> None:
+        """Send the buffered rows and events; an error of rerun's (its file writer stopped)
+        abandons the stream (``_finish_stream``)."""
+        try:
+            self._send_blocks(flush=flush)
+        except RuntimeError:
+            if self._rec is not None:
+                self._abandon(self._rec)
+            raise
+
+    def _send_blocks(self, *, flush: bool) -> None:
         blocks, self._pending = self._pending, []
         self._sent_wall_s = time.monotonic()
         rec, info = self._rec, self._info
