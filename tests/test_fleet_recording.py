@@ -44,10 +44,10 @@ def fleet_info(duration_s: float, names: tuple[str, ...] = NAMES) -> RunInfo:
 def robot_columns(duration_s: float, index: int, names: tuple[str, ...]) -> dict[str, np.ndarray]:
     """Robot ``index``: the synthetic unicycle turned by 2 pi index / N about H, its ticks 3 ms
     later per index (its own clock), and its law columns."""
-    cols = synthetic_columns(duration_s, seed=3 + index)
-    for name in cols:  # robot i is 0.8 s i behind robot 0 in its motion (distinct curves)
-        if name not in ("t_ns", "t_s"):
-            cols[name] = np.roll(cols[name], 40 * index)
+    longer = synthetic_columns(duration_s + 0.8 * index, seed=3 + index)
+    cols = {name: values[40 * index:] for name, values in longer.items()}
+    for name in ("t_ns", "t_s"):  # robot i starts where robot 0 is at 0.8 s i (distinct curves)
+        cols[name] = longer[name][:len(cols[name])]
     angle = 2 * math.pi * index / len(names)
     c, s = math.cos(angle), math.sin(angle)
     x, y = cols["x_m"].copy(), cols["y_m"].copy()
