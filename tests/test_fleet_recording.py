@@ -557,3 +557,16 @@ def test_a_killed_parent_leaves_closed_fleet_recordings_ending_in_an_error_event
         assert mcap.channels[f"/robots/{name}/metrics"].messages == n
     for events in (rrd.events, mcap.events):
         assert events[-1].kind == "error" and ABANDONED in events[-1].message
+
+
+def test_a_one_robot_folder_with_a_robots_folder_stays_one_robots(tmp_path: Path) -> None:
+    from tests.recording_fixtures import drive
+    from twin.recording.csv_sink import CsvSink
+    from twin.recording.damage_fleet import is_fleet_folder
+
+    _, _, summary = drive([CsvSink(tmp_path / "trace.csv")], 2.0)
+    run_folder.write_summary(tmp_path, summary)
+    (tmp_path / "robots").mkdir()
+    assert not is_fleet_folder(tmp_path)
+    (tmp_path / "trace.csv").unlink()
+    assert is_fleet_folder(tmp_path)

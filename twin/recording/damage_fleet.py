@@ -36,8 +36,11 @@ def _summary(run_dir: Path) -> dict[str, Any] | None:
 
 
 def is_fleet_folder(run_dir: Path) -> bool:
-    """Whether ``run_dir`` is a fleet's: fleet.csv, robots/, or a summary with ``fleet``."""
-    if (run_dir / FLEET_CSV).exists() or (run_dir / ROBOTS_DIR).is_dir():
+    """Whether ``run_dir`` is a fleet's: fleet.csv, a summary with ``fleet``, or robots/ without
+    a trace.csv (a one-robot folder that holds a folder named robots stays one robot's)."""
+    if (run_dir / FLEET_CSV).exists():
+        return True
+    if (run_dir / ROBOTS_DIR).is_dir() and not (run_dir / "trace.csv").exists():
         return True
     summary = _summary(run_dir)
     return summary is not None and isinstance(summary.get("fleet"), dict)
