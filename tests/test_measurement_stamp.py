@@ -126,10 +126,11 @@ def test_a_radio_filter_holds_its_estimate_between_readings(recording):
 
 
 def test_positional_measurements_keep_working():
-    """The stamps are the last two fields, with NaN defaults: nine positional fields still
-    build a Measurement."""
+    """The stamps and the neighbours are the last three fields, with defaults: nine positional
+    fields still build a Measurement."""
     from twin.control.circles import Circles
 
     m = Measurement(1.0, 0.02, 1.2, -0.1, math.nan, 0.6, Circles(1.0, 0.7, 0.4), "cw", {})
     assert math.isnan(m.reading_time_s) and math.isnan(m.reading_arrival_s)
-    assert Measurement._fields[-2:] == ("reading_time_s", "reading_arrival_s")
+    assert m.neighbours == ()
+    assert Measurement._fields[-3:] == ("reading_time_s", "reading_arrival_s", "neighbours")

@@ -31,7 +31,7 @@ from twin.control.bearing import bearing_rad
 from twin.controller.protocols import Estimator
 from twin.controller.range_pipeline import make_estimator
 from twin.law.binding import bind_law
-from twin.law.record import Measurement
+from twin.law.record import Measurement, Neighbour
 from twin.robot.drive import STOP, WheelCommand, unicycle_to_wheels
 from twin.robot.mocap import MocapFrame
 from twin.scenario import Scenario
@@ -83,6 +83,9 @@ class CircumnavigationController:
         self._diagnostics = self.law.nan_diagnostics
         self._command = unicycle_to_wheels(self.speed_mps, 0.0)
         self._omega = 0.0
+        self.neighbours: tuple[Neighbour, ...] = ()
+        """What the law's ``m.neighbours`` holds at the next tick: the fleet loop sets it before
+        each tick where the scenario shares neighbours (docs/fleet.md); empty otherwise."""
 
     def bearing(self, frame: MocapFrame) -> float:
         """Measured bearing theta = (yaw - LoS angle) mod 2 pi [rad] of a frame, to the frame's
@@ -125,7 +128,7 @@ class CircumnavigationController:
                 r, rdot, period, reading = est.update_frame(frame, now_ns)
                 bearing = self.bearing(frame) if self.use_bearing else math.nan
                 m = _new(Measurement, (now_s, tick_period_s, r, rdot, bearing, *self._record,
-                                       est.reading_time_s, est.reading_arrival_s))
+                                       est.reading_time_s, est.reading_arrival_s, self.neighbours))
                 omega, eta, inside, breach, self._diagnostics = self.law.evaluate(m)
                 self._held = (reading, rdot, period, eta, inside, breach)
                 self._command = unicycle_to_wheels(self.speed_mps, omega)

@@ -11,11 +11,11 @@ gives a scenario's law, its params and its trace columns.
 from twin.law.binding import bind_law, law_columns, law_context, law_params, law_summary
 from twin.law.bound import BoundLaw, build_law
 from twin.law.builtin import BUILTIN_LAWS, BLFLaw, CaoLaw
-from twin.law.record import NO_DIAGNOSTICS, LawContext, LawResult, Measurement
+from twin.law.record import NO_DIAGNOSTICS, LawContext, LawResult, Measurement, Neighbour
 from twin.law.reference import LawSpec, resolve_law
 
 __all__ = [
     "BUILTIN_LAWS", "NO_DIAGNOSTICS", "BLFLaw", "BoundLaw", "CaoLaw", "LawContext", "LawResult",
-    "LawSpec", "Measurement", "bind_law", "build_law", "law_columns", "law_context", "law_params",
-    "law_summary", "resolve_law",
+    "LawSpec", "Measurement", "Neighbour", "bind_law", "build_law", "law_columns", "law_context",
+    "law_params", "law_summary", "resolve_law",
 ]

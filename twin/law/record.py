@@ -13,6 +13,22 @@ from twin.control.circles import Circles
 NO_DIAGNOSTICS: Mapping[str, float] = MappingProxyType({})
 
 
+class Neighbour(NamedTuple):
+    """Another robot of the fleet as this robot's law may read it (``[fleet] neighbour_ranges``,
+    docs/fleet.md): a shared measurement, not this robot's own sensing.
+
+    name: the other robot's name. distance_m: centre distance from this robot to it [m], from
+    the newest MoCap frame in which both bodies are tracked (NaN before one). range_m: the other
+    robot's range to the target as its own controller last measured it [m] (NaN before its first).
+    time_s: that frame's capture time [s, controller clock offline] (NaN before one).
+    """
+
+    name: str
+    distance_m: float
+    range_m: float
+    time_s: float
+
+
 class Measurement(NamedTuple):
     """What the controller knows at a tick with a new valid MoCap frame (a frozen record).
 
@@ -34,7 +50,10 @@ class Measurement(NamedTuple):
         is QTM's frame timestamp, on QTM's own clock. NaN when built without one.
     reading_arrival_s: when that reading reached the controller [s, controller clock], so
         t_s - reading_arrival_s is how long it has waited (NaN when built without one).
-    Both are last so that positional construction with the first nine fields keeps working.
+    neighbours: the fleet's other robots (``Neighbour``, file order), where the scenario
+        shares them (``[fleet] neighbour_ranges = true``); empty otherwise and for one robot.
+    These three are last so that positional construction with the first nine fields keeps
+    working.
     """
 
     t_s: float
@@ -48,6 +67,7 @@ class Measurement(NamedTuple):
     params: Mapping[str, Any]
     reading_time_s: float = math.nan
     reading_arrival_s: float = math.nan
+    neighbours: tuple[Neighbour, ...] = ()
 
 
 @dataclass(frozen=True)
