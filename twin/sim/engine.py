@@ -21,7 +21,8 @@ from twin.sim.compiled import glue as compiled_loop
 NOT_BUILT = "the extension twin.sim.compiled._loop was not built"
 NOT_COVERED = ('the compiled loop covers only controller.law = "blf" with bearing_source = '
                '"range_only", on ranging.source = "mocap" with an Euler estimator, no '
-               '[ablation], ideal = false and a still target (target.motion = "still")')
+               '[ablation], ideal = false, a still target (target.motion = "still") and one '
+               'robot (no [[robots]])')
 
 
 @dataclass(frozen=True)

@@ -35,6 +35,7 @@ from twin.sim.engine import EngineChoice, engine_choice
 from twin.sim.interrupts import DeferredInterrupt
 from twin.sim.plant import Plant
 from twin.sim.schedule import loop_schedule
+from twin.sim.sinks import close_all
 from twin.trace.columns import Event, Trace, TraceSink
 from twin.trace.run import RunResult, run_info
 from twin.trace.summary import summarize
@@ -155,21 +156,10 @@ def _finish(
             summary["ideal_replaced"] = {key: {"file": was, "ran": now}
                                          for key, was, now in scenario.ideal_replaced}
     finally:
-        close_errors = _close_all(writer.sinks, summary)
+        close_errors = close_all(writer.sinks, summary)
     if close_errors:
         summary["sink_errors"] = close_errors
     return RunResult(writer.trace, summary)
-
-
-def _close_all(sinks: Sequence[TraceSink], summary: dict[str, Any] | None) -> list[str]:
-    """Close every sink even if one of them raises; return what went wrong."""
-    errors = []
-    for sink in sinks:
-        try:
-            sink.close(summary)
-        except Exception as exc:
-            errors.append(f"{type(sink).__name__}: {type(exc).__name__}: {exc}")
-    return errors
 
 
 def _frames_lost(plant: Plant | None, scenario: Scenario) -> int:

@@ -103,8 +103,8 @@ def drift() -> list[str]:
 
 def supports(scenario: Scenario) -> bool:
     """Whether the compiled loop covers this scenario's controller: the BLF range-only law on
-    range from MoCap, with the Euler difference over loop time or frame stamps, a still target
-    (checked before the run; ``covered`` checks the objects built for it)."""
+    range from MoCap, with the Euler difference over loop time or frame stamps, a still target,
+    one robot (checked before the run; ``covered`` checks the objects built for it)."""
     c = scenario.controller
     return (
         c.law == "blf"
@@ -114,6 +114,7 @@ def supports(scenario: Scenario) -> bool:
         and not scenario.ablation.active
         and not scenario.ideal
         and scenario.target.motion == "still"
+        and scenario.fleet is None
     )
 
 
