@@ -92,7 +92,10 @@ def _fmt(value: Any, unit: str = "", digits: int = 4) -> str:
 
 def format_summary(summary: dict[str, Any], out_dir: Path, judge_expectations: bool) -> str:
     """The run's figures in five lines; a field the run never reached (a lab run that failed
-    before its first frame) shows as n/a."""
+    before its first frame) shows as n/a. A fleet: the robots' closest approach to each other,
+    then each robot's figures."""
+    if "fleet" in summary:
+        return _format_fleet(summary, out_dir, judge_expectations)
     g = summary.get
     status = "ran to the end" if g("status") == "ok" else f"run status {g('status')}"
     lines = [
@@ -108,6 +111,31 @@ def format_summary(summary: dict[str, Any], out_dir: Path, judge_expectations: b
         f" saturated {_percent(g('saturated_fraction'))},"
         f" stale frames {_fmt(g('stale_frames'))}, watchdog stops {_fmt(g('watchdog_stops'))}",
     ]
+    lines += [f"  recording failed: {error}" for error in g("sink_errors") or ()]
+    if judge_expectations:
+        for e in g("expectations") or ():
+            mark = "pass" if e.get("pass") else "FAIL"
+            lines.append(f"  [{mark}] {e.get('rule')} (value: {_fmt(e.get('value'))})")
+    lines.append(f"  -> {out_dir}")
+    return "\n".join(lines)
+
+
+def _format_fleet(summary: dict[str, Any], out_dir: Path, judge_expectations: bool) -> str:
+    g, f = summary.get, summary["fleet"]
+    status = "ran to the end" if g("status") == "ok" else f"run status {g('status')}"
+    pair = "-".join(f.get("closest_pair") or ()) or "n/a"
+    touched = (f"TOUCHED (centres within {_fmt(f.get('contact_distance_m'), ' m', 3)}) first at "
+               f"{_fmt(f.get('contact_time_s'), ' s', 2)}") if f.get("touched") else "never touched"
+    lines = [
+        f"{g('scenario')} (seed {g('seed')}, {g('robot_count')} robots): {status}"
+        + (f" - {g('error')}" if g("error") else ""),
+        f"  robots' closest centre distance {_fmt(f.get('min_robot_distance_m'), ' m')}"
+        f" ({pair} at {_fmt(f.get('closest_time_s'), ' s', 2)}), {touched}",
+    ]
+    for name, s in (g("robots") or {}).items():
+        lines.append(f"  {name}: closest approach {_fmt(s.get('min_range_m'), ' m')} to H, "
+                     f"{_safety(s.get('safe'))}, aux entries {_fmt(s.get('aux_entries'))}, "
+                     f"final range {_fmt(s.get('final_range_m'), ' m')}, {_converged(s)}")
     lines += [f"  recording failed: {error}" for error in g("sink_errors") or ()]
     if judge_expectations:
         for e in g("expectations") or ():

@@ -13,6 +13,7 @@ from twin.errors import RunInterrupted
 from twin.recording import run_folder
 from twin.recording.run_folder import disk_verdict, write_summary
 from twin.scenario import Scenario
+from twin.sim.fleet import run_fleet
 from twin.sim.loop import run_scenario
 
 
@@ -24,7 +25,8 @@ def execute(
     recorder: str = "inline",
     engine: str = "auto",
 ) -> dict[str, Any]:
-    """Run a scenario into ``out_dir``: trace.csv (+ run.rrd, run.mcap), summary.json (+ PNGs).
+    """Run a scenario into ``out_dir``: trace.csv (+ run.rrd, run.mcap), summary.json (+ PNGs);
+    a fleet (``[[robots]]``): robots/<name>/trace.csv and fleet.csv instead of trace.csv.
 
     recorder: see ``run_sinks``. ``twin run`` passes ``"process"``; the default stays
         ``"inline"`` for callers that already keep every core busy (a sweep's workers), where
@@ -32,8 +34,12 @@ def execute(
     engine: see ``run_scenario``.
     """
     try:
-        sinks = run_folder.run_sinks(out_dir, record, recorder)  # by attribute: tests replace it
-        result = run_scenario(scenario, sinks, engine)
+        if scenario.fleet is not None:  # several robots: one recording, a trace per robot
+            sinks = run_folder.fleet_sinks(out_dir, record, scenario.fleet.names, recorder)
+            result = run_fleet(scenario, sinks, engine)
+        else:
+            sinks = run_folder.run_sinks(out_dir, record, recorder)  # by attribute: tests
+            result = run_scenario(scenario, sinks, engine)             # replace it
     except RunInterrupted as interrupted:
         write_summary(out_dir, disk_verdict(interrupted.result.summary))
         raise

@@ -18,6 +18,7 @@ from twin.scenario import Scenario
 from twin.sim.compiled import fingerprint
 from twin.sim.compiled import glue as compiled_loop
 
+FLEET = "several robots run on the Python loop (the compiled loop covers one robot)"
 NOT_BUILT = "the extension twin.sim.compiled._loop was not built"
 NOT_COVERED = ('the compiled loop covers only controller.law = "blf" with bearing_source = '
                '"range_only", on ranging.source = "mocap" with an Euler estimator, no '
@@ -75,6 +76,9 @@ def engine_choice(scenario: Scenario, engine: str) -> EngineChoice:
     sources = fingerprint.combined(compiled_loop.source_fingerprint())
     built_items = compiled_loop.built_fingerprint()
     built = fingerprint.combined(built_items) if built_items else ""
+    if scenario.fleet is not None:
+        return _refuse_or_python(engine, FLEET, sources, built) if engine != "python" else \
+            EngineChoice("python", f"requested (--engine python); {FLEET}", (), sources, built)
     if engine == "python":
         return EngineChoice("python", "requested (--engine python)", (), sources, built)
     if not compiled_loop.available():

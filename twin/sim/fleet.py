@@ -25,6 +25,7 @@ from twin.law.record import Neighbour
 from twin.robot.mocap import MocapFrame
 from twin.scenario import Scenario
 from twin.scenario.streams import tick_times_ns
+from twin.sim.engine import EngineChoice, engine_choice
 from twin.sim.fleet_plant import FleetFrame, FleetPlant, member_generators, pair_distances
 from twin.sim.interrupts import DeferredInterrupt
 from twin.sim.sinks import close_all
@@ -42,8 +43,6 @@ from twin.trace.run import RunResult, run_info
 from twin.trace.summary import summarize
 from twin.trace.writer import BLOCK_S, TraceWriter
 from twin.units import NS_PER_S
-
-FLEET_ENGINE_REASON = "several robots run on the Python loop (the compiled loop covers one robot)"
 
 
 @dataclass
@@ -87,14 +86,6 @@ def fleet_info(scenario: Scenario) -> RunInfo:
         robot_law_columns={m.name: law_columns(m.scenario) for m in members})
 
 
-def engine_for_fleet(engine: str) -> None:
-    """``--engine compiled`` on a fleet: the error, before any work; python and auto run."""
-    if engine == "compiled":
-        raise ScenarioError("engine", engine, FLEET_ENGINE_REASON)
-    if engine not in ("auto", "python"):
-        raise ScenarioError("engine", engine, "must be one of auto, python, compiled")
-
-
 def run_fleet(scenario: Scenario, sinks: Sequence[TraceSink] = (),
               engine: str = "auto") -> FleetResult:
     """Run a fleet scenario headless: every robot's trace and summary, and the fleet summary.
@@ -103,16 +94,20 @@ def run_fleet(scenario: Scenario, sinks: Sequence[TraceSink] = (),
     so far, every sink closed); Ctrl-C is taken at the next tick boundary, closes the sinks and
     raises ``RunInterrupted`` carrying the result so far.
     """
-    engine_for_fleet(engine)
+    if scenario.fleet is None:
+        raise ScenarioError("robots", None, "run_fleet needs several robots ([[robots]]); "
+                            "one robot runs with run_scenario")
+    choice = engine_choice(scenario, engine)  # "compiled" is refused here, before any work
     with DeferredInterrupt() as interrupt:
-        return FleetRun(scenario, sinks, engine).run(interrupt)
+        return FleetRun(scenario, sinks, choice).run(interrupt)
 
 
 class FleetRun:
     """One fleet run's state: the robots' controllers, ticks, traces and writers."""
 
-    def __init__(self, scenario: Scenario, sinks: Sequence[TraceSink], engine: str) -> None:
-        self.scenario, self.sinks, self.engine = scenario, list(sinks), engine
+    def __init__(self, scenario: Scenario, sinks: Sequence[TraceSink],
+                 choice: EngineChoice) -> None:
+        self.scenario, self.sinks, self.choice = scenario, list(sinks), choice
         self.members = scenario.fleet.members
         self.names = scenario.fleet.names
         self.ticks = [self._ticks(m.scenario, i) for i, m in enumerate(self.members)]
@@ -266,7 +261,7 @@ class FleetRun:
                     f"recording failed: {type(exc).__name__}: {exc}"
             timing = {"wall_s": time.perf_counter() - wall_start,
                       "physics_steps": self.plant.steps if self.plant else 0,
-                      "engine": "python", "engine_reason": FLEET_ENGINE_REASON}
+                      **self.choice.to_timing()}
             for i, member in enumerate(self.members):
                 law = self.controllers[i].law if i < len(self.controllers) else None
                 robots[member.name] = RunResult(self.traces[i], summarize(
@@ -318,6 +313,8 @@ def fleet_summary(scenario: Scenario, robots: dict[str, RunResult], pairs: dict[
         "timing": timing,
         "fleet": figures,
         "robots": each,
+        "expectations": [{**e, "rule": f"{name}: {e.get('rule')}"}
+                         for name, s in each.items() for e in s.get("expectations", ())],
     }
 
 
