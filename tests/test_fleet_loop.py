@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import mujoco
 import numpy as np
 import pytest
 
@@ -76,7 +77,7 @@ def test_fleet_summary_holds_every_robot_and_the_pair_figures(apart_run):
 def test_same_scenario_same_numbers(apart_run):
     again = run_fleet(apart())
     for name, result in apart_run.robots.items():
-        for column in ("x_m", "y_m", "turn_rate_radps", "range_meas_m"):
+        for column in ("x_m", "y_m", "turn_rate_cmd_radps", "range_meas_m"):
             assert np.array_equal(result.trace.view()[column],
                                   again.robots[name].trace.view()[column], equal_nan=True)
 
@@ -84,12 +85,13 @@ def test_same_scenario_same_numbers(apart_run):
 def test_head_on_robots_touch_and_do_not_pass_through():
     """Two robots driven at each other along one line collide in MuJoCo: the summary says they
     touched, when, and which pair; their centres never come closer than the shells allow."""
-    a = member("a", **{"robot.x_m": 3.0, "robot.y_m": 3.0, "robot.heading_deg": 0.0,
+    straight = {"controller.law": STRAIGHT, "controller.delta": None, "controller.kappa": None}
+    a = member("a", **straight, **{"robot.x_m": 3.0, "robot.y_m": 3.0, "robot.heading_deg": 0.0,
                        "robot.speed_mps": 0.3, "circles.desired_m": 0.5,
-                       "circles.auxiliary_m": 0.3, "circles.safety_m": 0.2, "duration_s": 4.0})
-    b = member("b", **{"robot.x_m": 3.6, "robot.y_m": 3.0, "robot.heading_deg": 180.0,
+                       "circles.auxiliary_m": 0.35, "circles.safety_m": 0.2, "duration_s": 4.0})
+    b = member("b", **straight, **{"robot.x_m": 3.6, "robot.y_m": 3.0, "robot.heading_deg": 180.0,
                        "robot.speed_mps": 0.3, "circles.desired_m": 0.5,
-                       "circles.auxiliary_m": 0.3, "circles.safety_m": 0.2, "duration_s": 4.0})
+                       "circles.auxiliary_m": 0.35, "circles.safety_m": 0.2, "duration_s": 4.0})
     result = run_fleet(fleet(a, b))
     f = result.summary["fleet"]
     assert f["touched"] and f["contact_time_s"] is not None
@@ -97,20 +99,26 @@ def test_head_on_robots_touch_and_do_not_pass_through():
     assert f["min_robot_distance_m"] > 0.12  # two 70 mm shells, soft contact
 
 
+SEEN: list[Measurement] = []
+STRAIGHT = "tests.test_fleet_loop:straight_law"
+
+
+def straight_law(m: Measurement) -> float:
+    """Drives straight and keeps what it was given."""
+    SEEN.append(m)
+    return 0.0
+
+
 def test_a_law_reads_its_neighbours_where_the_scenario_shares_them():
-    seen: list[Measurement] = []
-
-    def law(m: Measurement) -> float:
-        seen.append(m)
-        return 0.0
-
+    SEEN.clear()
     a = member("a", **{"robot.range_m": 2.0, "robot.angle_deg": 0.0, "robot.bearing_deg": 90.0,
-                       "controller.law": law, "duration_s": 2.0})
+                       "controller.law": STRAIGHT, "controller.delta": None,
+                       "controller.kappa": None, "duration_s": 2.0})
     b = member("b", **{"robot.range_m": 2.5, "robot.angle_deg": 90.0, "robot.bearing_deg": 90.0,
                        "duration_s": 2.0, "seed": 9})
     result = run_fleet(fleet(a, b, share=True))
     assert result.summary["status"] == "ok"
-    late = seen[-1]
+    late = SEEN[-1]
     (other,) = late.neighbours
     assert other.name == "b"
     true = result.pairs["distance_a__b_m"]
@@ -122,18 +130,14 @@ def test_a_law_reads_its_neighbours_where_the_scenario_shares_them():
 
 
 def test_neighbours_are_empty_unless_shared():
-    seen: list[Measurement] = []
-
-    def law(m: Measurement) -> float:
-        seen.append(m)
-        return 0.0
-
+    SEEN.clear()
     a = member("a", **{"robot.range_m": 2.0, "robot.angle_deg": 0.0, "robot.bearing_deg": 90.0,
-                       "controller.law": law, "duration_s": 1.0})
+                       "controller.law": STRAIGHT, "controller.delta": None,
+                       "controller.kappa": None, "duration_s": 1.0})
     b = member("b", **{"robot.range_m": 2.0, "robot.angle_deg": 180.0,
                        "robot.bearing_deg": 90.0, "duration_s": 1.0})
     run_fleet(fleet(a, b))
-    assert seen and all(m.neighbours == () for m in seen)
+    assert SEEN and all(m.neighbours == () for m in SEEN)
 
 
 def test_the_compiled_loop_is_refused_for_a_fleet_before_any_work():
@@ -170,10 +174,20 @@ def test_sinks_see_each_robot_tagged_and_the_pair_blocks():
 
 
 def test_a_diverging_fleet_ends_with_an_error_summary_not_a_traceback():
-    s = apart()
-    bad = dataclasses.replace(s.fleet.members[1].scenario, robot=dataclasses.replace(
-        s.fleet.members[1].scenario.robot, x_m=math.nan))
-    broken = dataclasses.replace(s, fleet=FleetConfig(
-        (s.fleet.members[0], FleetMember("b", bad))))
-    result = run_fleet(broken)
-    assert result.summary["status"] == "error" and result.summary["error"]
+    """A NaN in the physics after 2 s (MuJoCo's own warning): every robot's trace so far, an
+    error event in each, the sinks closed with the error summary."""
+    def control(model, data):
+        if data.time > 2.0:
+            data.qvel[0] = math.nan
+
+    sink = Blocks()
+    mujoco.set_mjcb_control(control)
+    try:
+        result = run_fleet(apart(5.0), [sink])
+    finally:
+        mujoco.set_mjcb_control(None)
+    s = result.summary
+    assert s["status"] == "error" and "mjWARN_BADQ" in s["error"]
+    assert sink.closed[0]["status"] == "error"
+    for robot in result.robots.values():
+        assert 90 < robot.trace.n < 110 and robot.trace.events[-1].kind == "error"
