@@ -5,7 +5,8 @@ from __future__ import annotations
 import copy
 import functools
 import math
-from collections.abc import Callable
+import re
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NamedTuple, Protocol
@@ -58,9 +59,15 @@ IDEAL_SERVO_STEPS = 1.0
 the set-point is reached within a few physics steps (implicitfast integrates the velocity
 actuator implicitly, so kv this large is stable)."""
 
+HOME_SPACING_M = 1.0
+"""A fleet's home layout: robot i at (i x this, 0) [m], far enough apart (shell diameter 0.14 m)
+that no two touch while they settle."""
+NAME_RULE = "[A-Za-z][A-Za-z0-9_-]*, without '__'"
+_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_-]*")
+
 __all__ = [
-    "KheperaPhysics", "PhysicsInputError", "RawHandles", "SceneIndex",
-    "apply_robot_model", "read_robot_model",
+    "FleetPhysics", "KheperaPhysics", "PhysicsInputError", "RawHandles", "RobotBody",
+    "SceneIndex", "apply_robot_model", "read_robot_model",
 ]
 
 
@@ -139,14 +146,17 @@ class SceneIndex:
     free_dof: int
 
     @classmethod
-    def of(cls, m: mujoco.MjModel) -> SceneIndex:
+    def of(cls, m: mujoco.MjModel, prefix: str = "") -> SceneIndex:
+        """The indices in ``m``; the robot's names carry ``prefix`` (a fleet's ``"<name>/"``,
+        ``FleetPhysics``), the scene's (target, circles, the ``home`` keyframe) none."""
         obj = mujoco.mjtObj
-        pair = lambda kind, names: tuple(_id(m, kind, n) for n in names)  # noqa: E731
+        pair = lambda kind, names: tuple(_id(m, kind, prefix + n) for n in names)  # noqa: E731
+        scene = lambda kind, names: tuple(_id(m, kind, n) for n in names)  # noqa: E731
         joints = pair(obj.mjOBJ_JOINT, WHEEL_JOINTS)
-        body = _id(m, obj.mjOBJ_BODY, ROBOT_BODY)
+        body = _id(m, obj.mjOBJ_BODY, prefix + ROBOT_BODY)
         free = m.body_jntadr[body]
         if free < 0 or m.jnt_type[free] != mujoco.mjtJoint.mjJNT_FREE:
-            raise ValueError(f"body {ROBOT_BODY!r} must carry a free joint")
+            raise ValueError(f"body {prefix + ROBOT_BODY!r} must carry a free joint")
         target_body = _id(m, obj.mjOBJ_BODY, TARGET_BODY)
         if m.body_mocapid[target_body] < 0:
             raise ValueError(f"body {TARGET_BODY!r} must be a mocap body (mocap=\"true\")")
@@ -157,12 +167,12 @@ class SceneIndex:
             actuators=pair(obj.mjOBJ_ACTUATOR, WHEEL_JOINTS),
             tyres=pair(obj.mjOBJ_GEOM, TYRE_GEOMS),
             wheel_visuals=pair(obj.mjOBJ_GEOM, WHEEL_VISUAL_GEOMS),
-            shell=_id(m, obj.mjOBJ_GEOM, SHELL_GEOM),
+            shell=_id(m, obj.mjOBJ_GEOM, prefix + SHELL_GEOM),
             home=_id(m, obj.mjOBJ_KEY, HOME_KEY),
             target=_id(m, obj.mjOBJ_SITE, TARGET_SITE),
             target_body=target_body,
             target_mocap=int(m.body_mocapid[target_body]),
-            circles=pair(obj.mjOBJ_SITE, CIRCLE_SITES),
+            circles=scene(obj.mjOBJ_SITE, CIRCLE_SITES),
             free_qpos=int(m.jnt_qposadr[free]),
             free_dof=int(m.jnt_dofadr[free]),
         )
@@ -174,10 +184,10 @@ def _wheel_inertia(m: mujoco.MjModel, ix: SceneIndex, radius_m: float, mass_kg: 
     return wheel_inertia_kgm2(mass_kg, radius_m, axle, armature_kgm2)
 
 
-def read_robot_model(m: mujoco.MjModel) -> RobotModel:
+def read_robot_model(m: mujoco.MjModel, prefix: str = "") -> RobotModel:
     """The ``[robot_model]`` parameters a compiled MjModel carries (inverse of
-    ``apply_robot_model``)."""
-    ix = SceneIndex.of(m)
+    ``apply_robot_model``); ``prefix``: the robot's name prefix in a fleet (``"<name>/"``)."""
+    ix = SceneIndex.of(m, prefix)
     left, right = ix.wheel_bodies
     actuator, dof = ix.actuators[0], ix.wheel_dofs[0]
     radius = float(m.geom_size[ix.tyres[0]][0])
@@ -195,14 +205,15 @@ def read_robot_model(m: mujoco.MjModel) -> RobotModel:
     )
 
 
-def apply_robot_model(m: mujoco.MjModel, params: RobotModel) -> dict[str, Any]:
+def apply_robot_model(m: mujoco.MjModel, params: RobotModel, prefix: str = "") -> dict[str, Any]:
     """Write every ``[robot_model]`` parameter that differs from the compiled model's into
     ``m`` (``robot_model.py`` states the maths); returns the changed keys with their (old, new)
-    values. Recomputes MuJoCo's derived constants (``mj_setConst``) when anything changed."""
-    changed = changed_keys(read_robot_model(m), params)
+    values. Recomputes MuJoCo's derived constants (``mj_setConst``) when anything changed.
+    ``prefix``: the robot's name prefix in a fleet (``"<name>/"``): only its bodies change."""
+    changed = changed_keys(read_robot_model(m, prefix), params)
     if not changed:
         return changed
-    ix = SceneIndex.of(m)
+    ix = SceneIndex.of(m, prefix)
     radius = params.wheel_radius_m
     if "wheel_radius_m" in changed:
         for tyre, visual in zip(ix.tyres, ix.wheel_visuals, strict=True):
@@ -237,15 +248,16 @@ def apply_robot_model(m: mujoco.MjModel, params: RobotModel) -> dict[str, Any]:
     return changed
 
 
-def make_ideal(m: mujoco.MjModel, servo_time_constant_s: float) -> None:
+def make_ideal(m: mujoco.MjModel, servo_time_constant_s: float, prefix: str = "") -> None:
     """Ideal actuation (``ideal = true``) written into ``m``: the wheel actuators lose their
     set-point clamp (``ctrllimited``: no 0.814 m/s rim limit) and their torque limit
     (``forcelimited``: no wheel acceleration limit), their velocity servo gets the time constant
     ``servo_time_constant_s`` [s] (kv = J / tau, ``robot_model.velocity_gain``), and the tyres
     the friction ``IDEAL_TYRE_FRICTION`` on elliptic cones of impedance ratio ``IDEAL_IMPRATIO``
-    (no slip). Recomputes MuJoCo's derived constants."""
-    ix = SceneIndex.of(m)
-    params = read_robot_model(m)
+    (no slip; the cone and ratio are the model's, for every robot). Recomputes MuJoCo's derived
+    constants. ``prefix``: the robot's name prefix in a fleet (``"<name>/"``)."""
+    ix = SceneIndex.of(m, prefix)
+    params = read_robot_model(m, prefix)
     inertia = _wheel_inertia(m, ix, params.wheel_radius_m, params.mass_kg,
                              params.wheel_armature_kgm2)
     kv = velocity_gain(inertia, servo_time_constant_s)
@@ -259,6 +271,119 @@ def make_ideal(m: mujoco.MjModel, servo_time_constant_s: float) -> None:
     m.opt.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
     m.opt.impratio = IDEAL_IMPRATIO
     mujoco.mj_setConst(m, mujoco.MjData(m))
+
+
+def _pose(qfree: np.ndarray) -> tuple[float, float, float]:
+    """(x_m, y_m, yaw_rad) of a free joint's qpos (x, y, z, qw, qx, qy, qz);
+    yaw = atan2(2(wz + xy), 1 - 2(y^2 + z^2))."""
+    x, y, _, qw, qx, qy, qz = qfree.tolist()
+    yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+    return x, y, yaw
+
+
+def _rim_speeds(qvel: np.ndarray, left_dof: int, right_dof: int,
+                radius_m: float) -> tuple[float, float]:
+    """Rim speeds (left, right) [m/s]: the wheel joints' rates [rad/s] x ``radius_m`` [m]."""
+    return qvel.item(left_dof) * radius_m, qvel.item(right_dof) * radius_m
+
+
+def _set_rim_speeds(ctrl: np.ndarray, actuators: np.ndarray, left_mps: float, right_mps: float,
+                    radius_m: float) -> None:
+    """Velocity set-points [rad/s] = rim speeds [m/s] / ``radius_m`` [m]; finite or raise."""
+    if not (math.isfinite(left_mps) and math.isfinite(right_mps)):
+        raise PhysicsInputError("wheel_speeds_mps", (left_mps, right_mps), "must be finite")
+    ctrl[actuators[0]] = left_mps / radius_m
+    ctrl[actuators[1]] = right_mps / radius_m
+
+
+def _stiffen_robot_contacts(m: mujoco.MjModel, robot_body: int, min_timeconst_s: float,
+                            exact: bool) -> None:
+    """Raise solref[0] of every colliding geom of the robot whose base body is ``robot_body``
+    (the base and its children, the wheels) to ``min_timeconst_s`` [s]; ``exact``: set it to
+    that (``KheperaPhysics._stiffen_contacts`` says why)."""
+    for geom in range(m.ngeom):
+        body = m.geom_bodyid[geom]
+        on_robot = body == robot_body or m.body_parentid[body] == robot_body
+        collides = m.geom_contype[geom] or m.geom_conaffinity[geom]
+        if on_robot and collides and m.geom_solref[geom][0] > 0.0:
+            low = min_timeconst_s if exact else m.geom_solref[geom][0]
+            m.geom_solref[geom][0] = max(low, min_timeconst_s)
+
+
+class RobotBody:
+    """One Khepera IV of a compiled model, bound once by its ``SceneIndex``: its pose, wheels
+    and numbers. ``KheperaPhysics`` binds its one robot with it, ``FleetPhysics.robot(i)``
+    returns robot i's.
+
+    Units as ``KheperaPhysics``: positions [m], yaw [rad], wheel speeds as rim speeds [m/s]
+    (joint rate x the nominal radius ``hardware.WHEEL_RADIUS_M``, as the encoders count).
+    ``true_wheel_radius_m`` is the tyre's radius in the model (the ground speed is joint rate x
+    it), ``max_wheel_speed_mps`` the rim speed limit (inf when the set-point is not clamped),
+    ``rest_height_m`` the settled height of the body origin [m] a reset places the robot at.
+    """
+
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, index: SceneIndex,
+                 name: str = "") -> None:
+        m, d, ix = model, data, index
+        self.name = name
+        self.index = ix
+        self._actuators = np.array(ix.actuators)
+        self._wheel_dofs = np.array(ix.wheel_dofs)
+        self._left_dof, self._right_dof = ix.wheel_dofs
+        self._qvel = d.qvel
+        self._ctrl = d.ctrl
+        self._qfree = d.qpos[ix.free_qpos : ix.free_qpos + 7]
+        self._vfree = d.qvel[ix.free_dof : ix.free_dof + 6]
+        left, right = ix.wheel_bodies
+        self.true_wheel_radius_m = float(m.geom_size[ix.tyres[0]][0])
+        self.wheel_radius_m = WHEEL_RADIUS_M
+        """Radius the set-points and the encoders convert with [m] (the robot's firmware)."""
+        self._ground_per_rim = self.true_wheel_radius_m / self.wheel_radius_m
+        self.wheel_base_m = float(np.linalg.norm(m.body_pos[left] - m.body_pos[right]))
+        self.body_radius_m = float(m.geom_size[ix.shell][0])
+        top_rate = float(m.actuator_ctrlrange[self._actuators[0]][1])
+        limited = bool(m.actuator_ctrllimited[self._actuators[0]])
+        self.max_wheel_speed_mps = top_rate * self.wheel_radius_m if limited else math.inf
+        self.rest_height_m = float(self._qfree[2])
+
+    def pose(self) -> tuple[float, float, float]:
+        """(x_m, y_m, yaw_rad) of the tracked point (the base body's origin)."""
+        return _pose(self._qfree)
+
+    def wheel_speeds(self) -> tuple[float, float]:
+        """Actual rim speeds (left, right) [m/s]: wheel joint rate [rad/s] x wheel radius [m]."""
+        return _rim_speeds(self._qvel, self._left_dof, self._right_dof, self.wheel_radius_m)
+
+    def set_wheel_speeds(self, left_mps: float, right_mps: float) -> None:
+        """Velocity set-points as rim speeds [m/s]; MuJoCo clamps them to the ctrlrange."""
+        _set_rim_speeds(self._ctrl, self._actuators, left_mps, right_mps, self.wheel_radius_m)
+
+    def place(self, x_m: float, y_m: float, heading_rad: float, speed_mps: float) -> None:
+        """Put the robot at (x_m, y_m) [m] at ``rest_height_m``, yaw heading_rad [rad] about
+        world z, moving at speed_mps [m/s] along the heading: body velocity (speed x
+        R_true / R_nominal), wheel rates and set-points (speed / R_nominal) all match. Writes
+        mjData only (the caller runs ``mj_forward``); the values are the caller's to check."""
+        self._qfree[:3] = (x_m, y_m, self.rest_height_m)
+        self._qfree[3:] = (math.cos(heading_rad / 2.0), 0.0, 0.0, math.sin(heading_rad / 2.0))
+        ground = speed_mps * self._ground_per_rim
+        self._vfree[:] = (ground * math.cos(heading_rad), ground * math.sin(heading_rad), 0.0,
+                          0.0, 0.0, 0.0)
+        rate = speed_mps / self.wheel_radius_m
+        self._qvel[self._wheel_dofs] = rate
+        self._ctrl[self._actuators] = rate
+
+    def roll(self, heading_rad: float, left_mps: float, right_mps: float) -> None:
+        """Set the robot rolling without slip at the encoder rim speeds (left_mps, right_mps)
+        [m/s] along heading_rad [rad]: wheel rates v / R_nominal (also the set-points), body
+        speed (v_l + v_r) / 2 and yaw rate (v_r - v_l) / d_w at the true radius and axle track.
+        Writes mjData only."""
+        ground = 0.5 * (left_mps + right_mps) * self._ground_per_rim
+        yaw_rate = (right_mps - left_mps) * self._ground_per_rim / self.wheel_base_m
+        self._vfree[:] = (ground * math.cos(heading_rad), ground * math.sin(heading_rad), 0.0,
+                          0.0, 0.0, yaw_rate)
+        rates = (left_mps / self.wheel_radius_m, right_mps / self.wheel_radius_m)
+        self._qvel[self._wheel_dofs] = rates
+        self._ctrl[self._actuators] = rates
 
 
 @functools.cache
@@ -306,45 +431,36 @@ class KheperaPhysics:
         self.reset(0.0, 0.0, 0.0)
 
     def _bind_names(self) -> None:
-        m, d = self.model, self.data
-        ix = self.index = SceneIndex.of(m)
-        self._actuators = np.array(ix.actuators)
-        self._wheel_dofs = np.array(ix.wheel_dofs)
-        self._left_dof, self._right_dof = ix.wheel_dofs
+        d = self.data
+        ix = self.index = SceneIndex.of(self.model)
+        robot = self._robot = RobotBody(self.model, d, ix)
+        self._actuators = robot._actuators
+        self._wheel_dofs = robot._wheel_dofs
+        self._left_dof, self._right_dof = robot._left_dof, robot._right_dof
         self._qvel = d.qvel
         self._warning_counts = d.warning.number
         self._body = ix.robot_body
-        self._qfree = d.qpos[ix.free_qpos : ix.free_qpos + 7]
-        self._vfree = d.qvel[ix.free_dof : ix.free_dof + 6]
+        self._qfree = robot._qfree
+        self._vfree = robot._vfree
         self._home = ix.home
         self._target = ix.target
         self._target_pos = d.mocap_pos[ix.target_mocap]
         self._target_xy = (0.0, 0.0)
         self._target_path: TargetMotion | None = None
         self._circles = list(ix.circles)
-        left, right = ix.wheel_bodies
-        self.true_wheel_radius_m = float(m.geom_size[ix.tyres[0]][0])
-        self.wheel_radius_m = WHEEL_RADIUS_M
+        self.true_wheel_radius_m = robot.true_wheel_radius_m
+        self.wheel_radius_m = robot.wheel_radius_m
         """Radius the set-points and the encoders convert with [m] (the robot's firmware)."""
-        self._ground_per_rim = self.true_wheel_radius_m / self.wheel_radius_m
-        self.wheel_base_m = float(np.linalg.norm(m.body_pos[left] - m.body_pos[right]))
-        self.body_radius_m = float(m.geom_size[ix.shell][0])
-        top_rate = float(m.actuator_ctrlrange[self._actuators[0]][1])
-        limited = bool(m.actuator_ctrllimited[self._actuators[0]])
-        self.max_wheel_speed_mps = top_rate * self.wheel_radius_m if limited else math.inf
+        self._ground_per_rim = robot._ground_per_rim
+        self.wheel_base_m = robot.wheel_base_m
+        self.body_radius_m = robot.body_radius_m
+        self.max_wheel_speed_mps = robot.max_wheel_speed_mps
 
     def _stiffen_contacts(self, min_timeconst_s: float, exact: bool = False) -> None:
         """Raise solref[0] of every colliding geom of the robot to ``min_timeconst_s`` [s]
         (``exact``: set it to that, the stiffest stable contact; ideal actuation, where the
         tyres' penetration, 1.5 um against 5.9 um, shortens the rolling radius 4 x less)."""
-        m = self.model
-        for geom in range(m.ngeom):
-            body = m.geom_bodyid[geom]
-            on_robot = body == self._body or m.body_parentid[body] == self._body
-            collides = m.geom_contype[geom] or m.geom_conaffinity[geom]
-            if on_robot and collides and m.geom_solref[geom][0] > 0.0:
-                low = min_timeconst_s if exact else m.geom_solref[geom][0]
-                m.geom_solref[geom][0] = max(low, min_timeconst_s)
+        _stiffen_robot_contacts(self.model, self._body, min_timeconst_s, exact)
 
     def _settle(self, duration_s: float = SETTLE_S) -> float:
         """Height [m] of the body origin once the robot rests on its soft contacts at this step.
@@ -354,7 +470,8 @@ class KheperaPhysics:
         """
         mujoco.mj_resetDataKeyframe(self.model, self.data, self._home)
         self.step(max(1, round(duration_s / self.model.opt.timestep)))
-        return float(self._qfree[2])
+        self._robot.rest_height_m = float(self._qfree[2])
+        return self._robot.rest_height_m
 
     def place_markers(
         self,
@@ -419,14 +536,7 @@ class KheperaPhysics:
         if self._target_path is not None:
             self._move_target()
         self._target_pos[:2] = self._target_xy  # the keyframe does not know where H is
-        self._qfree[:3] = (x, y, self._rest_height_m)
-        self._qfree[3:] = (math.cos(heading / 2.0), 0.0, 0.0, math.sin(heading / 2.0))
-        ground = speed * self._ground_per_rim
-        self._vfree[:] = (ground * math.cos(heading), ground * math.sin(heading), 0.0, 0.0, 0.0,
-                          0.0)
-        rate = speed / self.wheel_radius_m
-        d.qvel[self._wheel_dofs] = rate
-        d.ctrl[self._actuators] = rate
+        self._robot.place(x, y, heading, speed)
         mujoco.mj_forward(m, d)
         self._warnings_seen[:] = d.warning.number
         self._warning_bytes = self._warnings_seen.tobytes()
@@ -439,23 +549,12 @@ class KheperaPhysics:
         left = _require_finite("reset.left_mps", left_mps)
         right = _require_finite("reset.right_mps", right_mps)
         self.reset(x_m, y_m, heading_rad, 0.0)
-        ground = 0.5 * (left + right) * self._ground_per_rim
-        yaw_rate = (right - left) * self._ground_per_rim / self.wheel_base_m
-        heading = float(heading_rad)
-        self._vfree[:] = (ground * math.cos(heading), ground * math.sin(heading), 0.0, 0.0, 0.0,
-                          yaw_rate)
-        rates = (left / self.wheel_radius_m, right / self.wheel_radius_m)
-        self.data.qvel[self._wheel_dofs] = rates
-        self.data.ctrl[self._actuators] = rates
+        self._robot.roll(float(heading_rad), left, right)
         mujoco.mj_forward(self.model, self.data)
 
     def set_wheel_speeds(self, left_mps: float, right_mps: float) -> None:
         """Velocity set-points as rim speeds [m/s]; MuJoCo clamps them to the ctrlrange."""
-        if not (math.isfinite(left_mps) and math.isfinite(right_mps)):
-            raise PhysicsInputError("wheel_speeds_mps", (left_mps, right_mps), "must be finite")
-        ctrl = self.data.ctrl
-        ctrl[self._actuators[0]] = left_mps / self.wheel_radius_m
-        ctrl[self._actuators[1]] = right_mps / self.wheel_radius_m
+        _set_rim_speeds(self.data.ctrl, self._actuators, left_mps, right_mps, self.wheel_radius_m)
 
     def step(self, nstep: int = 1) -> None:
         """Advance ``nstep`` physics steps; raise ``SimulationDivergedError`` on any new MuJoCo
@@ -513,16 +612,232 @@ class KheperaPhysics:
 
     def pose(self) -> tuple[float, float, float]:
         """(x_m, y_m, yaw_rad) of the tracked point; yaw = atan2(2(wz + xy), 1 - 2(y^2 + z^2))."""
-        x, y, _, qw, qx, qy, qz = self._qfree.tolist()
-        yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
-        return x, y, yaw
+        return _pose(self._qfree)
 
     def wheel_speeds(self) -> tuple[float, float]:
         """Actual rim speeds (left, right) [m/s]: wheel joint rate [rad/s] x wheel radius [m]."""
-        qvel, radius = self._qvel, self.wheel_radius_m
-        return qvel.item(self._left_dof) * radius, qvel.item(self._right_dof) * radius
+        return _rim_speeds(self._qvel, self._left_dof, self._right_dof, self.wheel_radius_m)
 
     @property
     def time_s(self) -> float:
         """Simulation time [s]."""
         return float(self.data.time)
+
+
+def _fleet_names(names: Sequence[str]) -> tuple[str, ...]:
+    """``names`` as a tuple, or raise ``PhysicsInputError``: one or more, each matching
+    ``NAME_RULE`` (an MJCF prefix ``<name>/``), no two alike."""
+    if isinstance(names, str) or not isinstance(names, Sequence) or not names:
+        raise PhysicsInputError("names", names, "must be a non-empty sequence of robot names")
+    for name in names:
+        if not isinstance(name, str) or not _NAME.fullmatch(name) or "__" in name:
+            raise PhysicsInputError("names", name, f"must match {NAME_RULE}")
+    if len(set(names)) != len(names):
+        raise PhysicsInputError("names", tuple(names), "must be unique")
+    return tuple(names)
+
+
+def _robot_file(scene: mujoco.MjSpec, scene_xml: Path) -> Path:
+    """The MJCF file the scene includes that defines the robot body ``ROBOT_BODY``."""
+    for line in scene_xml.read_text().splitlines():
+        match = re.search(r'<include\s+file="([^"]+)"', line)
+        if match:
+            path = scene_xml.parent / match.group(1)
+            if mujoco.MjSpec.from_file(str(path)).body(ROBOT_BODY) is not None:
+                return path
+    raise ValueError(f"scene {scene_xml} includes no file defining body {ROBOT_BODY!r}")
+
+
+def _fleet_spec(scene_xml: Path, names: tuple[str, ...]) -> mujoco.MjSpec:
+    """The scene's spec without its included robot (body, wheel actuators, keyframes), with
+    the robot's file attached once per name under the prefix ``<name>/``."""
+    scene = mujoco.MjSpec.from_file(str(scene_xml))
+    robot_xml = _robot_file(scene, scene_xml)
+    scene.delete(scene.body(ROBOT_BODY))
+    for actuator in [a for a in scene.actuators if a.target in WHEEL_JOINTS]:
+        scene.delete(actuator)
+    for key in list(scene.keys):
+        scene.delete(key)
+    for name in names:
+        robot = mujoco.MjSpec.from_file(str(robot_xml))
+        scene.attach(robot, prefix=f"{name}/", frame=scene.worldbody.add_frame())
+    return scene
+
+
+@functools.cache
+def _compiled_fleet(scene_xml: str, names: tuple[str, ...]) -> mujoco.MjModel:
+    """The fleet compiled once per process and (scene, names), as ``_compiled_scene``.
+
+    Keyframes: the attached robots' ``<name>/home`` keys (each sets its own robot only, the
+    others at the origin, overlapping) are replaced by one ``home``: robot i at
+    (i x ``HOME_SPACING_M``, 0) at the height of its own file's ``home`` key, wheels at rest.
+    """
+    spec = _fleet_spec(Path(scene_xml), names)
+    draft = spec.compile()
+    qpos = draft.qpos0.copy()
+    for i, name in enumerate(names):
+        adr = int(draft.jnt_qposadr[_id(draft, mujoco.mjtObj.mjOBJ_JOINT, f"{name}/{ROBOT_BODY}")])
+        key = _id(draft, mujoco.mjtObj.mjOBJ_KEY, f"{name}/{HOME_KEY}")
+        qpos[adr : adr + 7] = draft.key_qpos[key][adr : adr + 7]
+        qpos[adr] = i * HOME_SPACING_M
+    for key in list(spec.keys):
+        spec.delete(key)
+    spec.add_key(name=HOME_KEY, qpos=qpos.tolist(), ctrl=[0.0] * draft.nu)
+    return spec.compile()
+
+
+def _fleet_models(robot_models: Sequence[RobotModel | None] | None,
+                  count: int) -> tuple[RobotModel, ...]:
+    """One ``RobotModel`` per robot (None: the defaults), or raise ``PhysicsInputError``."""
+    if robot_models is None:
+        return (RobotModel(),) * count
+    if len(robot_models) != count:
+        raise PhysicsInputError("robot_models", len(robot_models),
+                                f"must give one model (or None) per robot, {count}")
+    return tuple(p or RobotModel() for p in robot_models)
+
+
+class FleetPhysics:
+    """N Khepera IVs in one MuJoCo scene (docs/fleet.md, "Physics"): the scene's target and
+    circles once, ``khepera4.xml`` attached once per name with the prefix ``<name>/``.
+
+    Each robot is a ``RobotBody`` (``robot(i)``), with the units and maths of
+    ``KheperaPhysics``; each robot's ``robot_models[i]`` is written into its own bodies, its
+    contacts stiffened for the step, and its rest height measured at construction (all robots
+    settle together at the home layout, ``HOME_SPACING_M`` apart). Robots collide with each
+    other (shells, tyres, supports: contype = conaffinity = 1); ``robot_contacts`` names the
+    pairs touching now. MuJoCo's constraint islands (on by default) solve robots that touch
+    nothing but the floor apart from each other.
+
+    timestep_s: physics step [s], > 0. names: the robots' names (``NAME_RULE``, unique), one or
+    more (a run of one robot uses ``KheperaPhysics``; a fleet of one is for comparisons).
+    robot_models: one ``RobotModel`` (or None: the defaults) per robot. ideal: ideal actuation
+    (``make_ideal``) for every robot.
+    """
+
+    # The scene-level methods are KheperaPhysics's own, shared (not copied): they use only the
+    # model, data, target and warning attributes this class binds under the same names.
+    place_markers = KheperaPhysics.place_markers
+    follow_target = KheperaPhysics.follow_target
+    _move_target = KheperaPhysics._move_target
+    target_position = KheperaPhysics.target_position
+    step = KheperaPhysics.step
+    diverged = KheperaPhysics.diverged
+    time_s = KheperaPhysics.time_s
+
+    def __init__(self, timestep_s: float, names: Sequence[str],
+                 robot_models: Sequence[RobotModel | None] | None = None,
+                 scene_xml: Path = paths.SCENE_XML, ideal: bool = False) -> None:
+        timestep_s = _require_positive("physics.timestep_s", timestep_s)
+        self.names = _fleet_names(names)
+        models = _fleet_models(robot_models, len(self.names))
+        self.model = copy.copy(_compiled_fleet(str(scene_xml), self.names))
+        self.model.opt.timestep = timestep_s
+        prefixes = tuple(f"{name}/" for name in self.names)
+        self.robot_model_changes = tuple(
+            apply_robot_model(self.model, params, prefix)
+            for params, prefix in zip(models, prefixes, strict=True)
+        )
+        self.ideal = bool(ideal)
+        if self.ideal:
+            for prefix in prefixes:
+                make_ideal(self.model, IDEAL_SERVO_STEPS * timestep_s, prefix)
+        self.data = mujoco.MjData(self.model)
+        self._bind_names(prefixes)
+        for robot in self._robots:
+            _stiffen_robot_contacts(self.model, robot.index.robot_body,
+                                    SOLREF_TIMESTEP_RATIO * timestep_s, self.ideal)
+        self._warnings_seen = self.data.warning.number.copy()
+        self._warning_bytes = self._warnings_seen.tobytes()
+        self._settle()
+        self.reset(self.home_starts)
+
+    def _bind_names(self, prefixes: tuple[str, ...]) -> None:
+        m, d = self.model, self.data
+        self._robots = tuple(
+            RobotBody(m, d, SceneIndex.of(m, prefix), name)
+            for prefix, name in zip(prefixes, self.names, strict=True)
+        )
+        ix = self._robots[0].index
+        self._warning_counts = d.warning.number
+        self._home = ix.home
+        self._target_pos = d.mocap_pos[ix.target_mocap]
+        self._target_xy = (0.0, 0.0)
+        self._target_path: TargetMotion | None = None
+        self._circles = list(ix.circles)
+        roots = {robot.index.robot_body: i for i, robot in enumerate(self._robots)}
+        self._geom_robot = np.array(
+            [roots.get(int(m.body_rootid[m.geom_bodyid[g]]), -1) for g in range(m.ngeom)],
+            dtype=np.int64,
+        )
+        """Robot index of each geom (-1: not on a robot, e.g. the floor)."""
+
+    def _settle(self, duration_s: float = SETTLE_S) -> None:
+        """Each robot's ``rest_height_m``: its base's height after ``duration_s`` [s] resting
+        on its soft contacts (``KheperaPhysics._settle``), measured where a lone robot settles:
+        robot i at the origin, robot 0 in its home place, the others at theirs. Each robot is
+        its own constraint island, so the height is the lone robot's bit for bit (a robot
+        settled 2 m out lands 1.7e-17 m off it). Costs N x 0.2 s of fleet steps."""
+        m, d = self.model, self.data
+        nstep = max(1, round(duration_s / m.opt.timestep))
+        first = self._robots[0]
+        for i, robot in enumerate(self._robots):
+            mujoco.mj_resetDataKeyframe(m, d, self._home)
+            first._qfree[0], robot._qfree[0] = robot._qfree[0], first._qfree[0]
+            self.step(nstep)
+            robot.rest_height_m = float(robot._qfree[2])
+
+    @property
+    def home_starts(self) -> tuple[tuple[float, float, float, float], ...]:
+        """The home layout as ``reset`` starts: robot i at (i x ``HOME_SPACING_M``, 0) [m],
+        heading 0, at rest."""
+        return tuple((i * HOME_SPACING_M, 0.0, 0.0, 0.0) for i in range(len(self.names)))
+
+    def robot(self, i: int) -> RobotBody:
+        """Robot i's handle (in ``names`` order)."""
+        return self._robots[i]
+
+    def reset(self, starts: Sequence[Sequence[float]]) -> None:
+        """Every robot at once: the ``home`` keyframe, then robot i at ``starts[i]`` = (x_m,
+        y_m, heading_rad, speed_mps) [m, m, rad, m/s] rolling as ``KheperaPhysics.reset``
+        (speed_mps may be left out: 0). Overlapping starts are not refused: MuJoCo pushes the
+        shells apart."""
+        checked = self._checked_starts(starts)
+        m, d = self.model, self.data
+        mujoco.mj_resetDataKeyframe(m, d, self._home)
+        if self._target_path is not None:
+            self._move_target()
+        self._target_pos[:2] = self._target_xy  # the keyframe does not know where H is
+        for robot, start in zip(self._robots, checked, strict=True):
+            robot.place(*start)
+        mujoco.mj_forward(m, d)
+        self._warnings_seen[:] = d.warning.number
+        self._warning_bytes = self._warnings_seen.tobytes()
+
+    def _checked_starts(self, starts: Sequence[Sequence[float]]) -> list[tuple[float, ...]]:
+        if len(starts) != len(self._robots):
+            raise PhysicsInputError("reset.starts", len(starts),
+                                    f"must give one start per robot, {len(self._robots)}")
+        checked = []
+        for i, start in enumerate(starts):
+            if len(start) not in (3, 4):
+                raise PhysicsInputError(f"reset.starts[{i}]", tuple(start),
+                                        "must be (x_m, y_m, heading_rad[, speed_mps])")
+            keys = ("x_m", "y_m", "heading_rad", "speed_mps")
+            values = (*start, 0.0)[:4]
+            checked.append(tuple(_require_finite(f"reset.starts[{i}].{key}", value)
+                                 for key, value in zip(keys, values, strict=True)))
+        return checked
+
+    def robot_contacts(self) -> tuple[tuple[int, int], ...]:
+        """Robot pairs (i, j), i < j, sorted, with at least one MuJoCo contact between their
+        geoms in the current mjData (``d.contact``, as the last step or reset left it)."""
+        d = self.data
+        if d.ncon == 0:
+            return ()
+        owners = self._geom_robot[d.contact.geom[: d.ncon]]
+        a, b = owners[:, 0], owners[:, 1]
+        touching = (a >= 0) & (b >= 0) & (a != b)
+        pairs = {(min(i, j), max(i, j)) for i, j in zip(a[touching].tolist(),
+                                                          b[touching].tolist(), strict=True)}
+        return tuple(sorted(pairs))
