@@ -4,7 +4,8 @@
 speed units, the command link), ``mocap`` (simulated QTM frames), ``ranging`` (a ranging radio
 and the feed of its readings), ``robot_params`` and ``robot_model`` (the robot's true parameters
 and how they map onto the MuJoCo model), ``handles`` (what compiled code takes from the
-physics), ``physics`` (``KheperaPhysics``: the one module that imports MuJoCo).
+physics), ``physics`` (``KheperaPhysics``, ``FleetPhysics`` for N robots in one scene and its
+per-robot ``RobotBody``: the one module that imports MuJoCo).
 
 The physics names load MuJoCo, so they are imported on first use (PEP 562): importing
 ``twin.robot`` or any of its other modules does not load MuJoCo.
@@ -36,7 +37,9 @@ from twin.robot.ranging import RadioRanging, RangeFeed, RangeReading, RangingCon
 from twin.robot.robot_params import RobotModel
 
 _LAZY = {
+    "FleetPhysics": "physics",
     "KheperaPhysics": "physics",
+    "RobotBody": "physics",
     "SceneIndex": "physics",
     "apply_robot_model": "physics",
     "read_robot_model": "physics",

@@ -623,6 +623,12 @@ class KheperaPhysics:
         """Simulation time [s]."""
         return float(self.data.time)
 
+    @property
+    def rest_height_m(self) -> float:
+        """Settled height of the body origin at this time step [m] (``_settle``): where
+        ``reset`` places it."""
+        return self._rest_height_m
+
 
 def _fleet_names(names: Sequence[str]) -> tuple[str, ...]:
     """``names`` as a tuple, or raise ``PhysicsInputError``: one or more, each matching
@@ -781,7 +787,7 @@ class FleetPhysics:
         m, d = self.model, self.data
         nstep = max(1, round(duration_s / m.opt.timestep))
         first = self._robots[0]
-        for i, robot in enumerate(self._robots):
+        for robot in self._robots:
             mujoco.mj_resetDataKeyframe(m, d, self._home)
             first._qfree[0], robot._qfree[0] = robot._qfree[0], first._qfree[0]
             self.step(nstep)
