@@ -10,6 +10,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NamedTuple, Protocol
+from xml.etree import ElementTree
 
 import mujoco
 import numpy as np
@@ -643,14 +644,13 @@ def _fleet_names(names: Sequence[str]) -> tuple[str, ...]:
     return tuple(names)
 
 
-def _robot_file(scene: mujoco.MjSpec, scene_xml: Path) -> Path:
-    """The MJCF file the scene includes that defines the robot body ``ROBOT_BODY``."""
-    for line in scene_xml.read_text().splitlines():
-        match = re.search(r'<include\s+file="([^"]+)"', line)
-        if match:
-            path = scene_xml.parent / match.group(1)
-            if mujoco.MjSpec.from_file(str(path)).body(ROBOT_BODY) is not None:
-                return path
+def _robot_file(scene_xml: Path) -> Path:
+    """The MJCF file the scene ``<include>``s (relative to the scene's folder) that defines
+    the robot body ``ROBOT_BODY``."""
+    for include in ElementTree.parse(scene_xml).getroot().iter("include"):
+        path = scene_xml.parent / include.get("file", "")
+        if path.is_file() and mujoco.MjSpec.from_file(str(path)).body(ROBOT_BODY) is not None:
+            return path
     raise ValueError(f"scene {scene_xml} includes no file defining body {ROBOT_BODY!r}")
 
 
@@ -658,7 +658,7 @@ def _fleet_spec(scene_xml: Path, names: tuple[str, ...]) -> mujoco.MjSpec:
     """The scene's spec without its included robot (body, wheel actuators, keyframes), with
     the robot's file attached once per name under the prefix ``<name>/``."""
     scene = mujoco.MjSpec.from_file(str(scene_xml))
-    robot_xml = _robot_file(scene, scene_xml)
+    robot_xml = _robot_file(scene_xml)
     scene.delete(scene.body(ROBOT_BODY))
     for actuator in [a for a in scene.actuators if a.target in WHEEL_JOINTS]:
         scene.delete(actuator)
