@@ -6,6 +6,7 @@ import math
 
 import pytest
 
+from twin import paths
 from twin.errors import PhysicsInputError
 from twin.robot import RobotModel
 from twin.robot.physics import FleetPhysics, KheperaPhysics
@@ -180,3 +181,15 @@ def test_bad_starts_and_models_are_refused_naming_the_field():
         FleetPhysics(0.0, ["a", "b"])
     with pytest.raises(PhysicsInputError, match="wheel_speeds_mps"):
         fleet.robot(0).set_wheel_speeds(math.inf, 0.0)
+
+
+def test_a_scene_of_its_own_is_built_from_the_robot_file_it_includes(tmp_path):
+    robot = (paths.SCENE_XML.parent / "khepera4.xml").read_text()
+    (tmp_path / "robot_copy.xml").write_text(robot)
+    scene = paths.SCENE_XML.read_text().replace('file="khepera4.xml"', 'file="robot_copy.xml"')
+    (tmp_path / "scene.xml").write_text(scene)
+    fleet = FleetPhysics(DT, ["a", "b"], scene_xml=tmp_path / "scene.xml")
+    assert fleet.robot(1).pose() == (1.0, 0.0, 0.0)
+    (tmp_path / "bare.xml").write_text(scene.replace('<include file="robot_copy.xml"/>', ""))
+    with pytest.raises(ValueError, match="includes no file defining body 'khepera4'"):
+        FleetPhysics(DT, ["a", "b"], scene_xml=tmp_path / "bare.xml")
