@@ -16,6 +16,7 @@ import pytest
 from twin.errors import ScenarioError
 from twin.law import Measurement
 from twin.scenario import FleetConfig, FleetMember, Scenario, load_scenario
+from twin.sim import fleet_plant
 from twin.sim.fleet import run_fleet
 from twin.sim.loop import run_scenario
 from twin.trace.columns import PAIRS
@@ -173,15 +174,21 @@ def test_sinks_see_each_robot_tagged_and_the_pair_blocks():
     assert sink.closed[0]["fleet"]["robots"] == ["a", "b"]
 
 
-def test_a_diverging_fleet_ends_with_an_error_summary_not_a_traceback():
+def test_a_diverging_fleet_ends_with_an_error_summary_not_a_traceback(monkeypatch):
     """A NaN in the physics after 2 s (MuJoCo's own warning): every robot's trace so far, an
     error event in each, the sinks closed with the error summary."""
     def control(model, data):
         if data.time > 2.0:
             data.qvel[0] = math.nan
 
+    built = fleet_plant.FleetPlant.__init__
+
+    def armed(self, *args, **kwargs):  # once the scene is compiled and settled
+        built(self, *args, **kwargs)
+        mujoco.set_mjcb_control(control)
+
+    monkeypatch.setattr(fleet_plant.FleetPlant, "__init__", armed)
     sink = Blocks()
-    mujoco.set_mjcb_control(control)
     try:
         result = run_fleet(apart(5.0), [sink])
     finally:

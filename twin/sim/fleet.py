@@ -294,8 +294,12 @@ def fleet_summary(scenario: Scenario, robots: dict[str, RunResult], pairs: dict[
     figures = robot_distance_figures(fleet.names, pairs, fleet.contact_distance_m)
     contact_pairs = sorted({(i, j) for _, i, j in plant.contacts}) if plant else []
     figures["mujoco_contact_pairs"] = [[fleet.names[i], fleet.names[j]] for i, j in contact_pairs]
-    figures["mujoco_contact_time_s"] = (plant.contacts[0][0] / NS_PER_S
-                                        if plant and plant.contacts else None)
+    mujoco_at = plant.contacts[0][0] / NS_PER_S if plant and plant.contacts else None
+    figures["mujoco_contact_time_s"] = mujoco_at
+    if mujoco_at is not None:  # the geometry touched (tyres stick out beyond the shell)
+        centre_at = figures["contact_time_s"]
+        figures["touched"] = True
+        figures["contact_time_s"] = mujoco_at if centre_at is None else min(centre_at, mujoco_at)
     first = next(iter(each.values()))
     return {
         "scenario": scenario.name,
@@ -321,7 +325,8 @@ def fleet_summary(scenario: Scenario, robots: dict[str, RunResult], pairs: dict[
 def robot_distance_figures(names: Sequence[str], pairs: dict[str, np.ndarray],
                            contact_distance_m: float) -> dict[str, Any]:
     """Closest centre distance of any two robots over the pair rows, which pair and when, and
-    whether (and first when) any two came within ``contact_distance_m``."""
+    whether (and first when) any two came within ``contact_distance_m`` (``fleet_summary`` adds
+    MuJoCo's own contacts: side by side, the tyres touch at 0.147 m)."""
     t, d = pairs["t_s"], pairs["min_distance_m"]
     out: dict[str, Any] = {"robots": list(names), "contact_distance_m": contact_distance_m,
                            "min_robot_distance_m": None, "closest_pair": None,
