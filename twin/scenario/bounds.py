@@ -20,7 +20,7 @@ down to one reading per 100 s) so that no meaningful scenario is refused.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 from twin.errors import BudgetError
@@ -96,6 +96,22 @@ MAGNITUDES: dict[str, tuple[float, float, str]] = {
 own (the sign rules, e.g. > 0, stay where the section is checked)."""
 MAX_NAME_CHARS = 120
 """Longest scenario or sweep name [characters] (it becomes a folder name with a time stamp)."""
+MAX_ROBOTS = 8
+"""Most robots in one fleet (``[[robots]]``, ``fleet.count``): every robot adds its bodies and
+contacts to the one MuJoCo model and its own controller loop, MoCap body and random streams to
+the one Python loop, so a run costs about N times one robot's, and the pair block grows as
+N (N - 1) / 2 (28 pairs at 8)."""
+MAX_ROBOT_NAME_CHARS = 64
+"""Longest robot name [characters] (a QTM body, an MJCF prefix, a folder and an entity path)."""
+FLEET_MAGNITUDES: dict[str, tuple[float, float, str]] = {
+    "fleet.contact_distance_m": (0.0, MAX_POSITION_M, "m"),
+    "fleet.range_m": (0.0, MAX_POSITION_M, "m"),
+    "fleet.angle_deg": (-MAX_ANGLE_DEG, MAX_ANGLE_DEG, "deg"),
+    "fleet.spacing_deg": (-MAX_ANGLE_DEG, MAX_ANGLE_DEG, "deg"),
+    "fleet.bearing_deg": (-MAX_ANGLE_DEG, MAX_ANGLE_DEG, "deg"),
+    "fleet.heading_deg": (-MAX_ANGLE_DEG, MAX_ANGLE_DEG, "deg"),
+}
+"""The ranges of ``[fleet]``'s numbers, as ``MAGNITUDES`` (``check_magnitudes(..., ranges=)``)."""
 
 
 def _hours(seconds: float) -> str:
@@ -123,11 +139,38 @@ def check_cost(top: Mapping[str, Any], sections: Mapping[str, Mapping[str, Any]]
         raise BudgetError("duration_s", duration, rule)
 
 
-def check_magnitudes(sections: Mapping[str, Mapping[str, Any]]) -> None:
-    """Every number of ``MAGNITUDES`` within its range (a key not given, None, is not checked;
-    zero or a negative value where the range starts at or above 0 is left to the section's sign
-    rule). ``BudgetError(key, value, "must be in [low, high] unit")``."""
-    for dotted, (low, high, unit) in MAGNITUDES.items():
+def check_fleet_cost(duration_s: float, timestep_s: float,
+                     rates_hz: Sequence[tuple[float, float, float]]) -> None:
+    """Refuse a fleet whose work or memory exceeds the one-run budget, each robot counted.
+
+    ``rates_hz``: per robot (MoCap, radio or 0, controller) [Hz]. Work: N x duration_s /
+    physics.timestep_s robot-steps against ``MAX_PHYSICS_STEPS`` (an estimate: each robot's share
+    of a step taken as one robot's ``STEP_COST_S``); memory: ``BYTES_PER_SAMPLE`` x the sum over
+    robots of duration_s x (MoCap + radio + controller rate) + 2 (each robot's own frame and tick
+    arrays) against ``MAX_MEMORY_BYTES``. ``BudgetError`` as ``check_cost``.
+    """
+    count = len(rates_hz)
+    steps = count * duration_s / timestep_s
+    if steps > MAX_PHYSICS_STEPS:
+        rule = (f"{count} robots x duration_s / physics.timestep_s = {count} x {duration_s:g} / "
+                f"{timestep_s:g} = {steps:.3g} robot-steps (about {_hours(steps * STEP_COST_S)} "
+                f"of CPU); the limit is {MAX_PHYSICS_STEPS:.3g} per run")
+        raise BudgetError("physics.timestep_s", timestep_s, rule)
+    samples = sum(duration_s * (mocap + radio + control) + 2 for mocap, radio, control in rates_hz)
+    memory = BYTES_PER_SAMPLE * samples
+    if memory > MAX_MEMORY_BYTES:
+        rule = (f"{count} robots' frames and ticks, duration_s x (mocap.rate_hz + "
+                f"controller.rate_hz) each = {samples:.3g}, about {memory / 1e9:.3g} GB; the limit "
+                f"is {MAX_MEMORY_BYTES / 1e9:g} GB per run")
+        raise BudgetError("duration_s", duration_s, rule)
+
+
+def check_magnitudes(sections: Mapping[str, Mapping[str, Any]],
+                     ranges: Mapping[str, tuple[float, float, str]] = MAGNITUDES) -> None:
+    """Every number of ``ranges`` (``MAGNITUDES``) within its range (a key not given, None, is
+    not checked; zero or a negative value where the range starts at or above 0 is left to the
+    section's sign rule). ``BudgetError(key, value, "must be in [low, high] unit")``."""
+    for dotted, (low, high, unit) in ranges.items():
         name, _, key = dotted.partition(".")
         value = sections.get(name, {}).get(key)
         if value is None or isinstance(value, bool) or not isinstance(value, (int, float)):

@@ -115,3 +115,27 @@ SCHEMA: dict[str, dict[str, tuple[type | tuple[type, ...], Any]]] = {
 SECTIONS = tuple(s for s in SCHEMA if s)
 POSITION_FORMS = (("x_m", "y_m"), ("range_m", "angle_deg"))
 DIRECTION_FORMS = (("bearing_deg",), ("heading_deg",))
+
+# Several robots (docs/fleet.md, ``twin.scenario.fleet``): the top-level array ``robots`` (one
+# table per robot) and the section ``fleet``; neither is in ``SCHEMA``, so a one-robot scenario's
+# sections, defaults and resolved dict are those of before.
+FLEET_KEYS = ("robots", "fleet")
+FLEET_SCHEMA: dict[str, tuple[type | tuple[type, ...], Any]] = {
+    "neighbour_ranges": (bool, False),  # a law's m.neighbours is filled (docs/fleet.md)
+    "contact_distance_m": (float, 0.14),  # centre distance counted as touching: 2 body radii
+    # the generator form, instead of [[robots]]: count robots on one circle about H(0)
+    "count": (int, None),
+    "range_m": (float, None),
+    "angle_deg": (float, None),  # robot i at angle_deg + i * spacing_deg (default 0)
+    "spacing_deg": (float, None),  # default 360 / count
+    "bearing_deg": (float, None),  # default 90, or heading_deg
+    "heading_deg": (float, None),
+}
+GENERATOR_KEYS = ("count", "range_m", "angle_deg", "spacing_deg", "bearing_deg", "heading_deg")
+MEMBER_SECTIONS = ("controller", "estimator", "robot_model", "ranging", "link")
+"""The sections a member of ``[[robots]]`` may override (``[robots.controller]`` ...)."""
+MEMBER_KEYS = ("name", "seed", *SCHEMA["robot"], *MEMBER_SECTIONS)
+"""Every key a member of ``[[robots]]`` may hold: its name, seed, ``[robot]`` keys, sections."""
+SHARED_KEYS = ("target", "circles", "mocap", "physics", "lab", "summary", "duration_s", "ideal",
+               "expect")
+"""Keys one for the whole run (one QTM system, one physics, one target): not per member."""

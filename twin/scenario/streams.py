@@ -39,3 +39,10 @@ def tick_times_ns(
     offsets[0] = 0
     ticks = nominal + offsets
     return ticks[ticks < duration_ns]
+
+
+def member_seed(seed: int, index: int) -> int:
+    """Seed of robot ``index`` of a fleet that gives none (docs/fleet.md, "Seeds"):
+    ``SeedSequence([seed, index]).generate_state(1, dtype=uint64)[0] % 2**63``, in [0, 2^63)."""
+    state = np.random.SeedSequence([seed, index]).generate_state(1, dtype=np.uint64)
+    return int(state[0]) % 2**63

@@ -9,6 +9,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import math
+import re
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -30,6 +31,7 @@ from twin.scenario.config import (
 )
 from twin.scenario.expectations import parse_expectations
 from twin.scenario.fields import folder_name, non_negative, positive, section
+from twin.scenario.fleet import is_fleet, validate_fleet
 from twin.scenario.ideal import (
     IDEAL_KEY,
     IDEAL_KEYS,
@@ -39,7 +41,7 @@ from twin.scenario.ideal import (
     with_ideal,
 )
 from twin.scenario.overrides import UNSET, apply_overrides, parse_overrides
-from twin.scenario.schema import SCHEMA, SECTIONS
+from twin.scenario.schema import FLEET_KEYS, SCHEMA, SECTIONS
 from twin.scenario.sections import (
     check_rates,
     check_start,
@@ -56,9 +58,11 @@ from twin.scenario.toml_io import read_toml
 def validate(raw: Mapping[str, Any], source: str = "") -> Scenario:
     """Check every key of a raw scenario dict and build the ``Scenario``."""
     for key in raw:
-        if key not in SCHEMA[""] and key not in SCHEMA and key != "expect":
-            known = ", ".join([*SCHEMA[""], *SECTIONS, "expect"])
+        if key not in SCHEMA[""] and key not in SCHEMA and key not in ("expect", *FLEET_KEYS):
+            known = ", ".join([*SCHEMA[""], *SECTIONS, "expect", *FLEET_KEYS])
             raise ScenarioError(key, raw[key], f"unknown key; the top level has: {known}")
+    if is_fleet(raw):
+        return validate_fleet(raw, source, validate)  # each robot validated as one, below
     top = section(raw, "")
     if top["ideal"]:
         raw = with_ideal(raw)
@@ -184,6 +188,10 @@ def load_scenario(path: str | Path, overrides: Mapping[str, Any] | Sequence[str]
     return scenario
 
 
+MEMBER_LAW = re.compile(r"robots\.[0-9]+\.controller\.law")
+"""A member's law key (``robots.0.controller.law``): a law object becomes its reference."""
+
+
 def scenario_overrides(changes: Mapping[str, Any]) -> dict[str, Any]:
     """Dotted-key changes from Python: None removes the key (``--unset``); a law object in
     ``controller.law`` becomes its reference (``twin.law.session``)."""
@@ -194,7 +202,7 @@ def scenario_overrides(changes: Mapping[str, Any]) -> dict[str, Any]:
                                 "'controller.kappa'")
         if value is None:
             out[key] = UNSET
-        elif key == "controller.law":
+        elif key == "controller.law" or MEMBER_LAW.fullmatch(key):
             out[key] = law_reference(value)
         else:
             out[key] = value
