@@ -33,7 +33,10 @@ def _differences(expected: object, actual: object, where: str = "") -> list[str]
 
 
 def test_every_shipped_scenario_has_a_golden_summary():
-    assert sorted(path.stem for path in SCENARIOS_DIR.glob("*.toml")) == NAMES
+    # fleet_*.toml (several robots, issue 25) run on the fleet loop, not run_scenario's
+    one_robot = (path.stem for path in SCENARIOS_DIR.glob("*.toml")
+                 if not path.stem.startswith("fleet_"))
+    assert sorted(one_robot) == NAMES
 
 
 @pytest.mark.parametrize("name", NAMES)

@@ -82,7 +82,8 @@ def validate_fleet(raw: Mapping[str, Any], source: str, validate: Validate) -> S
         members.append(FleetMember(table["name"], scenario))
     first = members[0].scenario
     check_fleet_cost(first.duration_s, first.physics.timestep_s, [_rates(m) for m in members])
-    check_contacts(members, fleet["contact_distance_m"], generated)
+    spacing = None if not generated else fleet["spacing_deg"] or 360.0 / fleet["count"]
+    check_contacts(members, fleet["contact_distance_m"], spacing)
     config = FleetConfig(tuple(members), fleet["neighbour_ranges"], fleet["contact_distance_m"])
     resolved = fleet_resolved(raw, first, top["seed"], fleet)
     return dataclasses.replace(first, seed=top["seed"], resolved=resolved, source=source,
@@ -178,7 +179,7 @@ def member_tables(robots: Any) -> list[dict[str, Any]]:
     if not isinstance(robots, list) or not all(isinstance(m, Mapping) for m in robots):
         shown = robots if not isinstance(robots, list) else [type(m).__name__ for m in robots]
         raise ScenarioError("robots", shown, "must be an array of tables ([[robots]])")
-    _check_count("robots", f"{len(robots)} robots", len(robots))
+    _check_count("robots", len(robots), len(robots))
     seen: dict[str, int] = {}
     for i, member in enumerate(robots):
         _check_member_keys(i, member)
@@ -287,8 +288,10 @@ def _rates(member: FleetMember) -> tuple[float, float, float]:
     return s.mocap.rate_hz, radio, s.controller.rate_hz
 
 
-def check_contacts(members: Sequence[FleetMember], contact_m: float, generated: bool) -> None:
-    """No two robots start with their centres closer than ``contact_m`` [m]."""
+def check_contacts(members: Sequence[FleetMember], contact_m: float,
+                   spacing_deg: float | None) -> None:
+    """No two robots start with their centres closer than ``contact_m`` [m]; ``spacing_deg``:
+    the generator's spacing [deg] (the key an error names), None for ``[[robots]]``."""
     for j, later in enumerate(members):
         for i, earlier in enumerate(members[:j]):
             a, b = earlier.scenario.robot, later.scenario.robot
@@ -296,20 +299,13 @@ def check_contacts(members: Sequence[FleetMember], contact_m: float, generated: 
             if distance >= contact_m:
                 continue
             where = f"closer than fleet.contact_distance_m = {contact_m:g} m (centre distance)"
-            if generated:
-                spacing = _generated_spacing(members)
-                raise ScenarioError("fleet.spacing_deg", spacing, f"{earlier.name} and "
+            if spacing_deg is not None:
+                raise ScenarioError("fleet.spacing_deg", spacing_deg, f"{earlier.name} and "
                                     f"{later.name} would start {distance:.4g} m apart, {where}: "
                                     "widen fleet.spacing_deg or fleet.range_m")
             raise ScenarioError(f"robots[{j}]", {"name": later.name, "distance_m":
                                 round(distance, 6)}, f"starts {distance:.4g} m from "
                                 f"robots[{i}] ({earlier.name!r}), {where}")
-
-
-def _generated_spacing(members: Sequence[FleetMember]) -> float:
-    """The generator's spacing as the two first robots show it [deg]."""
-    a, b = members[0].scenario, members[1].scenario
-    return round(math.degrees(b.initial_los_rad - a.initial_los_rad) % 360.0, 9)
 
 
 def fleet_resolved(raw: Mapping[str, Any], first: Scenario, seed: int,
