@@ -396,3 +396,21 @@ def test_a_shipped_fleet_error_exits_2_with_one_line(capsys):
     assert code == 2
     assert err == ["twin: error: robots[1].name = 'target': is the moving target's QTM body "
                    "name; choose another"]
+
+
+def test_every_member_sees_the_fleets_random_walk_target():
+    """The shared streams come from the top seed (docs/fleet.md): ``target_path`` of each
+    member's own scenario is the fleet's walk, although the members' seeds differ."""
+    from twin.scenario.target_motion import target_path
+
+    walk = {"motion": "random_walk", "speed_mps": 0.1, "heading_deg": 0.0,
+            "turn_rate_max_radps": 0.5, "turn_interval_s": 1.0}
+    s = validate(changed(TWO, lambda r: r["target"].update(walk)))
+    times = np.linspace(0.0, 60.0, 7)
+    fleet_walk = target_path(s).positions(times)
+    assert np.ptp(fleet_walk[:, 0]) > 0.1  # it moves
+    for m in s.fleet.members:
+        assert m.scenario.seed != s.seed and m.scenario.target_seed == s.seed
+        np.testing.assert_array_equal(target_path(m.scenario).positions(times), fleet_walk)
+    one = load_scenario(SCENARIOS_DIR / "paper_single_entry.toml")
+    assert one.target_seed is None

@@ -188,6 +188,10 @@ class Scenario:
     fleet: FleetConfig | None = None
     """Several robots (``[[robots]]``): each member's own view; None for one robot. With a fleet,
     ``robot``, ``controller``, ``estimator`` ... are the first member's (docs/fleet.md)."""
+    target_seed: int | None = None
+    """The seed of the shared streams (the random-walk target, its MoCap noise); None: ``seed``.
+    A fleet member's scenario holds the fleet's top seed here, its own ``seed`` being the
+    member's (docs/fleet.md "Seeds"), so ``target_path`` of any member is the fleet's."""
 
     @property
     def duration_ns(self) -> int:

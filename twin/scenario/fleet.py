@@ -79,6 +79,7 @@ def validate_fleet(raw: Mapping[str, Any], source: str, validate: Validate) -> S
             scenario = validate(member_raw(base, table, seed), source)
         except ScenarioError as error:
             raise renamed(error, i, generated) from None
+        scenario = dataclasses.replace(scenario, target_seed=top["seed"])  # the shared streams
         members.append(FleetMember(table["name"], scenario))
     first = members[0].scenario
     check_fleet_cost(first.duration_s, first.physics.timestep_s, [_rates(m) for m in members])

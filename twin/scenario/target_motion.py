@@ -148,6 +148,13 @@ def _arc_steps(psi: np.ndarray, omega: np.ndarray, v: float, h: float):
     return dx, dy
 
 
+def shared_seed(scenario) -> int:
+    """The seed of a run's shared streams (the target's walk and MoCap noise): the scenario's
+    ``target_seed`` where it has one (a fleet member's: the fleet's top seed), else ``seed``."""
+    seed = getattr(scenario, "target_seed", None)
+    return scenario.seed if seed is None else seed
+
+
 def target_path(scenario) -> TargetPath:
     """The run's ``TargetPath`` from its ``[target]`` and seed (the same for every reader)."""
     t = scenario.target
@@ -159,7 +166,8 @@ def target_path(scenario) -> TargetPath:
         return constant_velocity_path(t.x_m, t.y_m, vx, vy, scenario.duration_s)
     if motion == "waypoints":
         return waypoint_path(t.waypoints)
-    rng = np.random.default_rng(np.random.SeedSequence(scenario.seed).spawn(TARGET_STREAM + 1)[-1])
+    rng = np.random.default_rng(
+        np.random.SeedSequence(shared_seed(scenario)).spawn(TARGET_STREAM + 1)[-1])
     return random_walk_path(t.x_m, t.y_m, math.radians(t.heading_deg), t.speed_mps,
                             t.turn_rate_max_radps, t.turn_interval_s, scenario.duration_s, rng)
 
