@@ -9,6 +9,9 @@ The cost of a run is estimated by arithmetic, never by allocating:
 - memory         M = ``BYTES_PER_SAMPLE`` * (N_frame + N_tick) (the precomputed frame and tick
   arrays: noise, dropouts, capture and arrival times, jittered deadlines).
 
+A fleet of N robots (``check_fleet_cost``) counts N x N_step robot-steps and every robot's
+frames and ticks, at most ``MAX_ROBOTS`` robots.
+
 A value over its limit is ``BudgetError(key, value, rule)`` (a ``ScenarioError``: exit 2).
 
 Every other number that reaches arithmetic has a range too (``MAGNITUDES``, ``check_magnitudes``):
