@@ -414,3 +414,10 @@ def test_every_member_sees_the_fleets_random_walk_target():
         np.testing.assert_array_equal(target_path(m.scenario).positions(times), fleet_walk)
     one = load_scenario(SCENARIOS_DIR / "paper_single_entry.toml")
     assert one.target_seed is None
+
+
+def test_a_zero_spacing_is_the_users_and_is_refused_as_contact():
+    with pytest.raises(ScenarioError) as caught:
+        validate(changed(THREE, lambda r: r["fleet"].update(spacing_deg=0.0)))
+    assert (caught.value.key, caught.value.value) == ("fleet.spacing_deg", 0.0)
+    assert "would start 0 m apart" in caught.value.rule
