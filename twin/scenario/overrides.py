@@ -238,7 +238,7 @@ def _member_path(dotted: str, value: Any) -> tuple[int, list[str]]:
     where = f"robots.{index}.{path[0]}"
     if path[0] in SHARED_KEYS:
         raise ScenarioError(where, value, "is shared by every robot (one QTM system, one "
-                            f"physics, one target): set {path[0]} itself")
+                            f"physics, one target): set {path[0]} at the top level")
     if path[0] not in MEMBER_KEYS or (len(path) > 1) != (path[0] in MEMBER_SECTIONS):
         raise ScenarioError(dotted, value, f"unknown key; a robot of [[robots]] has: "
                             f"{', '.join(MEMBER_KEYS)} (sections: <section>.<key>)")
