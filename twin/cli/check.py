@@ -12,6 +12,8 @@ input.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import json
 import math
 from collections.abc import Callable
@@ -46,9 +48,43 @@ def _wheel_bound(cert: Certificate) -> str:
     return "wheels: no bound (Theorem 1(d) needs a start in Theta, eta(0) < delta)"
 
 
+FLEET_NOT_COVERED = ("the paper's analysis (and blf_robust's) is of one robot: robots that "
+                     "touch each other push each other, which no certificate here covers; "
+                     "`twin run` measures the fleet")
+
+
 def run(args: argparse.Namespace) -> int:
     refuse_wrong_file(args.scenario, "scenario")
     scenario = load_scenario(args.scenario, args.overrides)
+    if scenario.fleet is not None:
+        return _fleet(scenario, args)
+    return _single(scenario, args)
+
+
+def _fleet(scenario: Scenario, args: argparse.Namespace) -> int:
+    """Each robot's own certificate (about the target, as if alone), then the fleet's verdict:
+    never certified (exit 1), with the reason."""
+    outputs = {}
+    for member in scenario.fleet.members:
+        text = io.StringIO()
+        with contextlib.redirect_stdout(text):
+            _single(member.scenario, args)
+        outputs[member.name] = text.getvalue()
+    if args.json:
+        out = {"scenario": scenario.name, "source": str(args.scenario),
+               "robots": {name: json.loads(text) for name, text in outputs.items()},
+               "certified": False, "reasons": [FLEET_NOT_COVERED]}
+        print(json.dumps(out, indent=2, allow_nan=False))
+    else:
+        for name, text in outputs.items():
+            print(f"robot {name}, as if alone:")
+            print("\n".join(f"  {line}" for line in text.rstrip().splitlines()))
+        print(f"{scenario.name}: {len(outputs)} robots: NOT CERTIFIED as a fleet")
+        print(f"  - {FLEET_NOT_COVERED}")
+    return EXIT_FAILED
+
+
+def _single(scenario: Scenario, args: argparse.Namespace) -> int:
     if not resolve_law(scenario.controller.law).builtin:
         return _user_law(scenario, args)
     if scenario.controller.law == "blf_robust":
