@@ -570,3 +570,34 @@ def test_a_one_robot_folder_with_a_robots_folder_stays_one_robots(tmp_path: Path
     assert not is_fleet_folder(tmp_path)
     (tmp_path / "trace.csv").unlink()
     assert is_fleet_folder(tmp_path)
+
+
+def test_events_so_far_never_show_a_later_event_of_another_robot(tmp_path: Path) -> None:
+    """Robot a's block [1, 1.5) s is sent before robot b's (flush_every_s = 0): b's event at
+    1.1 s must still come first in the events-so-far documents."""
+    import re
+
+    from twin.recording.readback import rrd_columns
+    from twin.recording.rerun_fleet import FleetRerunSink
+    from twin.trace.columns import Event
+
+    bs, _ = fleet_blocks(4.0)
+    at = {"khepera_a": 1.4, "khepera_b": 1.1}
+    out = []
+    for b in bs:
+        events = ()
+        if b.robot in at and b.stop > b.start and b.columns["t_s"][0] <= at[b.robot] <= \
+                b.columns["t_s"][-1]:
+            events = (Event(round(at[b.robot] * NS_PER_S), "aux_entry", "entered C_a"),)
+        out.append(dataclasses.replace(b, events=events) if b.robot != PAIRS else b)
+    sink = FleetRerunSink(tmp_path / "run.rrd", flush_every_s=0.0, background=False)
+    sink.open(fleet_info(4.0))
+    for b in out:
+        sink.write(b)
+    sink.close(None)
+    times, documents = rrd_columns(tmp_path / "run.rrd", "/events_so_far", "TextDocument:text")
+    shown = [(int(t), [float(x) for x in re.findall(r"(\d+\.\d+) s ", d[0])])
+             for t, d in zip(times, documents, strict=True)]
+    assert [len(lines) for _, lines in shown] == [0, 1, 2]
+    for t, lines in shown:
+        assert lines == sorted(lines) and all(x <= t / NS_PER_S + 1e-9 for x in lines)

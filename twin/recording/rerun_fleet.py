@@ -53,7 +53,7 @@ from twin.recording.rerun_scene import (
 )
 from twin.recording.rerun_sink import ABANDONED, APPLICATION_ID, CLOSE_FLUSH_TIMEOUT_S
 from twin.recording.target_track import relative_info, run_target_path, target_xy_at
-from twin.trace.columns import PAIRS, RunInfo, TraceBlock
+from twin.trace.columns import PAIRS, Event, RunInfo, TraceBlock
 
 
 def robot_root(name: str) -> str:
@@ -101,6 +101,8 @@ class FleetRerunSink:
         self._events = EventsSoFar()
         self._closed = False
         self._broken = False
+        self._held: list[Event] = []
+        self._robot_until: dict[str, int] = {}
 
     # ------------------------------------------------------------------ TraceSink
     def open(self, info: RunInfo) -> None:
@@ -143,7 +145,7 @@ class FleetRerunSink:
                 failure = error
         try:
             if not self._broken:
-                self._send_buffered()
+                self._send_buffered(final=True)
                 self._send_final_view(rec)
             if summary is not None and not self._broken:  # last: its presence means closed
                 text = json.dumps(summary, indent=2, default=json_default, allow_nan=True)
@@ -247,17 +249,31 @@ class FleetRerunSink:
             self._sent_until_ns = int(first.columns["t_ns"][0])
         return last - self._sent_until_ns >= 0.9 * self.flush_every_ns
 
-    def _send_buffered(self, *, flush: bool = False) -> None:
-        """Send the buffered rows and events; an error of rerun's (its file writer stopped)
-        abandons the stream (``_finish_stream``)."""
+    def _send_buffered(self, *, flush: bool = False, final: bool = False) -> None:
+        """Send the buffered rows and the events due (``_release``; ``final``: every one); an
+        error of rerun's (its file writer stopped) abandons the stream (``_finish_stream``)."""
         try:
-            self._send_blocks(flush=flush)
+            self._send_blocks(flush=flush, final=final)
         except RuntimeError:
             if self._rec is not None:
                 self._abandon(self._rec)
             raise
 
-    def _send_blocks(self, *, flush: bool) -> None:
+    def _release(self, events: list[Event], final: bool) -> list[Event]:
+        """The held events no robot can still precede, in time order: those at or before the
+        last tick every robot has sent (a robot's events come with its rows, so none earlier
+        can arrive later); all of them when ``final``. The events-so-far documents list the
+        events in the order sent, so an event must not be sent before an earlier one."""
+        held = sorted([*self._held, *events], key=lambda e: e.t_ns)
+        if final:
+            self._held = []
+            return held
+        robots = self._info.robots if self._info is not None else ()
+        mark = min((self._robot_until.get(n, -1) for n in robots), default=-1)
+        self._held = [e for e in held if e.t_ns > mark]
+        return [e for e in held if e.t_ns <= mark]
+
+    def _send_blocks(self, *, flush: bool, final: bool) -> None:
         blocks, self._pending = self._pending, []
         self._sent_wall_s = time.monotonic()
         rec, info = self._rec, self._info
@@ -272,8 +288,8 @@ class FleetRerunSink:
             chunks += self._pair_chunks(pairs)
         if chunks:
             rec.send_chunks(chunks)
-        events = sorted((fleet_event(e, b.robot) for b in blocks for e in b.events),
-                        key=lambda e: e.t_ns)
+        events = self._release([fleet_event(e, b.robot) for b in blocks for e in b.events],
+                               final)
         if events:
             send_events(rec, events)
             self._events.send(rec, events)
@@ -288,6 +304,7 @@ class FleetRerunSink:
         assert self._constants is not None
         times = time_column(columns["t_ns"])
         self._sent_until_ns = max(self._sent_until_ns or 0, int(columns["t_ns"][-1]))
+        self._robot_until[name] = int(columns["t_ns"][-1])
         xy = np.column_stack([columns["x_m"], columns["y_m"], np.zeros(len(columns["x_m"]))])
         self._trail_points.append(xy[::5, :2].copy())
         start = self._trail_last.get(name, xy[0])
