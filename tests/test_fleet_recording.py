@@ -9,6 +9,7 @@ blocks (``block.robot == PAIRS``) at the MoCap capture instants.
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 from pathlib import Path
 from typing import Any
@@ -601,3 +602,31 @@ def test_events_so_far_never_show_a_later_event_of_another_robot(tmp_path: Path)
     assert [len(lines) for _, lines in shown] == [0, 1, 2]
     for t, lines in shown:
         assert lines == sorted(lines) and all(x <= t / NS_PER_S + 1e-9 for x in lines)
+
+
+# ------------------------------------------------------------------------------ end to end
+def test_twin_run_of_a_fleet_writes_a_whole_folder_that_inspect_calls_whole(
+        tmp_path: Path, capsys) -> None:
+    """The fleet loop (twin.sim.fleet) into fleet_sinks through the recorder process: every
+    robot's rows in its trace.csv, run.rrd and run.mcap; a re-run with --overwrite gives the
+    same bytes (same scenario and seed)."""
+    from twin.cli import main
+    from twin.recording.csv_sink import read_trace_csv
+
+    out = tmp_path / "run"
+    args = ["run", "scenarios/fleet_two.toml", "--set", "duration_s=2", "--out", str(out),
+            "--quiet", "--no-expect"]
+    assert main(args) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    names = tuple(summary["fleet"]["robots"])
+    first = {n: (out / "robots" / n / "trace.csv").read_bytes() for n in names}
+    for name in names:
+        rows = read_trace_csv(out / "robots" / name / "trace.csv")["t_ns"].size
+        assert rows == summary["robots"][name]["ticks"] > 0
+    capsys.readouterr()
+    assert main(["inspect", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert all(f"/world/robots/{n}/pose" in text and f"/robots/{n}/metrics" in text
+               for n in names)
+    assert main([*args, "--overwrite"]) == 0
+    assert {n: (out / "robots" / n / "trace.csv").read_bytes() for n in names} == first
