@@ -630,3 +630,26 @@ def test_twin_run_of_a_fleet_writes_a_whole_folder_that_inspect_calls_whole(
                for n in names)
     assert main([*args, "--overwrite"]) == 0
     assert {n: (out / "robots" / n / "trace.csv").read_bytes() for n in names} == first
+
+
+def test_a_one_robot_trace_with_law_columns_is_not_damage(tmp_path: Path) -> None:
+    """A law's diagnostics (trace columns law_<name>) are part of a whole trace.csv, for one
+    robot as for a fleet's; a header with anything else after the columns is still damage."""
+    from tests.recording_fixtures import law_run_info, summary_for
+    from twin.recording.csv_sink import CsvSink
+    from twin.recording.damage import find_damage
+
+    cols = synthetic_columns(2.0)
+    cols["law_h"] = cols["eta"] * 2.0
+    sink = CsvSink(tmp_path / "trace.csv")
+    sink.open(law_run_info(2.0, ("h",)))
+    for block in blocks(cols, []):
+        sink.write(block)
+    sink.close(None)
+    run_folder.write_summary(tmp_path, summary_for(cols, len(cols["t_ns"])))
+    (tmp_path / "scenario.toml").write_text("")
+    assert find_damage(tmp_path) == []
+    text = (tmp_path / "trace.csv").read_text()
+    (tmp_path / "trace.csv").write_text(text.replace(",law_h\n", ",h\n", 1))
+    assert find_damage(tmp_path) == [f"{tmp_path / 'trace.csv'}: the header is not the trace's "
+                                     "25 columns and law_ columns"]

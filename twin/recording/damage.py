@@ -4,10 +4,10 @@
 - not a run: none of scenario.toml, summary.json, trace.csv;
 - missing: scenario.toml, summary.json or trace.csv, or one recording without the other;
 - summary.json: not JSON, not a JSON object, or without ``status``;
-- trace.csv: header other than ``trace.COLUMN_NAMES``, a row with the wrong number of fields or
-  a field that is not a number, a last row cut off (no newline), a time ``t_ns`` that does not
-  strictly increase (rows shuffled or duplicated), or fewer rows than the summary's ``ticks``
-  (the file was cut);
+- trace.csv: header other than ``trace.COLUMN_NAMES`` (then a law's ``law_<name>`` columns), a
+  row with the wrong number of fields or a field that is not a number, a last row cut off (no
+  newline), a time ``t_ns`` that does not strictly increase (rows shuffled or duplicated), or
+  fewer rows than the summary's ``ticks`` (the file was cut);
 - summary.json against trace.csv: the tick count equal to the rows, and the closest approach
   ``min_range_m`` not above the smallest ``range_m`` of the trace (it is the minimum over the
   rows and the segments between them);
@@ -69,8 +69,8 @@ def find_damage(run_dir: Path) -> list[str]:
     ticks, problem = summary_ticks(run_dir / "summary.json")
     problems += [problem] if problem else []
     if (run_dir / "trace.csv").exists():
-        problems += trace_damage(run_dir / "trace.csv", ticks,
-                                 summary_min_range(run_dir / "summary.json"))
+        problems += trace_damage(run_dir / "trace.csv", ticks,  # a user law's law_* columns
+                                 summary_min_range(run_dir / "summary.json"), law_columns=True)
     problems += recording_damage(run_dir)
     return problems + checksum_damage(run_dir, problems)
 
