@@ -99,3 +99,33 @@ def c_robot_server() -> Path:
                               capture_output=True, text=True, check=False)
     assert done.returncode == 0, done.stderr
     return C_SERVER
+
+
+HEAVY_FIRST = (
+    "test_fit_coverage.py", "test_calibrate.py", "test_run_folder_safety.py", "test_api.py",
+    "test_reference.py", "test_sweep_dask.py", "test_plots.py", "test_sweep_cli.py",
+    "test_view_screenshot.py", "test_law_interface.py", "test_drift_guard.py",
+    "test_dryrun.py", "test_sweep_safety.py", "test_inspect_damage.py", "test_crash_safety.py",
+    "test_recorder_process.py", "test_compiled_parity.py", "test_sweep_check_cost.py",
+    "test_robot_c_dryrun.py",
+)
+"""The test files with the longest wall time (``pytest -n 2 --durations=0``), longest first.
+
+Only the schedule depends on it: ``pytest -n 2 --dist loadfile`` hands whole files to the two
+workers in collection order, so the long files start first and the short ones fill the tail
+(longest-processing-time-first), instead of one long file running alone at the end. A file not
+listed keeps its place after these; no test reads another's state, so any order passes."""
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """Keep the collection order for ``--dist loadfile``: xdist would otherwise sort the files
+    by their number of tests, which puts the few-test long files last."""
+    if hasattr(config.option, "loadscopereorder"):
+        config.option.loadscopereorder = False
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Put the files of ``HEAVY_FIRST`` first, in its order (a stable sort: the tests of each
+    file keep their order)."""
+    rank = {name: index for index, name in enumerate(HEAVY_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
