@@ -32,12 +32,25 @@ def copy(recorded: Path, tmp_path: Path, name: str = "copy") -> Path:
     return target
 
 
+def damage_lines(stdout: str) -> list[str]:
+    return [line for line in stdout.splitlines() if line.startswith("damage: ")]
+
+
 def inspect(folder: Path) -> tuple[int, list[str]]:
+    """The real ``twin inspect`` command: its exit status and its damage lines."""
     done = subprocess.run([sys.executable, "-m", "twin.cli", "inspect", str(folder)],
                           capture_output=True, text=True, cwd=REPO_ROOT, check=False)
     assert "Traceback" not in done.stderr and "panicked" not in done.stderr
-    return done.returncode, [line for line in done.stdout.splitlines()
-                             if line.startswith("damage: ")]
+    return done.returncode, damage_lines(done.stdout)
+
+
+def inspect_here(folder: Path, capfd: pytest.CaptureFixture[str]) -> tuple[int, list[str]]:
+    """The same entry function in this process (its imports paid once); ``capfd`` takes what
+    reaches the file descriptors too (the rerun decoder's own messages)."""
+    code = main(["inspect", str(folder)])
+    out, err = capfd.readouterr()
+    assert "Traceback" not in err and "panicked" not in err
+    return code, damage_lines(out)
 
 
 def test_the_whole_run_is_whole(recorded):
@@ -60,7 +73,7 @@ def test_mcap_with_flipped_schema_bytes_is_corrupt(recorded, tmp_path):
 
 
 @pytest.mark.parametrize("how", ["shuffled", "duplicated"])
-def test_trace_rows_shuffled_or_duplicated_are_damage(recorded, tmp_path, how):
+def test_trace_rows_shuffled_or_duplicated_are_damage(recorded, tmp_path, capfd, how):
     folder = copy(recorded, tmp_path)
     lines = (folder / "trace.csv").read_text().splitlines(keepends=True)
     if how == "shuffled":
@@ -68,17 +81,17 @@ def test_trace_rows_shuffled_or_duplicated_are_damage(recorded, tmp_path, how):
     else:
         lines.insert(20, lines[20])
     (folder / "trace.csv").write_text("".join(lines))
-    code, damage = inspect(folder)
+    code, damage = inspect_here(folder, capfd)
     assert code == 1
     assert any("the time must strictly increase" in d for d in damage), damage
 
 
-def test_summary_ticks_that_disagree_with_the_trace_are_damage(recorded, tmp_path):
+def test_summary_ticks_that_disagree_with_the_trace_are_damage(recorded, tmp_path, capfd):
     folder = copy(recorded, tmp_path)
     summary = json.loads((folder / "summary.json").read_text())
     summary["ticks"] -= 7
     (folder / "summary.json").write_text(json.dumps(summary))
-    code, damage = inspect(folder)
+    code, damage = inspect_here(folder, capfd)
     assert code == 1 and any("summary.json reports" in d and "disagree" in d for d in damage)
 
 
@@ -90,14 +103,14 @@ def test_summary_min_range_above_the_trace_s_is_damage(recorded, tmp_path):
     assert any("min_range_m" in d and "disagree" in d for d in find_damage(folder))
 
 
-def test_flipped_bytes_in_run_rrd_are_corrupt_not_truncated(recorded, tmp_path):
+def test_flipped_bytes_in_run_rrd_are_corrupt_not_truncated(recorded, tmp_path, capfd):
     size = (recorded / "run.rrd").stat().st_size
     for k, fraction in enumerate((0.1, 0.3, 0.45, 0.6, 0.9)):
         folder = copy(recorded, tmp_path, f"flip{k}")
         data = bytearray((folder / "run.rrd").read_bytes())
         data[int(size * fraction)] ^= 0x5A
         (folder / "run.rrd").write_bytes(bytes(data))
-        code, damage = inspect(folder)
+        code, damage = inspect_here(folder, capfd)
         rrd = [d for d in damage if "run.rrd" in d]
         assert code == 1 and rrd and all(": corrupt" in d for d in rrd), (fraction, damage)
         assert not any("truncated" in d for d in rrd)

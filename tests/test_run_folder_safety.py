@@ -202,12 +202,20 @@ def test_claim_refuses_a_folder_it_cannot_write(tmp_path, monkeypatch):
         claim_folder(tmp_path / "ro", run_folder.RUN_OUTPUTS)
 
 
-def test_inspect_exit_1_for_each_kind_of_damage(recorded, tmp_path):
+def test_inspect_exit_1_for_each_kind_of_damage(recorded, tmp_path, capfd):
     def inspect(folder):
+        """The real command (exit status, stderr) for the whole run and the cut trace."""
         done = subprocess.run([sys.executable, "-m", "twin.cli", "inspect", str(folder)],
                               capture_output=True, text=True, cwd=REPO_ROOT, check=False)
         assert "Traceback" not in done.stderr
         return done.returncode, done.stdout
+
+    def inspect_here(folder):
+        """The same entry function in this process (the imports paid once), fd-level output."""
+        code = main(["inspect", str(folder)])
+        out, err = capfd.readouterr()
+        assert "Traceback" not in err
+        return code, out
 
     assert inspect(recorded)[0] == 0
     cases = {}
@@ -232,16 +240,16 @@ def test_inspect_exit_1_for_each_kind_of_damage(recorded, tmp_path):
 
     code, text = inspect(cases["half"])
     assert code == 1 and "the last row is cut off" in text and "summary.json reports" in text
-    code, text = inspect(cases["flip"])
+    code, text = inspect_here(cases["flip"])
     damage = [line for line in text.splitlines() if line.startswith("damage: ")]
     assert code == 1 and len(damage) == 2 and all(": corrupt" in line for line in damage)
-    code, text = inspect(cases["cut"])
+    code, text = inspect_here(cases["cut"])
     assert code == 1 and "run.rrd: truncated" in text and "run.mcap: truncated" in text
-    code, text = inspect(cases["list"])
+    code, text = inspect_here(cases["list"])
     assert code == 1 and "holds a JSON list, not a summary object" in text
-    code, text = inspect(cases["missing"])
+    code, text = inspect_here(cases["missing"])
     assert code == 1 and "run.mcap: missing" in text
-    code, text = inspect(not_a_run)
+    code, text = inspect_here(not_a_run)
     assert code == 1 and "not a run folder" in text
 
 
