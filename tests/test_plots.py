@@ -9,7 +9,7 @@ import pytest
 import tomli_w
 from matplotlib.image import imread
 
-from tests.recording_fixtures import SCENARIO, drive
+from tests.recording_fixtures import SCENARIO, distinct_colours, drive
 from twin.errors import RecordingError
 from twin.recording import DESIRED_RGB, ROBOT_RGB, SAFETY_RGB
 from twin.recording.csv_sink import CsvSink
@@ -48,7 +48,7 @@ def test_figures_are_not_blank(figures):
         image = imread(path)
         assert image.shape[0] > 500 and image.shape[1] > 800
         assert image[..., :3].std() > 0.05, path.name
-        assert len(np.unique(image[..., :3].reshape(-1, 3), axis=0)) > 200, path.name
+        assert distinct_colours(image) > 200, path.name
 
 
 def test_trajectory_draws_the_circles_and_the_path(figures):

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from matplotlib.image import imread
 
-from tests.recording_fixtures import drive
+from tests.recording_fixtures import distinct_colours, drive
 from twin.recording.readback import rerun_executable
 from twin.recording.rerun_sink import RerunSink
 from twin.recording.screenshot import parse_size
@@ -43,8 +43,7 @@ def test_screenshot_at_4_s_is_a_real_picture_of_the_requested_size(run_dir, tmp_
     image = imread(png)
     assert image.shape[:2] == (540, 960)
     rgb = (image[..., :3] * 255).round().astype(np.uint8).reshape(-1, 3)
-    colours = np.unique(rgb, axis=0)
-    assert len(colours) > 500  # text, curves, circles: not a blank or single-colour frame
+    assert distinct_colours(rgb) > 500  # text, curves, circles: not a blank or single-colour
     assert rgb.std(axis=0).max() > 10
 
 
