@@ -47,22 +47,14 @@ def test_screenshot_at_4_s_is_a_real_picture_of_the_requested_size(run_dir, tmp_
     assert rgb.std(axis=0).max() > 10
 
 
-def twin_here(capsys, *args: str) -> tuple[int, str]:
-    """The same entry function in this process: its exit status and stderr."""
-    from twin.cli import main
-
-    code = main(list(args))
-    return code, capsys.readouterr().err
-
-
-def test_bad_screenshot_options_are_refused_before_any_viewer_starts(run_dir, tmp_path, capsys):
+def test_bad_screenshot_options_are_refused_before_any_viewer_starts(run_dir, tmp_path):
     png = tmp_path / "never.png"
-    done = twin("view", str(run_dir), "--screenshot", str(png), "--at", "-1")  # the real command
+    done = twin("view", str(run_dir), "--screenshot", str(png), "--at", "-1")
     assert done.returncode == 2 and "--at -1" in done.stderr
-    code, err = twin_here(capsys, "view", str(run_dir), "--screenshot", str(png), "--size", "big")
-    assert code == 2 and "--size 'big'" in err
-    code, err = twin_here(capsys, "view", str(run_dir), "--at", "4")
-    assert code == 2 and "--at needs --screenshot" in err
+    done = twin("view", str(run_dir), "--screenshot", str(png), "--size", "big")
+    assert done.returncode == 2 and "--size 'big'" in done.stderr
+    done = twin("view", str(run_dir), "--at", "4")
+    assert done.returncode == 2 and "--at needs --screenshot" in done.stderr
     assert not png.exists()
 
 
@@ -98,7 +90,7 @@ def test_tab_choices_are_the_blueprint_s_tabs():
     assert TAB_CHOICES == TABS
 
 
-def test_a_run_mcap_is_a_recording_to_open(run_dir, tmp_path, capsys):
+def test_a_run_mcap_is_a_recording_to_open(run_dir, tmp_path):
     from twin.cli.view import recording_path
 
     mcap = tmp_path / "run.mcap"
@@ -107,11 +99,10 @@ def test_a_run_mcap_is_a_recording_to_open(run_dir, tmp_path, capsys):
     assert recording_path(tmp_path) == mcap          # a folder with only a run.mcap
     assert recording_path(run_dir) == run_dir / "run.rrd"
     assert recording_path(tmp_path / "nothing") is None
-    code, err = twin_here(capsys, "view", str(mcap), "--screenshot", str(tmp_path / "x.png"),
-                          "--tab", "paper")
-    assert code == 2 and "only a run.rrd has the plot tabs" in err
-    code, err = twin_here(capsys, "view", str(run_dir), "--tab", "diagnostics")
-    assert code == 2 and "--tab needs --screenshot" in err
+    done = twin("view", str(mcap), "--screenshot", str(tmp_path / "x.png"), "--tab", "paper")
+    assert done.returncode == 2 and "only a run.rrd has the plot tabs" in done.stderr
+    done = twin("view", str(run_dir), "--tab", "diagnostics")
+    assert done.returncode == 2 and "--tab needs --screenshot" in done.stderr
 
 
 def test_the_diagnostics_tab_is_pictured_at_the_run_s_nominal_end(run_dir, tmp_path):
