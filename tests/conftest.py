@@ -103,6 +103,7 @@ def c_robot_server() -> Path:
 
 HEAVY_FIRST = (
     "test_fit_coverage.py", "test_calibrate.py", "test_run_folder_safety.py", "test_api.py",
+    "test_fleet_recording.py",
     "test_reference.py", "test_sweep_dask.py", "test_plots.py", "test_sweep_cli.py",
     "test_view_screenshot.py", "test_law_interface.py", "test_drift_guard.py",
     "test_dryrun.py", "test_sweep_safety.py", "test_inspect_damage.py", "test_crash_safety.py",
