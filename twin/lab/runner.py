@@ -62,7 +62,8 @@ class LabConnectError(LabError):
     """The connect phase of a lab run failed (a peer refused, timed out or is not what it should
     be): the run never started, nothing was written; ``twin lab`` says so in one line, exit 2."""
 
-__all__ = ["LabConnectError", "LabRunner", "RunnerConfig", "refuse_offline_only", "run_lab"]
+__all__ = ["LabConnectError", "LabRunner", "RunnerConfig", "refuse_offline_only", "run_lab",
+           "within"]
 
 
 def refuse_offline_only(scenario: Scenario) -> None:
@@ -136,7 +137,7 @@ class LabRunner:
         try:
             await self._connect()
         except BaseException:
-            await self._safe_stop()
+            await self.safe_stop()
             raise
 
     async def _connect(self) -> None:
@@ -144,14 +145,7 @@ class LabRunner:
         cfg = self.config
         timeout_s = cfg.connect_timeout_s
         qtm_at = f"QTM at {cfg.qtm_host}:{cfg.qtm_port}"
-        self.qtm = await _within(qtm_rt.connect(cfg.qtm_host, cfg.qtm_port, timeout=timeout_s,
-                                                on_disconnect=self._on_qtm_disconnect),
-                                 timeout_s, qtm_at, "the version handshake")
-        if self.qtm is None:
-            raise LabConnectError(f"cannot connect to {qtm_at} (refused, unreachable, or not a "
-                                  "QTM RT server)")
-        xml = await _within(self.qtm.get_parameters(["6d"]), timeout_s, qtm_at,
-                            "GetParameters 6D")
+        xml = await self._qtm_parameters()
         try:
             self.body = body_index(xml, cfg.body)
             if cfg.target_body is not None:
@@ -174,6 +168,21 @@ class LabRunner:
                  cfg.qtm_host, cfg.qtm_port, cfg.body, self.body, name, version,
                  cfg.robot_host, cfg.robot_port, robot_timeout_s)
 
+    async def _qtm_parameters(self) -> str | bytes:
+        """Connect to QTM (version handshake) and return its ``GetParameters 6D`` answer; a
+        fleet's member runner reads the one shared connection's instead (``twin.lab.fleet``)."""
+        cfg = self.config
+        timeout_s = cfg.connect_timeout_s
+        qtm_at = f"QTM at {cfg.qtm_host}:{cfg.qtm_port}"
+        self.qtm = await within(qtm_rt.connect(cfg.qtm_host, cfg.qtm_port, timeout=timeout_s,
+                                                on_disconnect=self.on_qtm_disconnect),
+                                 timeout_s, qtm_at, "the version handshake")
+        if self.qtm is None:
+            raise LabConnectError(f"cannot connect to {qtm_at} (refused, unreachable, or not a "
+                                  "QTM RT server)")
+        return await within(self.qtm.get_parameters(["6d"]), timeout_s, qtm_at,
+                             "GetParameters 6D")
+
     async def _stream(self) -> None:
         """The reply reader, the 6D stream, and the pre-flight: a valid frame of the body."""
         cfg = self.config
@@ -181,17 +190,21 @@ class LabRunner:
                      if self.log else RobotStream(self.robot, cfg.reply_timeout_s, self.clock))
         self.link.start()
         self.receiver = FrameReceiver(self.body, self.clock, self.target_body)
-        await _within(self.qtm.stream_frames(frames=cfg.stream, components=["6d"],
-                                             on_packet=self._on_packet),
-                      cfg.connect_timeout_s, f"QTM at {cfg.qtm_host}:{cfg.qtm_port}",
-                      "StreamFrames")
+        await within(self._start_frames(), cfg.connect_timeout_s,
+                      f"QTM at {cfg.qtm_host}:{cfg.qtm_port}", "StreamFrames")
         try:
             await asyncio.wait_for(self.receiver.first_valid.wait(), cfg.preflight_timeout_s)
         except asyncio.TimeoutError as error:
             raise LabError(f"pre-flight: no valid frame of body {cfg.body!r} within "
                            f"{cfg.preflight_timeout_s} s") from error
 
-    def _on_packet(self, packet: Any) -> None:
+    async def _start_frames(self) -> None:
+        """``StreamFrames`` of 6D data into ``on_packet`` (a fleet member subscribes to the
+        shared stream instead)."""
+        await self.qtm.stream_frames(frames=self.config.stream, components=["6d"],
+                                     on_packet=self.on_packet)
+
+    def on_packet(self, packet: Any) -> None:
         """The receiver's frame, and with a log every frame of the body in ``frames.csv``."""
         receiver = self.receiver
         receiver.on_packet(packet)
@@ -205,7 +218,7 @@ class LabRunner:
             self.log.target_frame(newest.arrival_ns, packet.framenumber, packet.timestamp,
                                   newest.target_x_m, newest.target_y_m)
 
-    def _on_qtm_disconnect(self, exc: object) -> None:
+    def on_qtm_disconnect(self, exc: object) -> None:
         self._qtm_lost = f"QTM connection lost ({exc})"
 
     async def stop_robot(self) -> None:
@@ -223,15 +236,19 @@ class LabRunner:
         LOG.info("lab: stop command %s", "sent" if self.stop_sent else "FAILED")
 
     async def disconnect(self) -> None:
+        await self._disconnect_qtm()
+        if self.link is not None:
+            await self.link.close()
+        if self.robot is not None:
+            await self.robot.close()
+
+    async def _disconnect_qtm(self) -> None:
+        """Stop the stream and close the QTM connection (a fleet closes its shared one)."""
         if self.qtm is not None:
             with contextlib.suppress(Exception):
                 await asyncio.wait_for(self.qtm.stream_frames_stop(), 1.0)
             with contextlib.suppress(Exception):
                 self.qtm.disconnect()
-        if self.link is not None:
-            await self.link.close()
-        if self.robot is not None:
-            await self.robot.close()
 
     # -- the loop ----------------------------------------------------------------------------
     async def _sleep_until(self, deadline_ns: int) -> None:
@@ -247,10 +264,14 @@ class LabRunner:
                                  round(c.jitter_s * NS_PER_S), rng)
         return np.arange(0, self.scenario.duration_ns, c.period_ns, dtype=np.int64)
 
+    async def _loop_start(self) -> int:
+        """The loop's t0 [clock ns]: now (a fleet's members wait for each other and share one)."""
+        return self.clock.now_ns()
+
     async def _loop(self) -> None:
         receiver, link = self.receiver, self.link
         deadlines = self.deadlines_ns().tolist()
-        t0 = self.clock.now_ns()
+        t0 = await self._loop_start()
         receiver.t0_ns = t0
         if self.log is not None:
             self.log.start(t0)
@@ -319,7 +340,7 @@ class LabRunner:
         except asyncio.CancelledError:
             status, error = "error", f"interrupted ({self.interrupted_by or 'cancelled'})"
             self._event("error", error)
-            await self._safe_stop()
+            await self.safe_stop()
             raise
         except Exception as exc:  # a lab run must always stop the robot and leave logs
             status, error = "error", str(exc) if isinstance(exc, TwinError) else (
@@ -327,11 +348,11 @@ class LabRunner:
             LOG.error("lab: %s", error)
             self._event("error", error)
         finally:
-            await self._safe_stop()
+            await self.safe_stop()
             self._finish(opened, status, error, wall_start)
         return RunResult(self.trace, self.summary)
 
-    async def _safe_stop(self) -> None:
+    async def safe_stop(self) -> None:
         if not self.stop_sent and self.robot is not None:  # no robot connection: never commanded
             await self.stop_robot()
         if not self._disconnected:
@@ -377,7 +398,7 @@ async def run_lab(scenario: Scenario, config: RunnerConfig, sinks: Sequence[Trac
     return await LabRunner(scenario, config, sinks, clock=clock).run()
 
 
-async def _within(awaitable: Any, timeout_s: float, peer: str, request: str) -> Any:
+async def within(awaitable: Any, timeout_s: float, peer: str, request: str) -> Any:
     """``await awaitable`` (``peer``'s answer to ``request``) for at most ``timeout_s`` [s];
     ``LabConnectError`` naming both when it does not come or is an error packet."""
     try:

@@ -13,7 +13,7 @@ import contextlib
 import logging
 import signal
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -72,9 +72,55 @@ async def run_into(runner: LabRunner, out_dir: Path | Callable[[], Path], record
     await runner.run()
 
 
-async def _session(runner: LabRunner, out_dir: Path | Callable[[], Path], record: bool,
+def execute_fleet_lab(scenario: Scenario, configs: Mapping[str, RunnerConfig],
+                      out_dir: Path | Callable[[], Path], record: bool,
+                      clock: Clock = WALL) -> dict[str, Any]:
+    """``execute_lab`` of a fleet (``twin.lab.fleet``): connect every robot, then each one's
+    trace, recordings and replay log under ``robots/<name>/`` (with its own summary.json),
+    ``fleet.csv`` and the fleet's summary.json in the folder. ``LabConnectError`` when a
+    connect phase fails (no folder claimed); ``KeyboardInterrupt`` after SIGINT or SIGTERM
+    (every robot stopped, the summaries written first)."""
+    from twin.lab.fleet import ROBOTS_DIR, FleetLabRunner
+
+    logging.basicConfig(level=logging.WARNING, stream=sys.stderr, format="%(asctime)s %(message)s")
+    logging.getLogger("qtm_rt").setLevel(logging.CRITICAL)
+    fleet = FleetLabRunner(scenario, configs, clock=clock)
+    folder: list[Path] = []
+
+    def write_all() -> None:
+        if not folder:
+            return
+        for member in fleet.members:
+            if member.summary is not None:
+                write_summary(folder[0] / ROBOTS_DIR / member.name, member.summary)
+        if fleet.summary is not None:
+            write_summary(folder[0], fleet.summary)
+
+    try:
+        clock.run(_session(fleet, out_dir, record, folder))
+    except KeyboardInterrupt:
+        for member, config in zip(fleet.members, configs.values(), strict=True):
+            if not member.stop_sent and member.robot is not None:
+                send_stop_blocking(config.robot_host, config.robot_port)
+        write_all()
+        raise
+    write_all()
+    return fleet.summary
+
+
+async def fleet_run_into(fleet: Any, out_dir: Path | Callable[[], Path], record: bool,
+                         claimed: list[Path]) -> None:
+    """``run_into`` of a ``FleetLabRunner``: connect all, claim the folder, attach, run."""
+    await fleet.connect()
+    claimed.append(out_dir() if callable(out_dir) else out_dir)
+    fleet.attach(claimed[0], lambda folder: lab_sinks(folder, record), LabLog)
+    await fleet.run()
+
+
+async def _session(runner: Any, out_dir: Path | Callable[[], Path], record: bool,
                    folder: list[Path]) -> None:
-    """The run on the loop; a signal cancels it and is named (then ``KeyboardInterrupt``)."""
+    """The run (a ``LabRunner`` or a ``FleetLabRunner``) on the loop; a signal cancels it and
+    is named (then ``KeyboardInterrupt``)."""
     task = asyncio.current_task()
     loop = asyncio.get_running_loop()
 
@@ -88,8 +134,9 @@ async def _session(runner: LabRunner, out_dir: Path | Callable[[], Path], record
             previous = signal.getsignal(number)
             loop.add_signal_handler(number, interrupt, name)
             installed.append((number, previous))
+    into = run_into if isinstance(runner, LabRunner) else fleet_run_into
     try:
-        await run_into(runner, out_dir, record, folder)
+        await into(runner, out_dir, record, folder)
     except asyncio.CancelledError:
         if runner.interrupted_by is None:
             raise
