@@ -8,12 +8,13 @@ from pathlib import Path
 
 from twin.cli import EXIT_FAILED, EXIT_OK
 from twin.cli.common import add_scenario_arguments
-from twin.cli.lab import add_lab_arguments, format_lab
+from twin.cli.lab import add_lab_arguments, format_fleet, format_lab, single_body
 from twin.cli.run import add_overwrite_argument, format_summary, prepare_run_dir, verdict
 from twin.errors import ScenarioError
 from twin.lab.runner import refuse_offline_only
 from twin.scenario import load_scenario
 from twin.standin.dryrun import DryRunOptions, format_report, run_dryrun
+from twin.standin.fleet_dryrun import format_fleet_report
 from twin.standin.robot_server import ROBOT_SERVERS
 
 
@@ -45,9 +46,12 @@ def run(args: argparse.Namespace) -> int:
     refuse_offline_only(scenario)  # before any connection or folder
     if not args.tolerance_m > 0:
         raise ScenarioError("--tolerance-m", args.tolerance_m, "must be a positive length [m]")
+    if scenario.fleet is not None and args.body:
+        raise ScenarioError("--body", args.body[0], "is for one robot: the stand-in names a "
+                            f"fleet's bodies as its robots ({', '.join(scenario.fleet.names)})")
     options = DryRunOptions(
         scenario_path=str(args.scenario), overrides=tuple(args.overrides),
-        tolerance_m=args.tolerance_m, record=not args.no_record, body=args.body,
+        tolerance_m=args.tolerance_m, record=not args.no_record, body=single_body(args.body),
         max_wheel_units=args.max_wheel_units, schedule=args.schedule or "scenario",
         robot_server=args.robot_server, target_body=args.target_body,
     )
@@ -59,7 +63,11 @@ def run(args: argparse.Namespace) -> int:
         code = EXIT_FAILED
     if not args.quiet or code != EXIT_OK:
         stream = sys.stdout if code == EXIT_OK else sys.stderr
-        print(format_summary(lab, out_dir, not args.no_expect), file=stream)
-        print(format_lab(lab), file=stream)
-        print(format_report(report), file=stream)
+        if scenario.fleet is not None:
+            print(format_fleet(lab, out_dir), file=stream)
+            print(format_fleet_report(report), file=stream)
+        else:
+            print(format_summary(lab, out_dir, not args.no_expect), file=stream)
+            print(format_lab(lab), file=stream)
+            print(format_report(report), file=stream)
     return code

@@ -11,13 +11,15 @@ from twin.cli import EXIT_INVALID, EXIT_OK
 from twin.cli.common import add_scenario_arguments
 from twin.cli.run import add_overwrite_argument, format_summary, verdict
 from twin.endpoints import parse_endpoint
+from twin.errors import ScenarioError
+from twin.lab.fleet import member_configs
 from twin.lab.robot_protocol import DEFAULT_ROBOT_PORT
 from twin.lab.runner import LabConnectError, RunnerConfig, refuse_offline_only
-from twin.lab.session import execute_lab
+from twin.lab.session import execute_fleet_lab, execute_lab
 from twin.qtm.server import DEFAULT_QTM_PORT
 from twin.recording.run_folder import prepare_run_dir
 from twin.robot.hardware import MAX_SPEED_UNITS
-from twin.scenario import load_scenario
+from twin.scenario import Scenario, load_scenario
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -31,8 +33,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     add_lab_arguments(parser)
     parser.add_argument("--qtm", required=True, metavar="HOST[:PORT]",
                         help=f"QTM RT server (port default {DEFAULT_QTM_PORT})")
-    parser.add_argument("--robot", required=True, metavar="HOST[:PORT]",
-                        help=f"robot command server (port default {DEFAULT_ROBOT_PORT})")
+    parser.add_argument("--robot", required=True, action="append", metavar="[NAME=]HOST[:PORT]",
+                        help=f"robot command server (port default {DEFAULT_ROBOT_PORT}); a "
+                        "fleet scenario: NAME=HOST[:PORT] once per robot of [[robots]]")
     parser.add_argument("--out", type=Path, help="run folder (default: logs/<name>-<UTC time>/)")
     add_overwrite_argument(parser)
     parser.add_argument("--no-expect", action="store_true", help="do not judge [expect]")
@@ -43,7 +46,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
 
 def add_lab_arguments(parser: argparse.ArgumentParser) -> None:
     """Options shared by ``twin lab`` and ``twin dryrun``."""
-    parser.add_argument("--body", default="khepera", help="rigid-body name of the robot in QTM")
+    parser.add_argument("--body", action="append", default=None, metavar="[NAME=]QTMNAME",
+                        help="rigid-body name of the robot in QTM (default 'khepera'); a fleet: "
+                        "NAME=QTMNAME for a robot whose body is not named as the robot")
     parser.add_argument("--target-body", default=None, metavar="NAME",
                         help="rigid-body name of the target in QTM: the controller ranges to "
                         "its measured position (lab.target_body; default: the scenario's fixed "
@@ -79,15 +84,87 @@ def refused_at_once(out: Path | None, overwrite: bool) -> bool:
     return not out.is_dir() or (not overwrite and any(out.iterdir()))
 
 
+def single_body(items: list[str] | None) -> str:
+    """The one robot's ``--body`` (default ``"khepera"``); given twice or as NAME=... refused."""
+    if not items:
+        return "khepera"
+    if len(items) > 1:
+        raise ScenarioError("--body", items[1], "is given twice: one robot has one body")
+    return items[0]
+
+
+def named_items(items: list[str] | None, option: str, form: str) -> dict[str, str]:
+    """``NAME=VALUE`` items of a fleet's ``option`` -> {NAME: VALUE}; ScenarioError for an item
+    without a name or a name given twice."""
+    named: dict[str, str] = {}
+    for item in items or ():
+        name, sep, value = item.partition("=")
+        name = name.strip()
+        if not sep or not name or not value.strip():
+            raise ScenarioError(option, item, f"a fleet scenario needs {form}, one per robot")
+        if name in named:
+            raise ScenarioError(option, item, f"robot {name!r} is given twice")
+        named[name] = value.strip()
+    return named
+
+
+def fleet_configs(args: argparse.Namespace, scenario: Scenario, base: RunnerConfig
+                  ) -> dict[str, RunnerConfig]:
+    """Each robot's ``RunnerConfig`` from ``--robot NAME=HOST[:PORT]`` and ``--body
+    NAME=QTMNAME`` (``member_configs`` checks the names against the scenario's)."""
+    robots = {name: parse_endpoint(endpoint, DEFAULT_ROBOT_PORT, f"--robot {name}")
+              for name, endpoint in named_items(args.robot, "--robot",
+                                                "NAME=HOST[:PORT]").items()}
+    bodies = named_items(args.body, "--body", "NAME=QTMNAME")
+    return member_configs(scenario, base, robots, bodies)
+
+
+def lab_configs(args: argparse.Namespace, scenario: Scenario
+                ) -> RunnerConfig | dict[str, RunnerConfig]:
+    """The runner's settings: one ``RunnerConfig``, or one per robot of a fleet."""
+    qtm_host, qtm_port = parse_endpoint(args.qtm, DEFAULT_QTM_PORT, "--qtm")
+    if scenario.fleet is None:
+        if len(args.robot) > 1:
+            raise ScenarioError("--robot", args.robot[1], "is given twice: the scenario has one "
+                                "robot (several need [[robots]])")
+        robot_host, robot_port = parse_endpoint(args.robot[0], DEFAULT_ROBOT_PORT, "--robot")
+        body = single_body(args.body)
+    else:
+        robot_host, robot_port, body = "127.0.0.1", DEFAULT_ROBOT_PORT, "khepera"
+    base = RunnerConfig(qtm_host=qtm_host, qtm_port=qtm_port, robot_host=robot_host,
+                        robot_port=robot_port, body=body, target_body=args.target_body,
+                        max_wheel_units=args.max_wheel_units,
+                        schedule=args.schedule or "grid")
+    return base if scenario.fleet is None else fleet_configs(args, scenario, base)
+
+
+def format_fleet(summary: dict[str, Any], out_dir: Path) -> str:
+    """A fleet lab run: one line per robot, the measured closest pair, the folder."""
+    fleet = summary.get("fleet") or {}
+    lines = [f"{summary.get('scenario')} (seed {summary.get('seed')}), "
+             f"{len(summary.get('robots') or {})} robots: run status {summary.get('status')}"
+             + (f" - {summary['error']}" if summary.get("error") else "")]
+    for name, robot in (summary.get("robots") or {}).items():
+        lab = robot.get("lab") or {}
+        lines.append(f"  {name}: {robot.get('status')}, closest approach "
+                     f"{_m(robot.get('min_range_m'))}, safe {robot.get('safe')}, "
+                     f"ticks {robot.get('ticks')}, skipped {lab.get('skipped_ticks')}, "
+                     f"interlock {lab.get('interlock')}, stop sent {lab.get('stop_sent')}")
+    lines.append(f"  closest robots (MoCap) {_m(fleet.get('min_robot_distance_m'))} "
+                 f"{fleet.get('closest_pair')} at {_m(fleet.get('closest_time_s'), ' s')}, "
+                 f"touched {fleet.get('touched')}")
+    lines.append(f"  -> {out_dir}")
+    return "\n".join(lines)
+
+
+def _m(value: Any, unit: str = " m") -> str:
+    return "n/a" if value is None else f"{value:.4f}{unit}"
+
+
 def run(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario, args.overrides)
     refuse_offline_only(scenario)  # before any connection or folder
-    qtm_host, qtm_port = parse_endpoint(args.qtm, DEFAULT_QTM_PORT, "--qtm")
-    robot_host, robot_port = parse_endpoint(args.robot, DEFAULT_ROBOT_PORT, "--robot")
-    config = RunnerConfig(qtm_host=qtm_host, qtm_port=qtm_port, robot_host=robot_host,
-                          robot_port=robot_port, body=args.body,
-                          target_body=args.target_body, max_wheel_units=args.max_wheel_units,
-                          schedule=args.schedule or "grid")
+    config = lab_configs(args, scenario)
     claimed: list[Path] = []
 
     def claim() -> Path:  # once QTM and the robot answered: an unreachable lab writes nothing
@@ -99,7 +176,10 @@ def run(args: argparse.Namespace) -> int:
         claim()
 
     try:
-        summary = execute_lab(scenario, config, claim, record=not args.no_record)
+        if isinstance(config, dict):
+            summary = execute_fleet_lab(scenario, config, claim, record=not args.no_record)
+        else:
+            summary = execute_lab(scenario, config, claim, record=not args.no_record)
     except LabConnectError as error:
         print(f"twin lab: {error}", file=sys.stderr)
         return EXIT_INVALID
@@ -107,6 +187,9 @@ def run(args: argparse.Namespace) -> int:
     code = verdict(summary, not args.no_expect)
     if not args.quiet or code != EXIT_OK:
         stream = sys.stdout if code == EXIT_OK else sys.stderr
-        print(format_summary(summary, out_dir, not args.no_expect), file=stream)
-        print(format_lab(summary), file=stream)
+        if isinstance(config, dict):
+            print(format_fleet(summary, out_dir), file=stream)
+        else:
+            print(format_summary(summary, out_dir, not args.no_expect), file=stream)
+            print(format_lab(summary), file=stream)
     return code

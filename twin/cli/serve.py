@@ -18,9 +18,9 @@ from twin.lab.robot_protocol import DEFAULT_ROBOT_PORT, MAX_TIMEOUT_MS
 from twin.qtm.config import DEFAULT_SAVE_DIR
 from twin.qtm.discovery import DISCOVERY_PORT
 from twin.qtm.server import DEFAULT_QTM_PORT
-from twin.scenario import load_scenario
+from twin.scenario import Scenario, load_scenario
 from twin.standin.robot_server import ROBOT_SERVERS
-from twin.standin.serve import ServeConfig, TwinServer, serve
+from twin.standin.serve import ServeConfig, TwinServer, fleet_robot_ports, serve
 
 BIND_ERRORS = (errno.EADDRINUSE, errno.EADDRNOTAVAIL, errno.EACCES, errno.EAFNOSUPPORT)
 READY_PREFIX = "twin serve: ready"
@@ -40,8 +40,11 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--qtm-port", type=int, default=DEFAULT_QTM_PORT,
                         help=f"QTM RT port, little-endian (default {DEFAULT_QTM_PORT}; 0: any)")
     parser.add_argument("--robot-port", type=int, default=DEFAULT_ROBOT_PORT,
-                        help=f"robot command port (default {DEFAULT_ROBOT_PORT}; 0: any)")
-    parser.add_argument("--body", default="khepera", help="rigid-body name of the robot")
+                        help=f"robot command port (default {DEFAULT_ROBOT_PORT}; 0: any); a "
+                        "fleet's robot i listens on this + i (0: each on a free one)")
+    parser.add_argument("--body", default=None,
+                        help="rigid-body name of the robot (default 'khepera'; a fleet's bodies "
+                        "are named as its robots)")
     parser.add_argument("--target-body", default=None,
                         help="also stream the target as a rigid body of this name (a moving "
                         "target is always streamed, as 'target' unless named here)")
@@ -73,9 +76,34 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run)
 
 
+ROBOT_LINE_PREFIX = "twin serve: robot"
+"""A fleet's stdout, one line per robot before the ready line: ``twin serve: robot NAME=H:P``."""
+
+
 def ready_line(server: TwinServer) -> str:
     host = server.config.host
     return f"{READY_PREFIX} qtm={host}:{server.qtm_port} robot={host}:{server.robot_port}"
+
+
+def robot_lines(server: TwinServer) -> list[str]:
+    """A fleet's robot endpoints, one line each (none for one robot)."""
+    if server.scenario.fleet is None:
+        return []
+    host = server.config.host
+    return [f"{ROBOT_LINE_PREFIX} {name}={host}:{port}"
+            for name, port in server.robot_ports.items()]
+
+
+def robot_ports(args: argparse.Namespace, scenario: Scenario) -> list[tuple[str, int]]:
+    """(option, port) of every robot endpoint to probe: one, or a fleet's robot_port + i."""
+    if scenario.fleet is None:
+        return [("--robot-port", args.robot_port)]
+    ports = fleet_robot_ports(args.robot_port, len(scenario.fleet.members))
+    if ports[-1] > 65535:
+        raise ScenarioError("--robot-port", args.robot_port, f"leaves no room for "
+                            f"{len(ports)} robots on robot-port + i <= 65535")
+    return [(f"--robot-port (robot {name})", port)
+            for name, port in zip(scenario.fleet.names, ports, strict=True)]
 
 
 def check_arguments(args: argparse.Namespace) -> None:
@@ -119,12 +147,16 @@ def check_truth_path(path: Path, overwrite: bool) -> None:
 
 def run(args: argparse.Namespace) -> int:
     check_arguments(args)
-    check_listen(args.host, [("--qtm-port", args.qtm_port), ("--robot-port", args.robot_port)])
     scenario = load_scenario(args.scenario, args.overrides)
+    if scenario.fleet is not None and args.body is not None:
+        raise ScenarioError("--body", args.body, "is for one robot: a fleet's bodies are named "
+                            f"as its robots ({', '.join(scenario.fleet.names)})")
+    body = args.body or "khepera"
+    check_listen(args.host, [("--qtm-port", args.qtm_port), *robot_ports(args, scenario)])
     logging.basicConfig(level=logging.WARNING if args.quiet else logging.INFO, stream=sys.stderr,
                         format="%(asctime)s %(message)s")
     config = ServeConfig(host=args.host, qtm_port=args.qtm_port, robot_port=args.robot_port,
-                         body=args.body, target_body=args.target_body, start=args.start,
+                         body=body, target_body=args.target_body, start=args.start,
                          linger_s=args.linger_s, robot_timeout_ms=args.robot_timeout_ms,
                          wait_for_trigger=args.wait_for_trigger,
                          robot_server=args.robot_server, save_dir=args.save_dir,
@@ -135,9 +167,13 @@ def run(args: argparse.Namespace) -> int:
         # scans, which took 100-120 ms on the serving loop (twice in 15 s; 3 ms after freezing).
         gc.collect()
         gc.freeze()
+        for line in robot_lines(server):
+            print(line, flush=True)
         print(ready_line(server), flush=True)
+        bodies = (f"bodies {', '.join(scenario.fleet.names)}" if scenario.fleet
+                  else f"body {body!r}")
         print(f"twin serve: {scenario.name}, {scenario.duration_s:g} s, MoCap "
-              f"{scenario.mocap.rate_hz:g} Hz, body {args.body!r}"
+              f"{scenario.mocap.rate_hz:g} Hz, {bodies}"
               f"{f', target body {server.target_body!r}' if server.target_body else ''}"
               f"; clock starts "
               f"{'now' if args.start == 'now' else 'at the first wheel command'}", flush=True)

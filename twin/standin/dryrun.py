@@ -45,6 +45,8 @@ from twin.scenario.overrides import UNSET_PREFIX
 from twin.sim.loop import run_scenario
 
 READY = re.compile(r"ready qtm=(?P<qh>\S+):(?P<qp>\d+) robot=(?P<rh>\S+):(?P<rp>\d+)")
+ROBOT_LINE = re.compile(r"twin serve: robot (?P<name>\S+)=(?P<host>\S+):(?P<port>\d+)$")
+"""A fleet's robot endpoint line of ``twin serve`` (one per robot, before the ready line)."""
 SERVE_START_TIMEOUT_S = 30.0
 SERVE_LINGER_S = 0.5
 
@@ -104,14 +106,16 @@ class ServeProcess:
     """``twin serve`` as a child process; its stdout is parsed for the ports, stderr goes to a
     log file."""
 
-    def __init__(self, options: DryRunOptions, twin_dir: Path, body: str) -> None:
+    def __init__(self, options: DryRunOptions, twin_dir: Path, body: str | None) -> None:
         twin_dir.mkdir(parents=True, exist_ok=True)
         argv = [sys.executable, "-c", "import sys; from twin.cli import main; "
                 "sys.exit(main())", "serve", options.scenario_path]
         argv += override_argv(options.overrides)
-        argv += ["--host", "127.0.0.1", "--qtm-port", "0", "--robot-port", "0", "--body", body,
+        argv += ["--host", "127.0.0.1", "--qtm-port", "0", "--robot-port", "0",
                  "--linger-s", str(SERVE_LINGER_S), "--truth", str(twin_dir / "truth.csv"),
                  "--robot-server", options.robot_server]
+        if body is not None:  # a fleet's bodies are named as its robots
+            argv += ["--body", body]
         if options.target_body:
             argv += ["--target-body", options.target_body]
         self.log_path = twin_dir / "serve.log"
@@ -121,11 +125,16 @@ class ServeProcess:
         self.stdout_lines: list[str] = []
         self._ready = threading.Event()
         self.ports: tuple[str, int, str, int] | None = None
+        self.robots: dict[str, tuple[str, int]] = {}
+        """A fleet's robot endpoints, name -> (host, port), from its robot lines."""
         threading.Thread(target=self._read, daemon=True).start()
 
     def _read(self) -> None:
         for line in self.process.stdout:
             self.stdout_lines.append(line.rstrip("\n"))
+            robot = ROBOT_LINE.search(line.rstrip("\n"))
+            if robot and self.ports is None:
+                self.robots[robot["name"]] = (robot["host"], int(robot["port"]))
             match = READY.search(line)
             if match and self.ports is None:
                 self.ports = (match["qh"], int(match["qp"]), match["rh"], int(match["rp"]))
@@ -308,6 +317,10 @@ def run_dryrun(scenario: Scenario, options: DryRunOptions, out_dir: Path,
     from twin.lab.session import execute_lab
 
     options = with_target_body(options, scenario)
+    if scenario.fleet is not None:
+        from twin.standin.fleet_dryrun import run_fleet_dryrun
+
+        return run_fleet_dryrun(scenario, options, out_dir, clock)
     offline = offline_run(scenario, out_dir / "offline")
     if clock is not None:
         lab = lab_in_process(scenario, scenario, options, out_dir, clock)

@@ -21,7 +21,9 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import functools
 import heapq
+import json
 import logging
 import math
 import random
@@ -54,6 +56,8 @@ LOG = logging.getLogger("twin.standin.serve")
 
 BODY_HEIGHT_M = 0.058
 """z of the robot's rigid-body origin reported to QTM clients [m] (top of the 58 mm shell)."""
+FLEET_TRUTH_DIR = "robots"
+"""Where a fleet's per-robot truth goes, beside serve.json: ``robots/<name>/truth.csv``."""
 DEFAULT_TARGET_BODY = "target"
 """Name of the target's body when the target moves and no ``target_body`` is given."""
 
@@ -97,9 +101,91 @@ def dspic_phase_s(seed: int) -> float:
     return random.Random(f"dspic-{seed}").uniform(0.0, 0.999 * PERIOD_S)
 
 
+class PlantView:
+    """One robot's ``Plant`` seen as a fleet of one (the API ``TwinServer`` drives): robot i's
+    pose and rim speeds, its command link, a frame's bodies in robot order."""
+
+    def __init__(self, plant: Plant) -> None:
+        self.plant = plant
+        self.period_ns = plant.mocap.period_ns
+        self.latency_ns = plant.mocap.latency_ns
+
+    @property
+    def now_ns(self) -> int:
+        return self.plant.now_ns
+
+    def pose(self, i: int) -> tuple[float, float, float]:
+        return self.plant.physics.pose()
+
+    def wheel_speeds(self, i: int) -> tuple[float, float]:
+        return self.plant.physics.wheel_speeds()
+
+    def send(self, i: int, t_ns: int, left_mps: float, right_mps: float) -> int:
+        return self.plant.send_wheel_speeds(t_ns, left_mps, right_mps)
+
+    def advance_to(self, t_ns: int) -> None:
+        self.plant.advance_to(t_ns)
+
+    def advance_near(self, t_ns: int) -> None:
+        self.plant.advance_near(t_ns)
+
+    def take(self, n: int) -> tuple[MocapFrame, ...] | None:
+        frame = self.plant.take_frame(n)
+        return None if frame is None else (frame,)
+
+
+class FleetPlantView(PlantView):
+    """``twin.sim.fleet_plant.FleetPlant`` (every robot in one MuJoCo scene, one MoCap grid)
+    behind the same API."""
+
+    def __init__(self, plant: Any) -> None:  # a FleetPlant
+        self.plant = plant
+        self.period_ns = plant.mocap_period_ns
+        self.latency_ns = plant.mocap_latency_ns
+
+    def pose(self, i: int) -> tuple[float, float, float]:
+        return self.plant.physics.robot(i).pose()
+
+    def wheel_speeds(self, i: int) -> tuple[float, float]:
+        return self.plant.physics.robot(i).wheel_speeds()
+
+    def send(self, i: int, t_ns: int, left_mps: float, right_mps: float) -> int:
+        return self.plant.send_wheel_speeds(i, t_ns, left_mps, right_mps)
+
+    def take(self, n: int) -> tuple[MocapFrame, ...] | None:
+        frame = self.plant.take_frame(n)
+        return None if frame is None else tuple(frame.bodies)
+
+
+class RobotSide:
+    """One robot behind ``twin serve``: its member name, QTM body, robot endpoint, 6D pose
+    noise and dsPic (both from its own seed), the last command and its ground truth."""
+
+    def __init__(self, index: int, name: str, body: str, seed: int, mocap: Any) -> None:
+        self.index, self.name, self.body, self.seed = index, name, body, seed
+        self.server: Any = None
+        self.pose_noise = PoseNoise(mocap.position_noise_m, mocap.yaw_noise_rad, mocap.z_noise_m,
+                                    mocap.tilt_noise_rad, seed)
+        self.dspic = DsPicSpeedCounter(dspic_phase_s(seed))
+        """The robot's E register (pulses per 10 ms), fed the rim speeds as the plant advances;
+        its latch phase, the dsPic's own clock, drawn from the seed."""
+        self.truth: list[tuple[float, ...]] = []
+        self.commanded_units = (0, 0)
+        self.commands = 0
+
+
+def fleet_robot_ports(base_port: int, count: int) -> list[int]:
+    """The robot endpoints' ports of a fleet: ``base_port + i`` for robot i (0: all free)."""
+    return [base_port + i if base_port else 0 for i in range(count)]
+
+
 class TwinServer:
     """The twin behind real sockets; ``await start()``, ``await run()``, ``await close()``;
-    paced to ``clock``."""
+    paced to ``clock``.
+
+    A fleet scenario (``scenario.fleet``) is served as every robot in one ``FleetPlant``: each
+    robot's 6D body named as its member (``config.body`` is then unused), one robot endpoint per
+    robot on ``config.robot_port + i`` (all free ones with 0), truth per robot."""
 
     def __init__(self, scenario: Scenario, config: ServeConfig | None = None,
                  clock: Clock = WALL) -> None:
@@ -108,11 +194,29 @@ class TwinServer:
         self.config = config or ServeConfig()
         if self.config.start not in ("command", "now"):
             raise ScenarioError("serve.start", self.config.start, "must be 'command' or 'now'")
-        self.plant = Plant(scenario, RunGenerators.from_seed(scenario.seed))
-        self.target = target_path(scenario)
+        mocap = scenario.mocap
+        if scenario.fleet is None:
+            self.plant: Any = Plant(scenario, RunGenerators.from_seed(scenario.seed))
+            self.view = PlantView(self.plant)
+            self.target = target_path(scenario)
+            self.sides = [RobotSide(0, self.config.body, self.config.body, scenario.seed, mocap)]
+            ports = [self.config.robot_port]
+        else:
+            from twin.sim.fleet_plant import FleetPlant
+
+            self.plant = FleetPlant(scenario)
+            self.view = FleetPlantView(self.plant)
+            self.target = self.plant.target
+            self.sides = [RobotSide(i, m.name, m.name, m.scenario.seed, mocap)
+                          for i, m in enumerate(scenario.fleet.members)]
+            ports = fleet_robot_ports(self.config.robot_port, len(self.sides))
         self.target_body = self.config.target_body or (
             DEFAULT_TARGET_BODY if self.target.moving else None)
-        names = (self.config.body,) + ((self.target_body,) if self.target_body else ())
+        names = tuple(side.body for side in self.sides) + (
+            (self.target_body,) if self.target_body else ())
+        if len(set(names)) != len(names):
+            raise ScenarioError("serve.target_body", self.target_body,
+                                f"must differ from the robots' bodies ({', '.join(names[:-1])})")
         self.qtm = QtmServer(QtmServerConfig(
             host=self.config.host, port=self.config.qtm_port, body_names=names,
             frequency_hz=scenario.mocap.rate_hz, capture_time_s=scenario.duration_s,
@@ -120,24 +224,16 @@ class TwinServer:
             save_dir=self.config.save_dir or DEFAULT_SAVE_DIR,
             marker_noise=MarkerNoise(seed=scenario.seed),
         ), on_start=self._start_clock, clock=clock)  # a capture or RT from file starts the clock
-        self.robot = make_robot_server(self.config.robot_server, self._on_speeds,
-                                       self._read_speeds, RobotServerConfig(
-            host=self.config.host, port=self.config.robot_port,
-            timeout_ms=self.config.robot_timeout_ms,
-        ), clock)
-        mocap = scenario.mocap
-        self.pose_noise = PoseNoise(mocap.position_noise_m, mocap.yaw_noise_rad, mocap.z_noise_m,
-                                    mocap.tilt_noise_rad, scenario.seed)
+        for side, port in zip(self.sides, ports, strict=True):
+            side.server = make_robot_server(
+                self.config.robot_server, functools.partial(self._on_speeds, side),
+                functools.partial(self._read_speeds, side), RobotServerConfig(
+                    host=self.config.host, port=port, timeout_ms=self.config.robot_timeout_ms,
+                ), clock)
         self.target_noise = PoseNoise(mocap.position_noise_m, mocap.yaw_noise_rad,
                                       mocap.z_noise_m, mocap.tilt_noise_rad, scenario.seed,
                                       TARGET_NOISE_STREAM)
         self.discovery: DiscoveryResponder | None = None
-        self.truth: list[tuple[float, ...]] = []
-        self.commanded_units = (0, 0)
-        self.dspic = DsPicSpeedCounter(dspic_phase_s(scenario.seed))
-        """The robot's E register (pulses per 10 ms), fed the rim speeds as the plant advances;
-        its latch phase, the dsPic's own clock, drawn from the seed."""
-        self.commands = 0
         self.error: str | None = None
         self.finished = asyncio.Event()
         self._started = asyncio.Event()
@@ -146,13 +242,29 @@ class TwinServer:
         self._pre_frames = 0
         self._ended = False
 
+    @property
+    def robot(self) -> Any:
+        """The (first) robot's endpoint server."""
+        return self.sides[0].server
+
+    @property
+    def truth(self) -> list[tuple[float, ...]]:
+        """The (first) robot's ground truth rows (``TRUTH_COLUMNS``)."""
+        return self.sides[0].truth
+
+    @property
+    def commands(self) -> int:
+        """Wheel commands received, all robots."""
+        return sum(side.commands for side in self.sides)
+
     # -- lifecycle ---------------------------------------------------------------------------
     async def start(self) -> None:
         """Bind both servers; the clock starts now or at the first wheel command."""
         require_loop_clock(self.clock)
         self._origin = self.clock.now()
         await self.qtm.start()
-        await self.robot.start()
+        for side in self.sides:
+            await side.server.start()
         await self._start_discovery()
         if self.config.start == "now":
             self._start_clock()
@@ -163,7 +275,13 @@ class TwinServer:
 
     @property
     def robot_port(self) -> int:
+        """The (first) robot's endpoint port."""
         return self.robot.port
+
+    @property
+    def robot_ports(self) -> dict[str, int]:
+        """Each robot's endpoint port, by its name (one entry, ``config.body``, for one robot)."""
+        return {side.name: side.server.port for side in self.sides}
 
     async def run(self) -> None:
         """Wait for the start, play the scenario in real time, linger, return."""
@@ -198,7 +316,8 @@ class TwinServer:
     async def close(self) -> None:
         if self.discovery is not None:
             self.discovery.close()
-        await self.robot.close()
+        for side in self.sides:
+            await side.server.close()
         await self.qtm.close()
 
     # -- the clock ---------------------------------------------------------------------------
@@ -210,12 +329,15 @@ class TwinServer:
 
     async def _idle(self) -> None:
         """Until the start: the robot at rest at its initial pose, frame k at origin + k T_m."""
-        x, y, yaw = self.plant.physics.pose()
-        period_s = self.plant.mocap.period_ns / NS_PER_S
+        view = self.view
+        poses = [view.pose(side.index) for side in self.sides]
+        period_s = view.period_ns / NS_PER_S
         while not self._started.is_set():
             self._pre_frames += 1
-            bodies = self._bodies(noisy_body(x, y, BODY_HEIGHT_M, yaw, self.pose_noise,
-                                             self._pre_frames, planar=True), 0, self._pre_frames)
+            robots = tuple(noisy_body(x, y, BODY_HEIGHT_M, yaw, side.pose_noise,
+                                      self._pre_frames, planar=True)
+                           for side, (x, y, yaw) in zip(self.sides, poses, strict=True))
+            bodies = self._bodies(robots, 0, self._pre_frames)
             stamp_us = round((self._pre_frames - 1) * period_s * 1e6)
             self.qtm.publish(qp.QtmFrame(stamp_us, self._pre_frames, bodies))
             delay = self._origin + self._pre_frames * period_s - self.clock.now()
@@ -240,102 +362,126 @@ class TwinServer:
 
     def _events(self) -> Iterator[tuple[int, int, int]]:
         """(t_ns, kind, n) in time order, lazily: kind 0 = capture of frame n, 1 = its arrival."""
-        mocap = self.plant.mocap
-        frames = range(self.scenario.duration_ns // mocap.period_ns + 1)
-        captures = ((n * mocap.period_ns, 0, n) for n in frames)
-        arrivals = ((n * mocap.period_ns + mocap.latency_ns, 1, n) for n in frames)
+        view = self.view
+        frames = range(self.scenario.duration_ns // view.period_ns + 1)
+        captures = ((n * view.period_ns, 0, n) for n in frames)
+        arrivals = ((n * view.period_ns + view.latency_ns, 1, n) for n in frames)
         return heapq.merge(captures, arrivals)
 
     async def _play(self) -> None:
         """Capture (record the true pose) and publish (at arrival) every frame on the wall clock."""
-        plant = self.plant
-        captured: dict[int, tuple[float, ...]] = {}
+        view = self.view
+        captured: dict[int, list[tuple[float, ...]]] = {}
         for t_ns, kind, n in self._events():
             late_s = await self._sleep_until(t_ns)
-            plant.advance_to(t_ns)
+            view.advance_to(t_ns)
             if kind == 0:
-                captured[n] = self._truth_row(t_ns)
+                captured[n] = [self._truth_row(side, t_ns) for side in self.sides]
                 continue
-            frame = plant.take_frame(n)
-            if frame is None:  # cannot happen with capture=None; keep the stream regular
+            frames = view.take(n)
+            if frames is None:  # cannot happen with capture=None; keep the stream regular
                 continue
-            self.qtm.publish(self._qtm_frame(frame))
-            self.truth.append((*captured.pop(n), float(not frame.valid), late_s))
+            self.qtm.publish(self._qtm_frame(frames))
+            for side, row, frame in zip(self.sides, captured.pop(n), frames, strict=True):
+                side.truth.append((*row, float(not frame.valid), late_s))
 
-    def _bodies(self, robot: qp.Body6D, capture_ns: int, number: int) -> tuple[qp.Body6D, ...]:
-        """The robot's body, then the target's (when streamed) at the capture instant."""
+    def _bodies(self, robots: tuple[qp.Body6D, ...], capture_ns: int, number: int
+                ) -> tuple[qp.Body6D, ...]:
+        """The robots' bodies, then the target's (when streamed) at the capture instant."""
         if not self.target_body:
-            return (robot,)
-        return robot, self.target_body6d(capture_ns, number)
+            return robots
+        return (*robots, self.target_body6d(capture_ns, number))
 
     def target_body6d(self, capture_ns: int, number: int) -> qp.Body6D:
         """The target's 6D body of frame ``number`` captured at ``capture_ns`` [ns]."""
         return target_body(self.target, self.target_noise, capture_ns, number)
 
-    def _qtm_frame(self, frame: MocapFrame) -> qp.QtmFrame:
-        """Frame n as QTM sends it: numbers continue after the pre-start frames; timestamps
-        count from the server start [us]."""
-        number = self._pre_frames + 1 + frame.frame_number
-        if frame.valid:
-            robot = noisy_body(frame.x_m, frame.y_m, BODY_HEIGHT_M, frame.yaw_rad,
-                               self.pose_noise, number, planar=False)
-        else:
-            robot = qp.occluded_body()
-        stamp_us = round((self._t0 - self._origin) * 1e6) + frame.capture_ns // 1000
-        return qp.QtmFrame(stamp_us, number, self._bodies(robot, frame.capture_ns, number))
+    def _qtm_frame(self, frames: tuple[MocapFrame, ...]) -> qp.QtmFrame:
+        """Frame n (every robot's, in robot order) as QTM sends it: numbers continue after the
+        pre-start frames; timestamps count from the server start [us]."""
+        first = frames[0]
+        number = self._pre_frames + 1 + first.frame_number
+        robots = tuple(
+            noisy_body(frame.x_m, frame.y_m, BODY_HEIGHT_M, frame.yaw_rad, side.pose_noise,
+                       number, planar=False) if frame.valid else qp.occluded_body()
+            for side, frame in zip(self.sides, frames, strict=True))
+        stamp_us = round((self._t0 - self._origin) * 1e6) + first.capture_ns // 1000
+        return qp.QtmFrame(stamp_us, number, self._bodies(robots, first.capture_ns, number))
 
-    def _truth_row(self, t_ns: int) -> tuple[float, ...]:
-        """True state at a capture instant: t, pose, range, rim speeds, commanded units."""
-        x, y, yaw = self.plant.physics.pose()
-        left, right = self.plant.physics.wheel_speeds()
-        self.dspic.observe(t_ns / NS_PER_S, left, right)
+    def _truth_row(self, side: RobotSide, t_ns: int) -> tuple[float, ...]:
+        """True state of a robot at a capture instant: t, pose, range, rim speeds, commanded
+        units."""
+        x, y, yaw = self.view.pose(side.index)
+        left, right = self.view.wheel_speeds(side.index)
+        side.dspic.observe(t_ns / NS_PER_S, left, right)
         hx, hy = self.target.position(t_ns / NS_PER_S)
         return (t_ns / NS_PER_S, x, y, yaw, math.hypot(x - hx, y - hy), left,
-                right, *self.commanded_units)
+                right, *side.commanded_units)
 
     # -- robot endpoint callbacks (on the loop thread) ---------------------------------------
-    def _on_speeds(self, left_units: int, right_units: int) -> None:
+    def _on_speeds(self, side: RobotSide, left_units: int, right_units: int) -> None:
         if self._ended:
             return
         if self._t0 is None:
             if left_units == 0 and right_units == 0:
                 return  # a stop before the start changes nothing
             self._start_clock()
-        self.commands += 1
-        self.commanded_units = (left_units, right_units)
-        t_ns = max(self.now_ns(), self.plant.now_ns)
-        self.plant.send_wheel_speeds(t_ns, from_speed_units(left_units),
-                                     from_speed_units(right_units))
+        side.commands += 1
+        side.commanded_units = (left_units, right_units)
+        t_ns = max(self.now_ns(), self.view.now_ns)
+        self.view.send(side.index, t_ns, from_speed_units(left_units),
+                       from_speed_units(right_units))
 
-    def _read_speeds(self) -> tuple[int, int]:
+    def _read_speeds(self, side: RobotSide) -> tuple[int, int]:
         if self._t0 is not None and not self._ended:  # E reads the wheels as they are now
-            self.plant.advance_near(self.now_ns())
-        now_s = self.plant.now_ns / NS_PER_S
-        self.dspic.observe(now_s, *self.plant.physics.wheel_speeds())
-        return self.dspic.read(now_s)  # the dsPic's pulse count over its last 10 ms
+            self.view.advance_near(self.now_ns())
+        now_s = self.view.now_ns / NS_PER_S
+        side.dspic.observe(now_s, *self.view.wheel_speeds(side.index))
+        return side.dspic.read(now_s)  # the dsPic's pulse count over its last 10 ms
 
     # -- results ------------------------------------------------------------------------------
     def report(self) -> dict[str, Any]:
-        """Figures of the served run: frames, publishing lateness, commands, closest approach."""
+        """Figures of the served run: frames, publishing lateness, commands, closest approach
+        (a fleet: ``robots`` gives each robot's endpoint, commands and closest approach, the top
+        ``min_range_true_m`` is the closest of any robot)."""
         late = [row[-1] for row in self.truth]
-        ranges = [row[4] for row in self.truth]
-        return {
+        ranges = [row[4] for side in self.sides for row in side.truth]
+        report = {
             "scenario": self.scenario.name,
             "frames_published": len(self.truth),
             "frames_lost": int(sum(row[9] for row in self.truth)),
             "publish_late_mean_s": sum(late) / len(late) if late else None,
             "publish_late_max_s": max(late) if late else None,
             "wheel_commands": self.commands,
-            "robot_timeouts": self.robot.timeouts,
+            "robot_timeouts": sum(side.server.timeouts for side in self.sides),
             "qtm_clients_accepted": self.qtm.stats.accepted,
             "qtm_frames_dropped": self.qtm.stats.frames_dropped,
             "min_range_true_m": min(ranges) if ranges else None,
             "error": self.error,
         }
+        if self.scenario.fleet is not None:
+            report["frames_lost"] = {side.name: int(sum(row[9] for row in side.truth))
+                                     for side in self.sides}
+            report["robots"] = {side.name: self._side_report(side) for side in self.sides}
+        return report
+
+    def _side_report(self, side: RobotSide) -> dict[str, Any]:
+        ranges = [row[4] for row in side.truth]
+        return {"host": self.config.host, "port": side.server.port, "body": side.body,
+                "wheel_commands": side.commands, "robot_timeouts": side.server.timeouts,
+                "frames_lost": int(sum(row[9] for row in side.truth)),
+                "min_range_true_m": min(ranges) if ranges else None}
 
     def write_truth(self, path: str | Path) -> Path:
-        """Write the ground truth (one row per published frame) and ``serve.json`` beside it."""
-        return write_truth(path, self.truth, self.report())
+        """Write the ground truth (one row per published frame) and ``serve.json`` beside it;
+        a fleet writes each robot's as ``robots/<name>/<path's name>`` beside ``path``."""
+        path = Path(path)
+        if self.scenario.fleet is None:
+            return write_truth(path, self.truth, self.report())
+        for side in self.sides:
+            write_truth(path.parent / FLEET_TRUTH_DIR / side.name / path.name, side.truth, None)
+        (path.parent / "serve.json").write_text(json.dumps(self.report(), indent=2) + "\n")
+        return path
 
 
 async def serve(scenario: Scenario, config: ServeConfig, truth_path: Path | None = None,

@@ -17,13 +17,15 @@ TRUTH_COLUMNS = (
 
 
 def write_truth(path: str | Path, rows: Iterable[Sequence[float]],
-                report: Mapping[str, Any]) -> Path:
-    """Write ``rows`` (``TRUTH_COLUMNS``) to ``path`` and ``report`` as ``serve.json`` beside it."""
+                report: Mapping[str, Any] | None) -> Path:
+    """Write ``rows`` (``TRUTH_COLUMNS``) to ``path`` and ``report`` as ``serve.json`` beside it
+    (None: no serve.json; a fleet's per-robot truth files)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     with path.open("w", newline="\n", encoding="utf-8") as handle:
         writer = csv.writer(handle, lineterminator="\n")
         writer.writerow(TRUTH_COLUMNS)
         writer.writerows([f"{v:.9g}" for v in row] for row in rows)
-    (path.parent / "serve.json").write_text(json.dumps(dict(report), indent=2) + "\n")
+    if report is not None:
+        (path.parent / "serve.json").write_text(json.dumps(dict(report), indent=2) + "\n")
     return path
