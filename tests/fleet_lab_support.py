@@ -21,16 +21,15 @@ MULTI = SCENARIOS_DIR / "paper_multi_entry.toml"
 
 
 def fleet_scenario(overrides: dict | None = None, names: tuple[str, str] = ("kha", "khb"),
-                   moving: bool = True) -> Scenario:
+                   moving: bool = True, b_overrides: dict | None = None) -> Scenario:
     """Two robots on ``paper_multi_entry``: the second starts on the far side of H, its own
-    seed; with ``moving`` the target drifts at constant velocity."""
+    seed (``b_overrides`` on top); with ``moving`` the target drifts at constant velocity."""
     base_over = {"duration_s": 4.0, **(overrides or {})}
     if moving:
         base_over.update({"target.motion": "constant_velocity", "target.velocity_mps": [0.01, 0.0]})
     a = load_scenario(MULTI, base_over)
     b = load_scenario(MULTI, {**base_over, "robot.x_m": -a.robot.x_m, "robot.y_m": -a.robot.y_m,
-                              "robot.heading_deg": 180.0 + a.robot.heading_rad * 57.29577951308232,
-                              "seed": a.seed + 1})
+                              "seed": a.seed + 1, **(b_overrides or {})})
     fleet = FleetConfig((FleetMember(names[0], a), FleetMember(names[1], b)))
     return dataclasses.replace(a, fleet=fleet)
 

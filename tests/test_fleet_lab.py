@@ -1,0 +1,169 @@
+"""Several robots through the lab path in virtual time: ``twin serve`` of a fleet (one QTM
+stand-in streaming every robot's body and the moving target, one robot endpoint per robot)
+driven through the stock ``qtm-rt`` client and the robot endpoints by the fleet lab runner
+(one QTM connection, one controller loop per robot)."""
+
+from __future__ import annotations
+
+import asyncio
+import csv
+import json
+import math
+import xml.etree.ElementTree as ET
+
+import pytest
+import qtm_rt
+
+from tests.fleet_lab_support import fleet_scenario, install_fleet_plant
+from twin.clock import VirtualClock, elapse
+from twin.errors import ScenarioError
+from twin.lab.fleet import FleetLabRunner, member_configs
+from twin.lab.robot_client import RobotClient
+from twin.lab.runner_config import RunnerConfig
+from twin.lab.session import fleet_run_into
+from twin.standin.dryrun import DryRunOptions
+from twin.standin.fleet_dryrun import fleet_in_process, fleet_truth, truth_min_distance
+from twin.standin.serve import ServeConfig, TwinServer
+
+REAL_FLEET_PLANT = install_fleet_plant()
+
+
+def names_of(xml: str) -> list[str]:
+    return [(n.text or "").strip() for n in ET.fromstring(xml).findall("*/Body/Name")]
+
+
+def test_serve_streams_every_robot_and_the_target_with_an_endpoint_each():
+    scenario = fleet_scenario()
+    clock = VirtualClock()
+
+    async def main():
+        server = TwinServer(scenario, ServeConfig(qtm_port=0, robot_port=0, linger_s=0.1,
+                                                  discovery_port=None), clock)
+        await server.start()
+        playing = asyncio.get_running_loop().create_task(server.run())
+        try:
+            connection = await qtm_rt.connect("127.0.0.1", server.qtm_port)
+            xml = await connection.get_parameters(["6d"])
+            got = []
+            await connection.stream_frames(components=["6d"], on_packet=got.append)
+            await elapse(0.2)
+            await connection.stream_frames_stop()
+            connection.disconnect()
+            versions = {}
+            for name, port in server.robot_ports.items():
+                robot = await RobotClient.connect("127.0.0.1", port, 2.0)
+                versions[name] = await robot.version()
+                await robot.close()
+            return xml, got, versions, server.robot_ports
+        finally:
+            playing.cancel()
+            await server.close()
+
+    xml, got, versions, ports = clock.run(main())
+    assert names_of(xml) == ["kha", "khb", "target"]
+    assert set(versions) == {"kha", "khb"} and len(set(ports.values())) == 2
+    assert got
+    for packet in got:
+        _, bodies = packet.get_6d()
+        (a, _), (b, _), (h, _) = bodies
+        assert (a.x, a.y) == pytest.approx((1000.0, 800.0), abs=3.0)  # robot a at its start
+        assert (b.x, b.y) == pytest.approx((-1000.0, -800.0), abs=3.0)  # robot b at its own
+        assert (h.x, h.y) == pytest.approx((0.0, 0.0), abs=3.0)
+
+
+def run_fleet(tmp_path, scenario, record=False):
+    options = DryRunOptions("fleet", (), record=record, target_body="target")
+    clock = VirtualClock()
+    summary = fleet_in_process(scenario, options, tmp_path, clock)
+    return summary, json.loads((tmp_path / "twin" / "serve.json").read_text())
+
+
+def test_two_robots_and_a_moving_target_run_through_the_lab_path(tmp_path):
+    scenario = fleet_scenario({"duration_s": 3.0})
+    summary, serve = run_fleet(tmp_path, scenario)
+    assert summary["status"] == "ok", summary["error"]
+    assert set(summary["robots"]) == {"kha", "khb"}
+    for name in ("kha", "khb"):
+        robot = summary["robots"][name]
+        assert robot["status"] == "ok" and robot["ticks"] == 150  # 3 s at 50 Hz
+        assert robot["lab"]["body"] == name and robot["lab"]["stop_sent"]
+        folder = tmp_path / "robots" / name
+        for file in ("trace.csv", "ticks.csv", "wheels.csv", "frames.csv",
+                     "target_frames.csv", "summary.json"):
+            assert (folder / file).is_file(), (name, file)
+        assert serve["robots"][name]["wheel_commands"] >= 150
+        truth = fleet_truth(tmp_path / "twin", ("kha", "khb"))[name]
+        # the robot moved under its own commands, and the lab measured that robot
+        assert math.dist((truth["x_m"][0], truth["y_m"][0]),
+                         (truth["x_m"][-1], truth["y_m"][-1])) > 0.5
+        with (folder / "trace.csv").open() as handle:
+            last = list(csv.DictReader(handle))[-1]
+        assert math.hypot(float(last["x_m"]) - truth["x_m"][-1],
+                          float(last["y_m"]) - truth["y_m"][-1]) < 0.1
+    assert serve["robots"]["kha"]["port"] != serve["robots"]["khb"]["port"]
+    fleet = summary["fleet"]
+    truth_min = truth_min_distance(fleet_truth(tmp_path / "twin", ("kha", "khb")))
+    assert fleet["closest_pair"] == ["kha", "khb"]
+    assert fleet["min_robot_distance_m"] == pytest.approx(truth_min, abs=0.01)
+    assert fleet["touched"] is False
+    rows = (tmp_path / "fleet.csv").read_text().splitlines()
+    assert rows[0] == "t_s,min_distance_m,distance_kha__khb_m" and len(rows) > 100
+
+
+def test_a_geofence_trip_stops_that_robot_only(tmp_path):
+    # robot b starts inside r_s + margin: its first tick trips its fence, a goes on
+    scenario = fleet_scenario({"duration_s": 1.0}, moving=False,
+                              b_overrides={"robot.x_m": -0.32, "robot.y_m": -0.256})
+    summary, _ = run_fleet(tmp_path, scenario)
+    a, b = summary["robots"]["kha"], summary["robots"]["khb"]
+    assert b["status"] == "error" and b["lab"]["interlock"].startswith("geofence")
+    assert b["ticks"] == 1 and b["lab"]["stop_sent"]
+    assert a["status"] == "ok" and a["ticks"] == 50
+    assert summary["status"] == "error" and "khb: geofence" in summary["error"]
+
+
+def test_an_error_on_one_robot_stops_all(tmp_path):
+    scenario = fleet_scenario({"duration_s": 3.0}, moving=False)
+    clock = VirtualClock()
+
+    async def main():
+        server = TwinServer(scenario, ServeConfig(qtm_port=0, robot_port=0, linger_s=0.1,
+                                                  discovery_port=None), clock)
+        await server.start()
+        serving = asyncio.get_running_loop().create_task(server.run())
+        base = RunnerConfig(qtm_port=server.qtm_port, reply_timeout_s=0.2)
+        robots = {n: ("127.0.0.1", p) for n, p in server.robot_ports.items()}
+        fleet = FleetLabRunner(scenario, member_configs(scenario, base, robots), clock)
+
+        async def cut_b():
+            await elapse(1.0)
+            await server.sides[1].server.close()  # robot b's endpoint goes away mid-run
+
+        cutting = asyncio.get_running_loop().create_task(cut_b())
+        try:
+            await fleet_run_into(fleet, tmp_path, False, [])
+        finally:
+            await cutting
+            serving.cancel()
+            await server.close()
+        return fleet.summary
+
+    summary = clock.run(main())
+    a, b = summary["robots"]["kha"], summary["robots"]["khb"]
+    assert b["status"] == "error" and b["lab"]["interlock"] is None
+    assert a["status"] == "error" and "robot khb failed" in a["error"]
+    assert 40 < a["ticks"] < 75 and a["lab"]["stop_sent"]  # stopped within a few ticks of b
+
+
+def test_robot_names_are_checked_before_connecting():
+    scenario = fleet_scenario(moving=False)
+    base = RunnerConfig()
+    both = {"kha": ("127.0.0.1", 1), "khb": ("127.0.0.1", 2)}
+    configs = member_configs(scenario, base, both, {"khb": "khepera_b"})
+    assert [(c.body, c.robot_port) for c in configs.values()] == [("kha", 1), ("khepera_b", 2)]
+    with pytest.raises(ScenarioError, match="--robot.*khb.*has no endpoint"):
+        member_configs(scenario, base, {"kha": ("127.0.0.1", 1)})
+    with pytest.raises(ScenarioError, match="--robot.*khc.*is not a robot"):
+        member_configs(scenario, base, {**both, "khc": ("127.0.0.1", 3)})
+    with pytest.raises(ScenarioError, match="--body.*must name a QTM body of its own"):
+        member_configs(scenario, base, both, {"khb": "kha"})
