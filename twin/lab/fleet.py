@@ -386,6 +386,8 @@ def fleet_summary(scenario: Scenario, robots: Mapping[str, dict[str, Any]],
         "breached_safety": any(s.get("breached_safety") for s in robots.values()),
         "ticks": sum(s.get("ticks") or 0 for s in robots.values()),
         "expectations": expectations,
+        "sink_errors": [f"{name}: {e}" for name, s in robots.items()
+                        for e in s.get("sink_errors") or ()],
         "fleet": fleet,
         "robots": dict(robots),
         "lab": {"qtm": f"{config.qtm_host}:{config.qtm_port}", "stop_policy": STOP_POLICY,
