@@ -167,3 +167,30 @@ def test_robot_names_are_checked_before_connecting():
         member_configs(scenario, base, {**both, "khc": ("127.0.0.1", 3)})
     with pytest.raises(ScenarioError, match="--body.*must name a QTM body of its own"):
         member_configs(scenario, base, both, {"khb": "kha"})
+
+
+def lab_args(*argv: str):
+    from twin.cli import build_parser
+
+    return build_parser("lab").parse_args(["lab", "scenario.toml", "--qtm", "127.0.0.1:9",
+                                           *argv])
+
+
+def test_twin_lab_options_of_a_fleet_name_the_robot_and_the_rule():
+    from twin.cli.lab import lab_configs
+
+    scenario = fleet_scenario(moving=False)
+    configs = lab_configs(lab_args("--robot", "kha=10.0.0.5", "--robot", "khb=10.0.0.6:4000",
+                                   "--body", "khb=kh_b"), scenario)
+    assert [(c.robot_host, c.robot_port, c.body, c.qtm_port) for c in configs.values()] == [
+        ("10.0.0.5", 50000, "kha", 9), ("10.0.0.6", 4000, "kh_b", 9)]
+    for argv, words in ((("--robot", "10.0.0.5"), "--robot.*NAME=HOST"),
+                        (("--robot", "kha=a", "--robot", "kha=b"), "kha.*given twice"),
+                        (("--robot", "kha=a", "--robot", "khb=b:99999"), "--robot khb"),
+                        (("--robot", "kha=a"), "khb.*has no endpoint")):
+        with pytest.raises(ScenarioError, match=words):
+            lab_configs(lab_args(*argv), scenario)
+    single = fleet_scenario(moving=False).fleet.members[0].scenario
+    assert lab_configs(lab_args("--robot", "10.0.0.5:7"), single).robot_port == 7
+    with pytest.raises(ScenarioError, match="--robot.*given twice"):
+        lab_configs(lab_args("--robot", "a", "--robot", "b"), single)
