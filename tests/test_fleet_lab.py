@@ -194,3 +194,29 @@ def test_twin_lab_options_of_a_fleet_name_the_robot_and_the_rule():
     assert lab_configs(lab_args("--robot", "10.0.0.5:7"), single).robot_port == 7
     with pytest.raises(ScenarioError, match="--robot.*given twice"):
         lab_configs(lab_args("--robot", "a", "--robot", "b"), single)
+
+
+def test_a_fleet_dryrun_judges_each_robot_against_its_offline_run(tmp_path):
+    """The issue's done-when in virtual time: two robots and a moving target, through the stock
+    qtm-rt client and two robot endpoints, each robot judged against the offline fleet run."""
+    from twin.standin.dryrun import run_dryrun
+    from twin.standin.fleet_dryrun import format_fleet_report
+
+    assert REAL_FLEET_PLANT, "twin.sim.fleet_plant (FleetPhysics) is needed for the offline run"
+    scenario = fleet_scenario({"duration_s": 6.0})
+    options = DryRunOptions("fleet", (), record=False, schedule="scenario")
+    lab, report = run_dryrun(scenario, options, tmp_path, clock=VirtualClock())
+    assert report["pass"], format_fleet_report(report)
+    assert set(report["robots"]) == {"kha", "khb"}
+    assert {c["robot"] for c in report["checks"]} == {"kha", "khb", None}
+    for name, robot in report["robots"].items():
+        assert abs(robot["closest_approach_delta_m"]) < 0.01, name
+        assert robot["figures"]["min_range_m"]["offline"] is not None
+    distance = report["fleet"]["min_robot_distance_m"]
+    assert abs(distance["twin_truth"] - distance["offline"]) < 0.01
+    assert abs(distance["lab_mocap"] - distance["twin_truth"]) < 0.01
+    assert report["serve"]["robots"]["kha"]["wheel_commands"] >= 300
+    for file in ("offline/summary.json", "dryrun.json", "summary.json", "fleet.csv",
+                 "twin/robots/kha/truth.csv", "twin/robots/khb/truth.csv"):
+        assert (tmp_path / file).is_file(), file
+    assert lab["status"] == "ok"

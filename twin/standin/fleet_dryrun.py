@@ -3,7 +3,7 @@ stand-in, one robot endpoint per robot) and the fleet lab runner (one QTM connec
 per robot), against the offline fleet run.
 
 Steps as the single dry-run (``twin.standin.dryrun``): (1) the offline fleet run into
-``<out>/offline/`` (its summary.json: each robot's figures under ``robots``); (2) ``twin serve``
+``<out>/offline/`` (its summary.json only: each robot's figures under ``robots``); (2) ``twin serve``
 as a child process (wall clock), or with a ``clock`` in this process on it (virtual time, the
 Python robot endpoints); its truth per robot in ``<out>/twin/robots/<name>/truth.csv`` and
 ``serve.json``; (3) the fleet lab run into ``<out>/`` (``robots/<name>/`` per robot,
@@ -46,12 +46,13 @@ __all__ = ["fleet_truth", "format_fleet_report", "run_fleet_dryrun"]
 
 
 def offline_fleet_run(scenario: Scenario, out_dir: Path) -> dict[str, Any]:
-    """The offline fleet run (the Python loop): its summary.json in ``out_dir``."""
+    """The offline fleet run (``run_fleet``, the Python loop): its summary.json in ``out_dir``
+    (each robot's figures under ``robots``, the pair distances under ``fleet``)."""
     from twin.recording.run_folder import write_summary
-    from twin.sim.loop import run_scenario
+    from twin.sim.fleet import run_fleet
 
     out_dir.mkdir(parents=True, exist_ok=True)
-    summary = run_scenario(scenario, []).summary
+    summary = run_fleet(scenario, []).summary
     write_summary(out_dir, summary)
     return summary
 
