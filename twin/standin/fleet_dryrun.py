@@ -5,8 +5,8 @@ per robot), against the offline fleet run.
 Steps as the single dry-run (``twin.standin.dryrun``): (1) the offline fleet run into
 ``<out>/offline/`` (its summary.json only: each robot's figures under ``robots``); (2)
 ``twin serve`` as a child process (wall clock), or with a ``clock`` in this process on it
-(virtual time, the
-Python robot endpoints); its truth per robot in ``<out>/twin/robots/<name>/truth.csv`` and
+(virtual time, the Python robot endpoints); its truth per robot in
+``<out>/twin/robots/<name>/truth.csv`` and
 ``serve.json``; (3) the fleet lab run into ``<out>/`` (``robots/<name>/`` per robot,
 ``fleet.csv``, the fleet summary.json); (4) ``<out>/dryrun.json``.
 
