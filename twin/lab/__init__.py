@@ -5,7 +5,9 @@ simulator (``twin.sim``, MuJoCo) nor the stand-in that replaces the lab in a dry
 (``twin.qtm``, ``twin.standin``): an import-linter contract says so.
 
 ``runner`` (``LabRunner``: the controller on the wall clock against QTM and the robot),
-``runner_config``, ``session`` (``execute_lab``: a lab run into a folder), ``frames`` (QTM 6D
+``runner_config``, ``session`` (``execute_lab``: a lab run into a folder; ``execute_fleet_lab``
+for several robots), ``fleet`` (``FleetLabRunner``: one QTM connection, one runner per robot),
+``frames`` (QTM 6D
 frames -> poses), ``robot_client`` and ``robot_protocol`` (the robot's line protocol),
 ``interlocks`` (geofence, command clamp, loop timing), ``lab_log`` and ``lab_summary`` (what a
 lab run writes). Names load on first use (PEP 562).
@@ -19,6 +21,9 @@ _LAZY = {
     "LabRunner": "runner",
     "RunnerConfig": "runner_config",
     "execute_lab": "session",
+    "execute_fleet_lab": "session",
+    "FleetLabRunner": "fleet",
+    "member_configs": "fleet",
     "FrameReceiver": "frames",
     "body6d_to_pose": "frames",
     "body_index": "frames",

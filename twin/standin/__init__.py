@@ -4,7 +4,7 @@ endpoint), the robot servers (Python, and the robot's own C server on
 its shim) and ``twin dryrun`` (serve + the real lab runner on loopback, against the offline run).
 
 ``serve`` (``TwinServer``; the function ``serve.serve`` is imported from its module),
-``robot_server`` and ``robot_server_c``, ``dryrun``, ``truth`` (the true poses a dry-run
+``robot_server`` and ``robot_server_c``, ``dryrun`` (``fleet_dryrun`` for several robots), ``truth`` (the true poses a dry-run
 compares with), ``loop_thread``. Names load on first use (PEP 562): serve runs the simulator.
 """
 
@@ -22,6 +22,8 @@ _LAZY = {
     "DryRunOptions": "dryrun",
     "format_report": "dryrun",
     "run_dryrun": "dryrun",
+    "format_fleet_report": "fleet_dryrun",
+    "run_fleet_dryrun": "fleet_dryrun",
     "write_truth": "truth",
 }
 """Public name -> its module, imported on first use (PEP 562)."""
