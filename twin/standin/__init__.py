@@ -4,8 +4,9 @@ endpoint), the robot servers (Python, and the robot's own C server on
 its shim) and ``twin dryrun`` (serve + the real lab runner on loopback, against the offline run).
 
 ``serve`` (``TwinServer``; the function ``serve.serve`` is imported from its module),
-``robot_server`` and ``robot_server_c``, ``dryrun`` (``fleet_dryrun`` for several robots), ``truth`` (the true poses a dry-run
-compares with), ``loop_thread``. Names load on first use (PEP 562): serve runs the simulator.
+``robot_server`` and ``robot_server_c``, ``dryrun`` (``fleet_dryrun`` for several robots),
+``truth`` (the true poses a dry-run compares with), ``loop_thread``. Names load on first use
+(PEP 562): serve runs the simulator.
 """
 
 from __future__ import annotations
