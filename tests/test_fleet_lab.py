@@ -220,3 +220,26 @@ def test_a_fleet_dryrun_judges_each_robot_against_its_offline_run(tmp_path):
                  "twin/robots/kha/truth.csv", "twin/robots/khb/truth.csv"):
         assert (tmp_path / file).is_file(), file
     assert lab["status"] == "ok"
+
+
+def test_serve_announces_each_robot_endpoint_as_the_dryrun_reads_it():
+    from twin.cli.serve import robot_lines
+    from twin.standin.dryrun import ROBOT_LINE
+
+    scenario = fleet_scenario(moving=False)
+    clock = VirtualClock()
+
+    async def main():
+        server = TwinServer(scenario, ServeConfig(qtm_port=0, robot_port=0, linger_s=0.1,
+                                                  discovery_port=None), clock)
+        await server.start()
+        try:
+            return robot_lines(server), server.robot_ports
+        finally:
+            await server.close()
+
+    lines, ports = clock.run(main())
+    parsed = {m["name"]: ("127.0.0.1", int(m["port"]))
+              for m in (ROBOT_LINE.search(line) for line in lines)}
+    assert parsed == {name: ("127.0.0.1", port) for name, port in ports.items()}
+    assert len(parsed) == 2
