@@ -95,7 +95,10 @@ def install_fleet_plant() -> bool:
         importlib.import_module("twin.sim.fleet_plant")
         return True
     except ImportError:
-        module = types.ModuleType("twin.sim.fleet_plant")
+        module = types.ModuleType("twin.sim.fleet_plant")  # what twin.sim.fleet imports, too
         module.FleetPlant = IndependentPlants
+        module.FleetFrame = FleetFrame
+        module.member_generators = lambda m: RunGenerators.from_seed(m.scenario.seed)
+        module.pair_distances = None
         sys.modules["twin.sim.fleet_plant"] = module
         return False

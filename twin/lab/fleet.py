@@ -331,6 +331,8 @@ class FleetLabRunner:
                tasks: Mapping[asyncio.Task, MemberRunner]) -> None:
         """A member's run ended: an error other than its geofence stops every other robot."""
         summary = member.summary or {}
+        if member.interrupted_by is not None:  # stopped by the fleet (or a signal): not a cause
+            return
         if summary.get("status") == "error" and member.interlock is None:
             LOG.error("lab: robot %s failed (%s): stopping all robots", member.name,
                       summary.get("error"))
