@@ -9,6 +9,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 TWIN = [sys.executable, "-c", "import sys; from twin.cli import main; sys.exit(main())"]
 FLEET_TOML = """
 name = "fleet2_moving"
@@ -64,10 +66,11 @@ def test_twin_lab_refuses_a_missing_robot_before_connecting(tmp_path):
     assert len(done.stderr.strip().splitlines()) == 1 and not out.exists()
 
 
-def test_twin_serve_announces_one_endpoint_per_robot(tmp_path):
+@pytest.mark.parametrize("server", ["python", "c"])
+def test_twin_serve_announces_one_endpoint_per_robot(tmp_path, server):
     argv = [*TWIN, "serve", str(fleet_file(tmp_path)), "--set", "duration_s=0.5", "--start",
             "now", "--qtm-port", "0", "--robot-port", "0", "--linger-s", "0", "--no-discovery",
-            "--truth", str(tmp_path / "twin" / "truth.csv")]
+            "--robot-server", server, "--truth", str(tmp_path / "twin" / "truth.csv")]
     done = subprocess.run(argv, capture_output=True, text=True, timeout=60)
     assert done.returncode == 0, done.stderr
     lines = done.stdout.splitlines()
