@@ -14,7 +14,7 @@ import xml.etree.ElementTree as ET
 import pytest
 import qtm_rt
 
-from tests.fleet_lab_support import fleet_scenario, install_fleet_plant
+from tests.fleet_lab_support import fleet_scenario
 from twin.clock import VirtualClock, elapse
 from twin.errors import ScenarioError
 from twin.lab.fleet import FleetLabRunner, member_configs
@@ -24,8 +24,6 @@ from twin.lab.session import fleet_run_into
 from twin.standin.dryrun import DryRunOptions
 from twin.standin.fleet_dryrun import fleet_in_process, fleet_truth, truth_min_distance
 from twin.standin.serve import ServeConfig, TwinServer
-
-REAL_FLEET_PLANT = install_fleet_plant()
 
 
 def names_of(xml: str) -> list[str]:
@@ -199,7 +197,6 @@ def test_twin_lab_options_of_a_fleet_name_the_robot_and_the_rule():
 def fleet_dryrun(tmp_path, moving: bool):
     from twin.standin.dryrun import run_dryrun
 
-    assert REAL_FLEET_PLANT, "twin.sim.fleet_plant (FleetPhysics) is needed for the offline run"
     scenario = fleet_scenario({"duration_s": 6.0}, moving=moving)
     options = DryRunOptions("fleet", (), record=False, schedule="scenario")
     return run_dryrun(scenario, options, tmp_path, clock=VirtualClock())
