@@ -236,3 +236,16 @@ def test_a_still_target_fleet_dryrun_is_the_offline_fleet_run(tmp_path):
         assert abs(robot["closest_approach_delta_m"]) <= 0.002, name
         timing = robot["lab_timing"]
         assert timing["skipped_ticks"] == 0 and timing["tick_late_max_s"] == 0.0
+
+
+def test_a_virtual_fleet_run_is_deterministic(tmp_path):
+    scenario = fleet_scenario({"duration_s": 2.0})
+    runs = [run_fleet(tmp_path / name, scenario) for name in ("a", "b")]
+    for summary, _serve in runs:
+        summary["lab"].pop("robots"), summary["lab"].pop("qtm")  # the free ports differ
+        for robot in summary["robots"].values():
+            robot["lab"].pop("qtm"), robot["lab"].pop("robot")
+    assert runs[0][0] == runs[1][0]
+    for name in ("fleet.csv", "robots/kha/trace.csv", "robots/khb/frames.csv",
+                 "twin/robots/khb/truth.csv"):
+        assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
