@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import gc
 import logging
 import signal
 import sys
@@ -109,11 +110,20 @@ def execute_fleet_lab(scenario: Scenario, configs: Mapping[str, RunnerConfig],
 
 
 async def fleet_run_into(fleet: Any, out_dir: Path | Callable[[], Path], record: bool,
-                         claimed: list[Path]) -> None:
-    """``run_into`` of a ``FleetLabRunner``: connect all, claim the folder, attach, run."""
+                         claimed: list[Path], freeze_gc: bool = False) -> None:
+    """``run_into`` of a ``FleetLabRunner``: connect all, claim the folder, attach, run.
+
+    freeze_gc: before the loops start, collect and freeze what exists (``gc.freeze``), so the
+    collector's full scans leave it out: measured on a fleet dry-run of two recorded robots, a
+    full collection stopped both loops for 0.19-0.23 s (14-15 ticks skipped, 2 runs of 2); with
+    the collector off, none. ``execute_fleet_lab`` (a process of its own) sets it; an
+    in-process run (the tests) does not, so nothing it froze outlives it."""
     await fleet.connect()
     claimed.append(out_dir() if callable(out_dir) else out_dir)
     fleet.attach(claimed[0], lambda folder: lab_sinks(folder, record), LabLog)
+    if freeze_gc:
+        gc.collect()
+        gc.freeze()
     await fleet.run()
 
 
@@ -134,9 +144,11 @@ async def _session(runner: Any, out_dir: Path | Callable[[], Path], record: bool
             previous = signal.getsignal(number)
             loop.add_signal_handler(number, interrupt, name)
             installed.append((number, previous))
-    into = run_into if isinstance(runner, LabRunner) else fleet_run_into
     try:
-        await into(runner, out_dir, record, folder)
+        if isinstance(runner, LabRunner):
+            await run_into(runner, out_dir, record, folder)
+        else:
+            await fleet_run_into(runner, out_dir, record, folder, freeze_gc=True)
     except asyncio.CancelledError:
         if runner.interrupted_by is None:
             raise
