@@ -249,3 +249,18 @@ def test_a_virtual_fleet_run_is_deterministic(tmp_path):
     for name in ("fleet.csv", "robots/kha/trace.csv", "robots/khb/frames.csv",
                  "twin/robots/khb/truth.csv"):
         assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes(), name
+
+
+def test_the_pair_distance_check_allows_both_robots_deviations():
+    from twin.standin.fleet_dryrun import fleet_compare
+
+    scenario = fleet_scenario(moving=False)
+    truth = {"kha": {"x_m": [1.0], "y_m": [0.0], "range_m": [1.0]},
+             "khb": {"x_m": [-0.2], "y_m": [0.0], "range_m": [1.0]}}  # 1.2 m apart
+    for offline_m, ok in ((1.17, True), (1.15, False)):  # 0.03 m and 0.05 m off, tolerance 0.02
+        offline = {"fleet": {"min_robot_distance_m": offline_m}, "robots": {}}
+        report = fleet_compare(scenario, {}, offline, truth, 0.02)
+        check = report["fleet"]["check"]
+        assert check["pass"] is ok and check["value"] == pytest.approx(1.2 - offline_m)
+        assert "0.04 m (2 x 0.02 m)" in check["rule"]
+        assert report["pass"] is False  # no lab summary: every robot's checks fail

@@ -14,9 +14,10 @@ The checks, for EACH robot (``compare`` of the single dry-run, on that robot's l
 offline figures and its truth): its lab run ended normally and was safe, the twin's robot stayed
 outside r_s, it entered the auxiliary circle if its offline run did, its closest approach to H
 (truth) is within ``tolerance_m`` of the offline one. For the fleet: the closest centre distance
-of two robots in the twin's truth (at every published frame) is within ``tolerance_m`` of the
-offline run's (sampled at every MoCap capture instant), and the lab's measured one (MoCap) is
-reported beside them.
+of two robots in the twin's truth (at every published frame) is within 2 ``tolerance_m`` of the
+offline run's (sampled at every MoCap capture instant): a distance between two robots moves by
+as much as both robots' own deviations together; the lab's measured one (MoCap) is reported
+beside them.
 """
 
 from __future__ import annotations
@@ -163,8 +164,10 @@ def fleet_compare(scenario: Scenario, lab: dict[str, Any], offline: dict[str, An
     off_min = (offline.get("fleet") or {}).get("min_robot_distance_m")
     lab_min = (lab.get("fleet") or {}).get("min_robot_distance_m")
     delta = None if truth_min is None or off_min is None else truth_min - off_min
-    fleet_check = {"rule": f"closest robot distance (truth) within {tolerance_m:g} m of offline",
-                   "pass": delta is not None and abs(delta) <= tolerance_m, "value": delta}
+    pair_tolerance_m = 2 * tolerance_m  # each robot's own deviation adds (triangle inequality)
+    fleet_check = {"rule": f"closest robot distance (truth) within {pair_tolerance_m:g} m "
+                           f"(2 x {tolerance_m:g} m) of offline",
+                   "pass": delta is not None and abs(delta) <= pair_tolerance_m, "value": delta}
     checks = [dict(c, robot=name) for name, r in robots.items() for c in r["checks"]]
     checks.append(dict(fleet_check, robot=None))
     return {
