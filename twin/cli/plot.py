@@ -2,7 +2,10 @@
 
 trajectory.png (the path with H and the circles C_d, C_a, C_s), range_bearing_control.png (the
 paper's three panels against time) and diagnostics.png (wheels, eta, barrier margin, range
-rate), all from the folder's trace.csv, scenario.toml and summary.json.
+rate), all from the folder's trace.csv, scenario.toml and summary.json. A fleet's folder
+(docs/fleet.md) gets fleet_trajectory.png (every robot's path) and fleet_range_distance.png (range
+per robot, the least robot distance), from robots/<name>/trace.csv and fleet.csv
+(``plots_fleet``).
 """
 
 from __future__ import annotations
@@ -33,6 +36,6 @@ def run(args: argparse.Namespace) -> int:
         more = f" (and {len(damage) - 1} more: twin inspect)" if len(damage) > 1 else ""
         print(f"twin: error: cannot plot: {damage[0]}{more}", file=sys.stderr)
         return EXIT_INVALID
-    for path in plot_run(args.run_dir):  # RecordingError -> exit 1 in cli.main
+    for path in plot_run(args.run_dir):  # RecordingError -> exit 1 in cli.main (fleet: plots_fleet)
         print(path)
     return EXIT_OK
