@@ -10,10 +10,11 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import gc
 import logging
 import signal
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -72,9 +73,64 @@ async def run_into(runner: LabRunner, out_dir: Path | Callable[[], Path], record
     await runner.run()
 
 
-async def _session(runner: LabRunner, out_dir: Path | Callable[[], Path], record: bool,
+def execute_fleet_lab(scenario: Scenario, configs: Mapping[str, RunnerConfig],
+                      out_dir: Path | Callable[[], Path], record: bool,
+                      clock: Clock = WALL) -> dict[str, Any]:
+    """``execute_lab`` of a fleet (``twin.lab.fleet``): connect every robot, then each one's
+    trace, recordings and replay log under ``robots/<name>/`` (with its own summary.json),
+    ``fleet.csv`` and the fleet's summary.json in the folder. ``LabConnectError`` when a
+    connect phase fails (no folder claimed); ``KeyboardInterrupt`` after SIGINT or SIGTERM
+    (every robot stopped, the summaries written first)."""
+    from twin.lab.fleet import ROBOTS_DIR, FleetLabRunner
+
+    logging.basicConfig(level=logging.WARNING, stream=sys.stderr, format="%(asctime)s %(message)s")
+    logging.getLogger("qtm_rt").setLevel(logging.CRITICAL)
+    fleet = FleetLabRunner(scenario, configs, clock=clock)
+    folder: list[Path] = []
+
+    def write_all() -> None:
+        if not folder:
+            return
+        for member in fleet.members:
+            if member.summary is not None:
+                write_summary(folder[0] / ROBOTS_DIR / member.name, member.summary)
+        if fleet.summary is not None:
+            write_summary(folder[0], fleet.summary)
+
+    try:
+        clock.run(_session(fleet, out_dir, record, folder))
+    except KeyboardInterrupt:
+        for member, config in zip(fleet.members, configs.values(), strict=True):
+            if not member.stop_sent and member.robot is not None:
+                send_stop_blocking(config.robot_host, config.robot_port)
+        write_all()
+        raise
+    write_all()
+    return fleet.summary
+
+
+async def fleet_run_into(fleet: Any, out_dir: Path | Callable[[], Path], record: bool,
+                         claimed: list[Path], freeze_gc: bool = False) -> None:
+    """``run_into`` of a ``FleetLabRunner``: connect all, claim the folder, attach, run.
+
+    freeze_gc: before the loops start, collect and freeze what exists (``gc.freeze``), so the
+    collector's full scans leave it out: measured on a fleet dry-run of two recorded robots, a
+    full collection stopped both loops for 0.19-0.23 s (14-15 ticks skipped, 2 runs of 2); with
+    the collector off, none. ``execute_fleet_lab`` (a process of its own) sets it; an
+    in-process run (the tests) does not, so nothing it froze outlives it."""
+    await fleet.connect()
+    claimed.append(out_dir() if callable(out_dir) else out_dir)
+    fleet.attach(claimed[0], lambda folder: lab_sinks(folder, record), LabLog)
+    if freeze_gc:
+        gc.collect()
+        gc.freeze()
+    await fleet.run()
+
+
+async def _session(runner: Any, out_dir: Path | Callable[[], Path], record: bool,
                    folder: list[Path]) -> None:
-    """The run on the loop; a signal cancels it and is named (then ``KeyboardInterrupt``)."""
+    """The run (a ``LabRunner`` or a ``FleetLabRunner``) on the loop; a signal cancels it and
+    is named (then ``KeyboardInterrupt``)."""
     task = asyncio.current_task()
     loop = asyncio.get_running_loop()
 
@@ -89,7 +145,10 @@ async def _session(runner: LabRunner, out_dir: Path | Callable[[], Path], record
             loop.add_signal_handler(number, interrupt, name)
             installed.append((number, previous))
     try:
-        await run_into(runner, out_dir, record, folder)
+        if isinstance(runner, LabRunner):
+            await run_into(runner, out_dir, record, folder)
+        else:
+            await fleet_run_into(runner, out_dir, record, folder, freeze_gc=True)
     except asyncio.CancelledError:
         if runner.interrupted_by is None:
             raise
