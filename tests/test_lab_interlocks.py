@@ -29,6 +29,19 @@ def test_geofence_inner_outer_and_nan():
     assert fence.violation(None) is None
 
 
+def test_geofence_follows_the_measured_target_and_holds_it_while_occluded():
+    """With the target tracked (``--target-body``), the fence is about the measured H: a robot
+    0.3 m from a target that moved to (2, 0) is inside r_s, though 2.3 m from H(0)."""
+    scenario = load_scenario(DEFAULT_SCENARIO, {"lab.geofence_margin_m": 0.05,
+                                                "lab.arena_radius_m": 5.0})
+    fence = Geofence(scenario)
+    moved = MocapFrame(1, 0, 0, 2.3, 0.0, 0.0, True, 2.0, 0.0)
+    assert "r_s + margin" in fence.violation(moved)
+    occluded_target = MocapFrame(2, 0, 0, 2.3, 0.0, 0.0, True, math.nan, math.nan)
+    assert "r_s + margin" in fence.violation(occluded_target)  # the newest measured H
+    assert fence.violation(MocapFrame(3, 0, 0, 3.0, 0.0, 0.0, True, 2.0, 0.0)) is None
+
+
 def test_clamp_command():
     command = WheelCommand(1000, -50, 0.6781, -0.0339, False)
     clamped = clamp_command(command, 600)

@@ -14,7 +14,9 @@ from twin.scenario import Scenario
 
 
 class Geofence:
-    """Stop when the measured range leaves [r_s + margin, arena radius] around the target."""
+    """Stop when the measured range leaves [r_s + margin, arena radius] around the target: the
+    target as the frames measure it where the MoCap tracks it (``--target-body``; the newest
+    measured position while its body is occluded), else the scenario's H."""
 
     def __init__(self, scenario: Scenario) -> None:
         self.hx, self.hy = scenario.target.x_m, scenario.target.y_m
@@ -25,6 +27,8 @@ class Geofence:
         """Why ``frame`` is outside the fence, or None."""
         if frame is None or not frame.valid:
             return None
+        if math.isfinite(frame.target_x_m) and math.isfinite(frame.target_y_m):
+            self.hx, self.hy = frame.target_x_m, frame.target_y_m
         r = math.hypot(frame.x_m - self.hx, frame.y_m - self.hy)
         if r < self.inner_m:
             return f"geofence: range {r:.4f} m < r_s + margin = {self.inner_m:.4f} m"
