@@ -40,6 +40,7 @@ from twin.lab.frames import body_xy
 from twin.lab.lab_summary import json_safe
 from twin.lab.runner import LabConnectError, LabRunner, refuse_offline_only, within
 from twin.lab.runner_config import RunnerConfig
+from twin.law.record import Neighbour
 from twin.scenario import Scenario
 from twin.units import NS_PER_S
 
@@ -248,6 +249,9 @@ class MemberRunner(LabRunner):
         super().__init__(scenario, config, clock=clock)
         self.name = name
         self.shared = shared
+        self.peers: list[MemberRunner] = []
+        """The other members whose bodies and ranges this robot's law reads (``[fleet]
+        neighbour_ranges``); empty otherwise."""
 
     async def _qtm_parameters(self) -> str | bytes:
         return await self.shared.parameters(self)
@@ -261,6 +265,22 @@ class MemberRunner(LabRunner):
     async def _disconnect_qtm(self) -> None:
         return None  # the fleet closes the shared connection
 
+    def _before_tick(self) -> None:
+        if self.peers:
+            self.controller.neighbours = tuple(self.neighbour(peer) for peer in self.peers)
+
+    def neighbour(self, peer: MemberRunner) -> Neighbour:
+        """``peer`` as this robot's law sees it (``[fleet] neighbour_ranges``): the centre
+        distance between the two bodies' newest valid QTM frames (the stream is one, so they
+        are the same frame unless one body is occluded), the peer's last measured range, and
+        the older frame's capture stamp (QTM's clock) [s]."""
+        mine, theirs = self.receiver.last_valid, peer.receiver.last_valid
+        if mine is None or theirs is None:
+            return Neighbour(peer.name, math.nan, peer.last_range_m, math.nan)
+        distance = math.hypot(mine.x_m - theirs.x_m, mine.y_m - theirs.y_m)
+        stamp = min(mine.capture_ns, theirs.capture_ns) / NS_PER_S
+        return Neighbour(peer.name, distance, peer.last_range_m, stamp)
+
 
 class FleetLabRunner:
     """A fleet's lab run: ``await connect()`` (every member; a failure stops the robots already
@@ -272,14 +292,14 @@ class FleetLabRunner:
         if scenario.fleet is None:
             raise ScenarioError("robots", None, "FleetLabRunner needs a fleet scenario")
         refuse_offline_only(scenario)
-        if scenario.fleet.neighbour_ranges:
-            raise ScenarioError("fleet.neighbour_ranges", True, "is offline only for now: the "
-                                "lab runner does not share the robots' ranges (set it false)")
         self.scenario, self.clock = scenario, clock
         first = next(iter(configs.values()))
         self.shared = SharedQtm(first, scenario.fleet.names, clock)
         self.members = [MemberRunner(m.name, m.scenario, configs[m.name], self.shared, clock)
                         for m in scenario.fleet.members]
+        if scenario.fleet.neighbour_ranges:  # one process: every loop sees the others
+            for member in self.members:
+                member.peers = [other for other in self.members if other is not member]
         self.summary: dict[str, Any] | None = None
         self.out_dir: Path | None = None
         self.interrupted_by: str | None = None

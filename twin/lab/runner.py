@@ -104,6 +104,8 @@ class LabRunner:
         self.writer = TraceWriter(scenario, self.trace, [], block_s=LAB_BLOCK_S)
         self.timing = LoopTiming(self.period_ns / NS_PER_S, 0.25 * self.period_ns / NS_PER_S)
         self.controller = CircumnavigationController(scenario)
+        self.last_range_m = math.nan
+        """The range the controller measured at its last tick [m] (a fleet shares it)."""
         if scenario.ranging.radio:  # emulate the field's radio on the measured MoCap range
             seed = RunGenerators.from_seed(scenario.seed).ranging
             radio = RadioRanging(scenario.ranging, scenario.duration_ns, seed)
@@ -268,6 +270,9 @@ class LabRunner:
         """The loop's t0 [clock ns]: now (a fleet's members wait for each other and share one)."""
         return self.clock.now_ns()
 
+    def _before_tick(self) -> None:
+        """A hook just before each controller tick (a fleet member shares its neighbours)."""
+
     async def _loop(self) -> None:
         receiver, link = self.receiver, self.link
         deadlines = self.deadlines_ns().tolist()
@@ -288,7 +293,9 @@ class LabRunner:
                 raise LabError(self._qtm_lost)
             link.check()
             frame = receiver.for_controller()
+            self._before_tick()
             step = self.controller.tick(now_ns, frame)
+            self.last_range_m = step.range_meas_m
             step, fence = self._interlocks(step)
             send_ns = self.clock.now_ns() - t0
             link.send(step.command.left_units, step.command.right_units)
