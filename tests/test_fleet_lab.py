@@ -105,7 +105,7 @@ def test_two_robots_and_a_moving_target_run_through_the_lab_path(tmp_path):
     assert fleet["min_robot_distance_m"] == pytest.approx(truth_min, abs=0.01)
     assert fleet["touched"] is False
     rows = (tmp_path / "fleet.csv").read_text().splitlines()
-    assert rows[0] == "t_s,min_distance_m,distance_kha__khb_m" and len(rows) > 100
+    assert rows[0] == "t_ns,t_s,min_distance_m,distance_kha__khb_m" and len(rows) > 100
 
 
 def test_a_geofence_trip_stops_that_robot_only(tmp_path):

@@ -32,6 +32,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import qtm_rt
 
 from twin.clock import WALL, Clock
@@ -42,6 +43,10 @@ from twin.lab.runner import LabConnectError, LabRunner, refuse_offline_only, wit
 from twin.lab.runner_config import RunnerConfig
 from twin.law.record import Neighbour
 from twin.scenario import Scenario
+from twin.trace.channel import RobotChannel
+from twin.trace.columns import PAIRS, TraceBlock, TraceSink, pair_column
+from twin.trace.run import fleet_run_info
+from twin.trace.sinks import close_all
 from twin.units import NS_PER_S
 
 LOG = logging.getLogger("twin.lab.fleet")
@@ -214,13 +219,27 @@ class PairDistances:
         return ("t_s", "min_distance_m", *(f"distance_{self.names[i]}__{self.names[j]}_m"
                                            for i, j in self.pairs))
 
+    def block(self) -> TraceBlock:
+        """Every row as a recording's pair block (``TraceBlock.robot = PAIRS``: ``t_ns``,
+        ``t_s``, ``min_distance_m``, then one column a pair; NaN where a body was not tracked)."""
+        n = len(self.rows)
+        table = np.array(self.rows, dtype=np.float64).reshape(n, 2 + len(self.pairs))
+        columns = {"t_ns": np.rint(table[:, 0] * NS_PER_S).astype(np.int64),
+                   "t_s": table[:, 0], "min_distance_m": table[:, 1]}
+        for c, (i, j) in enumerate(self.pairs):
+            columns[pair_column(self.names[i], self.names[j])] = table[:, 2 + c]
+        return TraceBlock(0, n, columns, (), robot=PAIRS)
+
     def write(self, path: Path) -> None:
-        """``fleet.csv``: one row per frame (empty cell: a body not tracked)."""
+        """``fleet.csv`` in the offline run's format (``twin.recording.fleet_csv``): ``t_ns``
+        [ns since t0], ``t_s``, ``min_distance_m``, one column a pair; ``nan`` where a body was
+        not tracked."""
+        keys = ("t_ns", *self.columns())
         with path.open("w", encoding="utf-8", newline="\n") as handle:
-            handle.write(",".join(self.columns()) + "\n")
+            handle.write(",".join(keys) + "\n")
             for row in self.rows:
-                handle.write(",".join("" if not math.isfinite(v) else f"{v:.9g}"
-                                      for v in row) + "\n")
+                t_ns = round(row[0] * NS_PER_S)
+                handle.write(f"{t_ns}," + ",".join(f"{v:.17g}" for v in row) + "\n")
 
     def section(self, contact_distance_m: float) -> dict[str, Any]:
         """The ``fleet`` section: minimum measured distance, its pair and time, contact."""
@@ -303,6 +322,7 @@ class FleetLabRunner:
         self.summary: dict[str, Any] | None = None
         self.out_dir: Path | None = None
         self.interrupted_by: str | None = None
+        self.recordings: list[TraceSink] = []
 
     async def connect(self) -> None:
         """Every member's connect phase in robot order (QTM once); on a failure the robots
@@ -316,14 +336,23 @@ class FleetLabRunner:
             await self.shared.close()
             raise
 
-    def attach(self, out_dir: Path, sinks: Callable[[Path], list[Any]], log: Callable[[Path], Any]
-               ) -> None:
-        """Each member's sinks and replay log under ``out_dir/robots/<name>/``."""
+    def attach(self, out_dir: Path, sinks: Callable[[Path], list[Any]], log: Callable[[Path], Any],
+               recordings: Sequence[TraceSink] = ()) -> None:
+        """Each member's sinks and replay log under ``out_dir/robots/<name>/``, and the fleet's
+        own ``recordings`` (one run.rrd and one run.mcap with a tree per robot, as ``twin run``
+        writes them): opened here with the fleet's ``RunInfo``, each member writing into them
+        through its ``RobotChannel``, closed with the fleet summary."""
         self.out_dir = out_dir
+        self.recordings = []
+        info = fleet_run_info(self.scenario)
+        for recording in recordings:
+            recording.open(info)
+            self.recordings.append(recording)
         for member in self.members:
             folder = out_dir / ROBOTS_DIR / member.name
             folder.mkdir(parents=True, exist_ok=True)
-            member.attach(sinks(folder), log(folder))
+            channels = [RobotChannel(r, member.name) for r in self.recordings]
+            member.attach([*sinks(folder), *channels], log(folder))
 
     async def run(self) -> dict[str, Any]:
         """Connect (unless done), run every member's loop as its own task, apply the stop
@@ -375,10 +404,27 @@ class FleetLabRunner:
         if self.out_dir is not None:
             with contextlib.suppress(OSError):
                 self.shared.distances.write(self.out_dir / FLEET_CSV)
+        errors = self._send_pairs()
         self.summary = json_safe(fleet_summary(
             self.scenario, {m.name: m.summary or {} for m in self.members},
             self.shared.distances.section(self.scenario.fleet.contact_distance_m),
             self.clock.now() - wall_start_s, self.shared.config))
+        errors += close_all(self.recordings, self.summary)
+        if errors:
+            self.summary["sink_errors"] = [*self.summary.get("sink_errors", ()), *errors]
+
+    def _send_pairs(self) -> list[str]:
+        """The measured pair distances as the recordings' pair block (``PAIRS``), once."""
+        if not self.recordings:
+            return []
+        block = self.shared.distances.block()
+        errors = []
+        for recording in self.recordings:
+            try:
+                recording.write(block)
+            except Exception as exc:
+                errors.append(f"{type(recording).__name__}: {type(exc).__name__}: {exc}")
+        return errors
 
 
 STATUS_ORDER = ("ok", "degraded", "error")

@@ -23,6 +23,7 @@ from twin.lab.lab_log import LabLog
 from twin.lab.robot_client import send_stop_blocking
 from twin.lab.runner import LabRunner, RunnerConfig
 from twin.recording.csv_sink import CsvSink
+from twin.recording.fleet_sinks import fleet_sink
 from twin.recording.run_folder import recording_sinks, write_summary
 from twin.scenario import Scenario
 from twin.trace.columns import TraceSink
@@ -37,6 +38,13 @@ def lab_sinks(out_dir: Path, record: bool) -> list[TraceSink]:
     if record:
         sinks.extend(recording_sinks(out_dir, background=True))
     return sinks
+
+
+def fleet_recordings(out_dir: Path) -> list[TraceSink]:
+    """A fleet lab run's run.rrd and run.mcap: one file each for every robot (a tree per robot),
+    written on worker threads, as ``twin run`` writes a fleet's."""
+    return [fleet_sink("fleet_rerun", out_dir / "run.rrd", background=True),
+            fleet_sink("fleet_mcap", out_dir / "run.mcap", background=True)]
 
 
 def execute_lab(scenario: Scenario, config: RunnerConfig, out_dir: Path | Callable[[], Path],
@@ -120,7 +128,8 @@ async def fleet_run_into(fleet: Any, out_dir: Path | Callable[[], Path], record:
     in-process run (the tests) does not, so nothing it froze outlives it."""
     await fleet.connect()
     claimed.append(out_dir() if callable(out_dir) else out_dir)
-    fleet.attach(claimed[0], lambda folder: lab_sinks(folder, record), LabLog)
+    recordings = fleet_recordings(claimed[0]) if record else []
+    fleet.attach(claimed[0], lambda folder: lab_sinks(folder, False), LabLog, recordings)
     if freeze_gc:
         gc.collect()
         gc.freeze()

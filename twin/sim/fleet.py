@@ -9,7 +9,6 @@ block holds the true centre distance of every pair at every MoCap capture instan
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
 from collections.abc import Sequence
@@ -28,18 +27,18 @@ from twin.scenario.streams import tick_times_ns
 from twin.sim.engine import EngineChoice, engine_choice
 from twin.sim.fleet_plant import FleetFrame, FleetPlant, member_generators, pair_distances
 from twin.sim.interrupts import DeferredInterrupt
-from twin.sim.sinks import close_all
+from twin.trace.channel import RobotChannel
 from twin.trace.columns import (
     PAIR_COLUMNS,
     PAIRS,
     Event,
-    RunInfo,
     Trace,
     TraceBlock,
     TraceSink,
     pair_column,
 )
-from twin.trace.run import RunResult, run_info
+from twin.trace.run import RunResult, fleet_run_info
+from twin.trace.sinks import close_all
 from twin.trace.summary import summarize
 from twin.trace.writer import BLOCK_S, TraceWriter
 from twin.units import NS_PER_S
@@ -57,33 +56,6 @@ class FleetResult:
     @property
     def trace(self) -> Trace:  # what RunInterrupted's handlers read of a single run
         return next(iter(self.robots.values())).trace
-
-
-class RobotChannel:
-    """A fleet sink as one robot's ``TraceWriter`` sees it: its blocks are tagged with the
-    robot's name; the fleet opens and closes the sink itself, once."""
-
-    def __init__(self, sink: TraceSink, name: str) -> None:
-        self.sink, self.name = sink, name
-
-    def open(self, info: RunInfo) -> None:  # the fleet's info was sent already
-        pass
-
-    def write(self, block: TraceBlock) -> None:
-        self.sink.write(dataclasses.replace(block, robot=self.name))
-
-    def close(self, summary: Any) -> None:  # the fleet closes it with the fleet summary
-        pass
-
-
-def fleet_info(scenario: Scenario) -> RunInfo:
-    """The fleet's ``RunInfo``: its resolved scenario, the shared geometry, the robot names and
-    each robot's law columns."""
-    info = run_info(scenario)
-    members = scenario.fleet.members
-    return dataclasses.replace(
-        info, law_columns=(), robots=scenario.fleet.names,
-        robot_law_columns={m.name: law_columns(m.scenario) for m in members})
 
 
 def run_fleet(scenario: Scenario, sinks: Sequence[TraceSink] = (),
@@ -131,7 +103,7 @@ class FleetRun:
         status, error, interrupted = "ok", None, False
         opened: list[TraceSink] = []
         try:
-            info = fleet_info(self.scenario)
+            info = fleet_run_info(self.scenario)
             for sink in self.sinks:
                 sink.open(info)
                 opened.append(sink)

@@ -35,9 +35,9 @@ from twin.sim.engine import EngineChoice, engine_choice
 from twin.sim.interrupts import DeferredInterrupt
 from twin.sim.plant import Plant
 from twin.sim.schedule import loop_schedule
-from twin.sim.sinks import close_all
 from twin.trace.columns import Event, Trace, TraceSink
 from twin.trace.run import RunResult, run_info
+from twin.trace.sinks import close_all
 from twin.trace.summary import summarize
 from twin.trace.writer import TraceWriter
 from twin.units import NS_PER_S

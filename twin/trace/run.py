@@ -6,6 +6,7 @@ load the simulator to describe its own run.
 
 from __future__ import annotations
 
+import dataclasses
 import uuid
 from dataclasses import dataclass
 from typing import Any
@@ -46,3 +47,12 @@ def run_info(scenario: Scenario) -> RunInfo:
         recording_id=f"{scenario.name}-seed{scenario.seed}-{uuid.uuid4().hex[:8]}",
         law_columns=law_columns(scenario),
     )
+
+
+def fleet_run_info(scenario: Scenario) -> RunInfo:
+    """A fleet's ``RunInfo`` (docs/fleet.md): its resolved scenario, the shared geometry, the
+    robot names and each robot's law columns (``law_columns`` itself empty)."""
+    info = run_info(scenario)
+    return dataclasses.replace(
+        info, law_columns=(), robots=scenario.fleet.names,
+        robot_law_columns={m.name: law_columns(m.scenario) for m in scenario.fleet.members})
