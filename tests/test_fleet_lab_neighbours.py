@@ -50,7 +50,6 @@ def test_a_recorded_fleet_lab_run_writes_one_recording_that_inspect_calls_whole(
     """``twin lab`` of a fleet records as ``twin run`` does: one run.rrd and one run.mcap with a
     tree per robot, fleet.csv in the offline format, and ``twin inspect`` calls it whole."""
     from twin.cli import main
-
     from twin.recording.run_folder import prepare_run_dir
 
     scenario = fleet_scenario({"duration_s": 2.0})
