@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from twin.controller.controller import CircumnavigationController
-from twin.errors import RunInterrupted, ScenarioError, SimulationDivergedError
+from twin.errors import RunInterrupted, ScenarioError
 from twin.law.binding import law_columns
 from twin.law.record import Neighbour
 from twin.robot.mocap import MocapFrame
@@ -27,6 +27,7 @@ from twin.scenario.streams import tick_times_ns
 from twin.sim.engine import EngineChoice, engine_choice
 from twin.sim.fleet_plant import FleetFrame, FleetPlant, member_generators, pair_distances
 from twin.sim.interrupts import DeferredInterrupt
+from twin.sim.outcome import run_outcome
 from twin.trace.channel import RobotChannel
 from twin.trace.columns import (
     PAIR_COLUMNS,
@@ -100,27 +101,21 @@ class FleetRun:
 
     def run(self, interrupt: DeferredInterrupt) -> FleetResult:
         wall_start = time.perf_counter()
-        status, error, interrupted = "ok", None, False
         opened: list[TraceSink] = []
-        try:
+        with run_outcome() as outcome:
             info = fleet_run_info(self.scenario)
             for sink in self.sinks:
                 sink.open(info)
                 opened.append(sink)
             self._loop(interrupt)
             interrupt.raise_if_requested()
-        except SimulationDivergedError as exc:
-            status, error = "error", str(exc)
-        except KeyboardInterrupt:
-            status, error, interrupted = "error", "interrupted (Ctrl-C)", True
-        except Exception as exc:  # a run must always end with readable logs and a summary
-            status, error = "error", f"{type(exc).__name__}: {exc}"
+        status, error = outcome.status, outcome.error
         if error is not None:
             t_ns = self.plant.now_ns if self.plant else 0
             for writer in self.writers:
                 writer.add_event(Event(max(t_ns, writer.last_t_ns + 1), "error", error, {}))
         result = self._finish(opened, status, error, wall_start)
-        if interrupted or interrupt.requested:
+        if outcome.interrupted or interrupt.requested:
             raise RunInterrupted(result)
         return result
 

@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from twin.controller.controller import CircumnavigationController
-from twin.errors import RunInterrupted, SimulationDivergedError
+from twin.errors import RunInterrupted
 from twin.law.binding import law_columns
 from twin.law.bound import BoundLaw
 from twin.scenario import Scenario
@@ -33,6 +33,7 @@ from twin.sim.closed_loop import run_closed_loop
 from twin.sim.compiled import glue as compiled_loop
 from twin.sim.engine import EngineChoice, engine_choice
 from twin.sim.interrupts import DeferredInterrupt
+from twin.sim.outcome import run_outcome
 from twin.sim.plant import Plant
 from twin.sim.schedule import loop_schedule
 from twin.trace.columns import Event, Trace, TraceSink
@@ -74,11 +75,10 @@ def _run(
         scenario.duration_ns, c.period_ns, round(c.jitter_s * NS_PER_S), generators.loop_jitter
     )
     trace = Trace(len(ticks), law_columns(scenario))
-    status, error, interrupted = "ok", None, False
     plant, law = None, None
     writer = TraceWriter(scenario, trace, sinks)
     opened: list[TraceSink] = []
-    try:
+    with run_outcome() as outcome:
         info = run_info(scenario)
         for sink in sinks:
             sink.open(info)
@@ -97,12 +97,7 @@ def _run(
         else:
             run_closed_loop(plant, controller, ticks, frame_for_tick, writer, interrupt)
         interrupt.raise_if_requested()
-    except SimulationDivergedError as exc:
-        status, error = "error", str(exc)
-    except KeyboardInterrupt:
-        status, error, interrupted = "error", "interrupted (Ctrl-C)", True
-    except Exception as exc:  # a run must always end with readable logs and a summary
-        status, error = "error", f"{type(exc).__name__}: {exc}"
+    status, error = outcome.status, outcome.error
     if error is not None:
         # after every row so far, so that it reaches the sinks with the last block
         t_ns = plant.now_ns if plant else 0
@@ -111,7 +106,7 @@ def _run(
         writer.add_event(Event(t_ns, "error", error, {}))
     writer.sinks = opened
     result = _finish(scenario, writer, plant, status, error, wall_start, choice, law)
-    if interrupted or interrupt.requested:
+    if outcome.interrupted or interrupt.requested:
         raise RunInterrupted(result)
     return result
 
