@@ -23,10 +23,8 @@ Every block ends its chunk and flushes the file.
 from __future__ import annotations
 
 import json
-import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import IO, Any
 
 import numpy as np
 from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
@@ -34,12 +32,12 @@ from foxglove_schemas_protobuf.Log_pb2 import Log
 from foxglove_schemas_protobuf.PointCloud_pb2 import PointCloud
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
-from mcap.well_known import MessageEncoding, SchemaEncoding
-from mcap.writer import CompressionType, Writer
-from mcap_protobuf.schema import build_file_descriptor_set
+from mcap.writer import CompressionType
 
-from twin.recording import ARENA_TARGET_RGB, BlockOutlet, robot_colour
+from twin.recording import robot_colour
 from twin.recording.fleet_csv import fleet_columns, fleet_event
+from twin.recording.json_values import json_default
+from twin.recording.mcap_file import TOPIC_TARGET_TRAIL, TOPIC_TF, McapFile, trail_segment
 from twin.recording.mcap_messages import (
     WORLD_FRAME,
     arena_cloud,
@@ -48,19 +46,16 @@ from twin.recording.mcap_messages import (
     frame_transform_messages,
     robot_cloud,
     robot_update,
-    target_transform_messages,
     trail_update,
 )
 from twin.recording.mcap_metrics import MetricsCodec
-from twin.recording.target_track import TARGET_FRAME, run_target_path, target_xy_at
+from twin.recording.target_track import TARGET_FRAME
 from twin.trace.columns import PAIRS, RunInfo, TraceBlock, law_column
 
-TOPIC_TF = "/tf"
 TOPIC_ARENA = "/scene/arena"
 TOPIC_ARENA_POINTS = "/points/arena"
 TOPIC_EVENTS = "/events"
 TOPIC_DISTANCES = "/fleet/distances"
-TOPIC_TARGET_TRAIL = "/scene/target_trail"
 DISTANCES_MESSAGE = "khepera_twin.FleetDistances"
 
 
@@ -83,41 +78,24 @@ def distances_class(columns: Sequence[str]) -> type:
     return message_factory.GetMessageClass(pool.FindMessageTypeByName(DISTANCES_MESSAGE))
 
 
-class FleetMcapSink:
+class FleetMcapSink(McapFile):
     """Streams a fleet's run into ``path`` (.mcap) (a TraceSink; see the module docstring)."""
 
     def __init__(self, path: str | Path, *,
                  compression: CompressionType = CompressionType.ZSTD,
                  background: bool = True) -> None:
-        self.path = Path(path)
-        self.compression = compression
-        self.background = background
-        self._outlet: BlockOutlet | None = None
-        self._file: IO[bytes] | None = None
-        self._writer: Writer | None = None
-        self._channels: dict[str, int] = {}
-        self._schemas: dict[tuple[str, bytes], int] = {}
+        super().__init__(path, compression=compression, background=background)
         self._codecs: dict[str, MetricsCodec] = {}
-        self._delta = math.nan
         self._trail_last: dict[str, np.ndarray] = {}
         self._trail_count: dict[str, int] = {}
         self._first = ""
-        self._target: Any = None
-        self._target_last: np.ndarray | None = None
         self._distances: type | None = None
         self._distance_columns: tuple[str, ...] = ()
 
     def open(self, info: RunInfo) -> None:
         if len(info.robots) < 2:
             raise ValueError(f"RunInfo.robots = {info.robots!r}: a fleet has at least 2 robots")
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file = self.path.open("wb")
-        writer = Writer(self._file, compression=self.compression)
-        writer.start(profile="", library="khepera_twin")
-        self._writer = writer
-        self._delta = float(dict(info.scenario.get("controller", {})).get("delta", math.nan))
-        path = run_target_path(info)
-        self._target = path if path.moving else None
+        writer = self._start(info)
         self._first = info.robots[0]
         arena_frame = WORLD_FRAME if self._target is None else TARGET_FRAME
         self._distance_columns = fleet_columns(info.robots)
@@ -134,12 +112,11 @@ class FleetMcapSink:
                     "recording_id": info.recording_id, "geometry": dict(info.geometry),
                     "scenario": dict(info.scenario), "robots": list(info.robots)}
         writer.add_metadata("run_info", {"name": info.name,
-                                         "json": json.dumps(document, default=_json_default)})
+                                         "json": json.dumps(document, default=json_default)})
         self._send(TOPIC_ARENA, 0, arena_update(info, arena_frame).SerializeToString())
         self._send(TOPIC_ARENA_POINTS, 0,
                    arena_cloud(info, frame_id=arena_frame).SerializeToString())
-        writer.flush()
-        self._outlet = BlockOutlet(self._write_block, self.background, f"mcap-{self.path.name}")
+        self._take_blocks()
 
     def _open_robot(self, info: RunInfo, name: str, rgb: tuple[int, int, int]) -> None:
         codec = MetricsCodec(tuple(law_column(n) for n in info.robot_law_columns.get(name, ())))
@@ -154,11 +131,6 @@ class FleetMcapSink:
         self._send(robot_topic(name, "points"), 0,
                    robot_cloud(info, frame_id=name, rgb=rgb).SerializeToString())
 
-    def write(self, block: TraceBlock) -> None:
-        if self._writer is None or self._outlet is None:
-            return
-        self._outlet.put(block)
-
     def _write_block(self, block: TraceBlock) -> None:
         assert self._writer is not None
         if block.stop > block.start:
@@ -171,48 +143,7 @@ class FleetMcapSink:
                        event_log(fleet_event(event, block.robot)).SerializeToString())
         self._writer.flush()
 
-    def close(self, summary: Mapping[str, Any] | None) -> None:
-        """Finish the block in flight, add the summary, write the summary section and footer
-        (also when the last block failed; that error is raised afterwards)."""
-        writer, file = self._writer, self._file
-        if writer is None or file is None:
-            return
-        failure: BaseException | None = None
-        if self._outlet is not None:
-            try:
-                self._outlet.finish()
-            except Exception as error:
-                failure = error
-            self._outlet = None
-        self._writer = self._file = None
-        try:
-            if summary is not None:
-                writer.add_metadata("summary", {"status": str(summary.get("status")),
-                                                "json": json.dumps(summary,
-                                                                   default=_json_default)})
-            writer.finish()
-        finally:
-            file.close()
-        if failure is not None:
-            raise failure
-
     # ----------------------------------------------------------------------------- helpers
-    def _register(self, topic: str, message_class: Any) -> int:
-        """A channel on ``topic``; a schema is registered once per distinct descriptor set (two
-        robots whose Metrics differ get two schemas of the same name)."""
-        assert self._writer is not None
-        name = message_class.DESCRIPTOR.full_name
-        data = build_file_descriptor_set(message_class).SerializeToString()
-        if (name, data) not in self._schemas:
-            self._schemas[name, data] = self._writer.register_schema(
-                name, SchemaEncoding.Protobuf, data)
-        return self._writer.register_channel(topic, MessageEncoding.Protobuf,
-                                             self._schemas[name, data])
-
-    def _send(self, topic: str, t_ns: int, data: bytes) -> None:
-        assert self._writer is not None
-        self._writer.add_message(self._channels[topic], int(t_ns), data, int(t_ns))
-
     def _write_rows(self, name: str, columns: Mapping[str, np.ndarray]) -> None:
         """Per row the pose on ``/tf`` and a Metrics message, then the block's trail."""
         assert self._writer is not None
@@ -224,9 +155,7 @@ class FleetMcapSink:
             add(tf, t, pose, t)
             add(metrics, t, row, t)
         xy = np.column_stack([columns["x_m"], columns["y_m"]])
-        last = self._trail_last.get(name)
-        segment = xy if last is None else np.vstack([last, xy])
-        self._trail_last[name] = xy[-1:].copy()
+        segment, self._trail_last[name] = trail_segment(self._trail_last.get(name), xy)
         if len(segment) >= 2:
             index = self._trail_count[name]
             rgb = robot_colour(list(self._codecs).index(name))[1]
@@ -234,20 +163,7 @@ class FleetMcapSink:
             self._send(robot_topic(name, "trail"), t_ns[-1], update.SerializeToString())
             self._trail_count[name] = index + 1
         if name == self._first and self._target is not None:
-            self._write_target(columns, t_ns)
-
-    def _write_target(self, columns: Mapping[str, np.ndarray], t_ns: list[int]) -> None:
-        add, tf = self._writer.add_message, self._channels[TOPIC_TF]
-        hxy = target_xy_at(columns, self._target)
-        for t, pose in zip(t_ns, target_transform_messages(t_ns, hxy, TARGET_FRAME),
-                           strict=True):
-            add(tf, t, pose, t)
-        segment = hxy if self._target_last is None else np.vstack([self._target_last, hxy])
-        self._target_last = hxy[-1:].copy()
-        if len(segment) >= 2:
-            update = trail_update(int(t_ns[-1]), t_ns[-1], segment, "target_trail",
-                                  ARENA_TARGET_RGB)
-            self._send(TOPIC_TARGET_TRAIL, t_ns[-1], update.SerializeToString())
+            self._write_target(columns, t_ns, int(t_ns[-1]))
 
     def _write_pairs(self, columns: Mapping[str, np.ndarray]) -> None:
         """One ``FleetDistances`` message per capture instant."""
@@ -256,11 +172,3 @@ class FleetMcapSink:
         for values in zip(*rows, strict=True):
             message = self._distances(**dict(zip(self._distance_columns, values, strict=True)))
             self._send(TOPIC_DISTANCES, values[0], message.SerializeToString())
-
-
-def _json_default(value: Any) -> Any:
-    if hasattr(value, "item"):
-        return value.item()
-    if isinstance(value, (set, tuple)):
-        return list(value)
-    return str(value)

@@ -31,21 +31,18 @@ ends its chunk and flushes the file, so a crash loses at most the block being wr
 from __future__ import annotations
 
 import json
-import math
 from collections.abc import Mapping
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
 import numpy as np
 from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 from foxglove_schemas_protobuf.Log_pb2 import Log
 from foxglove_schemas_protobuf.PointCloud_pb2 import PointCloud
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
-from mcap.well_known import MessageEncoding, SchemaEncoding
-from mcap.writer import CompressionType, Writer
-from mcap_protobuf.schema import build_file_descriptor_set
+from mcap.writer import CompressionType
 
-from twin.recording import ARENA_TARGET_RGB, BlockOutlet
+from twin.recording.mcap_file import TOPIC_TARGET_TRAIL, TOPIC_TF, McapFile, trail_segment
 from twin.recording.mcap_messages import (
     LOG_LEVELS,
     ROBOT_FRAME,
@@ -57,7 +54,6 @@ from twin.recording.mcap_messages import (
     frame_transforms,
     robot_cloud,
     robot_update,
-    target_transform_messages,
     trail_update,
 )
 from twin.recording.mcap_metrics import (
@@ -67,10 +63,9 @@ from twin.recording.mcap_metrics import (
     encode_metrics,
     metrics_fields,
 )
-from twin.recording.target_track import TARGET_FRAME, run_target_path, target_xy_at
+from twin.recording.target_track import TARGET_FRAME
 from twin.trace.columns import RunInfo, TraceBlock, law_column
 
-TOPIC_TF = "/tf"
 TOPIC_METRICS = "/metrics"
 TOPIC_ARENA = "/scene/arena"
 TOPIC_ROBOT = "/scene/robot"
@@ -78,7 +73,6 @@ TOPIC_TRAIL = "/scene/trail"
 TOPIC_ARENA_POINTS = "/points/arena"
 TOPIC_ROBOT_POINTS = "/points/robot"
 TOPIC_EVENTS = "/events"
-TOPIC_TARGET_TRAIL = "/scene/target_trail"
 
 __all__ = [
     "LOG_LEVELS", "METRICS_FIELDS", "ROBOT_FRAME", "TOPIC_TF", "WORLD_FRAME", "McapSink",
@@ -87,7 +81,7 @@ __all__ = [
 ]  # fmt: skip
 
 
-class McapSink:
+class McapSink(McapFile):
     """Streams a run into ``path`` (.mcap) with Foxglove protobuf schemas (a TraceSink).
 
     Args:
@@ -100,31 +94,14 @@ class McapSink:
     def __init__(self, path: str | Path, *,
                  compression: CompressionType = CompressionType.ZSTD,
                  background: bool = True) -> None:
-        self.path = Path(path)
-        self.compression = compression
-        self.background = background
-        self._outlet: BlockOutlet | None = None
-        self._file: IO[bytes] | None = None
-        self._writer: Writer | None = None
-        self._channels: dict[str, int] = {}
-        self._schemas: dict[str, int] = {}
-        self._delta = math.nan
+        super().__init__(path, compression=compression, background=background)
         self._codec = MetricsCodec()
         self._trail_last: np.ndarray | None = None
         self._trail_count = 0
-        self._target: Any = None
-        self._target_last: np.ndarray | None = None
 
     def open(self, info: RunInfo) -> None:
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file = self.path.open("wb")
-        writer = Writer(self._file, compression=self.compression)
-        writer.start(profile="", library="khepera_twin")
-        self._writer = writer
-        self._delta = float(dict(info.scenario.get("controller", {})).get("delta", math.nan))
+        writer = self._start(info)
         self._codec = MetricsCodec(tuple(law_column(name) for name in info.law_columns))
-        path = run_target_path(info)
-        self._target = path if path.moving else None
         arena_frame = WORLD_FRAME if self._target is None else TARGET_FRAME
         topics = [
             (TOPIC_TF, FrameTransforms), (TOPIC_METRICS, self._codec.message_class),
@@ -142,13 +119,7 @@ class McapSink:
         self._send(TOPIC_ARENA_POINTS, 0,
                    arena_cloud(info, frame_id=arena_frame).SerializeToString())
         self._send(TOPIC_ROBOT_POINTS, 0, robot_cloud(info).SerializeToString())
-        writer.flush()
-        self._outlet = BlockOutlet(self._write_block, self.background, f"mcap-{self.path.name}")
-
-    def write(self, block: TraceBlock) -> None:
-        if self._writer is None or self._outlet is None:
-            return
-        self._outlet.put(block)
+        self._take_blocks()
 
     def _write_block(self, block: TraceBlock) -> None:
         """The block's messages, then end the chunk, write it and flush the file."""
@@ -159,47 +130,7 @@ class McapSink:
             self._send(TOPIC_EVENTS, event.t_ns, event_log(event).SerializeToString())
         self._writer.flush()
 
-    def close(self, summary: Mapping[str, Any] | None) -> None:
-        """Finish the block in flight, add the summary, write the summary section and footer.
-
-        The file is finished and closed even if writing the last block failed; that error is
-        raised afterwards."""
-        writer, file = self._writer, self._file
-        if writer is None or file is None:
-            return
-        failure: BaseException | None = None
-        if self._outlet is not None:
-            try:
-                self._outlet.finish()
-            except Exception as error:
-                failure = error
-            self._outlet = None
-        self._writer = self._file = None
-        try:
-            if summary is not None:
-                text = json.dumps(summary, default=_json_default)
-                writer.add_metadata("summary", {"status": str(summary.get("status")),
-                                                "json": text})
-            writer.finish()
-        finally:
-            file.close()
-        if failure is not None:
-            raise failure
-
     # ----------------------------------------------------------------------------- helpers
-    def _register(self, topic: str, message_class: Any) -> int:
-        """A channel on ``topic``; each schema is registered once, with its descriptor set."""
-        assert self._writer is not None
-        name = message_class.DESCRIPTOR.full_name
-        if name not in self._schemas:
-            data = build_file_descriptor_set(message_class).SerializeToString()
-            self._schemas[name] = self._writer.register_schema(name, SchemaEncoding.Protobuf, data)
-        return self._writer.register_channel(topic, MessageEncoding.Protobuf, self._schemas[name])
-
-    def _send(self, topic: str, t_ns: int, data: bytes) -> None:
-        assert self._writer is not None
-        self._writer.add_message(self._channels[topic], int(t_ns), data, int(t_ns))
-
     def _write_rows(self, columns: Mapping[str, np.ndarray]) -> None:
         """Per row a pose and a Metrics message at the row's tick, then the block's trail."""
         assert self._writer is not None
@@ -211,39 +142,16 @@ class McapSink:
             add(tf, t, pose, t)
             add(metrics, t, row, t)
         xy = np.column_stack([columns["x_m"], columns["y_m"]])
-        segment = xy if self._trail_last is None else np.vstack([self._trail_last, xy])
-        self._trail_last = xy[-1:].copy()
+        segment, self._trail_last = trail_segment(self._trail_last, xy)
         if self._target is not None:
-            self._write_target(columns, t_ns)
+            self._write_target(columns, t_ns, self._trail_count)
         if len(segment) >= 2:
             update = trail_update(self._trail_count, t_ns[-1], segment)
             self._send(TOPIC_TRAIL, t_ns[-1], update.SerializeToString())
             self._trail_count += 1
-
-    def _write_target(self, columns: Mapping[str, np.ndarray], t_ns: list[int]) -> None:
-        """A moving H: ``world`` -> ``target`` per row on ``/tf``, and the block's H trail."""
-        add, tf = self._writer.add_message, self._channels[TOPIC_TF]
-        hxy = target_xy_at(columns, self._target)
-        for t, pose in zip(t_ns, target_transform_messages(t_ns, hxy, TARGET_FRAME),
-                           strict=True):
-            add(tf, t, pose, t)
-        segment = hxy if self._target_last is None else np.vstack([self._target_last, hxy])
-        self._target_last = hxy[-1:].copy()
-        if len(segment) >= 2:
-            update = trail_update(self._trail_count, t_ns[-1], segment, "target_trail",
-                                  ARENA_TARGET_RGB)
-            self._send(TOPIC_TARGET_TRAIL, t_ns[-1], update.SerializeToString())
 
 
 def _info_doc(info: RunInfo) -> dict[str, Any]:
     return {"name": info.name, "seed": info.seed, "duration_s": info.duration_s,
             "recording_id": info.recording_id, "geometry": dict(info.geometry),
             "scenario": dict(info.scenario)}
-
-
-def _json_default(value: Any) -> Any:
-    if hasattr(value, "item"):
-        return value.item()
-    if isinstance(value, (set, tuple)):
-        return list(value)
-    return str(value)

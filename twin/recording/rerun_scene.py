@@ -38,6 +38,7 @@ from twin.recording import (
     TRAIL_RGB,
     event_severity,
 )
+from twin.recording.json_values import json_default
 from twin.recording.rerun_columns import EVENTS_SO_FAR, circle_points, time_column
 from twin.recording.rerun_labels import CIRCLES, send_labels
 from twin.recording.rerun_panels import AGGREGATION, Panel
@@ -148,11 +149,3 @@ def info_document(info: RunInfo) -> dict[str, Any]:
         "scenario": dict(info.scenario),
         "law_columns": list(getattr(info, "law_columns", ()) or ()),
     }
-
-
-def json_default(value: Any) -> Any:
-    if hasattr(value, "item"):
-        return value.item()
-    if isinstance(value, (set, tuple)):
-        return list(value)
-    return str(value)
