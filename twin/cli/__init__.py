@@ -135,8 +135,8 @@ def entry() -> None:
     if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
         signal.signal(signal.SIGINT, signal.default_int_handler)
     code = main()
-    rerun_sink = sys.modules.get("twin.recording.rerun_sink")
-    if rerun_sink is not None and rerun_sink.ABANDONED:
+    rerun_stream = sys.modules.get("twin.recording.rerun_stream")
+    if rerun_stream is not None and rerun_stream.ABANDONED:
         sys.stdout.flush()
         sys.stderr.flush()
         os._exit(code)

@@ -215,5 +215,5 @@ if __name__ == "__main__":
     sys.stderr.flush()
     # The child is a process of its own: every sink is closed by now, and skipping the
     # interpreter's teardown keeps a rerun stream whose file writer stopped (a full disk) from
-    # waiting forever to disconnect (``rerun_sink.ABANDONED``).
+    # waiting forever to disconnect (``rerun_stream.ABANDONED``).
     os._exit(status)

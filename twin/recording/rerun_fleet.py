@@ -14,13 +14,12 @@ import json
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import rerun as rr
 from rerun.chunk import Chunk
 
-from twin.recording import ARENA_TARGET_RGB, HEADING_RGB, BlockOutlet, robot_colour
+from twin.recording import ARENA_TARGET_RGB, HEADING_RGB, robot_colour
 from twin.recording.fleet_csv import fleet_event
 from twin.recording.rerun_columns import (
     EVENTS_SO_FAR,
@@ -51,8 +50,8 @@ from twin.recording.rerun_scene import (
     json_default,
     send_events,
 )
-from twin.recording.rerun_sink import ABANDONED, APPLICATION_ID, CLOSE_FLUSH_TIMEOUT_S
-from twin.recording.target_track import relative_info, run_target_path, target_xy_at
+from twin.recording.rerun_stream import RerunStream
+from twin.recording.target_track import relative_info, run_target_path
 from twin.trace.columns import PAIRS, Event, RunInfo, TraceBlock
 
 
@@ -68,7 +67,7 @@ def contact_distance(info: RunInfo) -> float:
     return float(fleet.get("contact_distance_m", default))
 
 
-class FleetRerunSink:
+class FleetRerunSink(RerunStream):
     """Streams a fleet's run into ``path`` (.rrd) (a TraceSink; see the module docstring).
 
     Args:
@@ -80,27 +79,14 @@ class FleetRerunSink:
 
     def __init__(self, path: str | Path, *, flush_every_s: float = 2.0,
                  flush_every_wall_s: float = 0.25, background: bool = True) -> None:
-        self.path = Path(path)
-        self.flush_every_ns = round(float(flush_every_s) * 1e9)
-        self.flush_every_wall_s = float(flush_every_wall_s)
-        self.background = background
-        self._rec: rr.RecordingStream | None = None
-        self._outlet: BlockOutlet | None = None
+        super().__init__(path, flush_every_s=flush_every_s,
+                         flush_every_wall_s=flush_every_wall_s, background=background)
         self._info: RunInfo | None = None
         self._panels: tuple[FleetPanel, ...] = ()
         self._constants: Constants | None = None
         self._contact_m = 0.14
-        self._pending: list[TraceBlock] = []
-        self._sent_until_ns: int | None = None
-        self._sent_wall_s = 0.0
         self._trail_last: dict[str, np.ndarray] = {}
-        self._trail_points: list[np.ndarray] = []
-        self._extents: dict[str, tuple[float, float]] = {}
-        self._target: Any = None
-        self._target_last: np.ndarray | None = None
         self._events = EventsSoFar()
-        self._closed = False
-        self._broken = False
         self._held: list[Event] = []
         self._robot_until: dict[str, int] = {}
 
@@ -115,62 +101,10 @@ class FleetRerunSink:
         self._contact_m = contact_distance(info)
         path = run_target_path(info)
         self._target = path if path.moving else None
-        rec = rr.RecordingStream(APPLICATION_ID, recording_id=info.recording_id)
-        rec.save(self.path, default_blueprint=fleet_blueprint(info, self._panels,
-                                                              self._contact_m))
-        rec.send_recording_name(info.name)
-        self._rec = rec
+        rec = self._start(info.recording_id, info.name,
+                          fleet_blueprint(info, self._panels, self._contact_m))
         self._log_static(rec, info)
-        rec.flush(timeout_sec=0)
-        self._sent_wall_s = time.monotonic()
-        self._outlet = BlockOutlet(self._accept, self.background, f"rerun-{self.path.name}")
-
-    def write(self, block: TraceBlock) -> None:
-        if self._rec is None or self._closed or self._outlet is None:
-            return
-        self._outlet.put(block)
-
-    def close(self, summary: Mapping[str, Any] | None) -> None:
-        """Send what is buffered, the final view and the summary, then flush and disconnect;
-        an error of the worker's is raised after the file is completed."""
-        if self._rec is None or self._closed:
-            return
-        self._closed = True
-        rec, failure = self._rec, None
-        if self._outlet is not None:
-            outlet, self._outlet = self._outlet, None
-            try:
-                outlet.finish()
-            except Exception as error:
-                failure = error
-        try:
-            if not self._broken:
-                self._send_buffered(final=True)
-                self._send_final_view(rec)
-            if summary is not None and not self._broken:  # last: its presence means closed
-                text = json.dumps(summary, indent=2, default=json_default, allow_nan=True)
-                rec.log("run/summary", rr.TextDocument(text, media_type="text/plain"), static=True)
-        finally:
-            self._finish_stream(rec)
-        if failure is not None:
-            raise failure
-
-    def _finish_stream(self, rec: rr.RecordingStream) -> None:
-        """Flush (bounded) and disconnect; a stream whose file writer stopped (a full disk) is
-        kept in ``rerun_sink.ABANDONED`` instead (rerun would wait forever to disconnect it)."""
-        if self._broken:
-            return
-        try:
-            rec.flush(timeout_sec=CLOSE_FLUSH_TIMEOUT_S)
-        except RuntimeError:
-            self._abandon(rec)
-            raise
-        rec.disconnect()
-
-    def _abandon(self, rec: rr.RecordingStream) -> None:
-        self._broken = True
-        if not any(kept is rec for kept in ABANDONED):
-            ABANDONED.append(rec)
+        self._take_blocks(rec)
 
     # ------------------------------------------------------------------ static
     def _log_static(self, rec: rr.RecordingStream, info: RunInfo) -> None:
@@ -232,33 +166,6 @@ class FleetRerunSink:
             aggregation_policy=AGGREGATION), static=True)
 
     # ------------------------------------------------------------------ buffering
-    def _accept(self, block: TraceBlock) -> None:
-        self._pending.append(block)
-        if time.monotonic() - self._sent_wall_s >= self.flush_every_wall_s:
-            self._send_buffered(flush=True)
-        elif self._spans_enough(block):
-            self._send_buffered()
-
-    def _spans_enough(self, block: TraceBlock) -> bool:
-        """Whether the buffered rows span flush_every_s (within 10 %)."""
-        if block.stop <= block.start:
-            return False
-        last = int(block.columns["t_ns"][-1])
-        if self._sent_until_ns is None:
-            first = next(b for b in self._pending if b.stop > b.start)
-            self._sent_until_ns = int(first.columns["t_ns"][0])
-        return last - self._sent_until_ns >= 0.9 * self.flush_every_ns
-
-    def _send_buffered(self, *, flush: bool = False, final: bool = False) -> None:
-        """Send the buffered rows and the events due (``_release``; ``final``: every one); an
-        error of rerun's (its file writer stopped) abandons the stream (``_finish_stream``)."""
-        try:
-            self._send_blocks(flush=flush, final=final)
-        except RuntimeError:
-            if self._rec is not None:
-                self._abandon(self._rec)
-            raise
-
     def _release(self, events: list[Event], final: bool) -> list[Event]:
         """The held events no robot can still precede, in time order: those at or before the
         last tick every robot has sent (a robot's events come with its rows, so none earlier
@@ -345,28 +252,11 @@ class FleetRerunSink:
                                [scalar_column(contact.reshape(-1, 1))]),
         ]
 
-    def _target_chunks(self, times: rr.TimeColumn,
-                       columns: Mapping[str, np.ndarray]) -> list[Chunk]:
-        """A moving H (from the first robot's rows): ``world/target`` and ``world/circles``
-        translated to H(t), and H's trail."""
-        hxy = target_xy_at(columns, self._target)
-        h3 = np.column_stack([hxy, np.zeros(len(hxy))])
-        start = h3[0] if self._target_last is None else self._target_last
-        self._target_last = h3[-1].copy()
-        translation = rr.Transform3D.descriptor_translation()
-        return [
-            Chunk.from_columns("world/target", [times], [vector_column(translation, h3)]),
-            Chunk.from_columns("world/circles", [times], [vector_column(translation, h3)]),
-            Chunk.from_columns(TARGET_TRAIL, [times], [segment_column(start, h3)]),
-        ]
-
     def _track(self, panel: str, values: np.ndarray) -> None:
         finite = values[np.isfinite(values)]
         if finite.size == 0:
             return
-        lo, hi = float(finite.min()), float(finite.max())
-        old = self._extents.get(panel, (lo, hi))
-        self._extents[panel] = (min(old[0], lo), max(old[1], hi))
+        self._widen(panel, (float(finite.min()), float(finite.max())))
 
     def _send_final_view(self, rec: rr.RecordingStream) -> None:
         """The blueprint again with readable y ranges and the arena framing every robot's path

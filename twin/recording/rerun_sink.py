@@ -28,7 +28,6 @@ viewer uses the last one stored.
 
 from __future__ import annotations
 
-import json
 import time
 from collections.abc import Mapping
 from pathlib import Path
@@ -38,7 +37,6 @@ import numpy as np
 import rerun as rr
 from rerun.chunk import Chunk
 
-from twin.recording import BlockOutlet
 from twin.recording.rerun_blueprint import build_blueprint, panel_ranges, top_view_eye
 from twin.recording.rerun_columns import (
     TIMELINE,
@@ -62,47 +60,35 @@ from twin.recording.rerun_panels import (
     run_panels,
 )
 from twin.recording.rerun_scene import (
-    TARGET_TRAIL,
     EventsSoFar,
-    json_default,
     log_static_scene,
     send_events,
     send_labels,
+)
+from twin.recording.rerun_stream import (
+    ABANDONED,
+    APPLICATION_ID,
+    CLOSE_FLUSH_TIMEOUT_S,
+    RerunStream,
 )
 from twin.recording.target_track import (
     label_window,
     moving_framing,
     relative_info,
     run_target_path,
-    target_xy_at,
 )
 from twin.scenario.target_motion import TargetPath
-from twin.trace.columns import RunInfo, TraceBlock
-
-APPLICATION_ID = "khepera_twin"
+from twin.trace.columns import RunInfo
 
 __all__ = [
-    "APPLICATION_ID", "PANELS", "TIMELINE", "Columns", "Constants", "Panel", "RerunSink",
-    "Series", "build_blueprint", "circle_points", "heading_quaternions", "panel_values",
-    "scalar_column", "send_events", "strip_column", "top_view_eye", "vector_column",
+    "ABANDONED", "APPLICATION_ID", "CLOSE_FLUSH_TIMEOUT_S", "PANELS", "TIMELINE", "Columns",
+    "Constants", "Panel", "RerunSink", "Series", "build_blueprint", "circle_points",
+    "heading_quaternions", "panel_values", "scalar_column", "send_events", "strip_column",
+    "top_view_eye", "vector_column",
 ]  # fmt: skip
 
 
-CLOSE_FLUSH_TIMEOUT_S = 10.0
-"""Longest wait for the file writer at close [s]; a healthy one takes milliseconds."""
-
-ABANDONED: list[rr.RecordingStream] = []
-"""Streams whose file writer stopped (a write error such as a full disk). rerun 0.41 waits
-forever to disconnect such a stream, also when it is garbage-collected or at interpreter exit,
-so they are kept here and the process ends with ``os._exit`` (``twin.cli.entry``, the recorder
-child)."""
-
-
-def _abandon(rec: rr.RecordingStream) -> None:
-    if not any(kept is rec for kept in ABANDONED):
-        ABANDONED.append(rec)
-
-class RerunSink:
+class RerunSink(RerunStream):
     """Streams a run into ``path`` (.rrd) through an explicit ``rr.RecordingStream`` (a TraceSink).
 
     Rows are buffered and sent once they span ``flush_every_s`` of simulated time, or at once
@@ -126,104 +112,25 @@ class RerunSink:
         self, path: str | Path, *, flush_every_s: float = 2.0, flush_every_wall_s: float = 0.25,
         background: bool = True,
     ) -> None:
-        self.path = Path(path)
-        self.flush_every_ns = round(float(flush_every_s) * 1e9)
-        self.flush_every_wall_s = float(flush_every_wall_s)
-        self.background = background
-        self._outlet: BlockOutlet | None = None
-        self._rec: rr.RecordingStream | None = None
+        super().__init__(path, flush_every_s=flush_every_s,
+                         flush_every_wall_s=flush_every_wall_s, background=background)
         self._constants: Constants | None = None
-        self._pending: list[TraceBlock] = []
-        self._sent_until_ns: int | None = None
-        self._sent_wall_s = 0.0
         self._panels: tuple[Panel, ...] = PANELS
         self._trail_last: np.ndarray | None = None
         self._info: RunInfo | None = None
-        self._extents: dict[str, tuple[float, float]] = {}
-        self._trail_points: list[np.ndarray] = []
         self._target: TargetPath | None = None
-        self._target_points: list[np.ndarray] = []
-        self._target_last: np.ndarray | None = None
         self._events = EventsSoFar()
-        self._closed = False
-        self._broken = False
 
     # ------------------------------------------------------------------ TraceSink
     def open(self, info: RunInfo) -> None:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._panels = run_panels(info)
         self._target = run_target_path_or_none(info)
-        rec = rr.RecordingStream(APPLICATION_ID, recording_id=info.recording_id)
-        rec.save(self.path, default_blueprint=self._blueprint(info, None))
-        rec.send_recording_name(info.name)
-        self._rec = rec
+        rec = self._start(info.recording_id, info.name, self._blueprint(info, None))
         self._info = info
         self._constants = Constants.from_info(info)
         log_static_scene(rec, info, self._panels)
-        rec.flush(timeout_sec=0)
-        self._sent_wall_s = time.monotonic()
-        self._outlet = BlockOutlet(self._accept, self.background, f"rerun-{self.path.name}")
-
-    def write(self, block: TraceBlock) -> None:
-        if self._rec is None or self._closed or self._outlet is None:
-            return
-        self._outlet.put(block)
-
-    def _accept(self, block: TraceBlock) -> None:
-        """Buffer a block; send the buffer when it is due."""
-        self._pending.append(block)
-        if time.monotonic() - self._sent_wall_s >= self.flush_every_wall_s:
-            self._send_pending(flush=True)  # a slow (real-time) run: write through at once
-        elif self._spans_enough(block):
-            self._send_pending(flush=False)  # a fast run: the next send follows in ms
-
-    def _spans_enough(self, block: TraceBlock) -> bool:
-        """Whether the buffered rows span flush_every_s (within 10 %, for loop jitter)."""
-        if block.stop <= block.start:
-            return False
-        last = int(block.columns["t_ns"][-1])
-        if self._sent_until_ns is None:
-            first = next(b for b in self._pending if b.stop > b.start)
-            self._sent_until_ns = int(first.columns["t_ns"][0])
-        return last - self._sent_until_ns >= 0.9 * self.flush_every_ns
-
-    def close(self, summary: Mapping[str, Any] | None) -> None:
-        """Send what is buffered and the summary, then write the footer. The file is completed
-        even if the worker failed on the last block; that error is raised afterwards."""
-        if self._rec is None or self._closed:
-            return
-        self._closed = True
-        rec, failure = self._rec, None
-        if self._outlet is not None:
-            outlet, self._outlet = self._outlet, None
-            try:
-                outlet.finish()
-            except Exception as error:
-                failure = error
-        try:
-            if not self._broken:
-                self._send_pending(flush=False)
-            if not self._broken:
-                self._send_final_view(rec)
-            if summary is not None and not self._broken:  # last: its presence means closed
-                text = json.dumps(summary, indent=2, default=json_default, allow_nan=True)
-                rec.log("run/summary", rr.TextDocument(text, media_type="text/plain"), static=True)
-        finally:
-            self._finish_stream(rec)
-        if failure is not None:
-            raise failure
-
-    def _finish_stream(self, rec: rr.RecordingStream) -> None:
-        """Flush (bounded) and disconnect; a stream whose writer stopped is abandoned instead."""
-        if self._broken:
-            return
-        try:
-            rec.flush(timeout_sec=CLOSE_FLUSH_TIMEOUT_S)
-        except RuntimeError:
-            self._broken = True
-            _abandon(rec)
-            raise
-        rec.disconnect()
+        self._take_blocks(rec)
 
     def _send_final_view(self, rec: rr.RecordingStream) -> None:
         """The blueprint again, with readable y ranges of the data sent, and the circle labels
@@ -261,26 +168,11 @@ class RerunSink:
 
     def _track(self, panel: Panel, values: np.ndarray) -> None:
         """Widen the panel's running extent by these rows'."""
-        extent = panel_extent(panel, values)
-        if extent is None:
-            return
-        old = self._extents.get(panel.name, extent)
-        self._extents[panel.name] = (min(old[0], extent[0]), max(old[1], extent[1]))
+        self._widen(panel.name, panel_extent(panel, values))
 
     # ------------------------------------------------------------------ sending
-    def _send_pending(self, *, flush: bool) -> None:
-        """Send the buffered rows and events; ``flush`` also starts writing them to the file
-        (without waiting). Unflushed sends reach the file as the writer thread gets to them.
-        An error of rerun's (its file writer stopped) abandons the stream (``ABANDONED``)."""
-        try:
-            self._send_buffered(flush=flush)
-        except RuntimeError:
-            self._broken = True
-            if self._rec is not None:
-                _abandon(self._rec)
-            raise
-
-    def _send_buffered(self, *, flush: bool) -> None:
+    def _send_blocks(self, *, flush: bool, final: bool) -> None:
+        """Send the buffered rows and events (all of them, ``final`` or not)."""
         blocks, self._pending = self._pending, []
         self._sent_wall_s = time.monotonic()
         rows = [b for b in blocks if b.stop > b.start]
@@ -318,22 +210,6 @@ class RerunSink:
         if self._target is not None:
             chunks += self._target_chunks(times, columns)
         rec.send_chunks(chunks)
-
-    def _target_chunks(self, times: rr.TimeColumn, columns: Columns) -> list[Chunk]:
-        """A moving H: the translation of ``world/target`` and ``world/circles`` per row, and
-        H's trail, one two-point strip per row (as the robot's)."""
-        assert self._target is not None
-        hxy = target_xy_at(columns, self._target)
-        self._target_points.append(hxy[::5].copy())  # beside the robot's trail points
-        h3 = np.column_stack([hxy, np.zeros(len(hxy))])
-        start = h3[0] if self._target_last is None else self._target_last
-        self._target_last = h3[-1].copy()
-        translation = rr.Transform3D.descriptor_translation()
-        return [
-            Chunk.from_columns("world/target", [times], [vector_column(translation, h3)]),
-            Chunk.from_columns("world/circles", [times], [vector_column(translation, h3)]),
-            Chunk.from_columns(TARGET_TRAIL, [times], [segment_column(start, h3)]),
-        ]
 
 
 def run_target_path_or_none(info: RunInfo) -> TargetPath | None:
