@@ -70,15 +70,21 @@ class CsvSink:
                 self._file = None
 
 
-def read_trace_csv(path: str | Path) -> dict[str, np.ndarray]:
-    """Columns of a ``trace.csv`` with the dtypes of ``trace.COLUMNS``, then its law columns
-    ``law_<name>`` as float64 (a partial last line is dropped, as after a crash)."""
-    path = Path(path)
+def read_csv_lines(path: Path) -> tuple[list[str], list[str]]:
+    """The header fields of a CSV file written here and all its lines (the header's first);
+    a file that cannot be read raises ``RecordingError`` naming it."""
     try:
         lines = path.read_text(encoding="utf-8").splitlines()
     except OSError as error:
         raise RecordingError(f"{path}: cannot read: {error.strerror or error}") from None
-    header = lines[0].split(",") if lines else []
+    return (lines[0].split(",") if lines else []), lines
+
+
+def read_trace_csv(path: str | Path) -> dict[str, np.ndarray]:
+    """Columns of a ``trace.csv`` with the dtypes of ``trace.COLUMNS``, then its law columns
+    ``law_<name>`` as float64 (a partial last line is dropped, as after a crash)."""
+    path = Path(path)
+    header, lines = read_csv_lines(path)
     law = header[len(COLUMN_NAMES):]
     if header[: len(COLUMN_NAMES)] != list(COLUMN_NAMES) or not all(
         name.startswith(LAW_PREFIX) and len(name) > len(LAW_PREFIX) for name in law

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from twin.errors import RecordingError
-from twin.recording.csv_sink import CsvSink
+from twin.recording.csv_sink import CsvSink, read_csv_lines
 from twin.trace.columns import PAIR_COLUMNS, PAIRS, Event, RunInfo, TraceBlock, pair_column
 
 FLEET_CSV = "fleet.csv"
@@ -123,11 +123,7 @@ def read_fleet_csv(path: str | Path) -> dict[str, np.ndarray]:
     """Columns of a ``fleet.csv``: ``t_ns`` int64, the others float64 (a partial last line is
     dropped, as after a crash)."""
     path = Path(path)
-    try:
-        lines = path.read_text(encoding="utf-8").splitlines()
-    except OSError as error:
-        raise RecordingError(f"{path}: cannot read: {error.strerror or error}") from None
-    header = lines[0].split(",") if lines else []
+    header, lines = read_csv_lines(path)
     if tuple(header[:len(PAIR_COLUMNS)]) != PAIR_COLUMNS:
         raise RecordingError(f"{path}: header does not start with {','.join(PAIR_COLUMNS)}")
     rows = [line.split(",") for line in lines[1:] if line.count(",") == len(header) - 1]

@@ -40,32 +40,37 @@ def fleet_parts(run_dir: Path, attempt: Callable[[str, Callable[[Path], Any]], A
 def fleet_recording_problems(report: RunReport) -> list[str]:
     """Per robot, run.rrd's pose rows and run.mcap's metrics messages against its trace.csv's
     rows; the distance rows against fleet.csv's."""
-    problems = []
+    problems: list[str] = []
     for name, trace in report.robots.items():
-        if trace is None:
-            continue
-        if report.rrd is not None:
-            entity = report.rrd.entities.get(f"/world/robots/{name}/pose")
-            rows = entity.rows if entity is not None else 0
-            if rows != trace.rows:
-                problems.append(f"{report.rrd.path}: {rows} rows of world/robots/{name}/pose, "
-                                f"but {trace.path} has {trace.rows}")
-        if report.mcap is not None:
-            channel = report.mcap.channels.get(f"/robots/{name}/metrics")
-            messages = channel.messages if channel is not None else 0
-            if messages != trace.rows:
-                problems.append(f"{report.mcap.path}: {messages} messages on /robots/{name}/"
-                                f"metrics, but {trace.path} has {trace.rows} rows")
-    if report.fleet is not None and report.rrd is not None:
-        entity = report.rrd.entities.get("/plots/robot_distance/min")
-        rows = entity.rows if entity is not None else 0
-        if rows != report.fleet.rows:
-            problems.append(f"{report.rrd.path}: {rows} rows of plots/robot_distance/min, but "
-                            f"{report.fleet.path} has {report.fleet.rows}")
-    if report.fleet is not None and report.mcap is not None:
-        channel = report.mcap.channels.get("/fleet/distances")
-        messages = channel.messages if channel is not None else 0
-        if messages != report.fleet.rows:
-            problems.append(f"{report.mcap.path}: {messages} messages on /fleet/distances, "
-                            f"but {report.fleet.path} has {report.fleet.rows} rows")
+        if trace is not None:
+            problems += rrd_count_problems(report, f"world/robots/{name}/pose", trace)
+            problems += mcap_count_problems(report, f"/robots/{name}/metrics", trace)
+    if report.fleet is not None:
+        problems += rrd_count_problems(report, "plots/robot_distance/min", report.fleet)
+        problems += mcap_count_problems(report, "/fleet/distances", report.fleet)
     return problems
+
+
+def rrd_count_problems(report: RunReport, entity: str, trace: TraceReport) -> list[str]:
+    """run.rrd's rows of ``entity`` (no leading slash) against ``trace``'s rows: [] when they
+    agree or the folder has no run.rrd, else the problem."""
+    if report.rrd is None:
+        return []
+    found = report.rrd.entities.get(f"/{entity}")
+    rows = found.rows if found is not None else 0
+    if rows == trace.rows:
+        return []
+    return [f"{report.rrd.path}: {rows} rows of {entity}, but {trace.path} has {trace.rows}"]
+
+
+def mcap_count_problems(report: RunReport, topic: str, trace: TraceReport) -> list[str]:
+    """run.mcap's messages on ``topic`` against ``trace``'s rows: [] when they agree or the
+    folder has no run.mcap, else the problem."""
+    if report.mcap is None:
+        return []
+    channel = report.mcap.channels.get(topic)
+    messages = channel.messages if channel is not None else 0
+    if messages == trace.rows:
+        return []
+    return [f"{report.mcap.path}: {messages} messages on {topic}, but {trace.path} has "
+            f"{trace.rows} rows"]

@@ -31,10 +31,10 @@ import signal
 import subprocess
 import sys
 import threading
-from collections.abc import Sequence
+from collections.abc import Awaitable, Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from twin.clock import Clock
 from twin.errors import DryRunError
@@ -48,6 +48,9 @@ READY = re.compile(r"ready qtm=(?P<qh>\S+):(?P<qp>\d+) robot=(?P<rh>\S+):(?P<rp>
 ROBOT_LINE = re.compile(r"twin serve: robot (?P<name>\S+)=(?P<host>\S+):(?P<port>\d+)$")
 """A fleet's robot endpoint line of ``twin serve`` (one per robot, before the ready line)."""
 SERVE_START_TIMEOUT_S = 30.0
+
+T = TypeVar("T")
+
 SERVE_LINGER_S = 0.5
 
 
@@ -278,6 +281,32 @@ def lab_config(options: DryRunOptions, qtm: tuple[str, int], robot: tuple[str, i
                         max_wheel_units=options.max_wheel_units, schedule=options.schedule)
 
 
+def serve_in_process(served: Scenario, options: DryRunOptions, out_dir: Path, clock: Clock,
+                     lab: Callable[[Any], Awaitable[T]], **serve_fields: Any) -> T:
+    """``twin serve`` of ``served`` (``ServeConfig`` on free loopback ports, with
+    ``serve_fields``) and ``lab(server)`` (the lab run against it), both in this process on
+    ``clock``; the server's truth goes to ``out_dir/twin/truth.csv``. Returns what ``lab``
+    returned (its runner)."""
+    from twin.standin.serve import ServeConfig, TwinServer
+
+    async def both() -> T:
+        server = TwinServer(served, ServeConfig(qtm_port=0, robot_port=0,
+                                                target_body=options.target_body,
+                                                linger_s=SERVE_LINGER_S, **serve_fields), clock)
+        await server.start()
+        try:
+            serving = asyncio.get_running_loop().create_task(server.run())
+            runner = await lab(server)
+            await serving
+        finally:
+            await server.close()
+            server.write_truth(out_dir / "twin" / "truth.csv")
+        return runner
+
+    (out_dir / "twin").mkdir(parents=True, exist_ok=True)
+    return clock.run(both())
+
+
 def lab_in_process(served: Scenario, lab: Scenario, options: DryRunOptions, out_dir: Path,
                    clock: Clock) -> dict[str, Any]:
     """``twin serve`` of ``served`` and a lab run of ``lab`` into ``out_dir``, both in this
@@ -286,28 +315,25 @@ def lab_in_process(served: Scenario, lab: Scenario, options: DryRunOptions, out_
     from twin.lab.runner import LabRunner
     from twin.lab.session import run_into
     from twin.recording.run_folder import write_summary
-    from twin.standin.serve import ServeConfig, TwinServer
 
-    async def both() -> LabRunner:
-        server = TwinServer(served, ServeConfig(qtm_port=0, robot_port=0, body=options.body,
-                                                target_body=options.target_body,
-                                                linger_s=SERVE_LINGER_S), clock)
-        await server.start()
-        try:
-            serving = asyncio.get_running_loop().create_task(server.run())
-            runner = LabRunner(lab, lab_config(options, ("127.0.0.1", server.qtm_port),
-                                               ("127.0.0.1", server.robot_port)), clock=clock)
-            await run_into(runner, out_dir, options.record, [])
-            await serving
-        finally:
-            await server.close()
-            server.write_truth(out_dir / "twin" / "truth.csv")
+    async def run_lab(server: Any) -> LabRunner:
+        runner = LabRunner(lab, lab_config(options, ("127.0.0.1", server.qtm_port),
+                                           ("127.0.0.1", server.robot_port)), clock=clock)
+        await run_into(runner, out_dir, options.record, [])
         return runner
 
-    (out_dir / "twin").mkdir(parents=True, exist_ok=True)
-    runner = clock.run(both())
+    runner = serve_in_process(served, options, out_dir, clock, run_lab, body=options.body)
     write_summary(out_dir, runner.summary)
     return runner.summary
+
+
+def write_report(out_dir: Path, report: dict[str, Any]) -> None:
+    """``out_dir/dryrun.json``: the report, with the stand-in's ``twin/serve.json`` under
+    ``serve`` when it wrote one (``report`` gains that key)."""
+    serve_json = out_dir / "twin" / "serve.json"
+    if serve_json.exists():
+        report["serve"] = json.loads(serve_json.read_text(encoding="utf-8"))
+    (out_dir / "dryrun.json").write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
 
 
 def run_dryrun(scenario: Scenario, options: DryRunOptions, out_dir: Path,
@@ -334,8 +360,5 @@ def run_dryrun(scenario: Scenario, options: DryRunOptions, out_dir: Path,
             serve.stop()
     truth = read_truth(out_dir / "twin" / "truth.csv")
     report = compare(scenario, lab, offline, truth, options.tolerance_m)
-    serve_json = out_dir / "twin" / "serve.json"
-    if serve_json.exists():
-        report["serve"] = json.loads(serve_json.read_text(encoding="utf-8"))
-    (out_dir / "dryrun.json").write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
+    write_report(out_dir, report)
     return lab, report

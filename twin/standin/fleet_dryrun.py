@@ -22,9 +22,7 @@ beside them.
 
 from __future__ import annotations
 
-import asyncio
 import itertools
-import json
 import math
 from dataclasses import replace
 from pathlib import Path
@@ -35,13 +33,14 @@ from twin.errors import DryRunError
 from twin.lab.runner_config import RunnerConfig
 from twin.scenario import Scenario
 from twin.standin.dryrun import (
-    SERVE_LINGER_S,
     DryRunOptions,
     ServeProcess,
     compare,
     format_report,
     lab_config,
     read_truth,
+    serve_in_process,
+    write_report,
 )
 
 __all__ = ["fleet_truth", "format_fleet_report", "run_fleet_dryrun"]
@@ -77,27 +76,15 @@ def fleet_in_process(scenario: Scenario, options: DryRunOptions, out_dir: Path,
     truth goes to ``out_dir/twin/``. Returns the fleet summary (written with each robot's)."""
     from twin.lab.fleet import FleetLabRunner
     from twin.lab.session import fleet_run_into
-    from twin.standin.serve import ServeConfig, TwinServer
 
-    async def both() -> FleetLabRunner:
-        server = TwinServer(scenario, ServeConfig(qtm_port=0, robot_port=0,
-                                                  target_body=options.target_body,
-                                                  linger_s=SERVE_LINGER_S), clock)
-        await server.start()
-        try:
-            serving = asyncio.get_running_loop().create_task(server.run())
-            robots = {name: ("127.0.0.1", port) for name, port in server.robot_ports.items()}
-            fleet = FleetLabRunner(scenario, fleet_lab_configs(
-                scenario, options, ("127.0.0.1", server.qtm_port), robots), clock=clock)
-            await fleet_run_into(fleet, out_dir, options.record, [])
-            await serving
-        finally:
-            await server.close()
-            server.write_truth(out_dir / "twin" / "truth.csv")
+    async def run_fleet_lab(server: Any) -> FleetLabRunner:
+        robots = {name: ("127.0.0.1", port) for name, port in server.robot_ports.items()}
+        fleet = FleetLabRunner(scenario, fleet_lab_configs(
+            scenario, options, ("127.0.0.1", server.qtm_port), robots), clock=clock)
+        await fleet_run_into(fleet, out_dir, options.record, [])
         return fleet
 
-    (out_dir / "twin").mkdir(parents=True, exist_ok=True)
-    fleet = clock.run(both())
+    fleet = serve_in_process(scenario, options, out_dir, clock, run_fleet_lab)
     write_fleet_summaries(out_dir, fleet)
     return fleet.summary
 
@@ -196,10 +183,7 @@ def run_fleet_dryrun(scenario: Scenario, options: DryRunOptions, out_dir: Path,
         lab = fleet_over_processes(scenario, options, out_dir)
     truth = fleet_truth(out_dir / "twin", scenario.fleet.names)
     report = fleet_compare(scenario, lab, offline, truth, options.tolerance_m)
-    serve_json = out_dir / "twin" / "serve.json"
-    if serve_json.exists():
-        report["serve"] = json.loads(serve_json.read_text(encoding="utf-8"))
-    (out_dir / "dryrun.json").write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
+    write_report(out_dir, report)
     return lab, report
 
 
