@@ -12,9 +12,9 @@ import math
 import xml.etree.ElementTree as ET
 
 import pytest
-import qtm_rt
 
 from tests.fleet_lab_support import fleet_scenario
+from tests.serve_support import start_serve, stream_6d
 from twin.clock import VirtualClock, elapse
 from twin.errors import ScenarioError
 from twin.lab.fleet import FleetLabRunner, member_configs
@@ -23,7 +23,6 @@ from twin.lab.runner_config import RunnerConfig
 from twin.lab.session import fleet_run_into
 from twin.standin.dryrun import DryRunOptions
 from twin.standin.fleet_dryrun import fleet_in_process, fleet_truth, truth_min_distance
-from twin.standin.serve import ServeConfig, TwinServer
 
 
 def names_of(xml: str) -> list[str]:
@@ -35,18 +34,9 @@ def test_serve_streams_every_robot_and_the_target_with_an_endpoint_each():
     clock = VirtualClock()
 
     async def main():
-        server = TwinServer(scenario, ServeConfig(qtm_port=0, robot_port=0, linger_s=0.1,
-                                                  discovery_port=None), clock)
-        await server.start()
-        playing = asyncio.get_running_loop().create_task(server.run())
+        server, playing = await start_serve(scenario, clock)
         try:
-            connection = await qtm_rt.connect("127.0.0.1", server.qtm_port)
-            xml = await connection.get_parameters(["6d"])
-            got = []
-            await connection.stream_frames(components=["6d"], on_packet=got.append)
-            await elapse(0.2)
-            await connection.stream_frames_stop()
-            connection.disconnect()
+            xml, got = await stream_6d(server.qtm_port, ["6d"], 0.2)
             versions = {}
             for name, port in server.robot_ports.items():
                 robot = await RobotClient.connect("127.0.0.1", port, 2.0)
@@ -125,10 +115,7 @@ def test_an_error_on_one_robot_stops_all(tmp_path):
     clock = VirtualClock()
 
     async def main():
-        server = TwinServer(scenario, ServeConfig(qtm_port=0, robot_port=0, linger_s=0.1,
-                                                  discovery_port=None), clock)
-        await server.start()
-        serving = asyncio.get_running_loop().create_task(server.run())
+        server, serving = await start_serve(scenario, clock)
         base = RunnerConfig(qtm_port=server.qtm_port, reply_timeout_s=0.2)
         robots = {n: ("127.0.0.1", p) for n, p in server.robot_ports.items()}
         fleet = FleetLabRunner(scenario, member_configs(scenario, base, robots), clock)

@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 import qtm_rt
 
+from tests.serve_support import start_serve, stream_6d
 from tests.virtual_qtm import OFF_GRID_S, RATE_HZ
 from twin.clock import VirtualClock, elapse
 from twin.errors import LabError, ScenarioError
@@ -29,7 +30,6 @@ from twin.qtm.server import QtmServer, QtmServerConfig
 from twin.scenario import load_scenario
 from twin.scenario.target_motion import constant_velocity_path, still_path
 from twin.standin.dryrun import DryRunOptions, run_dryrun, with_target_body
-from twin.standin.serve import ServeConfig, TwinServer
 
 COMPONENTS = ["6d", "6dres", "6deuler", "6deulerres"]
 PATH = constant_velocity_path(0.2, -0.1, 0.08, 0.03, 30.0)
@@ -114,20 +114,9 @@ def test_twin_serve_streams_a_named_target_body_at_h():
     scenario = load_scenario(DEFAULT_SCENARIO, ["duration_s=5"])
 
     async def main():
-        server = TwinServer(scenario, ServeConfig(qtm_port=0, robot_port=0, linger_s=0.1,
-                                                  target_body="post", discovery_port=None),
-                            clock)
-        await server.start()
-        playing = asyncio.get_running_loop().create_task(server.run())
+        server, playing = await start_serve(scenario, clock, target_body="post")
         try:
-            connection = await qtm_rt.connect("127.0.0.1", server.qtm_port)
-            xml = await connection.get_parameters(["6d"])
-            got = []
-            await connection.stream_frames(components=COMPONENTS, on_packet=got.append)
-            await elapse(0.3 + OFF_GRID_S)
-            await connection.stream_frames_stop()
-            connection.disconnect()
-            return xml, got
+            return await stream_6d(server.qtm_port, COMPONENTS, 0.3 + OFF_GRID_S)
         finally:
             playing.cancel()
             await server.close()
