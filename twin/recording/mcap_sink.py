@@ -82,14 +82,8 @@ __all__ = [
 
 
 class McapSink(McapFile):
-    """Streams a run into ``path`` (.mcap) with Foxglove protobuf schemas (a TraceSink).
-
-    Args:
-        path: the .mcap file to write.
-        compression: chunk compression (zstd by default; Foxglove and rerun read both).
-        background: write each block on a worker thread (``BlockWorker``) while the loop goes on
-            with the next one; False writes in the caller's thread.
-    """
+    """Streams a run into ``path`` (.mcap) with Foxglove protobuf schemas (a TraceSink; the
+    arguments are ``McapFile``'s: path, compression, background)."""
 
     def __init__(self, path: str | Path, *,
                  compression: CompressionType = CompressionType.ZSTD,

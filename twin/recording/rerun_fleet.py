@@ -68,14 +68,8 @@ def contact_distance(info: RunInfo) -> float:
 
 
 class FleetRerunSink(RerunStream):
-    """Streams a fleet's run into ``path`` (.rrd) (a TraceSink; see the module docstring).
-
-    Args:
-        path: the .rrd file to write.
-        flush_every_s: simulated time to buffer before a send [s]; 0 sends every block.
-        flush_every_wall_s: wall time after which buffered rows are sent regardless [s].
-        background: take the blocks on a worker thread (``BlockWorker``).
-    """
+    """Streams a fleet's run into ``path`` (.rrd) (a TraceSink; see the module docstring; the
+    arguments are ``RerunStream``'s)."""
 
     def __init__(self, path: str | Path, *, flush_every_s: float = 2.0,
                  flush_every_wall_s: float = 0.25, background: bool = True) -> None:

@@ -98,14 +98,8 @@ class RerunSink(RerunStream):
     threefold, while a real-time run (the lab) still writes every block through. A SIGKILL
     loses the rows not yet sent: less than ``flush_every_s`` of simulated time (milliseconds of
     wall time in a fast run) or ``flush_every_wall_s`` of wall time, plus the block in
-    progress.
-
-    Args:
-        path: the .rrd file to write.
-        flush_every_s: simulated time to buffer before a send [s]; 0 sends every block.
-        flush_every_wall_s: wall time after which buffered rows are sent regardless [s].
-        background: take the blocks on a worker thread (``BlockWorker``) while the loop goes
-            on; False does the work in the caller's thread.
+    progress. The arguments are ``RerunStream``'s: path, flush_every_s [s], flush_every_wall_s
+    [s], background.
     """
 
     def __init__(
