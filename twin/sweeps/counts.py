@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from twin.scenario.overrides import UNSET
+from twin.sweeps.fleet_counts import fleet_counts, fleet_sentence
 from twin.sweeps.intervals import wilson
 from twin.sweeps.spec import RunSpec, SweepSpec, toml_value
 from twin.sweeps.table import is_breach, is_failed, is_number
@@ -135,8 +136,23 @@ def summarise(
         "failures": [{**_listing(spec, r, by_index), "error": r.get("error")} for r in failures],
         "execution": dict(execution or {}),
     }
+    block = fleet_counts(rows, grid_groups(spec, runs, rows))
+    if block is not None:
+        summary["fleet"] = block
     summary["finding"] = finding(summary)
     return summary
+
+
+def grid_groups(spec: SweepSpec, runs: Sequence[RunSpec], rows: Sequence[Row]
+                ) -> dict[str, list[Row]]:
+    """The rows of each grid point, under the point's ``key = value, ...`` (the sweep's name
+    without a grid)."""
+    count = spec.grid_points
+    groups: dict[str, list[Row]] = {}
+    for g, run in enumerate(runs[:count]):
+        label = ", ".join(f"{k} = {toml_value(v)}" for k, v in run.swept[: len(spec.grid)])
+        groups[label or spec.name] = [r for r in rows if r["run"] % count == g]
+    return groups
 
 
 def _listing(spec: SweepSpec, row: Row, by_index: Mapping[int, RunSpec]) -> dict[str, Any]:
@@ -183,7 +199,10 @@ def finding(summary: Mapping[str, Any]) -> str:
     tail = f"{failed} run{'s' if failed != 1 else ''} failed"
     if not summary["complete"]:
         tail += f"; {summary['runs']} of {summary['planned_runs']} planned runs are in the table"
-    return "; ".join(parts) + f"; {tail}."
+    text = "; ".join(parts) + f"; {tail}."
+    if summary.get("fleet"):
+        text += " " + fleet_sentence(summary["fleet"])
+    return text
 
 
 def exit_status(summary: Mapping[str, Any]) -> int:

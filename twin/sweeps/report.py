@@ -24,6 +24,7 @@ from twin.sweeps.counts import (
     reproduce_command,
     summarise,
 )
+from twin.sweeps.fleet_counts import fleet_markdown
 from twin.sweeps.intervals import Rate, wilson
 from twin.sweeps.model import RunSpec, SweepSpec, toml_value
 from twin.sweeps.table import is_breach, is_failed, is_number
@@ -108,6 +109,8 @@ def markdown(summary: Mapping[str, Any], figures: Sequence[str]) -> str:
     if "rates" in summary:
         lines += ["", f"All finished runs: breached {_rate_text(breach['all'])}; converged "
                       f"onto C_d {_rate_text(summary['rates']['converged'])}."]
+    if summary.get("fleet"):
+        lines += ["", *fleet_markdown(summary["fleet"])]
     lines += ["", *_entries_text(summary["aux_entries"], summary.get("rates")), ""]
     lines += [f"![{Path(name).stem}]({name})" for name in figures]
     lines += ["", *_breach_section(summary), "", *_failure_section(summary), ""]

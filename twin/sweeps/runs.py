@@ -15,7 +15,9 @@ from twin.control import certify
 from twin.errors import TwinError
 from twin.scenario import load_scenario
 from twin.scenario.design import certificate_for, law_certificate
+from twin.sim.fleet import run_fleet
 from twin.sim.loop import run_scenario
+from twin.sweeps.fleet_rows import combine_certificates, fleet_fields, fleet_row_summary
 from twin.sweeps.model import RunSpec
 from twin.sweeps.table import SUMMARY_COLUMNS
 
@@ -41,11 +43,21 @@ def prepare_row(row: Row, run: RunSpec) -> Any:
     scenario = load_scenario(run.base, run.override_map())
     row["initial_range_m"] = scenario.initial_range_m
     row["initial_bearing_rad"] = scenario.initial_bearing_rad
-    if scenario.controller.law in ("blf", "cao"):
-        row.update(certificate_fields(certificate_for(scenario)))
+    if scenario.fleet is not None:
+        members = scenario.fleet.members
+        row.update(combine_certificates({m.name: scenario_certificate_fields(m.scenario)
+                                         for m in members}))
     else:
-        row.update(law_certificate_fields(scenario))
+        row.update(scenario_certificate_fields(scenario))
     return scenario
+
+
+def scenario_certificate_fields(scenario: Any) -> Row:
+    """The certificate columns of one robot's scenario: the paper's for "blf" and "cao", the
+    law module's verdict for any other law."""
+    if scenario.controller.law in ("blf", "cao"):
+        return certificate_fields(certificate_for(scenario))
+    return law_certificate_fields(scenario)
 
 
 def execute_run(run: RunSpec, record_dir: str | None = None) -> Row:
@@ -66,8 +78,11 @@ def execute_run(run: RunSpec, record_dir: str | None = None) -> Row:
 
 
 def _simulate(scenario: Any, run: RunSpec, record_dir: str | None) -> dict[str, Any]:
-    """The run's summary dict, with or without ``twin run``'s recordings."""
+    """The run's summary dict, with or without ``twin run``'s recordings (a fleet without
+    recordings: ``run_fleet``, the Python loop)."""
     if record_dir is None:
+        if scenario.fleet is not None:
+            return run_fleet(scenario).summary
         return run_scenario(scenario).summary
     from twin.recording.execute import execute
     from twin.recording.run_folder import prepare_run_dir, release_run_dir
@@ -134,7 +149,10 @@ def theta_membership(scenario: Any) -> bool | None:
 
 
 def summary_fields(summary: dict[str, Any]) -> Row:
-    """The table's columns from a ``summary.json`` dict (status and error included)."""
+    """The table's columns from a ``summary.json`` dict (status and error included); a fleet's
+    summary also fills ``FLEET_COLUMNS`` (``fleet_fields``)."""
+    if "fleet" in summary and "robots" in summary:
+        return {**summary_fields(fleet_row_summary(summary)), **fleet_fields(summary)}
     out = {key: summary.get(key) for key in SUMMARY_COLUMNS if key in summary}
     expectations = summary.get("expectations") or []
     out["expectations_ok"] = all(bool(e.get("pass")) for e in expectations)

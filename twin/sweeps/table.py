@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from twin.errors import SweepError
+from twin.sweeps.fleet_rows import FLEET_COLUMNS
 from twin.sweeps.model import RunSpec, SweepSpec, toml_value
 
 HEAD_COLUMNS = ("run", "seed")
@@ -68,13 +69,27 @@ SUMMARY_COLUMNS = (
     "range_rate_error_rms_mps",
 )
 """Summary fields of ``twin run`` in the table (``expectations_ok``: every expectation held)."""
-TEXT_COLUMNS = frozenset({"status", "error", "certificate_reasons", "scenario"})
+TEXT_COLUMNS = frozenset({"status", "error", "certificate_reasons", "scenario", "closest_pair"})
 STATUSES = ("ok", "error", "failed")
 
 
 def columns_for(spec: SweepSpec) -> tuple[str, ...]:
-    """The table's header: run, seed, every swept key by its dotted name, verdict, summary."""
-    return (*HEAD_COLUMNS, *spec.swept_keys, *VERDICT_COLUMNS, *SUMMARY_COLUMNS)
+    """The table's header: run, seed, every swept key by its dotted name, verdict, summary, and
+    for a fleet sweep (``is_fleet_sweep``) the fleet's columns (``fleet_rows.FLEET_COLUMNS``)."""
+    fleet = FLEET_COLUMNS if is_fleet_sweep(spec) else ()
+    return (*HEAD_COLUMNS, *spec.swept_keys, *VERDICT_COLUMNS, *SUMMARY_COLUMNS, *fleet)
+
+
+def is_fleet_sweep(spec: SweepSpec) -> bool:
+    """The sweep runs several robots: its base has ``[[robots]]`` or ``[fleet] count``, or the
+    sweep sets or sweeps ``fleet.count`` (a single-robot sweep's table keeps its columns)."""
+    from twin.scenario import read_toml
+
+    base = read_toml(spec.base)
+    fleet = base.get("fleet")
+    keys = {k for k, _ in spec.fixed} | set(spec.swept_keys)
+    return ("robots" in base or (isinstance(fleet, dict) and "count" in fleet)
+            or "fleet.count" in keys)
 
 
 def format_cell(value: Any) -> str:
