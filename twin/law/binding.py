@@ -19,7 +19,7 @@ from twin.law.reference import resolve_law
 def law_params(scenario: Any) -> Mapping[str, Any]:
     """The params handed to the scenario's law."""
     c = scenario.controller
-    if c.law in ("blf", "blf_robust"):  # [controller.params] is empty for "blf"
+    if c.law in ("blf", "blf_robust", "blf_spaced"):  # [controller.params] is empty for "blf"
         floor = {} if c.barrier_floor is None else {"barrier_floor": c.barrier_floor}
         return {"delta": c.delta, "kappa": c.kappa, **floor, **c.params}
     if c.law == "cao":

@@ -1,5 +1,6 @@
 """The built-in laws written against the law interface: the paper's ``BLFLaw`` and ``CaoLaw``,
-and ``RobustBLFLaw`` (the BLF law with a chord guard, docs/robust-law.md).
+``RobustBLFLaw`` (the BLF law with a chord guard, docs/robust-law.md) and ``SpacedBLFLaw`` (the
+BLF law with a lane rule that keeps several robots apart, docs/fleet-finding.md).
 
 Both are classes ``Law(params, context)``; with ``bearing_source = "true"`` they use the measured
 bearing, else range and range-rate only. They return ``LawResult`` with the trace's own ``eta``,
@@ -22,6 +23,14 @@ from twin.control.blf_robust import (
 )
 from twin.control.cao import cao_turn_rate, cao_turn_rate_from_bearing
 from twin.control.inputs import ParameterError
+from twin.control.spacing import (
+    IN_LANE,
+    NeighbourReading,
+    SpacingParams,
+    lane_params,
+    nearest,
+    step_lane,
+)
 from twin.law.record import NO_DIAGNOSTICS, LawContext, LawResult, Measurement
 
 _new = tuple.__new__
@@ -121,4 +130,48 @@ class RobustBLFLaw:
                                 out.barrier_breach))
 
 
-BUILTIN_LAWS = {"blf": BLFLaw, "cao": CaoLaw, "blf_robust": RobustBLFLaw}
+SPACED_PARAM_KEYS = ("near_m", "lane_m", "hold_s")
+"""The optional ``[controller.params]`` of ``"blf_spaced"`` (defaults in ``control.spacing``)."""
+
+
+class SpacedBLFLaw:
+    """The BLF law with the priority lane rule of ``control.spacing`` (docs/fleet-finding.md);
+    params: delta [-], kappa [rad/s] (``controller.delta``, ``controller.kappa``) and the
+    optional ``SPACED_PARAM_KEYS`` of ``[controller.params]``. Reads ``m.neighbours`` (empty
+    unless ``[fleet] neighbour_ranges = true``: then it is the paper's law). Diagnostics: ``lane``
+    (1 on the outer lane, else 0) and ``nearest_m`` (the nearest neighbour's centre distance
+    [m], NaN without one)."""
+
+    diagnostics = ("lane", "nearest_m")
+
+    def __init__(self, params: Mapping[str, Any], context: LawContext) -> None:
+        extra = {key: params[key] for key in SPACED_PARAM_KEYS if key in params}
+        blf = BLFParams(context.circles, context.speed_mps, params["delta"], params["kappa"],
+                        context.direction)
+        try:
+            self.params = SpacingParams(blf, **extra)
+        except ParameterError as error:  # name the key: the twin reports only a ValueError's text
+            raise ValueError(f"{error.key} = {error.value!r} {error.rule}") from None
+        self.use_bearing = context.bearing_source == "true"
+        self.state = IN_LANE
+
+    def reset(self) -> None:
+        """Back on C_d."""
+        self.state = IN_LANE
+
+    def __call__(self, m: Measurement) -> LawResult:
+        readings = [NeighbourReading(n.distance_m, n.range_m) for n in m.neighbours]
+        self.state = step_lane(self.state, m.t_s, m.range_m, readings, self.params)
+        blf = lane_params(self.state, self.params)
+        if self.use_bearing:
+            out = blf_turn_rate(m.range_m, m.bearing_rad, blf)
+            omega, eta = float(out.turn_rate_radps), float(out.eta)
+            inside, breach = bool(out.inside_aux), bool(out.barrier_breach)
+        else:
+            omega, eta, inside, breach = blf_range_only_scalar(m.range_m, m.range_rate_mps, blf)
+        diagnostics = {"lane": 1.0 if self.state.out else 0.0, "nearest_m": nearest(readings)}
+        return _new(LawResult, (omega, diagnostics, eta, inside, breach))
+
+
+BUILTIN_LAWS = {"blf": BLFLaw, "cao": CaoLaw, "blf_robust": RobustBLFLaw,
+                "blf_spaced": SpacedBLFLaw}

@@ -43,10 +43,19 @@ def _still_target_only(cert, scenario: Scenario):
         *cert.reasons, MOVING_TARGET_REASON.format(motion=motion)))
 
 
+SPACED_REASON = ('law "blf_spaced": its outer lane (r_d + lane_m) is not covered by the '
+                 "paper's certificate; the figures below are the paper's law's, which it is "
+                 "while no neighbour is near (docs/fleet-finding.md)")
+
+
 def certificate_for(scenario: Scenario) -> Certificate:
     """The design certificate of a scenario on a Khepera IV (d_w, wheel limit from hardware.py);
-    never certified for a moving target (``MOVING_TARGET_REASON``)."""
-    return _still_target_only(_paper_certificate(scenario), scenario)
+    never certified for a moving target (``MOVING_TARGET_REASON``), nor for law "blf_spaced"
+    (``SPACED_REASON``: the paper's law's figures, for reference)."""
+    cert = _still_target_only(_paper_certificate(scenario), scenario)
+    if scenario.controller.law != "blf_spaced":
+        return cert
+    return dataclasses.replace(cert, certified=False, reasons=(SPACED_REASON, *cert.reasons))
 
 
 def _paper_certificate(scenario: Scenario) -> Certificate:
@@ -59,7 +68,7 @@ def _paper_certificate(scenario: Scenario) -> Certificate:
         scenario.initial_range_m,
         scenario.initial_bearing_rad,
         direction=c.direction,
-        law=c.law,
+        law="blf" if c.law == "blf_spaced" else c.law,
         barrier_floor=DEFAULT_BARRIER_FLOOR if c.barrier_floor is None else c.barrier_floor,
         wheel_base_m=WHEEL_BASE_M,
         wheel_limit_mps=MAX_WHEEL_SPEED_MPS,

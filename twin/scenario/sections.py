@@ -68,7 +68,7 @@ def controller_config(table: dict[str, Any]) -> ControllerConfig:
         raise ScenarioError(
             "controller.bearing_source", table["bearing_source"], 'must be "range_only" or "true"'
         )
-    if table["law"] in ("blf", "blf_robust"):
+    if table["law"] in ("blf", "blf_robust", "blf_spaced"):
         for key in ("delta", "kappa"):
             if table[key] is None:
                 raise ScenarioError(f"controller.{key}", None,
