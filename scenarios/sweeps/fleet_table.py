@@ -3,8 +3,8 @@
     for n in paper_two paper_three spaced_two spaced_three spaced_blind_two; do
         twin sweep scenarios/sweeps/fleet_$n.toml --out logs/sweeps/fleet_$n --workers 1
     done
-    python scenarios/sweeps/fleet_table.py logs/sweeps/fleet_paper_two logs/sweeps/fleet_spaced_two \
-        logs/sweeps/fleet_paper_three logs/sweeps/fleet_spaced_three logs/sweeps/fleet_spaced_blind_two
+    cd logs/sweeps && python ../../scenarios/sweeps/fleet_table.py fleet_paper_two \
+        fleet_spaced_two fleet_spaced_blind_two fleet_paper_three fleet_spaced_three
 
 One row per sweep folder, over its finished runs (status ok): touched (two centres within 0.14 m
 or a MuJoCo contact between two robots) and MuJoCo contact alone, each with its 95 % Wilson
