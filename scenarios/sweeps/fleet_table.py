@@ -18,10 +18,14 @@ seed and draws), the runs that touched in one and not in the other, and whether 
 rows are the same numbers (the ablation).
 
     python scenarios/sweeps/fleet_table.py contacts scenarios/sweeps/fleet_paper_two.toml 34 49
+    python scenarios/sweeps/fleet_table.py contacts scenarios/sweeps/fleet_paper_two.toml \
+        logs/sweeps/fleet_paper_two
 
-runs those runs of a sweep again (in memory, the same scenario and seed: the same numbers) and
-prints, per run, each robot's settling time, final range and entries into C_a, the first touch,
-and how long two centres stayed within 0.15 m (the count of MoCap capture instants, at 100 Hz).
+runs those runs of a sweep again (the given indices, or every run that touched in a results
+folder; in memory, the same scenario and seed: the same numbers) and prints, per run, each
+robot's settling time, final range and entries into C_a, the first touch, and how long two
+centres were within 0.15 m (MoCap capture instants x their period, 10 ms), then the median and
+largest of those times.
 """
 
 from __future__ import annotations
@@ -34,6 +38,9 @@ import numpy as np
 
 from twin.sweeps.intervals import wilson
 
+CLOSE_M = 0.15
+"""Centre distance counted as in contact by ``contacts`` [m]: side by side the tyres touch at
+0.147 m (docs/fleet.md)."""
 SAME_COLUMNS = ("min_range_m", "min_robot_distance_m", "touched", "contact_time_s",
                 "fleet_converged_at_s", "final_range_min_m", "final_range_max_m")
 """The columns compared to call two folders' rows the same numbers."""
@@ -86,25 +93,37 @@ def compare(a: Path, ta: list[dict[str, str]], b: Path, tb: list[dict[str, str]]
             f"same numbers ({', '.join(SAME_COLUMNS)}): {same}")
 
 
-def contacts(sweep_file: str, indices: list[int]) -> None:
-    """Re-run runs of a sweep in memory and print their contact spans (module docstring)."""
+def contacts(sweep_file: str, picks: list[str]) -> None:
+    """Re-run runs of a sweep in memory and print their contact spans (module docstring); picks:
+    run indices, or one results folder (then every run that touched in it)."""
     from twin.scenario import load_scenario
     from twin.sim.fleet import run_fleet
     from twin.sweeps.spec import expand, load_sweep
 
     runs = expand(load_sweep(sweep_file))
+    if len(picks) == 1 and Path(picks[0]).is_dir():
+        indices = [int(r["run"]) for r in rows(Path(picks[0])) if r["touched"] == "true"]
+    else:
+        indices = [int(i) for i in picks]
+    spans = []
     for index in indices:
         run = runs[index]
         result = run_fleet(load_scenario(run.base, run.override_map()))
         s, t, d = result.summary, result.pairs["t_s"], result.pairs["min_distance_m"]
-        close = t[d < 0.15]
+        step = float(np.median(np.diff(t))) if t.size > 1 else 0.0
+        close = t[d < CLOSE_M]
+        spans.append(close.size * step)
         robots = {n: (x["converged_at_s"], round(x["final_range_m"], 3), x["aux_entries"])
                   for n, x in s["robots"].items()}
-        span = f"{close.min():.2f}-{close.max():.2f} s ({close.size} instants)" if close.size \
-            else "none"
+        span = f"{close.min():.2f}-{close.max():.2f} s, {close.size * step:.2f} s in all" \
+            if close.size else "never"
         print(f"run {index}: robots (settled at [s], final range [m], entries) {robots}; first "
-              f"touch {s['fleet']['contact_time_s']} s; within 0.15 m: {span}; distance at the "
-              f"end {d[-1]:.3f} m")
+              f"touch {s['fleet']['contact_time_s']} s; within {CLOSE_M} m: {span}; distance at "
+              f"the end {d[-1]:.3f} m")
+    if spans:
+        print(f"time within {CLOSE_M} m over these {len(spans)} runs [s]: median "
+              f"{np.median(spans):.2f}, largest {max(spans):.2f}, runs over 5 s: "
+              f"{sum(x > 5.0 for x in spans)}")
 
 
 def main(folders: list[str]) -> None:
@@ -125,6 +144,6 @@ def main(folders: list[str]) -> None:
 
 if __name__ == "__main__":
     if sys.argv[1:2] == ["contacts"]:
-        contacts(sys.argv[2], [int(i) for i in sys.argv[3:]])
+        contacts(sys.argv[2], sys.argv[3:])
     else:
         main(sys.argv[1:])
