@@ -43,9 +43,9 @@ def _still_target_only(cert, scenario: Scenario):
         *cert.reasons, MOVING_TARGET_REASON.format(motion=motion)))
 
 
-SPACED_REASON = ('law "blf_spaced": its outer lane (r_d + lane_m) is not covered by the '
-                 "paper's certificate; the figures below are the paper's law's, which it is "
-                 "while no neighbour is near (docs/fleet-finding.md)")
+SPACED_REASON = ('law "blf_spaced" is not certified: the figures are the paper\'s law\'s ("blf"), '
+                 "which blf_spaced is while no neighbour is near; its outer lane (r_d + lane_m) "
+                 "is not covered (docs/fleet-finding.md)")
 
 
 def certificate_for(scenario: Scenario) -> Certificate:
