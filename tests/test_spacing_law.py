@@ -68,6 +68,15 @@ def test_the_outer_lane_holds_for_hold_s_after_the_last_near_tick():
     assert again.out and math.isnan(again.clear_since_s)
 
 
+def test_a_robot_whose_near_neighbour_moved_out_past_it_goes_back():
+    """Both yielded (pushed apart in contact): the one nearer the target returns after hold_s."""
+    state = step_lane(LaneState(True, math.nan), 10.0, 1.10, [near(0.15, 1.30)], P)
+    assert state == LaneState(True, 10.0)
+    assert step_lane(state, 13.0, 1.05, [near(0.2, 1.28)], P) is IN_LANE
+    other = step_lane(LaneState(True, math.nan), 10.0, 1.30, [near(0.15, 1.10)], P)
+    assert other.out and math.isnan(other.clear_since_s)  # the outer one stays out
+
+
 def test_hold_zero_returns_at_the_first_clear_tick():
     p = SpacingParams(BLF, hold_s=0.0)
     assert step_lane(LaneState(True, math.nan), 7.0, 1.2, [near(1.0, 1.0)], p) is IN_LANE

@@ -11,12 +11,18 @@ Notation: own range r [m], speed V [m/s], the circles (r_d, r_a, r_s) [m], the B
 [m], h >= 0 the hold time [s]. A neighbour is *near* when d_j < n; it *has priority* over this
 robot when r_j < r (the robot nearer the target keeps its circle; on equal ranges, a
 measure-zero event with measured ranges, both yield). A neighbour whose distance or range is
-not yet known (NaN) is neither. The state is (out, clear_since):
+not yet known (NaN) is neither. The robot *yields* at a tick when some near neighbour has
+priority. The state is (out, clear_since):
 
-    in lane C_d:  out = false;  -> out  when some near neighbour has priority
-    outer lane:   out = true;   while any neighbour is near: clear_since = NaN (stay out)
-                                when none is near: clear_since = t (the first such tick),
+    in lane C_d:  out = false;  -> out  at a tick that yields
+    outer lane:   out = true;   at a tick that yields: clear_since = NaN (stay out)
+                                at one that does not: clear_since = t (the first such tick),
                                 and back to C_d once t - clear_since >= h
+
+So the robot returns hold_s after the last tick on which a near neighbour was nearer the target
+than it: after the neighbour is gone, or after the neighbour itself moved out past it (two robots
+that both yielded, e.g. pushed apart in contact, do not stay side by side on the outer lane: the
+inner one goes back).
 
     Omega = f(r, rdot; P)                        in lane C_d (the paper's law, ``blf``)
           = f(r, rdot; P with r_d -> r_d + l)    in the outer lane
@@ -85,8 +91,8 @@ class SpacingParams:
 
 
 class LaneState(NamedTuple):
-    """out: on the outer lane; clear_since_s: when the outer robot last became clear of every
-    neighbour [s] (NaN while one is near, or in lane C_d)."""
+    """out: on the outer lane; clear_since_s: the first tick since the robot last yielded [s]
+    (NaN at a tick that yields, and in lane C_d)."""
 
     out: bool
     clear_since_s: float
@@ -113,12 +119,12 @@ def step_lane(state: LaneState, t_s: float, range_m: float,
               neighbours: Iterable[NeighbourReading], p: SpacingParams) -> LaneState:
     """The lane state after a tick at time ``t_s`` [s] with own range ``range_m`` [m] (module
     docstring). NaN distances or ranges make a neighbour unknown (neither near nor priority)."""
-    near = [n for n in neighbours if n.distance_m < p.near_m]  # NaN compares false
-    if not state.out:
-        priority = any(n.range_m <= range_m for n in near)  # NaN compares false
-        return LaneState(True, math.nan) if priority else state
-    if near:
+    yields = any(n.distance_m < p.near_m and n.range_m <= range_m  # NaN compares false
+                 for n in neighbours)
+    if yields:
         return LaneState(True, math.nan)
+    if not state.out:
+        return state
     since = t_s if math.isnan(state.clear_since_s) else state.clear_since_s
     if t_s - since >= p.hold_s:
         return IN_LANE
