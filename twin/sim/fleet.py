@@ -291,13 +291,16 @@ def fleet_summary(scenario: Scenario, robots: dict[str, RunResult], pairs: dict[
 
 def robot_distance_figures(names: Sequence[str], pairs: dict[str, np.ndarray],
                            contact_distance_m: float) -> dict[str, Any]:
-    """Closest centre distance of any two robots over the pair rows, which pair and when, and
-    whether (and first when) any two came within ``contact_distance_m`` (``fleet_summary`` adds
-    MuJoCo's own contacts: side by side, the tyres touch at 0.147 m)."""
+    """Closest centre distance of any two robots over the pair rows, which pair and when,
+    whether (and first when) any two came within ``contact_distance_m``, and for how long in all
+    (``time_within_contact_distance_s``: the capture instants with some pair within it, times
+    the MoCap period) (``fleet_summary`` adds MuJoCo's own contacts: side by side, the tyres
+    touch at 0.147 m)."""
     t, d = pairs["t_s"], pairs["min_distance_m"]
     out: dict[str, Any] = {"robots": list(names), "contact_distance_m": contact_distance_m,
                            "min_robot_distance_m": None, "closest_pair": None,
-                           "closest_time_s": None, "touched": False, "contact_time_s": None}
+                           "closest_time_s": None, "touched": False, "contact_time_s": None,
+                           "time_within_contact_distance_s": 0.0}
     if not t.size:
         return out
     k = int(np.argmin(d))
@@ -305,9 +308,11 @@ def robot_distance_figures(names: Sequence[str], pairs: dict[str, np.ndarray],
     pair_names = [(a, b) for i, a in enumerate(names) for b in names[i + 1:]]
     closest = min(range(len(columns)), key=lambda c: pairs[columns[c]][k])
     touching = np.flatnonzero(d < contact_distance_m)
+    period = float(np.median(np.diff(t))) if t.size > 1 else 0.0
     out.update(min_robot_distance_m=float(d[k]), closest_pair=list(pair_names[closest]),
                closest_time_s=float(t[k]), touched=bool(touching.size),
-               contact_time_s=float(t[touching[0]]) if touching.size else None)
+               contact_time_s=float(t[touching[0]]) if touching.size else None,
+               time_within_contact_distance_s=touching.size * period)
     return out
 
 
