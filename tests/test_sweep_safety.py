@@ -263,3 +263,18 @@ def test_workers_are_born_ignoring_ctrl_c(inside):
     assert seen == (repr(signal.SIG_IGN) if inside else repr(signal.default_int_handler))
     assert signal.getsignal(signal.SIGINT) is before
     assert signal.SIGINT not in signal.pthread_sigmask(signal.SIG_BLOCK, set())
+
+
+def test_a_sigint_handler_set_outside_python_is_left_alone_and_the_mask_restored(monkeypatch):
+    """``signal.getsignal`` gives None for a handler not set from Python: it cannot be put back,
+    so the block leaves it alone; the thread's mask is what it was after the block either way
+    (a mask left blocked is inherited by every process started later)."""
+    from twin.sweeps import executors
+
+    monkeypatch.setattr(executors.signal, "getsignal", lambda number: None)
+    set_calls = []
+    monkeypatch.setattr(executors.signal, "signal", lambda *args: set_calls.append(args))
+    with executors.children_ignore_sigint():
+        assert signal.SIGINT in signal.pthread_sigmask(signal.SIG_BLOCK, set())
+    assert set_calls == []
+    assert signal.SIGINT not in signal.pthread_sigmask(signal.SIG_BLOCK, set())

@@ -175,7 +175,9 @@ def test_status_predicates():
 WRITER = """
 import signal, sys, time
 signal.signal(signal.SIGINT, signal.default_int_handler)  # Ctrl-C as Python's default, even
-# where this process inherited SIGINT ignored (a background job without job control)
+# where this process inherited SIGINT ignored (a background job without job control) or blocked
+# (a signal mask is inherited across exec: CI once ran the whole 13 s write uninterrupted)
+signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
 from twin.sweeps.spec import load_sweep, expand
 from twin.sweeps.table import ResultsTable, columns_for
 spec = load_sweep(sys.argv[1])

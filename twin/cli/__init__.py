@@ -125,8 +125,9 @@ def entry() -> None:
     """The ``twin`` command: ``main`` and the process's exit status.
 
     A process started in the background by a shell without job control inherits SIGINT
-    ignored; the twin takes it back (Python's ``KeyboardInterrupt``), so that ``kill -INT`` ends
-    a run with its files closed and its summary written, as Ctrl-C and SIGTERM do.
+    ignored, and one started by a thread that blocks it inherits it blocked; the twin takes it
+    back (Python's ``KeyboardInterrupt``), so that ``kill -INT`` ends a run with its files
+    closed and its summary written, as Ctrl-C and SIGTERM do.
 
     A rerun stream whose file writer stopped (a full disk) cannot be disconnected in rerun 0.41:
     it would wait forever at interpreter exit, so then the process ends with ``os._exit``, after
@@ -134,6 +135,7 @@ def entry() -> None:
     """
     if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
         signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM})  # inherited
     code = main()
     rerun_stream = sys.modules.get("twin.recording.rerun_stream")
     if rerun_stream is not None and rerun_stream.ABANDONED:

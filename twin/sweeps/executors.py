@@ -87,13 +87,19 @@ def children_ignore_sigint() -> Iterator[None]:
     if threading.current_thread() is not threading.main_thread():
         yield
         return
+    previous = signal.getsignal(signal.SIGINT)
+    restorable = previous is not None  # None: a handler set outside Python, left as it is
     previous_mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if restorable:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, previous)
-        signal.pthread_sigmask(signal.SIG_SETMASK, previous_mask)
+        try:
+            if restorable:
+                signal.signal(signal.SIGINT, previous)
+        finally:  # whatever happens above, this thread's mask is what it was
+            signal.pthread_sigmask(signal.SIG_SETMASK, previous_mask)
 
 
 def _watch_parent(parent: int, period_s: float = 0.5) -> None:
