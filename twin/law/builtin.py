@@ -102,14 +102,7 @@ class RobustBLFLaw:
     diagnostics = ("guard", "chord_lo_m")
 
     def __init__(self, params: Mapping[str, Any], context: LawContext) -> None:
-        extra = {key: params[key] for key in ROBUST_PARAM_KEYS if key in params}
-        blf = BLFParams(context.circles, context.speed_mps, params["delta"], params["kappa"],
-                        context.direction,
-                        params.get("barrier_floor", DEFAULT_BARRIER_FLOOR))
-        try:
-            self.params = RobustBLFParams(blf, **extra)
-        except ParameterError as error:  # name the key: the twin reports only a ValueError's text
-            raise ValueError(f"{error.key} = {error.value!r} {error.rule}") from None
+        self.params = _extended_params(RobustBLFParams, ROBUST_PARAM_KEYS, params, context)
         self.use_bearing = context.bearing_source == "true"
         self.state = ARMED
 
@@ -130,6 +123,19 @@ class RobustBLFLaw:
                                 out.barrier_breach))
 
 
+def _extended_params(kind: type, keys: tuple[str, ...], params: Mapping[str, Any],
+                     context: LawContext) -> Any:
+    """``kind(BLFParams(...), **the keys of params among keys)``: the paper's parameters and an
+    extension's own; a ``ParameterError`` as the ``ValueError`` naming the key (the twin reports
+    a law constructor's ValueError by its text)."""
+    blf = BLFParams(context.circles, context.speed_mps, params["delta"], params["kappa"],
+                    context.direction, params.get("barrier_floor", DEFAULT_BARRIER_FLOOR))
+    try:
+        return kind(blf, **{key: params[key] for key in keys if key in params})
+    except ParameterError as error:
+        raise ValueError(f"{error.key} = {error.value!r} {error.rule}") from None
+
+
 SPACED_PARAM_KEYS = ("near_m", "lane_m", "hold_s")
 """The optional ``[controller.params]`` of ``"blf_spaced"`` (defaults in ``control.spacing``)."""
 
@@ -138,20 +144,14 @@ class SpacedBLFLaw:
     """The BLF law with the priority lane rule of ``control.spacing`` (docs/fleet-finding.md);
     params: delta [-], kappa [rad/s] (``controller.delta``, ``controller.kappa``) and the
     optional ``SPACED_PARAM_KEYS`` of ``[controller.params]``. Reads ``m.neighbours`` (empty
-    unless ``[fleet] neighbour_ranges = true``: then it is the paper's law). Diagnostics: ``lane``
-    (1 on the outer lane, else 0) and ``nearest_m`` (the nearest neighbour's centre distance
-    [m], NaN without one)."""
+    unless ``[fleet] neighbour_ranges = true``; with none it is the paper's law). Diagnostics:
+    ``lane`` (1 on the outer lane, else 0) and ``nearest_m`` (the nearest neighbour's centre
+    distance [m], NaN without one)."""
 
     diagnostics = ("lane", "nearest_m")
 
     def __init__(self, params: Mapping[str, Any], context: LawContext) -> None:
-        extra = {key: params[key] for key in SPACED_PARAM_KEYS if key in params}
-        blf = BLFParams(context.circles, context.speed_mps, params["delta"], params["kappa"],
-                        context.direction)
-        try:
-            self.params = SpacingParams(blf, **extra)
-        except ParameterError as error:  # name the key: the twin reports only a ValueError's text
-            raise ValueError(f"{error.key} = {error.value!r} {error.rule}") from None
+        self.params = _extended_params(SpacingParams, SPACED_PARAM_KEYS, params, context)
         self.use_bearing = context.bearing_source == "true"
         self.state = IN_LANE
 
