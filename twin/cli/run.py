@@ -111,13 +111,18 @@ def format_summary(summary: dict[str, Any], out_dir: Path, judge_expectations: b
         f" saturated {_percent(g('saturated_fraction'))},"
         f" stale frames {_fmt(g('stale_frames'))}, watchdog stops {_fmt(g('watchdog_stops'))}",
     ]
-    lines += [f"  recording failed: {error}" for error in g("sink_errors") or ()]
+    return "\n".join([*lines, *_closing_lines(summary, out_dir, judge_expectations)])
+
+
+def _closing_lines(summary: dict[str, Any], out_dir: Path, judge_expectations: bool
+                   ) -> list[str]:
+    """A recording that failed, each expectation judged (when judged), and the run folder."""
+    lines = [f"  recording failed: {error}" for error in summary.get("sink_errors") or ()]
     if judge_expectations:
-        for e in g("expectations") or ():
+        for e in summary.get("expectations") or ():
             mark = "pass" if e.get("pass") else "FAIL"
             lines.append(f"  [{mark}] {e.get('rule')} (value: {_fmt(e.get('value'))})")
-    lines.append(f"  -> {out_dir}")
-    return "\n".join(lines)
+    return [*lines, f"  -> {out_dir}"]
 
 
 def _format_fleet(summary: dict[str, Any], out_dir: Path, judge_expectations: bool) -> str:
@@ -136,13 +141,7 @@ def _format_fleet(summary: dict[str, Any], out_dir: Path, judge_expectations: bo
         lines.append(f"  {name}: closest approach {_fmt(s.get('min_range_m'), ' m')} to H, "
                      f"{_safety(s.get('safe'))}, aux entries {_fmt(s.get('aux_entries'))}, "
                      f"final range {_fmt(s.get('final_range_m'), ' m')}, {_converged(s)}")
-    lines += [f"  recording failed: {error}" for error in g("sink_errors") or ()]
-    if judge_expectations:
-        for e in g("expectations") or ():
-            mark = "pass" if e.get("pass") else "FAIL"
-            lines.append(f"  [{mark}] {e.get('rule')} (value: {_fmt(e.get('value'))})")
-    lines.append(f"  -> {out_dir}")
-    return "\n".join(lines)
+    return "\n".join([*lines, *_closing_lines(summary, out_dir, judge_expectations)])
 
 
 def _safety(safe: Any) -> str:
